@@ -1,0 +1,445 @@
+"""Activity beliefs of one tracked person: which grammar explains what they do.
+
+One `ActivityBelief` runs an incremental Earley parser per activity grammar
+(thesis chapter 6: each activity value E_l of the variable **E** is one
+grammar) over the person's stream of soft detector outputs, and after every
+step computes in closed form everything the attention controller needs.
+
+Notation: o = the observations so far (the thesis' õ_t), E ranges over the
+grammars, q over the true next terminal, r over what the detector will
+report for it, ``cont`` is the event "the person's string does not end here,
+so there is a next symbol to observe".
+
+Posterior (thesis eq. 6.1)
+    P(E | o) ∝ P(E) P_pre(o | E), where P_pre is the parser's prefix
+    likelihood. It is computed from log prefix likelihoods with a
+    log-sum-exp, so arbitrarily long streams neither overflow nor underflow.
+    A grammar whose prefix is impossible (log-likelihood -inf) gets posterior
+    0; if every grammar is impossible the posterior falls back to the prior
+    and ``BeliefState.all_impossible`` is set.
+
+Prediction (thesis eq. 6.6)
+    The parser's prediction step gives, per grammar, the probability ``next(q)``
+    that the next terminal is q and ``end`` that the string ends here; they
+    sum to 1. Given that the string continues,
+    P(q | o, E, cont) = next(q) / (1 - end). With a detector confusion matrix
+    C[r, q] = P(report r | true q), P(r | o, E, cont) = Σ_q C[r, q] P(q | o, E, cont).
+
+Mutual information (thesis eqs. 6.2 and 6.3)
+    A next observation exists only if the string continues, and continuing is
+    itself evidence about E: a grammar that is about to end is less likely to
+    produce another symbol. So the hypothetical next report is modelled
+    jointly with E given ``cont``::
+
+        P(E, r | o, cont) ∝ P(E | o) (1 - end_E) P(r | o, E, cont)
+                         = P(E | o) Σ_q C[r, q] next_E(q)
+
+    Its marginals are P(E | o, cont) ∝ P(E | o)(1 - end_E) and the report
+    predictive P(r | o, cont) (``next_symbol``), and its conditional
+    P(E | o, r, cont) is exactly the posterior the parsers give after being
+    stepped with the report's likelihood vector C[r, :] over true symbols
+    (tests/test_belief.py checks this by forking the parsers). Then
+
+        E[H'] = Σ_r P(r | o, cont) H(E | o, r, cont)               (eq. 6.3)
+        MI    = H(E | o, cont) - E[H']                              (eq. 6.2)
+
+    This is a true mutual information, so 0 <= MI <= H(E | o, cont), and
+    H(E | o, cont) (``continuing_entropy_bits``) is exactly the entropy the
+    belief has after a missing observation (an all-ones step: the parser
+    then multiplies each prefix likelihood by 1 - end_E). That makes the
+    MMIA reduction of eq. 6.11 exact for this parser: attending person k
+    instead of j changes the expected total entropy by MI_j - MI_k, because an
+    unattended person receives a missing observation. It differs from
+    ``entropy_bits`` = H(E | o) only when the grammars' end probabilities
+    differ; when all grammars must end now, nothing can be observed: MI = 0,
+    E[H'] = H(E | o) and the predictive is all zeros. A grammar with
+    1 - end = 0 (it can only end now) has weight 0 in the joint, i.e. it is
+    excluded from the mixture predictive.
+
+Entropies are in bits, log-likelihoods are natural logs.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .compiled import CompiledGrammar
+from .grammar import Grammar
+from .parser import EarleyParser
+
+__all__ = ["ActivityBelief", "BeliefError", "BeliefState", "entropy_bits"]
+
+PRIOR_TOLERANCE = 1e-6
+CONFUSION_TOLERANCE = 1e-6
+# MI is a difference of two entropies; rounding may make it slightly negative.
+_NEGATIVE_MI_TOLERANCE = 1e-9
+
+
+class BeliefError(ValueError):
+    """Bad configuration of an `ActivityBelief` (grammar names, priors, confusion, beam)."""
+
+
+def entropy_bits(p: np.ndarray) -> float:
+    """Shannon entropy in bits of a probability vector (0 log 0 = 0)."""
+    p = np.asarray(p, dtype=float)
+    p = p[p > 0.0]
+    return max(0.0, float(-(p * np.log2(p)).sum()))
+
+
+@dataclass(frozen=True, eq=False)
+class BeliefState:
+    """The belief about one person's activity after ``t`` steps.
+
+    Arrays are read-only. ``posterior`` and ``prefix_log_likelihood`` are in
+    ``grammars`` order / by grammar name; ``next_symbol`` is over
+    ``alphabet``. See the module docstring for the definitions.
+
+    Attributes
+    ----------
+    t: steps taken so far (0 before the first).
+    observed: whether the last step was a real observation (False for a
+        missing one, and at t = 0).
+    prefix_log_likelihood: natural log of P_pre(o | E) per grammar (-inf if impossible).
+    posterior: P(E | o), in grammar order; ``posterior_by_name`` the same by name.
+    entropy_bits: H(E | o).
+    continuing_entropy_bits: H(E | o, cont), the entropy after a missing observation.
+    expected_entropy_bits: E[H'] of eq. 6.3 (the MEA score, eq. 6.8).
+    mutual_information_bits: eq. 6.2 (the MMIA score, eq. 6.12), in [0, continuing_entropy_bits].
+    next_symbol: P(next report = r | o, cont) over the alphabet (all zeros if nothing can follow).
+    end_probability: P(string ends here | o, E) per grammar (0 for an impossible grammar).
+    all_impossible: every grammar's prefix is impossible, so the posterior is the prior.
+    """
+
+    t: int
+    observed: bool
+    grammars: tuple[str, ...]
+    alphabet: tuple[str, ...]
+    prefix_log_likelihood: dict[str, float]
+    posterior: np.ndarray
+    posterior_by_name: dict[str, float]
+    entropy_bits: float
+    continuing_entropy_bits: float
+    expected_entropy_bits: float
+    mutual_information_bits: float
+    next_symbol: np.ndarray
+    end_probability: dict[str, float]
+    all_impossible: bool
+
+    @property
+    def next_symbol_by_name(self) -> dict[str, float]:
+        return {a: float(p) for a, p in zip(self.alphabet, self.next_symbol, strict=True)}
+
+    @property
+    def most_likely_next(self) -> str | None:
+        """The report with the largest predictive probability (None if nothing can follow)."""
+        if not self.next_symbol.any():
+            return None
+        return self.alphabet[int(np.argmax(self.next_symbol))]
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _normalise_log(log_weights: np.ndarray) -> np.ndarray:
+    """exp(log_weights) / sum, by log-sum-exp; entries at -inf get 0. Needs one finite entry."""
+    finite = np.isfinite(log_weights)
+    shifted = np.where(finite, log_weights - log_weights[finite].max(), -np.inf)
+    w = np.exp(shifted)
+    return w / w.sum()
+
+
+class ActivityBelief:
+    """Posterior over activity grammars for one person, updated step by step.
+
+    Parameters
+    ----------
+    grammars:
+        One grammar per activity, as `Grammar` or `CompiledGrammar` (pass
+        compiled grammars to share the compilation between many tracks).
+        Names must be unique.
+    alphabet:
+        The detector's terminal names, in the order of the likelihood vectors.
+    priors:
+        P(E) by grammar name; positive, summing to 1 (within 1e-6). Uniform by default.
+    confusion:
+        C[r, q] = P(detector reports r | true symbol q), shape
+        (|alphabet|, |alphabet|), every column summing to 1 (within 1e-6).
+        Identity by default. It only shapes the prediction of the next report
+        (``next_symbol``, expected entropy, MI): `step` takes likelihoods over
+        the *true* terminals as they are. A detector that reports a hard
+        symbol r should be fed the likelihood vector ``confusion[r, :]``.
+    prune, max_states:
+        Beam of every parser (see `EarleyParser`).
+    """
+
+    def __init__(
+        self,
+        grammars: Sequence[Grammar | CompiledGrammar],
+        alphabet: Sequence[str],
+        *,
+        priors: Mapping[str, float] | None = None,
+        confusion: np.ndarray | None = None,
+        prune: float = 1e-12,
+        max_states: int | None = None,
+    ):
+        alphabet = tuple(alphabet)
+        if not grammars:
+            raise BeliefError("no grammars: give at least one activity grammar")
+        given_prune, given_max = prune, max_states
+        try:
+            prune = float(prune)
+        except (TypeError, ValueError):
+            prune = math.nan
+        if not 0.0 <= prune < 1.0:
+            raise BeliefError(f"prune must be a number in [0, 1), got {given_prune!r}")
+        if max_states is not None:
+            try:
+                max_states = operator.index(max_states)
+            except TypeError:
+                max_states = 0
+            if max_states < 1:
+                raise BeliefError(f"max_states must be a positive integer, got {given_max!r}")
+        compiled = []
+        for g in grammars:
+            if isinstance(g, CompiledGrammar):
+                if g.alphabet != alphabet:
+                    raise BeliefError(
+                        f"grammar {g.grammar.name!r} was compiled for the alphabet "
+                        f"({', '.join(g.alphabet)}), not ({', '.join(alphabet)}); compile it "
+                        "for this alphabet")
+                compiled.append(g)
+            else:
+                compiled.append(CompiledGrammar(g, alphabet))
+        names = tuple(c.grammar.name for c in compiled)
+        seen: set[str] = set()
+        for name in names:
+            if name in seen:
+                raise BeliefError(
+                    f"two grammars are named {name!r}: grammar names must be unique (rename "
+                    "one of the grammar files)")
+            seen.add(name)
+        self._names = names
+        self._alphabet = alphabet
+        self._log_prior, self._prior = self._check_priors(priors, names)
+        self._confusion = self._check_confusion(confusion, alphabet)
+        self._identity = confusion is None
+        self._prune = prune
+        self._max_states = max_states
+        self._parsers = [EarleyParser(c, prune=prune, max_states=max_states) for c in compiled]
+        self._t = 0
+        self._observed = False
+        self._state: BeliefState | None = None
+
+    # ---------------------------------------------------------- validation
+    @staticmethod
+    def _check_priors(priors, names):
+        if priors is None:
+            prior = np.full(len(names), 1.0 / len(names))
+            return np.log(prior), prior
+        for name in priors:
+            if name not in names:
+                raise BeliefError(
+                    f"prior given for unknown grammar {name!r}; the grammars are "
+                    f"{', '.join(names)}")
+        missing = [n for n in names if n not in priors]
+        if missing:
+            raise BeliefError(
+                f"no prior for grammar {missing[0]!r}: give a prior for every grammar "
+                f"({', '.join(names)}) or none for a uniform prior")
+        values = []
+        for name in names:
+            p = priors[name]
+            try:
+                p = float(p)
+            except (TypeError, ValueError):
+                raise BeliefError(f"prior of {name!r} is not a number: {p!r}") from None
+            if not (math.isfinite(p) and p > 0.0):
+                raise BeliefError(
+                    f"prior of {name!r} must be a positive probability, got {p!r} (a grammar "
+                    "with prior 0 can never win: leave it out instead)")
+            values.append(p)
+        prior = np.array(values)
+        total = float(prior.sum())
+        if abs(total - 1.0) > PRIOR_TOLERANCE:
+            raise BeliefError(
+                f"the priors sum to {total:.9g}, not 1: "
+                + ", ".join(f"{n}={p:g}" for n, p in zip(names, values, strict=True)))
+        prior = prior / total
+        return np.log(prior), prior
+
+    @staticmethod
+    def _check_confusion(confusion, alphabet):
+        n = len(alphabet)
+        if confusion is None:
+            return np.eye(n)
+        c = np.array(confusion, dtype=float)
+        if c.shape != (n, n):
+            raise BeliefError(
+                f"the confusion matrix must be {n}x{n} (reported x true symbol over "
+                f"{', '.join(alphabet)}), got shape {c.shape}")
+        if not np.all(np.isfinite(c)) or (c < 0).any():
+            raise BeliefError("the confusion matrix must hold finite non-negative probabilities")
+        sums = c.sum(axis=0)
+        for q, s in enumerate(sums):
+            if abs(s - 1.0) > CONFUSION_TOLERANCE:
+                raise BeliefError(
+                    f"column {alphabet[q]!r} of the confusion matrix sums to {s:.9g}, not 1: "
+                    f"C[r, q] = P(report r | true {alphabet[q]}) must sum to 1 over r")
+        c.setflags(write=False)
+        return c
+
+    # ----------------------------------------------------------------- API
+    @property
+    def grammar_names(self) -> tuple[str, ...]:
+        return self._names
+
+    @property
+    def alphabet(self) -> tuple[str, ...]:
+        return self._alphabet
+
+    @property
+    def prior(self) -> np.ndarray:
+        p = self._prior.copy()
+        p.setflags(write=False)
+        return p
+
+    @property
+    def confusion(self) -> np.ndarray:
+        return self._confusion
+
+    @property
+    def parsers(self) -> tuple[EarleyParser, ...]:
+        """The parsers, in grammar order (read them; stepping them directly breaks the belief)."""
+        return tuple(self._parsers)
+
+    @property
+    def compiled(self) -> tuple[CompiledGrammar, ...]:
+        """The compiled grammars, to share with other beliefs over the same alphabet."""
+        return tuple(p.compiled for p in self._parsers)
+
+    @property
+    def t(self) -> int:
+        return self._t
+
+    def step(self, likelihoods: Sequence[float] | np.ndarray | None) -> BeliefState:
+        """Step every parser with one observation (None = missing) and return the new state.
+
+        ``likelihoods[a]`` is the likelihood of true terminal ``alphabet[a]``.
+        """
+        if likelihoods is not None:
+            likelihoods = np.asarray(likelihoods, dtype=float)
+        for parser in self._parsers:
+            parser.step(likelihoods)
+        self._t += 1
+        self._observed = likelihoods is not None
+        self._state = None
+        return self.state()
+
+    def state(self) -> BeliefState:
+        """The current state without stepping (at t = 0: the prior and first-symbol predictions)."""
+        if self._state is None:
+            self._state = self._compute_state()
+        return self._state
+
+    def fork(self) -> ActivityBelief:
+        """An independent copy (parsers are forked in O(1)) for what-if stepping."""
+        other = object.__new__(ActivityBelief)
+        other.__dict__.update(self.__dict__)
+        other._parsers = [p.fork() for p in self._parsers]
+        return other
+
+    def final(self, *, viterbi: bool = True) -> dict:
+        """Treat the observations so far as the person's whole string.
+
+        Returns a dict with ``sentence_log_likelihood`` (name -> natural log of
+        P(o is a whole sentence | E), -inf if impossible), ``posterior``
+        (name -> P(E) P(o | E) normalised; the prior if all are impossible),
+        ``all_impossible``, ``best`` (the name with the largest posterior, the
+        first on ties) and, if ``viterbi``, ``viterbi`` (name -> dict with
+        ``log_probability`` and ``symbols``, the best derivation's terminal per
+        step; ``()`` when there is none).
+        """
+        sentence = np.array([p.sentence_log_likelihood() for p in self._parsers])
+        possible = np.isfinite(sentence)
+        if possible.any():
+            post = _normalise_log(self._log_prior + sentence)
+        else:
+            post = self._prior.copy()
+        out = {
+            "sentence_log_likelihood": dict(zip(self._names, map(float, sentence), strict=True)),
+            "posterior": dict(zip(self._names, map(float, post), strict=True)),
+            "all_impossible": not bool(possible.any()),
+            "best": self._names[int(np.argmax(post))],
+        }
+        if viterbi:
+            out["viterbi"] = {}
+            for name, parser in zip(self._names, self._parsers, strict=True):
+                result = parser.viterbi()
+                out["viterbi"][name] = {"log_probability": float(result.log_probability),
+                                        "symbols": tuple(result.symbols)}
+        return out
+
+    # ------------------------------------------------------------ internals
+    def _compute_state(self) -> BeliefState:
+        names, n_e = self._names, len(self._names)
+        logl = np.array([p.prefix_log_likelihood for p in self._parsers])
+        nxt = np.zeros((n_e, len(self._alphabet)))
+        end = np.zeros(n_e)
+        for i, parser in enumerate(self._parsers):
+            nxt[i], end[i] = parser.next_symbol_distribution()
+        possible = np.isfinite(logl)
+        all_impossible = not bool(possible.any())
+        if all_impossible:
+            post = self._prior.copy()
+        else:
+            post = _normalise_log(self._log_prior + logl)
+        h = entropy_bits(post)
+
+        # Joint of (E, report r) given that the string continues, unnormalised:
+        # P(E | o) * sum_q C[r, q] next_E(q). Impossible grammars have post 0
+        # and next 0; a grammar that must end now has next 0: both drop out.
+        reports = nxt if self._identity else nxt @ self._confusion.T
+        joint = post[:, None] * reports
+        joint[~possible] = 0.0
+        z = float(joint.sum())
+        if all_impossible or not z > 0.0:
+            h_cont, expected, mi = h, h, 0.0
+            predictive = np.zeros(len(self._alphabet))
+        else:
+            joint /= z
+            predictive = joint.sum(axis=0)
+            h_cont = entropy_bits(joint.sum(axis=1))
+            # E[H'] = -sum_{E,r} P(E, r) log2 P(E | r), with P(E | r) = P(E, r) / P(r).
+            rows, cols = np.nonzero(joint > 0.0)
+            cell = joint[rows, cols]
+            expected = max(0.0, float(-(cell * np.log2(cell / predictive[cols])).sum()))
+            mi = h_cont - expected
+            if mi < -_NEGATIVE_MI_TOLERANCE:
+                raise AssertionError(
+                    f"mutual information came out negative ({mi!r} bits): this is a bug")
+            mi = max(mi, 0.0)
+
+        return BeliefState(
+            t=self._t,
+            observed=self._observed,
+            grammars=names,
+            alphabet=self._alphabet,
+            prefix_log_likelihood=dict(zip(names, map(float, logl), strict=True)),
+            posterior=_frozen(post),
+            posterior_by_name=dict(zip(names, map(float, post), strict=True)),
+            entropy_bits=h,
+            continuing_entropy_bits=h_cont,
+            expected_entropy_bits=expected,
+            mutual_information_bits=mi,
+            next_symbol=_frozen(predictive),
+            end_probability=dict(zip(names, map(float, end), strict=True)),
+            all_impossible=all_impossible,
+        )

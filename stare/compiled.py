@@ -1,0 +1,118 @@
+"""A grammar turned into index arrays for one alphabet, as the parser needs it.
+
+Dotted rules are numbered once: rule r with right-hand side of length m owns
+the dots ``first[r] .. first[r] + m`` (dot 0 = nothing recognised yet, dot m =
+complete). Every per-state quantity in the parser is then an array lookup by
+dot, which is what lets a chart column be processed with numpy instead of
+Python loops over states.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .grammar import SKIP, Grammar, GrammarError, is_nonterminal
+
+# What follows the dot.
+END, TERM, WILD, NONTERM = 0, 1, 2, 3
+
+
+class CompiledGrammar:
+    """Index arrays and closure matrices of ``grammar`` over ``alphabet``.
+
+    ``alphabet`` is the detector's symbol order; it must contain every
+    terminal of the grammar and may contain more (those only matter through
+    the wildcard, which spreads evenly over the whole alphabet).
+    """
+
+    def __init__(self, grammar: Grammar, alphabet: Sequence[str]):
+        alphabet = tuple(alphabet)
+        if not alphabet:
+            raise ValueError("the alphabet is empty: give the detector's terminal names")
+        if len(set(alphabet)) != len(alphabet):
+            dup = sorted({a for a in alphabet if alphabet.count(a) > 1})
+            raise ValueError(f"the alphabet names {', '.join(dup)} more than once")
+        missing = [t for t in grammar.terminals if t not in alphabet]
+        if missing:
+            raise GrammarError(
+                f"terminal {missing[0]!r} of grammar {grammar.name!r} is not in the alphabet "
+                f"({', '.join(alphabet)}); add it to the detector's symbols or rename it",
+                grammar.source,
+            )
+        self.grammar = grammar
+        self.alphabet = alphabet
+        self.nonterminals = grammar.nonterminals
+        nt = {n: i for i, n in enumerate(self.nonterminals)}
+        term = {a: i for i, a in enumerate(alphabet)}
+        self.n_nonterminals = n = len(self.nonterminals)
+        self.n_terminals = len(alphabet)
+        self.start = nt[grammar.start]
+
+        rules = grammar.rules
+        self.rule_lhs = np.array([nt[r.lhs] for r in rules], dtype=np.int64)
+        self.rule_prob = np.array([r.prob for r in rules], dtype=float)
+        self.rule_first = np.zeros(len(rules), dtype=np.int64)
+        kinds, syms, lhs, rule_of = [], [], [], []
+        for i, rule in enumerate(rules):
+            self.rule_first[i] = len(kinds)
+            for sym in rule.rhs:
+                if sym == SKIP:
+                    kinds.append(WILD)
+                    syms.append(self.n_terminals)  # the wildcard's slot after the alphabet
+                elif is_nonterminal(sym):
+                    kinds.append(NONTERM)
+                    syms.append(nt[sym])
+                else:
+                    kinds.append(TERM)
+                    syms.append(term[sym])
+                lhs.append(nt[rule.lhs])
+                rule_of.append(i)
+            kinds.append(END)
+            syms.append(-1)
+            lhs.append(nt[rule.lhs])
+            rule_of.append(i)
+        self.dot_kind = np.array(kinds, dtype=np.int8)
+        self.dot_sym = np.array(syms, dtype=np.int64)
+        self.dot_lhs = np.array(lhs, dtype=np.int64)
+        self.dot_rule = np.array(rule_of, dtype=np.int64)
+        self.n_dots = len(kinds)
+        lengths = np.array([len(r.rhs) for r in rules])
+        nxt = np.minimum(np.arange(self.n_dots) + 1, self.n_dots - 1)
+        # A dot just before the last symbol of a rule of length >= 2 that is a
+        # nonterminal: completing it yields a complete state that must itself be
+        # completed in the same column (unit rules are covered by R_U instead).
+        self.dot_near_complete = (
+            (self.dot_kind == NONTERM)
+            & (self.dot_kind[nxt] == END)
+            & (lengths[self.dot_rule] >= 2)
+        )
+
+        p_left = np.zeros((n, n))
+        p_unit = np.zeros((n, n))
+        for rule in rules:
+            first = rule.rhs[0]
+            if is_nonterminal(first):
+                p_left[nt[rule.lhs], nt[first]] += rule.prob
+                if len(rule.rhs) == 1:
+                    p_unit[nt[rule.lhs], nt[first]] += rule.prob
+        self.left_closure = _closure(p_left, grammar, "left-corner")
+        self.unit_closure = _closure(p_unit, grammar, "unit-production")
+        self.has_units = bool(p_unit.any())
+
+
+def _closure(p: np.ndarray, grammar: Grammar, what: str) -> np.ndarray:
+    """(I - P)^-1: the total probability of chains of any length (Stolcke's R)."""
+    eye = np.eye(len(p))
+    try:
+        r = np.linalg.solve(eye - p, eye)
+    except np.linalg.LinAlgError:
+        r = None
+    if r is None or not np.all(np.isfinite(r)) or (r < -1e-9).any():
+        raise GrammarError(
+            f"the {what} relation of grammar {grammar.name!r} has a cycle of probability 1, "
+            "so the parser's closure matrix does not exist; lower one of the cycle's rules",
+            grammar.source,
+        )
+    return np.maximum(r, 0.0)
