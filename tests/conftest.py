@@ -13,7 +13,7 @@ settings.load_profile("stare")
 @pytest.fixture(autouse=True)
 def _fixed_seeds():
     random.seed(1234)
-    np.random.seed(1234)
+    np.random.seed(1234)  # noqa: NPY002 - also pins code that still uses the legacy global RNG
     yield
 
 
