@@ -14,7 +14,6 @@ buffer already extended by another chart copies before appending.
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -55,15 +54,18 @@ def _new_buffer(rows: np.ndarray, width: int, dtype) -> _Buffer:
 class Chart:
     """The parse after some number of steps.
 
-    Columns table (per position): origin step, store offset, has-near-complete flag.
+    Columns table (per position): origin step, store offset, near-complete
+    offset, largest origin position its near-complete states point to (-1: none).
     Store (per waiting state): column position, origin position, dot, alpha, gamma.
-    ``nc[p]`` are column p's near-complete states as (flat index into the
-    complete-state table, next nonterminal, gamma). The current column's
-    states waiting for a terminal are ``t_*``.
+    Near-complete table (per state one symbol short of complete): origin
+    position, left-hand side, next nonterminal, gamma. The current column's
+    states waiting for a terminal are ``t_*``; its open blocks are ``b_*``
+    (block, origin position, log alpha at prediction, log leaf product, length).
     """
 
     __slots__ = (
-        "cols", "n_live", "ints", "flts", "n_store", "nc", "t_k", "t_d", "t_a", "t_g",
+        "cols", "n_live", "ints", "flts", "n_store", "nci", "ncf", "n_nc",
+        "t_k", "t_d", "t_a", "t_g", "b_b", "b_k", "b_la", "b_lp", "b_m",
         "next_mass", "end", "log_scale", "steps", "gc_at",
     )
 
@@ -84,22 +86,35 @@ class Chart:
     def n_states(self) -> int:
         if self.n_live == 0:
             return 0
-        return len(self.t_d) + self.n_store - int(self.cols.data[self.n_live - 1, 1])
+        return (len(self.t_d) + len(self.b_b) + self.n_store
+                - int(self.cols.data[self.n_live - 1, 1]))
+
+
+def _empty_chart(g: CompiledGrammar, **kw) -> Chart:
+    values = dict(
+        cols=_new_buffer(np.zeros((0, 4), dtype=np.int64), 4, np.int64), n_live=0,
+        ints=_new_buffer(_EMPTY_I, 3, np.int64), flts=_new_buffer(_EMPTY_F, 2, float),
+        n_store=0, nci=_new_buffer(_EMPTY_I, 3, np.int64), ncf=_new_buffer(_EMPTY_F, 1, float),
+        n_nc=0, t_k=_EMPTY_I, t_d=_EMPTY_I, t_a=_EMPTY_F, t_g=_EMPTY_F,
+        b_b=_EMPTY_I, b_k=_EMPTY_I, b_la=_EMPTY_F, b_lp=_EMPTY_F, b_m=_EMPTY_I,
+        next_mass=np.zeros(g.n_terminals), end=0.0, log_scale=0.0, steps=-1, gc_at=64)
+    values.update(kw)
+    return Chart(**values)
 
 
 def initial_chart(g: CompiledGrammar, prune: float, max_states: int | None) -> Chart:
     """Column 0: the dummy state "-> . S" (alpha 1) and everything it predicts."""
     seed = np.zeros(g.n_nonterminals)
     seed[g.start] = 1.0
-    base = Chart(
-        cols=_new_buffer(np.zeros((0, 3), dtype=np.int64), 3, np.int64), n_live=0,
-        ints=_new_buffer(_EMPTY_I, 3, np.int64), flts=_new_buffer(_EMPTY_F, 2, float),
-        n_store=0, nc=[], t_k=_EMPTY_I, t_d=_EMPTY_I, t_a=_EMPTY_F, t_g=_EMPTY_F,
-        next_mass=np.zeros(g.n_terminals), end=0.0, log_scale=0.0, steps=-1, gc_at=64,
-    )
+    base = _empty_chart(g)
     empty = (_EMPTY_I, _EMPTY_I, _EMPTY_F, _EMPTY_F)
-    return _finish(g, base, *empty, end=0.0, log_scale=0.0, prune=prune,
-                   max_states=max_states, seed=seed)
+    return _finish(g, base, *empty, base.b_b, base.b_k, base.b_la, base.b_lp, base.b_m,
+                   end=0.0, log_scale=0.0, prune=prune, max_states=max_states, seed=seed)
+
+
+def dead_chart(g: CompiledGrammar, c: Chart) -> Chart:
+    """The chart after an impossible observation: nothing can follow, so keep nothing."""
+    return _empty_chart(g, log_scale=-math.inf, steps=c.steps + 1)
 
 
 def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
@@ -107,22 +122,44 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     """The chart after reading one likelihood vector (scan, complete, predict, prune)."""
     if not math.isfinite(c.log_scale):
         return c.replace(steps=c.steps + 1)
-    n_live = c.n_live
     n = g.n_nonterminals
-    # Scan: every state waiting for a terminal moves on; the wildcard reads the mean.
-    w = np.append(lik, lik.mean())[g.dot_sym[c.t_d]]
+    lik_ext = np.append(lik, lik.mean())  # the wildcard reads the mean
+    # Scan: every state waiting for a terminal moves on.
+    w = lik_ext[g.dot_sym[c.t_d]]
     a = c.t_a * w
     mass = float(a.sum())
+    # Open blocks read one more leaf: weight P(M > m) * leaves so far * new leaf.
+    b_b, b_k, b_m = c.b_b, c.b_k, c.b_m + 1
+    if len(b_b):
+        leaf = (g.block_q @ lik_ext) / (1.0 - g.block_p)
+        with np.errstate(divide="ignore"):
+            log_leaf = np.log(leaf)
+        b_lp = c.b_lp + log_leaf[b_b]
+        g.lengths.ensure(int(b_m.max()))
+        scanned = np.exp(c.b_la + g.lengths.log_surv[b_b, b_m - 1] + b_lp)
+        mass += float(scanned.sum())
+    else:
+        b_lp = c.b_lp
     if not mass > 0.0:
         return dead_chart(g, c)
+    log_mass = math.log(mass)
     a /= mass
     gam = c.t_g * w / mass
     k = c.t_k
     d = c.t_d + 1
     done = g.dot_kind[d] == END
-    comp = np.zeros((n_live, n))
-    np.add.at(comp.reshape(-1), k[done] * n + g.dot_lhs[d[done]], gam[done])
-    _complete_chains(g, c, comp, k[done])
+    comp = np.zeros((c.n_live, n))
+    flat = comp.reshape(-1)
+    np.add.at(flat, k[done] * n + g.dot_lhs[d[done]], gam[done])
+    if len(b_b):
+        b_lp = b_lp - log_mass
+        # Each block ends here with probability P(M = m): a complete state.
+        ends = np.exp(g.lengths.log_pmf[b_b, b_m] + b_lp)
+        np.add.at(flat, b_k * n + g.block_nt[b_b], ends)
+        first = np.concatenate([k[done], b_k])
+    else:
+        first = k[done]
+    _complete_chains(g, c, comp, first)
     rows = np.flatnonzero(comp.any(axis=1))
     v = comp[rows] @ g.unit_closure.T if g.has_units else comp[rows]
     end = float(v[0, g.start]) if len(rows) and rows[0] == 0 and c.origins[0] == 0 else 0.0
@@ -138,14 +175,12 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
             a = np.bincount(inv, a, len(uniq))
             gam = np.bincount(inv, gam, len(uniq))
             k, d = uniq // g.n_dots, uniq % g.n_dots
-    return _finish(g, c, k, d, a, gam, end=end, log_scale=c.log_scale + math.log(mass),
-                   prune=prune, max_states=max_states)
+    return _finish(g, c, k, d, a, gam, b_b, b_k, c.b_la, b_lp, b_m, end=end,
+                   log_scale=c.log_scale + log_mass, prune=prune, max_states=max_states)
 
 
-def _store_rows(c: Chart, positions: np.ndarray) -> np.ndarray:
-    """Store indices of the waiting states of the columns at ``positions``."""
-    starts = c.cols.data[positions, 1]
-    ends = np.append(c.cols.data[1:c.n_live, 1], c.n_store)[positions]
+def _ranges(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Concatenation of the index ranges [starts[i], ends[i])."""
     lengths = ends - starts
     total = int(lengths.sum())
     if total == 0:
@@ -156,7 +191,9 @@ def _store_rows(c: Chart, positions: np.ndarray) -> np.ndarray:
 
 def _advance_waiting(g: CompiledGrammar, c: Chart, rows: np.ndarray, v: np.ndarray):
     """Complete the waiting states of the columns ``rows`` with their complete mass ``v``."""
-    idx = _store_rows(c, rows)
+    starts = c.cols.data[: c.n_live, 1]
+    ends = np.append(starts[1:], c.n_store)
+    idx = _ranges(starts[rows], ends[rows])
     ints = c.ints.data[idx]
     flts = c.flts.data[idx]
     row_of = np.searchsorted(rows, ints[:, 0])
@@ -171,125 +208,139 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
     """Add to ``comp`` the complete states that complete states produce in turn.
 
     A complete ``Y`` with origin j completes the near-complete states of
-    column j, which are complete states with smaller origins; so positions
-    are taken from the largest down (a heap), each once, when its row of
-    ``comp`` can no longer change.
+    column j, which are complete states with smaller origins, and so on. The
+    map from complete states to the complete states they produce is linear
+    and nilpotent (origins only decrease), so the total is the sum of its
+    powers applied to the scanned complete states: each round pushes the mass
+    added in the previous round one link further, over all positions at once,
+    until nothing is added. Rounds are bounded by the longest chain, which
+    for activity grammars is their nesting depth.
     """
-    if not len(first):
+    if not len(first) or not c.n_nc:
         return
-    has_nc = c.cols.data[: c.n_live, 2].astype(bool)
-    queued = np.zeros(c.n_live, dtype=bool)
-    queued[first[has_nc[first]]] = True
-    start = np.flatnonzero(queued)
-    if not len(start):
-        return
-    heap = [-int(p) for p in start]
-    heapq.heapify(heap)
-    flat = comp.reshape(-1)
+    n_live = c.n_live
+    cols = c.cols.data[:n_live]
+    has_nc = cols[:, 3] >= 0
+    nc_start = cols[:, 2]
+    nc_end = np.append(nc_start[1:], c.n_nc)
     n = g.n_nonterminals
-    while heap:
-        p = -heapq.heappop(heap)
-        idx, zs, gs = c.nc[p]
-        row = comp[p]
-        vrow = g.unit_closure @ row if g.has_units else row
-        np.add.at(flat, idx, gs * vrow[zs])
-        targets = idx // n
-        new = targets[has_nc[targets] & ~queued[targets]]
-        if len(new):
-            new = np.unique(new)
-            queued[new] = True
-            for q in new:
-                heapq.heappush(heap, -int(q))
+    delta = comp
+    active = np.unique(first)
+    active = active[has_nc[active]]
+    while len(active):
+        idx = _ranges(nc_start[active], nc_end[active])
+        ints = c.nci.data[idx]
+        src = np.repeat(np.arange(len(active)), nc_end[active] - nc_start[active])
+        rows = delta[active]
+        v = rows @ g.unit_closure.T if g.has_units else rows
+        vals = c.ncf.data[idx, 0] * v[src, ints[:, 2]]
+        hit = np.flatnonzero(vals)
+        if not len(hit):
+            return
+        k = ints[hit, 0]
+        delta = np.zeros_like(comp)
+        np.add.at(delta.reshape(-1), k * n + ints[hit, 1], vals[hit])
+        comp += delta
+        active = np.unique(k)
+        active = active[has_nc[active]]
 
 
-def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, *, end, log_scale, prune,
-            max_states, seed=None) -> Chart:
-    """Predict, prune and store a new column built from its states (k, d, a, gam)."""
+def _top_per_group(group: np.ndarray, a: np.ndarray, m: int) -> np.ndarray:
+    """Mask of the ``m`` largest values of ``a`` within each group."""
+    order = np.lexsort((-a, group))
+    gs = group[order]
+    first = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
+    rank = np.arange(len(group)) - np.repeat(first, np.diff(np.r_[first, len(group)]))
+    keep = np.zeros(len(group), dtype=bool)
+    keep[order[rank < m]] = True
+    return keep
+
+
+def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_m, *, end,
+            log_scale, prune, max_states, seed=None) -> Chart:
+    """Predict, prune and store a new column built from its states and open blocks."""
     pos = c.n_live
+    n = g.n_nonterminals
     wait = g.dot_kind[d] == NONTERM
-    a_nt = np.bincount(g.dot_sym[d[wait]], a[wait], g.n_nonterminals)
+    a_nt = np.bincount(g.dot_sym[d[wait]], a[wait], n)
     if seed is not None:
         a_nt = a_nt + seed
     # Prediction with the left-corner closure: Z_i -> . nu gets sum_Y a[Y] R_L[Y, Z] P(Z -> nu).
-    pa = (a_nt @ g.left_closure)[g.rule_lhs] * g.rule_prob
+    p = a_nt @ g.left_closure
+    pa = p[g.rule_lhs] * g.rule_prob
     sel = np.flatnonzero(pa > 0.0)
     k = np.concatenate([k, np.full(len(sel), pos, dtype=np.int64)])
     d = np.concatenate([d, g.rule_first[sel]])
     a = np.concatenate([a, pa[sel]])
     gam = np.concatenate([gam, g.rule_prob[sel]])
-    if len(a):
-        keep = a > prune * a.max()
+    # ... and a block opens wherever its nonterminal is predicted.
+    if g.n_blocks:
+        pb = p[g.block_nt]
+        new = np.flatnonzero(pb > 0.0)
+        with np.errstate(divide="ignore"):
+            b_b = np.concatenate([b_b, new])
+            b_k = np.concatenate([b_k, np.full(len(new), pos, dtype=np.int64)])
+            b_la = np.concatenate([b_la, np.log(pb[new])])
+            b_lp = np.concatenate([b_lp, np.zeros(len(new))])
+            b_m = np.concatenate([b_m, np.zeros(len(new), dtype=np.int64)])
+        g.lengths.ensure(int(b_m.max()) if len(b_m) else 0)
+        b_a = np.exp(b_la + g.lengths.log_surv[b_b, b_m] + b_lp)  # alpha of "still open"
+    else:
+        b_a = _EMPTY_F
+    # Beam over states and open blocks together.
+    if len(a) or len(b_a):
+        top = max(a.max() if len(a) else 0.0, b_a.max() if len(b_a) else 0.0)
+        keep = a > prune * top
         if max_states is not None and np.count_nonzero(keep) > max_states:
-            keep &= _top_per_dot(d, a, max_states)
+            keep &= _top_per_group(d, a, max_states)
         if not keep.all():
             k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
+        keep = b_a > prune * top
+        if max_states is not None and np.count_nonzero(keep) > max_states:
+            keep &= _top_per_group(b_b, b_a, max_states)
+        if not keep.all():
+            b_b, b_k, b_la, b_lp, b_m, b_a = (x[keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
     term = g.dot_kind[d] != NONTERM
     wait = ~term
     t_d, t_a = d[term], a[term]
     next_mass = np.bincount(g.dot_sym[t_d], t_a, g.n_terminals + 1)
+    if len(b_b):
+        open_mass = np.bincount(b_b, b_a, g.n_blocks)
+        next_mass = next_mass + (open_mass / (1.0 - g.block_p)) @ g.block_q
     next_mass = next_mass[:-1] + next_mass[-1] / g.n_terminals
-    wk, wd = k[wait], d[wait]
-    near = g.dot_near_complete[wd]
-    nc = c.nc if len(c.nc) == pos else c.nc[:pos]  # a fork may have extended the list
-    if near.any():
-        nd = wd[near]
-        nc.append((wk[near] * g.n_nonterminals + g.dot_lhs[nd], g.dot_sym[nd], gam[wait][near]))
-    else:
-        nc.append(None)
-    cols = _append(c.cols, pos, np.array([[c.steps + 1, c.n_store, int(near.any())]]))
-    m = len(wd)
-    ints = _append(c.ints, c.n_store, np.stack([np.full(m, pos), wk, wd], axis=1))
-    flts = _append(c.flts, c.n_store, np.stack([a[wait], gam[wait]], axis=1))
-    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, n_store=c.n_store + m, nc=nc,
-                t_k=k[term], t_d=t_d, t_a=t_a, t_g=gam[term], next_mass=next_mass, end=end,
-                log_scale=log_scale, steps=c.steps + 1, gc_at=c.gc_at)
+    # This column's waiting states join the store; its near-complete ones, the nc table.
+    wk, wd, wa, wg = k[wait], d[wait], a[wait], gam[wait]
+    near = np.flatnonzero(g.dot_near_complete[wd])
+    nd = wd[near]
+    reach = int(wk[near].max()) if len(near) else -1
+    cols = _append(c.cols, pos, np.array([[c.steps + 1, c.n_store, c.n_nc, reach]]))
+    ints = _append(c.ints, c.n_store, np.stack([np.full(len(wd), pos), wk, wd], axis=1))
+    flts = _append(c.flts, c.n_store, np.stack([wa, wg], axis=1))
+    nci = _append(c.nci, c.n_nc, np.stack([wk[near], g.dot_lhs[nd], g.dot_sym[nd]], axis=1))
+    ncf = _append(c.ncf, c.n_nc, wg[near].reshape(-1, 1))
+    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, n_store=c.n_store + len(wd),
+                nci=nci, ncf=ncf, n_nc=c.n_nc + len(near),
+                t_k=k[term], t_d=t_d, t_a=t_a, t_g=gam[term],
+                b_b=b_b, b_k=b_k, b_la=b_la, b_lp=b_lp, b_m=b_m, next_mass=next_mass,
+                end=end, log_scale=log_scale, steps=c.steps + 1, gc_at=c.gc_at)
     if out.n_live >= out.gc_at:
-        out = collect(g, out)
+        out = collect(out)
     return out
 
 
-def _top_per_dot(d: np.ndarray, a: np.ndarray, m: int) -> np.ndarray:
-    """Mask of the ``m`` most probable origins of each dotted rule.
-
-    Capping per dotted rule rather than per column keeps every hypothesis
-    about the structure (one dotted rule each) and thins only the split points
-    of ambiguous recursions such as ``X -> X X``, which is where the states
-    pile up.
-    """
-    order = np.lexsort((-a, d))
-    ds = d[order]
-    first = np.flatnonzero(np.r_[True, ds[1:] != ds[:-1]])
-    rank = np.arange(len(d)) - np.repeat(first, np.diff(np.r_[first, len(d)]))
-    keep = np.zeros(len(d), dtype=bool)
-    keep[order[rank < m]] = True
-    return keep
-
-
-def dead_chart(g: CompiledGrammar, c: Chart) -> Chart:
-    """The chart after an impossible observation: nothing can follow, so keep nothing."""
-    return initial_like(g, c).replace(log_scale=-math.inf, steps=c.steps + 1)
-
-
-def initial_like(g: CompiledGrammar, c: Chart) -> Chart:
-    return c.replace(
-        cols=_new_buffer(np.zeros((0, 3), dtype=np.int64), 3, np.int64), n_live=0,
-        ints=_new_buffer(_EMPTY_I, 3, np.int64), flts=_new_buffer(_EMPTY_F, 2, float),
-        n_store=0, nc=[], t_k=_EMPTY_I, t_d=_EMPTY_I, t_a=_EMPTY_F, t_g=_EMPTY_F,
-        next_mass=np.zeros(g.n_terminals), end=0.0)
-
-
-def collect(g: CompiledGrammar, c: Chart) -> Chart:
+def collect(c: Chart) -> Chart:
     """Drop the columns no state can complete again, and renumber the positions.
 
-    A column stays alive while its origin is the origin of a state in the
-    current column, or of a waiting state in another live column (that state
-    may still be completed, and its completion then needs this column). It
-    runs when the live columns have grown by a quarter since the last time,
-    so its cost per step stays constant.
+    A column stays alive while its origin is the origin of a state or open
+    block in the current column, or of a waiting state in another live column
+    (that state may still be completed, and its completion then needs this
+    column). It runs when the live columns have grown by a quarter since the
+    last time, so its cost per step stays constant.
     """
     n_live = c.n_live
     alive = np.zeros(n_live, dtype=bool)
     alive[c.t_k] = True
+    alive[c.b_k] = True
     alive[n_live - 1] = True
     starts = c.cols.data[:n_live, 1]
     ends = np.append(starts[1:], c.n_store)
@@ -301,18 +352,25 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     if alive.all():
         return c.replace(gc_at=gc_at)
     new_pos = np.cumsum(alive) - 1
-    n = g.n_nonterminals
     keep = alive[c.ints.data[: c.n_store, 0]]
     ints = c.ints.data[: c.n_store][keep]
-    ints[:, 0] = new_pos[ints[:, 0]]
-    ints[:, 1] = new_pos[ints[:, 1]]
+    ints[:, :2] = new_pos[ints[:, :2]]
     flts = c.flts.data[: c.n_store][keep]
-    counts = np.bincount(ints[:, 0], minlength=int(alive.sum()))
-    cols = c.cols.data[:n_live][alive].copy()
+    cols = c.cols.data[:n_live].copy()
+    nc_owner = np.repeat(np.arange(n_live), np.diff(np.append(cols[:, 2], c.n_nc)))
+    nc_keep = alive[nc_owner]
+    nci = c.nci.data[: c.n_nc][nc_keep]
+    nci[:, 0] = new_pos[nci[:, 0]]
+    ncf = c.ncf.data[: c.n_nc][nc_keep]
+    cols = cols[alive]
+    counts = np.bincount(ints[:, 0], minlength=len(cols))
     cols[:, 1] = np.cumsum(counts) - counts
-    nc = [None if e is None else (new_pos[e[0] // n] * n + e[0] % n, e[1], e[2])
-          for e, ok in zip(c.nc[:n_live], alive, strict=True) if ok]
+    nc_counts = np.bincount(new_pos[nc_owner[nc_keep]], minlength=len(cols))
+    cols[:, 2] = np.cumsum(nc_counts) - nc_counts
+    has = cols[:, 3] >= 0
+    cols[has, 3] = new_pos[cols[has, 3]]
     return c.replace(
         cols=_Buffer(cols, len(cols)), n_live=len(cols), ints=_Buffer(ints, len(ints)),
-        flts=_Buffer(flts, len(flts)), n_store=len(ints), nc=nc, t_k=new_pos[c.t_k],
+        flts=_Buffer(flts, len(flts)), n_store=len(ints), nci=_Buffer(nci, len(nci)),
+        ncf=_Buffer(ncf, len(ncf)), n_nc=len(nci), t_k=new_pos[c.t_k], b_k=new_pos[c.b_k],
         gc_at=gc_at)

@@ -14,12 +14,13 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from . import cli_parse
+from . import cli_bench, cli_parse
 
 Subcommand = tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 SUBCOMMANDS: dict[str, Subcommand] = {
     "parse": (cli_parse.add_arguments, cli_parse.run),
+    "bench": (cli_bench.add_arguments, cli_bench.run),
 }
 
 

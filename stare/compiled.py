@@ -13,7 +13,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .grammar import SKIP, Grammar, GrammarError, is_nonterminal
+from .blocks import LengthTables
+from .grammar import SKIP, Grammar, GrammarError, Rule, is_nonterminal
 
 # What follows the dot.
 END, TERM, WILD, NONTERM = 0, 1, 2, 3
@@ -50,7 +51,20 @@ class CompiledGrammar:
         self.n_terminals = len(alphabet)
         self.start = nt[grammar.start]
 
-        rules = grammar.rules
+        blocks = find_blocks(grammar)
+        self.block_nt = np.array([nt[b] for b in blocks], dtype=np.int64)
+        self.block_p = np.array([blocks[b][0] for b in blocks])
+        # Leaf weights per block over the alphabet plus the wildcard's slot.
+        self.block_q = np.zeros((len(blocks), self.n_terminals + 1))
+        for i, (_, leaves) in enumerate(blocks.values()):
+            for sym, q in leaves:
+                self.block_q[i, self.n_terminals if sym == SKIP else term[sym]] += q
+        self.n_blocks = len(blocks)
+        self.block_of_nt = np.full(n, -1, dtype=np.int64)
+        self.block_of_nt[self.block_nt] = np.arange(self.n_blocks)
+        self.lengths = LengthTables(self.block_p)
+        rules = tuple(r for r in grammar.rules if r.lhs not in blocks)
+        self.rules = rules
         self.rule_lhs = np.array([nt[r.lhs] for r in rules], dtype=np.int64)
         self.rule_prob = np.array([r.prob for r in rules], dtype=float)
         self.rule_first = np.zeros(len(rules), dtype=np.int64)
@@ -91,7 +105,7 @@ class CompiledGrammar:
 
         p_left = np.zeros((n, n))
         p_unit = np.zeros((n, n))
-        for rule in rules:
+        for rule in rules:  # blocks have no rules here, so R_L[X, X] = 1 for them
             first = rule.rhs[0]
             if is_nonterminal(first):
                 p_left[nt[rule.lhs], nt[first]] += rule.prob
@@ -100,6 +114,21 @@ class CompiledGrammar:
         self.left_closure = _closure(p_left, grammar, "left-corner")
         self.unit_closure = _closure(p_unit, grammar, "unit-production")
         self.has_units = bool(p_unit.any())
+
+
+def find_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple[str, float]]]]:
+    """Nonterminals whose rules are exactly ``X -> X X [p]`` plus single-terminal leaves.
+
+    Returns {name: (p, [(leaf symbol, probability), ...])}; see stare.blocks.
+    """
+    out = {}
+    for name in grammar.nonterminals:
+        rules: tuple[Rule, ...] = grammar.rules_for(name)
+        binary = [r for r in rules if r.rhs == (name, name)]
+        leaves = [r for r in rules if len(r.rhs) == 1 and not is_nonterminal(r.rhs[0])]
+        if len(binary) == 1 and leaves and len(binary) + len(leaves) == len(rules):
+            out[name] = (binary[0].prob, [(r.rhs[0], r.prob) for r in leaves])
+    return out
 
 
 def _closure(p: np.ndarray, grammar: Grammar, what: str) -> np.ndarray:

@@ -7,25 +7,36 @@ the alphabet instead of one symbol. States carry forward (alpha) and inner
 are summed in closed form through R_L = (I - P_L)^-1 and R_U = (I - P_U)^-1,
 so left recursion (``X -> X X``) and unit cycles are exact.
 
-How a column is held. The states of one column are parallel arrays
-(origin position, dotted rule, alpha, gamma); states waiting for a
-nonterminal are also appended to a chart-wide *store* kept for as long as
+How a column is held (stare.chart). The states of one column are parallel
+arrays (origin position, dotted rule, alpha, gamma); states waiting for a
+nonterminal are also appended to a chart-wide *store*, kept for as long as
 their origin can still be completed. A step is then a handful of array
-operations over the whole column: scanning is one multiply, prediction one
-matrix product with R_L, and completion one gather over the store. The only
-loop left is the chain of completions that end at the same step (a complete
-``X_k -> ... Y.`` completes further states in column k), which runs once per
-origin that has such a chain, in decreasing origin order.
+operations: scanning is one multiply, prediction one matrix product with
+R_L, and completion one gather over the store rows of the columns that
+received complete states. Completions that end at the same step and
+complete further states (``X_k -> ... Y.`` done, so column k's states
+waiting for X advance) are pushed through in rounds over all positions at
+once; the number of rounds is the depth of such chains, not their count.
+
+Blocks (stare.blocks). A nonterminal whose rules are exactly
+``X -> X X [p]`` plus single-terminal leaves (the thesis's "an action lasts
+one or more steps, any of them noise") is parsed in closed form as a segment
+with a Catalan length distribution: one state per open segment instead of
+one per split point, with identical probabilities. Without this a run of m
+steps costs O(m) states per column and O(m^2) work per step.
 
 Numerics. Each column is divided by its scanned probability mass and the
 logs of those scales are summed, so alpha values stay near 1 however long
 the input is; all probabilities leave the parser as natural logs.
 
-Pruning. A state whose forward probability is below ``prune`` times the
-largest in its column is dropped (and at most ``max_states`` are kept when a
-cap is given). Dropping states only removes derivations, so the prefix
-likelihood becomes a lower bound; tests/test_parser_pruning.py measures the
-posterior error this causes against exact parsing.
+Pruning. A state (or open block) whose forward probability is below
+``prune`` times the largest in its column is dropped, and with
+``max_states`` at most that many origins are kept per dotted rule (and per
+block) in each column. Several origins of one dotted rule are alternative
+boundaries of the same hypothesis, so the cap thins boundaries and never
+drops a hypothesis outright. Dropping states only removes derivations, so
+the prefix likelihood becomes a lower bound; tests/test_parser_pruning.py
+measures the posterior error against exact parsing (README.md quotes it).
 """
 
 from __future__ import annotations
@@ -54,7 +65,8 @@ class EarleyParser:
         Beam: states with forward probability below ``prune`` times the
         column's largest are dropped. 0 parses exactly. Default 1e-12.
     max_states:
-        Optional cap on the states kept per column (the most probable ones).
+        Optional cap: in each column keep at most this many origins (the most
+        probable) per dotted rule and per block. None keeps all.
     keep_history:
         Keep the observations so that :meth:`viterbi` can run at the end.
 
@@ -129,8 +141,9 @@ class EarleyParser:
         """Read one observation and return the new prefix log-likelihood.
 
         ``likelihoods[a]`` is the likelihood of terminal ``alphabet[a]`` (any
-        non-negative scale); ``None`` is a missing observation (all ones),
-        which leaves the prefix likelihood of a consistent grammar unchanged.
+        non-negative scale); ``None`` is a missing observation (all ones): it
+        only says the string goes on, so the prefix log-likelihood drops by
+        -log(1 - P(end here)).
         Once the input has become impossible (every derivation has
         likelihood 0) the prefix log-likelihood stays ``-inf``.
         """

@@ -32,15 +32,29 @@ How it works.
 
 Exactness: with ``prune=0`` and no ``max_states`` the result is the exact
 best derivation (the tests compare it with a CKY-style max-product DP to
-1e-9 relative on random grammars). The default beam ``prune=1e-12`` drops
-states whose forward score is below 1e-12 times the best in their column;
-that can only lose derivations that are already 10^12 times worse than the
-best prefix.
+1e-9 relative on random grammars with left recursion, unit cycles and SKIP).
 
-Speed: pure Python. On a 20-nonterminal grammar with SKIP rules and noisy
-soft input, 1000 steps take about 0.2-0.5 s with ``prune=1e-12`` (see the
-report in the tests' module docstring for the measured figures); the time is
-linear in the number of live states per column.
+Beam. ``prune`` drops every state, and every single completion step, whose
+forward score is below ``prune`` times the best forward score of its column
+(the best is always a scanned state, so it is known before completion).
+Everything dropped lies on derivations whose prefix is already ``1/prune``
+times less likely than the best prefix, so the result is a valid derivation
+and a lower bound on the exact one; on the tests' activity grammar the
+default 1e-12 finds the exact optimum. ``max_states`` additionally keeps
+only the best states of each column (by forward score).
+
+Speed (pure Python, measured as CPU time on a loaded 2-core machine). A
+20-nonterminal, 48-rule activity grammar with 10 SKIP rules on noisy soft
+input over 12 terminals: 1000 steps in 1.2-1.3 s with ``prune=1e-12`` (0.5 s
+at 1e-6, 0.16 s at 1e-3, all with the same optimum); exact parsing of the same
+input (``prune=0``) takes minutes because every origin stays open. Time is
+linear in the input length (10,000 steps: 13 s at 1e-12). A random, highly
+ambiguous 20-nonterminal grammar: about 2.5 s per 1000 steps. Memory grows
+with the steps times the live states per column (about 150 kB per step on
+the activity grammar at 1e-12, half that at 1e-6). Right-recursive chains
+(``S -> SKIP S``) keep every origin open and cost O(n^2) (no Leo items).
+The cyclic garbage collector is paused during the chart (it allocates many
+small objects and no cycles) and restored afterwards.
 """
 
 from __future__ import annotations
@@ -351,13 +365,13 @@ def viterbi_parse(
     (there are no epsilon rules): ``log_probability == -inf``, ``tree is None``.
     """
     alphabet, obs = _check_inputs(grammar, alphabet, L)
+    if not prune >= 0:
+        raise ValueError(f"prune must be >= 0, got {prune}")
+    if max_states is not None and max_states < 1:
+        raise ValueError(f"max_states must be at least 1, got {max_states}")
     n = obs.shape[0]
     if n == 0:
         return ViterbiResult(NEG_INF, None, (), ())
-    if prune < 0:
-        raise ValueError("prune must be >= 0")
-    if max_states is not None and max_states < 1:
-        raise ValueError("max_states must be at least 1")
     tab = _Tables(grammar, alphabet)
     with np.errstate(divide="ignore"):
         log_l = np.log(obs)

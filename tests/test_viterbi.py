@@ -248,3 +248,39 @@ def test_parse_tree_helpers():
     assert tree != ParseTree("S", 0, 2, (ParseTree("A", 0, 1, (leaf,)), ParseTree("c", 1, 2)))
     assert repr(tree) == "ParseTree('(S (A a) b)')"
     assert len({tree, tree}) == 1
+
+
+ACTIVITY = g(
+    "S -> S ACT 0.8", "S -> ACT 0.2",
+    "ACT -> DELIVERY 0.4", "ACT -> VISIT 0.3", "ACT -> JUNK 0.3",
+    "DELIVERY -> ARRIVE DROPOFF DEPART 1.0",
+    "VISIT -> ARRIVE enter INSIDE exit DEPART 1.0",
+    "ARRIVE -> WALKS approach 0.6", "ARRIVE -> approach 0.3", "ARRIVE -> ARRIVE SKIP 0.1",
+    "DEPART -> leave WALKS 0.5", "DEPART -> leave 0.5",
+    "WALKS -> WALKS walk 0.5", "WALKS -> walk 0.4", "WALKS -> WALKS SKIP 0.1",
+    "DROPOFF -> open drop close 0.6", "DROPOFF -> drop 0.3", "DROPOFF -> drop SKIP 0.1",
+    "INSIDE -> INSIDE talk 0.4", "INSIDE -> talk 0.4", "INSIDE -> IDLE 0.2",
+    "IDLE -> stand IDLE 0.4", "IDLE -> stand 0.6",
+    "JUNK -> SKIP 0.6", "JUNK -> SKIP JUNK 0.4",
+)
+ACTIVITY_ALPHABET = ("approach", "enter", "exit", "leave", "open", "drop", "close", "walk",
+                     "talk", "stand")
+
+
+def test_default_beam_finds_the_exact_optimum_on_noisy_activity_input():
+    rng = np.random.default_rng(11)
+    x = ("walk walk approach open drop close leave walk approach enter talk stand talk "
+         "exit leave walk walk walk approach drop leave").split()
+    obs = rng.random((len(x), len(ACTIVITY_ALPHABET))) * 0.3
+    for t, a in enumerate(x):
+        obs[t, ACTIVITY_ALPHABET.index(a)] = 0.6 + 0.3 * rng.random()
+    obs[5] = 1.0  # a missing observation
+    exact = viterbi_parse(ACTIVITY, ACTIVITY_ALPHABET, obs, prune=0.0)
+    beam = viterbi_parse(ACTIVITY, ACTIVITY_ALPHABET, obs)
+    brute, brute_symbols = viterbi_brute(ACTIVITY, ACTIVITY_ALPHABET, obs)
+    assert close(exact.log_probability, brute) and exact.symbols == brute_symbols
+    assert beam.log_probability == pytest.approx(exact.log_probability, rel=1e-12)
+    assert beam.symbols == exact.symbols
+    assert close(derivation_log_prob(ACTIVITY, ACTIVITY_ALPHABET, obs, as_tuple(beam.tree)),
+                 beam.log_probability)
+    assert sum(a == b for a, b in zip(beam.symbols, x, strict=True)) >= len(x) - 2

@@ -1,0 +1,479 @@
+"""``stare bench parser``: time per step and peak memory of `stare.parser.EarleyParser`.
+
+This prints figures; it is not a test and asserts nothing about speed.
+
+Cases (``--quick`` lengths in brackets):
+
+``virat-1k/G``
+    Each VIRAT grammar G (delivery, collection, other) on a 1,000-step [200]
+    noisy Delivery input, default pruning.
+``virat-10k/G/prune``, ``virat-10k/G/max64``
+    The same on 10,000 [1,000] steps, default pruning, and default pruning
+    with ``max_states=64``. Per-step time must not grow with the input: the
+    target is (time per step at the end) / (time per step at step 100) <= 2.
+``ss/aN/exact``, ``ss/aN/prune``
+    ``S -> S S [0.3] | a [0.7]`` on a^N for N = 50, 100, 200 (one-hot 'a'),
+    exact (``prune=0``) and default pruning. Reference: a mature C++
+    implementation of the same algorithm takes about 1.9 ms per step at a^200.
+``room/prune``, ``room/exact``
+    The thesis ROOM grammar on the 201-step noisy input enter^100 meet
+    exit^100. Reference: the C++ implementation takes about 0.08 ms per step;
+    the target is within 3x.
+
+Noisy input (the thesis noise model): the true symbol's likelihood is drawn
+from N(0.85, 0.1), every other symbol's from N(0.15, 0.1), all clipped to
+[0.01, 1], from a fixed seed. The Delivery input is the script wander,
+getout, wander, open, unload, wander, close, getin with durations
+proportional to 1, 2, 1, 1, 3, 1, 1, 2, scaled to the input length.
+
+Measurements, per case:
+
+* ``us_per_step``: the median over R runs of (the run's time / steps).
+* ``us_start`` / ``us_end``: the median time of one step over a window at
+  the start and one at the end of the input, median over the R runs. With
+  ``w = min(100, steps // 5)`` the windows are steps ``w/2 + 1 .. w/2 + w``
+  (steps 51-150 for long inputs: "at step 100") and the last ``w`` steps.
+* ``states``: states in the last column; ``live_origins``: columns that may
+  still be completed.
+* ``peak_mb``: the tracemalloc peak over a separate, untimed run (numpy
+  reports its buffers to tracemalloc). It is separate because tracing every
+  allocation slows the parser down unevenly, which would distort the times.
+
+Each run builds a fresh parser from the grammar compiled once per case, so
+the times are those of ``step`` alone; ``keep_history=False`` because
+nothing here needs the Viterbi parse. The grammar compilation and the parser
+construction are not timed, and an untimed warm-up run over the first 20
+steps comes first.
+
+Time budget: a case whose first run is still going after half the budget
+(``budget`` seconds per case, default 300) stops there, and the case is
+reported on the steps it reached (marked ``*`` in the table; ``truncated``
+and ``planned_steps`` in the JSON). Further runs are only made while they fit
+in that half, and the memory run gets the other half (if it stops early its
+steps are ``memory_steps`` in the JSON, marked ``+`` in the table).
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+import tracemalloc
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from stare.compiled import CompiledGrammar
+from stare.grammar import Grammar
+from stare.parser import EarleyParser
+from stare.scfg import load_grammar, parse_grammar
+
+__all__ = ["Case", "define_cases", "run", "select_cases"]
+
+ROOT = Path(__file__).resolve().parents[1]
+VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
+VIRAT_NAMES = ("delivery", "collection", "other")
+VIRAT_ALPHABET = ("getout", "open", "unload", "load", "close", "getin", "wander")
+DELIVERY_SCRIPT = (("wander", 1), ("getout", 2), ("wander", 1), ("open", 1),
+                   ("unload", 3), ("wander", 1), ("close", 1), ("getin", 2))
+
+SS_GRAMMAR = "S -> S S [0.3] | a [0.7]\n"
+ROOM_GRAMMAR = """S -> ROOM [1.0]
+ROOM -> enter ROOM exit [0.7] | enter meet exit [0.3]
+"""
+ROOM_ALPHABET = ("enter", "meet", "exit")
+
+DEFAULT_PRUNE = 1e-12
+SEED = 20261213
+NOISE_TRUE = (0.85, 0.1)  # mean, standard deviation
+NOISE_OTHER = (0.15, 0.1)
+NOISE_CLIP = (0.01, 1.0)
+
+CPP_SS_A200_US = 1900.0  # C++ implementation, S -> S S | a at a^200, per step
+CPP_ROOM_US = 80.0  # C++ implementation, ROOM on the 201-step noisy input, per step
+ROOM_TARGET = 3.0  # ours / C++
+GROWTH_TARGET = 2.0  # us_end / us_start on the 10,000-step inputs
+WARMUP_STEPS = 20
+
+
+# ------------------------------------------------------------------ inputs
+
+def script_symbols(script: Sequence[tuple[str, float]], n: int) -> list[str]:
+    """``n`` symbols following ``script`` (symbol, relative duration); largest remainders."""
+    weights = np.array([w for _, w in script], dtype=float)
+    exact = weights / weights.sum() * n
+    counts = np.floor(exact).astype(int)
+    order = np.argsort(-(exact - counts), kind="stable")
+    counts[order[:n - int(counts.sum())]] += 1
+    if (counts < 1).any():
+        raise ValueError(f"{n} steps are too few for a script of {len(script)} parts")
+    return [sym for (sym, _), c in zip(script, counts, strict=True) for _ in range(c)]
+
+
+def noisy_likelihoods(symbols: Sequence[str], alphabet: Sequence[str], seed: int = SEED
+                      ) -> np.ndarray:
+    """The thesis noise model: (len(symbols), len(alphabet)) likelihoods, one row per step."""
+    rng = np.random.default_rng(seed)
+    index = np.array([alphabet.index(s) for s in symbols], dtype=np.int64)
+    n = len(symbols)
+    lik = rng.normal(*NOISE_OTHER, size=(n, len(alphabet)))
+    lik[np.arange(n), index] = rng.normal(*NOISE_TRUE, size=n)
+    return np.clip(lik, *NOISE_CLIP)
+
+
+@cache
+def delivery_input(n: int) -> np.ndarray:
+    """The noisy Delivery input of ``n`` steps (cached, so read-only)."""
+    lik = noisy_likelihoods(script_symbols(DELIVERY_SCRIPT, n), VIRAT_ALPHABET)
+    lik.setflags(write=False)
+    return lik
+
+
+def room_input(depth: int = 100) -> np.ndarray:
+    return noisy_likelihoods(["enter"] * depth + ["meet"] + ["exit"] * depth, ROOM_ALPHABET)
+
+
+def ones_input(n: int) -> np.ndarray:
+    return np.ones((n, 1))
+
+
+# ------------------------------------------------------------------- cases
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    grammar: Callable[[], Grammar]
+    alphabet: tuple[str, ...]
+    make_input: Callable[[], np.ndarray]
+    prune: float = DEFAULT_PRUNE
+    max_states: int | None = None
+    reference_us: float | None = None  # the C++ implementation's time per step
+    reference_target: float | None = None  # ours / C++ to aim for
+    growth_target: float | None = None  # us_end / us_start to aim for
+
+
+def _virat(name: str) -> Callable[[], Grammar]:
+    return lambda: load_grammar(VIRAT_GRAMMARS / f"{name}.scfg")
+
+
+def define_cases(quick: bool = False) -> list[Case]:
+    """Every case, in the order they run (``quick``: the shorter inputs)."""
+    short, long = (200, 1000) if quick else (1000, 10000)
+    ss = lambda: parse_grammar(SS_GRAMMAR, "ss")  # noqa: E731
+    room = lambda: parse_grammar(ROOM_GRAMMAR, "room")  # noqa: E731
+    # The names keep the full lengths under --quick, so that --case filters work for both.
+    cases = [Case(f"virat-1k/{g}", _virat(g), VIRAT_ALPHABET, lambda: delivery_input(short))
+             for g in VIRAT_NAMES]
+    for g in VIRAT_NAMES:
+        for suffix, cap in (("prune", None), ("max64", 64)):
+            cases.append(Case(f"virat-10k/{g}/{suffix}", _virat(g), VIRAT_ALPHABET,
+                              lambda: delivery_input(long), max_states=cap,
+                              growth_target=GROWTH_TARGET))
+    for n in (50, 100, 200):
+        for suffix, prune in (("exact", 0.0), ("prune", DEFAULT_PRUNE)):
+            cases.append(Case(f"ss/a{n}/{suffix}", ss, ("a",), lambda n=n: ones_input(n),
+                              prune=prune,
+                              reference_us=CPP_SS_A200_US if n == 200 else None))
+    for suffix, prune in (("prune", DEFAULT_PRUNE), ("exact", 0.0)):
+        cases.append(Case(f"room/{suffix}", room, ROOM_ALPHABET, room_input, prune=prune,
+                          reference_us=CPP_ROOM_US, reference_target=ROOM_TARGET))
+    return cases
+
+
+def select_cases(cases: list[Case], filters: Sequence[str] | None) -> list[Case]:
+    """The cases named by ``filters`` (a name, or a prefix of one ending at a '/')."""
+    if not filters:
+        return cases
+    chosen = [c for c in cases
+              if any(c.name == f.rstrip("/") or c.name.startswith(f.rstrip("/") + "/")
+                     for f in filters)]
+    unknown = [f for f in filters
+               if not any(c.name == f.rstrip("/") or c.name.startswith(f.rstrip("/") + "/")
+                          for c in cases)]
+    if unknown:
+        raise ValueError(f"no benchmark case matches {', '.join(map(repr, unknown))}; the cases "
+                         f"are {', '.join(c.name for c in cases)}")
+    return chosen
+
+
+# ----------------------------------------------------------------- running
+
+@dataclass
+class _Run:
+    steps: int
+    seconds: float
+    step_seconds: np.ndarray
+    states: int
+    live_origins: int
+    peak_bytes: int = 0
+
+
+def _one_run(compiled: CompiledGrammar, obs: np.ndarray, case: Case, deadline: float | None,
+             trace: bool = False) -> _Run:
+    """Step a fresh parser through ``obs`` (stopping after ``deadline``, a perf_counter time)."""
+    # The garbage of earlier runs is collected before, not during, this one.
+    # The collector stays enabled while timing: the parser allocates many
+    # objects per step, a deployed parser runs with gc on, and a collector
+    # cost that grows with the chart is part of what the end-of-input window
+    # is meant to show. The window figures are medians, so the rare long
+    # collection does not dominate them; the whole-run time includes it.
+    times = np.zeros(len(obs))
+    gc.collect()
+    clock = time.perf_counter
+    started_tracing = False
+    if trace:
+        if not tracemalloc.is_tracing():
+            tracemalloc.start()
+            started_tracing = True
+        base = tracemalloc.get_traced_memory()[0]
+        tracemalloc.reset_peak()
+    try:
+        parser = EarleyParser(compiled, prune=case.prune, max_states=case.max_states,
+                              keep_history=False)
+        step = parser.step
+        done = 0
+        start = clock()
+        for row in obs:
+            t0 = clock()
+            step(row)
+            t1 = clock()
+            times[done] = t1 - t0
+            done += 1
+            if deadline is not None and t1 > deadline:
+                break
+        total = clock() - start
+        peak = tracemalloc.get_traced_memory()[1] - base if trace else 0
+    finally:
+        if started_tracing:
+            tracemalloc.stop()
+    return _Run(done, total, times[:done], parser.n_states, parser.n_live_origins, peak)
+
+
+def _windows(steps: int) -> tuple[tuple[int, int], tuple[int, int]]:
+    """0-based half-open step ranges of the start and end windows."""
+    w = max(1, min(100, steps // 5))
+    lo = min(w // 2, max(0, steps - w))
+    return (lo, min(steps, lo + w)), (max(0, steps - w), steps)
+
+
+def _measure(case: Case, budget: float | None, repeat: int,
+             note: Callable[[str], None]) -> dict:
+    grammar = case.grammar()
+    compiled = CompiledGrammar(grammar, case.alphabet)
+    obs = case.make_input()
+    planned = len(obs)
+    half = None if budget is None else budget / 2
+
+    # An untimed warm-up over a few steps first, so that one-off costs (first
+    # calls into numpy and the parser's modules) are not charged to run 1.
+    _one_run(compiled, obs[:WARMUP_STEPS], case, None)
+    # Timed runs.
+    phase = time.perf_counter()
+    first = _one_run(compiled, obs, case, None if half is None else phase + half)
+    runs = [first]
+    obs = obs[:first.steps]
+    while len(runs) < repeat and (half is None
+                                  or time.perf_counter() - phase + first.seconds <= half):
+        runs.append(_one_run(compiled, obs, case, None))
+    # Memory run.
+    mem = _one_run(compiled, obs, case,
+                   None if half is None else time.perf_counter() + half, trace=True)
+
+    steps = first.steps
+    (s0, s1), (e0, e1) = _windows(steps)
+    us = [1e6 * r.seconds / r.steps for r in runs]
+    us_start = statistics.median(1e6 * float(np.median(r.step_seconds[s0:s1])) for r in runs)
+    us_end = statistics.median(1e6 * float(np.median(r.step_seconds[e0:e1])) for r in runs)
+    result = {
+        "case": case.name,
+        "grammar": grammar.name,
+        "steps": steps,
+        "planned_steps": planned,
+        "truncated": steps < planned,
+        "prune": case.prune,
+        "max_states": case.max_states,
+        "repeats": len(runs),
+        "us_per_step": statistics.median(us),
+        "us_per_step_runs": us,
+        "start_window": [s0 + 1, s1],  # 1-based, inclusive
+        "us_start": us_start,
+        "end_window": [e0 + 1, e1],
+        "us_end": us_end,
+        "end_over_start": us_end / us_start if us_start > 0 else None,
+        "states": first.states,
+        "live_origins": first.live_origins,
+        "peak_mb": mem.peak_bytes / 2**20,
+        "memory_steps": mem.steps,
+        "seconds": sum(r.seconds for r in runs) + mem.seconds,
+    }
+    note(f"{result['us_per_step']:,.1f} us/step over {steps:,} steps"
+         + (f" (stopped at the budget; {planned:,} planned)" if result["truncated"] else "")
+         + f", {len(runs)} run(s), {result['seconds']:.1f} s")
+    return result
+
+
+def _references(results: list[dict], cases: dict[str, Case]) -> list[dict]:
+    out = []
+    for r in results:
+        case = cases[r["case"]]
+        if case.reference_us is None:
+            continue
+        ratio = r["us_per_step"] / case.reference_us
+        out.append({"case": r["case"], "ours_us": r["us_per_step"], "cpp_us": case.reference_us,
+                    "ratio": ratio, "target": case.reference_target,
+                    "ok": None if case.reference_target is None
+                    else ratio <= case.reference_target})
+    return out
+
+
+def _growth(results: list[dict], cases: dict[str, Case]) -> list[dict]:
+    out = []
+    for r in results:
+        case = cases[r["case"]]
+        if case.growth_target is None:
+            continue
+        out.append({"case": r["case"], "start_window": r["start_window"], "us_start": r["us_start"],
+                    "end_window": r["end_window"], "us_end": r["us_end"],
+                    "ratio": r["end_over_start"], "target": case.growth_target,
+                    "truncated": r["truncated"],
+                    "ok": r["end_over_start"] is not None
+                    and r["end_over_start"] <= case.growth_target})
+    return out
+
+
+# ---------------------------------------------------------------- printing
+
+def _us(x: float) -> str:
+    return f"{x:,.1f}"
+
+
+def _table(rows: list[list[str]], right: set[int]) -> list[str]:
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    lines = []
+    for k, row in enumerate(rows):
+        cells = [cell.rjust(w) if i in right else cell.ljust(w)
+                 for i, (cell, w) in enumerate(zip(row, widths, strict=True))]
+        lines.append("  ".join(cells).rstrip())
+        if k == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    return lines
+
+
+def format_report(report: dict) -> str:
+    results = report["cases"]
+    rows = [["case", "steps", "µs/step", "µs@start", "µs@end", "states", "peak MB"]]
+    for r in results:
+        rows.append([
+            r["case"],
+            f"{r['steps']:,}" + ("*" if r["truncated"] else ""),
+            _us(r["us_per_step"]), _us(r["us_start"]), _us(r["us_end"]),
+            f"{r['states']:,}",
+            f"{r['peak_mb']:.2f}" + ("+" if r["memory_steps"] < r["steps"] else ""),
+        ])
+    lines = [f"stare bench parser ({'quick, ' if report['quick'] else ''}"
+             f"median of up to {report['repeat']} run(s) per case; python {report['python']}, "
+             f"numpy {report['numpy']}, {report['cpus']} CPU(s))", ""]
+    lines += _table(rows, right={1, 2, 3, 4, 5, 6})
+    lines += [
+        "",
+        "µs/step: run time / steps; µs@start, µs@end: median step time over steps 51-150 and "
+        "the last 100",
+        "(inputs under 500 steps: w = steps/5 steps from step w/2 + 1, and the last w); "
+        "states: in the last column;",
+        "peak MB: tracemalloc peak of a separate untimed run.",
+    ]
+    if any(r["truncated"] for r in results):
+        lines.append(f"* stopped at the time budget ({report['budget_s']:g} s per case, half for "
+                     "the timed runs) before the planned steps; see planned_steps in --json.")
+    if any(r["memory_steps"] < r["steps"] for r in results):
+        lines.append("+ the memory run stopped at its half of the budget: peak over fewer steps.")
+
+    if report["growth"]:
+        lines += ["", f"Growth of the step time (target: end / start <= {GROWTH_TARGET:g}):"]
+        rows = [["case", "start steps", "µs", "end steps", "µs", "ratio", ""]]
+        for g in report["growth"]:
+            rows.append([g["case"], "{:,}-{:,}".format(*g["start_window"]), _us(g["us_start"]),
+                         "{:,}-{:,}".format(*g["end_window"]) + ("*" if g["truncated"] else ""),
+                         _us(g["us_end"]),
+                         "-" if g["ratio"] is None else f"{g['ratio']:.2f}",
+                         "ok" if g["ok"] else "OVER"])
+        lines += ["  " + line for line in _table(rows, right={1, 2, 3, 4, 5})]
+
+    if report["references"]:
+        lines += ["", "Against the C++ implementation of the same algorithm (fixed figures; "
+                  "ratio = ours / C++):"]
+        rows = [["case", "ours µs/step", "C++ µs/step", "ratio", "target"]]
+        for ref in report["references"]:
+            target = ("" if ref["target"] is None else
+                      f"<= {ref['target']:g}: {'ok' if ref['ok'] else 'OVER'}")
+            rows.append([ref["case"], _us(ref["ours_us"]), f"~{ref['cpp_us']:,.0f}",
+                         f"{ref['ratio']:.2f}", target])
+        lines += ["  " + line for line in _table(rows, right={1, 2, 3})]
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------- run
+
+def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] | None = None,
+        json_path: str | os.PathLike | None = None, budget: float | None = 300.0,
+        out: TextIO | None = None, progress: TextIO | None = None) -> dict:
+    """Run the benchmark, print its table on ``out`` (default stdout) and return the figures.
+
+    ``quick``: 1 run per case and shorter inputs. ``repeat``: runs per case
+    (default 3, quick 1). ``cases``: only these (names, or prefixes ending at
+    a '/': ``virat-10k``, ``ss/a200``, ``room``).
+    ``json_path``: also write the figures there. ``budget``: seconds per
+    case before it is cut short (None: no limit). ``progress``: where to
+    report each case as it runs (default stderr).
+    """
+    if repeat is None:
+        repeat = 1 if quick else 3
+    if repeat < 1:
+        raise ValueError(f"repeat must be at least 1, got {repeat}")
+    if budget is not None and not budget > 0:
+        raise ValueError(f"budget must be positive seconds, got {budget}")
+    chosen = select_cases(define_cases(quick), cases)
+    out = sys.stdout if out is None else out
+    progress = sys.stderr if progress is None else progress
+
+    results = []
+    for k, case in enumerate(chosen, 1):
+        prefix = f"[{k}/{len(chosen)}] {case.name}: "
+        progress.write(prefix + "running\n")
+        progress.flush()
+
+        def note(text: str, prefix: str = prefix) -> None:
+            progress.write(prefix + text + "\n")
+            progress.flush()
+
+        results.append(_measure(case, budget, repeat, note))
+
+    by_name = {c.name: c for c in chosen}
+    report = {
+        "suite": "parser",
+        "quick": quick,
+        "repeat": repeat,
+        "budget_s": budget,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpus": os.cpu_count(),
+        "cases": results,
+        "growth": _growth(results, by_name),
+        "references": _references(results, by_name),
+    }
+    out.write(format_report(report) + "\n")
+    out.flush()
+    if json_path is not None:
+        Path(json_path).write_text(json.dumps(report, indent=2, allow_nan=False) + "\n",
+                                   encoding="utf-8")
+    return report

@@ -1,0 +1,85 @@
+"""``stare bench``: run a benchmark and print its figures (a thin wrapper).
+
+::
+
+    stare bench parser [--quick] [--repeat R] [--case NAME ...] [--budget S] [--json OUT]
+
+The benchmarks live in the repository's ``benchmarks`` package (not part of
+the installed ``stare`` package), e.g. ``benchmarks/bench_parser.py`` for
+``stare bench parser``; it is imported from the source tree this ``stare``
+runs from. A benchmark prints figures and asserts nothing about speed, so
+its exit status is 0 unless the options are bad (status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+from types import ModuleType
+
+PROG = "stare bench"
+SUITES = ("parser",)
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_suite(name: str) -> ModuleType:
+    """The module ``benchmarks.bench_<name>`` of the source tree holding this package."""
+    if name not in SUITES:
+        raise ValueError(f"unknown benchmark {name!r}; choose from {', '.join(SUITES)}")
+    if not (ROOT / "benchmarks" / f"bench_{name}.py").is_file():
+        raise FileNotFoundError(
+            f"benchmarks/bench_{name}.py is not in {ROOT}: the benchmarks need a source checkout "
+            "(pip install -e .)")
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+    return importlib.import_module(f"benchmarks.bench_{name}")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("suite", choices=SUITES, help="which benchmark to run")
+    parser.add_argument("--quick", action="store_true",
+                        help="1 run per case and shorter inputs (a smoke test)")
+    parser.add_argument("--repeat", type=_positive_int, default=None, metavar="R",
+                        help="timed runs per case; the figures are medians (default 3, "
+                             "--quick 1)")
+    parser.add_argument("--case", action="append", default=None, metavar="NAME",
+                        help="run only this case: a case name or a prefix of one at a '/' "
+                             "(e.g. virat-10k, ss/a200, room). Repeatable")
+    parser.add_argument("--budget", type=_positive_float, default=300.0, metavar="SECONDS",
+                        help="seconds per case before its input is cut short (default 300)")
+    parser.add_argument("--json", metavar="OUT", default=None,
+                        help="also write the figures to OUT as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Benchmark the parser and print the figures (not a test: it asserts nothing)."""
+    try:
+        suite = load_suite(args.suite)
+        suite.run(quick=args.quick, repeat=args.repeat, cases=args.case,
+                  json_path=args.json, budget=args.budget)
+    except (ValueError, FileNotFoundError) as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    return 0

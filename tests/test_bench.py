@@ -1,0 +1,81 @@
+"""``stare bench parser``: a smoke test of the benchmark's plumbing (not of its speed)."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+
+from stare.cli import SUBCOMMANDS, main
+from stare.cli_bench import load_suite
+
+CASE_KEYS = {
+    "case", "grammar", "steps", "planned_steps", "truncated", "prune", "max_states", "repeats",
+    "us_per_step", "us_per_step_runs", "start_window", "us_start", "end_window", "us_end",
+    "end_over_start", "states", "live_origins", "peak_mb", "memory_steps", "seconds",
+}
+
+
+@pytest.fixture(scope="module")
+def bench():
+    return load_suite("parser")
+
+
+def test_room_quick_structure(bench):
+    out, progress = io.StringIO(), io.StringIO()
+    report = bench.run(quick=True, cases=["room"], out=out, progress=progress)
+    assert report["suite"] == "parser" and report["quick"] and report["repeat"] == 1
+    names = [r["case"] for r in report["cases"]]
+    assert names and all(name.startswith("room/") for name in names)
+    for r in report["cases"]:
+        assert set(r) == CASE_KEYS
+        assert r["steps"] == r["planned_steps"] == 201 and not r["truncated"]
+        assert r["repeats"] == 1 and len(r["us_per_step_runs"]) == 1
+        assert r["us_per_step"] > 0 and r["us_start"] > 0 and r["us_end"] > 0
+        assert r["peak_mb"] > 0 and r["memory_steps"] == 201
+        assert r["states"] >= 1
+        assert 1 <= r["start_window"][0] <= r["start_window"][1] <= 201
+        assert r["end_window"][1] == 201
+    assert report["growth"] == []
+    refs = {ref["case"]: ref for ref in report["references"]}
+    assert set(refs) == set(names)
+    for ref in refs.values():
+        assert ref["cpp_us"] == 80.0 and ref["target"] == 3.0
+        assert ref["ratio"] == pytest.approx(ref["ours_us"] / ref["cpp_us"])
+        assert isinstance(ref["ok"], bool)
+    table = out.getvalue()
+    assert "µs/step" in table and "peak MB" in table and "C++" in table
+    assert all(name in table for name in names)
+    assert "room/prune" in progress.getvalue()
+
+
+def test_case_filter(bench):
+    names = [c.name for c in bench.select_cases(bench.define_cases(quick=True), ["ss/a200"])]
+    assert names == ["ss/a200/exact", "ss/a200/prune"]
+    with pytest.raises(ValueError, match="no benchmark case matches"):
+        bench.run(quick=True, cases=["nope"], out=io.StringIO(), progress=io.StringIO())
+
+
+def test_delivery_input(bench):
+    symbols = bench.script_symbols(bench.DELIVERY_SCRIPT, 1000)
+    assert len(symbols) == 1000
+    assert symbols[0] == "wander" and symbols[-1] == "getin"
+    assert symbols.count("unload") == 250  # 3 / 12 of the input
+    lik = bench.delivery_input(1000)
+    assert lik.shape == (1000, len(bench.VIRAT_ALPHABET))
+    assert lik.min() >= 0.01 and lik.max() <= 1.0
+
+
+def test_cli(tmp_path, capsys):
+    assert "bench" in SUBCOMMANDS
+    out = tmp_path / "bench.json"
+    assert main(["bench", "parser", "--quick", "--case", "room/prune", "--json", str(out)]) == 0
+    assert "room/prune" in capsys.readouterr().out
+    report = json.loads(out.read_text(encoding="utf-8"))
+    assert [r["case"] for r in report["cases"]] == ["room/prune"]
+    assert main(["bench", "parser", "--case", "nope"]) == 2
+    assert "stare bench: error: no benchmark case matches" in capsys.readouterr().err
+    assert main(["bench", "parser", "--repeat", "0"]) == 2
+    assert main(["bench", "nope"]) == 2
+    capsys.readouterr()
