@@ -135,7 +135,7 @@ class EarleyParser:
     @property
     def prefix_log_likelihood(self) -> float:
         """log P(observations so far are a prefix of a sentence); 0 before any step."""
-        return self._chart.log_scale
+        return self._chart.log_total
 
     def step(self, likelihoods: Sequence[float] | np.ndarray | None) -> float:
         """Read one observation and return the new prefix log-likelihood.
@@ -151,7 +151,7 @@ class EarleyParser:
         if self.keep_history:
             self._history.append(lik)
         self._chart = advance(self._g, self._chart, lik, self.prune, self.max_states)
-        return self._chart.log_scale
+        return self._chart.log_total
 
     def next_symbol_distribution(self) -> tuple[np.ndarray, float]:
         """P(next terminal = a | observations), over the alphabet, and P(the string ends here).
@@ -170,7 +170,7 @@ class EarleyParser:
         c = self._chart
         if c.end <= 0.0 or not math.isfinite(c.log_scale):
             return -math.inf
-        return c.log_scale + math.log(c.end)
+        return c.log_total + math.log(c.end)
 
     def fork(self) -> EarleyParser:
         """A copy that can be stepped without touching this parser (O(1): charts are shared)."""

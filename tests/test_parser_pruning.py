@@ -9,9 +9,25 @@ for each beam setting, the largest absolute difference between its posterior
 and the exact one (prune=0) over every step, sequence and grammar, and the
 largest difference in the prefix log-likelihoods themselves.
 
-``max_states`` is applied with ``prune=0`` so that its rows show the cap alone.
-The asserted bounds are the observed maxima with a margin (about x10), and the
+``max_states`` is applied with ``prune=0`` so that its rows show the cap alone;
+the parser applies it per dotted rule (and per action block), not per column.
+The asserted bounds are the observed maxima with a margin (x5 to x10), and the
 default beam (prune=1e-12) must change the posterior by less than 1e-6.
+
+Measured (2026-12-13, the chart rewrite with action blocks)::
+
+    beam                      max |d posterior|  max |d log-lik|
+    prune=0 (exact)                           0                0
+    prune=1e-12 (default)              5.94e-10         5.35e-09
+    prune=1e-8                         4.24e-06         3.72e-05
+    prune=1e-6                          0.00145           0.0141
+    max_states=16                       0.00899            0.947
+    max_states=64                       0.00287           0.0247
+    max_states=256                            0                0
+
+The posterior error is largest on the "other" sequences, where the three
+grammars stay close; on delivery and collection the posterior saturates and
+the beam barely moves it.
 """
 
 import math
@@ -40,12 +56,12 @@ SCRIPTS = {
 
 # (label, prune, max_states, asserted bound on the max absolute posterior error)
 CONFIGS = [
-    ("prune=1e-12 (default)", 1e-12, None, 1e-8),
-    ("prune=1e-8", 1e-8, None, 1e-4),
+    ("prune=1e-12 (default)", 1e-12, None, 5e-9),
+    ("prune=1e-8", 1e-8, None, 3e-5),
     ("prune=1e-6", 1e-6, None, 1e-2),
-    ("max_states=16", 0.0, 16, 0.1),
-    ("max_states=64", 0.0, 64, 3e-2),
-    ("max_states=256", 0.0, 256, 1e-12),
+    ("max_states=16", 0.0, 16, 5e-2),
+    ("max_states=64", 0.0, 64, 2e-2),
+    ("max_states=256", 0.0, 256, 0.0),
 ]
 
 
