@@ -14,13 +14,15 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from . import cli_bench, cli_parse
+from . import cli_bench, cli_parse, cli_services
 
 Subcommand = tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 SUBCOMMANDS: dict[str, Subcommand] = {
     "parse": (cli_parse.add_arguments, cli_parse.run),
     "bench": (cli_bench.add_arguments, cli_bench.run),
+    "router": (cli_services.add_router_arguments, cli_services.run_router),
+    "status": (cli_services.add_status_arguments, cli_services.run_status),
 }
 
 

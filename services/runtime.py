@@ -1,0 +1,457 @@
+"""The one small module every service uses: config, session, subscriptions, stats.
+
+A service module is::
+
+    @dataclass(frozen=True, kw_only=True)
+    class EchoConfig(ServiceConfig):
+        delay_s: float = setting(0.0, "seconds to sleep per message", min=0, max=10)
+
+    def setup(svc: Service) -> None:
+        svc.subscribe(keys.tracks(svc.config.camera), lambda msg: svc.publish(..., ...))
+
+    def main(config: EchoConfig) -> int:
+        return run_service("echo", config, setup)
+
+    if __name__ == "__main__":
+        sys.exit(main(config_or_exit(EchoConfig, prog="echo")))
+
+`Service` owns the Zenoh session (always closed, on any exit) and:
+
+* declares the liveliness token ``keys.liveliness(service, instance)`` when its loop
+  starts (after ``setup`` declared the subscriptions, so "live" means "listening");
+* publishes a `Heartbeat` (last step handled) every ``heartbeat_interval`` from the loop
+  itself, so heartbeats stop when the loop is stuck even though the token stays;
+* publishes `ServiceStats` every ``stats_interval`` (and once more on close): received
+  (every sample delivered, good or bad), published (by `Service.publish`; heartbeats and
+  stats are not counted), decode_errors, dropped (queue drops), last_step, latency
+  p50/p99, and ``extra``: ``decode_<reason>`` per `codec.DecodeError` reason,
+  ``overflow`` (reliable queue full), ``handler_errors``, ``timer_errors``, ``queued``
+  (current depth) and the service's own `Service.count` counters;
+* turns SIGINT/SIGTERM into a clean stop (a second signal interrupts a stuck handler).
+
+Subscriptions decode in the Zenoh callback and hand the message to a bounded queue (see
+`services.runtime_loop` for the drop policy); handlers run on the service thread, one at
+a time, in arrival order. A payload that does not decode is counted, logged (rate-limited
+per key and reason) and dropped. Latency is measured from a sample's arrival in the
+callback to the end of its handler (queueing plus handling), over the last 1024 samples.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from schemas import codec, keys
+from schemas.messages import Heartbeat, Message, ServiceStats
+
+from .runtime_config import (
+    ConfigError,
+    ServiceConfig,
+    SessionConfig,
+    config_or_exit,
+    describe,
+    load_config,
+    setting,
+)
+from .runtime_loop import Inbox, LatencyWindow, Queue, RateLimitedLog
+from .runtime_session import SessionError, open_session, publisher_options
+
+__all__ = [
+    "ConfigError", "Service", "ServiceConfig", "SessionConfig", "SessionError",
+    "config_or_exit", "configure_logging", "load_config", "open_session", "run_service",
+    "setting",
+]
+
+log = logging.getLogger("services.runtime")
+
+Handler = Callable[[Any], None]
+#: The longest the loop sleeps, so a stop request is noticed within this many seconds.
+_TICK_S = 0.05
+_LOG_EVERY_S = 10.0
+
+
+@dataclass(eq=False)
+class _Subscription:
+    key_expr: str
+    handler: Handler
+    message_type: type[Message] | None  # None: from each sample's key
+    queue: Queue
+    subscriber: Any = None
+
+
+@dataclass(eq=False)
+class _Timer:
+    interval: float
+    due: float
+    fn: Callable[[], None]
+
+
+class Service:
+    """One service instance on the Zenoh network; use as a context manager.
+
+    ``session`` may be passed in (tests, embedding): it is then not closed here.
+    ``signals``: install SIGINT/SIGTERM handlers (main thread only).
+    """
+
+    def __init__(self, name: str, config: ServiceConfig, *,
+                 session: zenoh.Session | None = None, signals: bool = True) -> None:
+        self.name = name
+        self.config = config
+        self.instance = config.instance or name
+        self._token_key = keys.liveliness(name, self.instance)  # validates both names
+        self._heartbeat_key = keys.heartbeat(name, self.instance)
+        self._stats_key = keys.stats(name, self.instance)
+        self._session = session
+        self._owns_session = session is None
+        self._want_signals = signals
+        self._old_handlers: dict[int, Any] = {}
+        self._signalled = 0
+        self._stop = threading.Event()
+        self._inbox = Inbox()
+        self._subs: list[_Subscription] = []
+        self._publishers: dict[str, tuple[Any, type[Message] | None]] = {}
+        self._token: Any = None
+        self._timers: list[_Timer] = []
+        self._lock = threading.Lock()  # counters touched by Zenoh callback threads
+        self.received = self.published = self.decode_errors = self.dropped = 0
+        self.last_step: int | None = None
+        self.extra: dict[str, float] = {}
+        self._latency = LatencyWindow()
+        self._limited = RateLimitedLog(log, _LOG_EVERY_S)
+        self._started = time.monotonic()
+        self._announced = False
+        self._closed = False
+
+    # --- lifecycle ----------------------------------------------------------------------
+
+    def __enter__(self) -> Service:
+        try:
+            if self._session is None:
+                self._session = open_session(self.config)
+            self._install_signals()
+        except BaseException:
+            self.close()
+            raise
+        log.info("%s/%s: session %s (%s)", self.name, self.instance, self._session.zid(),
+                 self.config.session_mode)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("the service is not open: use `with Service(...) as svc`")
+        return self._session
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def stop(self) -> None:
+        """Ask the loop to return (thread-safe, signal-safe)."""
+        self._stop.set()
+
+    def close(self) -> None:
+        """Stop, undeclare everything, close the session if ours. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        left = self._inbox.close()
+        try:
+            if left:
+                log.info("%s/%s: %d queued messages discarded at exit",
+                         self.name, self.instance, left)
+            if self._session is not None and self._announced:
+                try:
+                    self._publish_stats()  # the final counters
+                except Exception as exc:  # closing must go on whatever happens
+                    log.warning("final stats not sent: %s", exc)
+            for sub in self._subs:
+                _undeclare(sub.subscriber)
+            _undeclare(self._token)
+            for publisher, _ in self._publishers.values():
+                _undeclare(publisher)
+        finally:
+            try:
+                if self._owns_session and self._session is not None:
+                    self._session.close()
+            finally:
+                self._restore_signals()
+
+    def _install_signals(self) -> None:
+        if not self._want_signals or threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old_handlers[sig] = signal.signal(sig, self._on_signal)
+
+    def _restore_signals(self) -> None:
+        for sig, old in self._old_handlers.items():
+            signal.signal(sig, old)
+        self._old_handlers.clear()
+
+    def _on_signal(self, signum: int, _frame: Any) -> None:
+        self._signalled += 1
+        self._stop.set()
+        if self._signalled > 1:  # the loop did not stop in time: interrupt the handler
+            self._restore_signals()
+            raise KeyboardInterrupt
+        log.info("%s/%s: %s, stopping", self.name, self.instance, signal.Signals(signum).name)
+
+    # --- subscriptions ------------------------------------------------------------------
+
+    def subscribe(self, key_expr: str, handler: Handler,
+                  message_type: type[Message] | None = None, *,
+                  droppable: bool | None = None, queue_size: int | None = None) -> None:
+        """Call ``handler(msg)`` on the service thread for every message on ``key_expr``.
+
+        The type is ``keys.message_type_for(key_expr)`` unless given; for key expressions
+        spanning several kinds (``keys.camera_all``) pass neither and each sample is
+        decoded by its own key. ``droppable`` (default: from ``keys.QOS``) picks the queue
+        policy and ``queue_size`` overrides ``queue_droppable``/``queue_reliable``.
+        """
+        kind_type, kind_droppable = _kind_of(key_expr)
+        if message_type is None:
+            message_type = kind_type
+        elif not (isinstance(message_type, type) and issubclass(message_type, Message)):
+            raise TypeError(f"expected a schemas message type, got {message_type!r}")
+        if droppable is None:
+            droppable = kind_droppable
+        if droppable is None:
+            raise ValueError(f"{key_expr!r} spans several kinds: say whether it is droppable")
+        if queue_size is None:
+            queue_size = (self.config.queue_droppable if droppable
+                          else self.config.queue_reliable)
+        sub = _Subscription(key_expr, handler, message_type,
+                            self._inbox.queue(key_expr, queue_size, droppable))
+        sub.subscriber = self.session.declare_subscriber(
+            key_expr, lambda sample: self._on_sample(sub, sample))
+        self._subs.append(sub)
+
+    def _on_sample(self, sub: _Subscription, sample: zenoh.Sample) -> None:
+        """Zenoh callback thread: decode, queue, never block, never raise."""
+        arrived = time.monotonic()
+        try:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            key = str(sample.key_expr)
+            with self._lock:
+                self.received += 1
+            try:
+                type_ = sub.message_type or keys.message_type_for(key)
+                if type_ is None:
+                    raise ValueError("this key carries no messages")
+                msg = codec.decode(sample.payload, type_,
+                                   max_bytes=self.config.max_payload_bytes)
+            except (codec.DecodeError, ValueError) as exc:
+                reason = getattr(exc, "reason", "unknown_key")
+                with self._lock:
+                    self.decode_errors += 1
+                    self._bump(f"decode_{reason}")
+                self._limited((key, reason), logging.WARNING, "%s/%s: dropped payload on %s "
+                              "(%s): %s", self.name, self.instance, key, reason, exc)
+                return
+            outcome = self._inbox.put(sub.queue, (sub, msg, arrived))
+            if outcome == "dropped_oldest":
+                with self._lock:
+                    self.dropped += 1
+            elif outcome == "overflow":
+                with self._lock:
+                    self.dropped += 1
+                    self._bump("overflow")
+                self._limited((sub.key_expr, "overflow"), logging.ERROR,
+                              "%s/%s: reliable queue of %s is full (%d): DROPPED a message; "
+                              "the service is not keeping up", self.name, self.instance,
+                              sub.key_expr, sub.queue.capacity)
+        except Exception:  # an exception must not escape into Zenoh's thread
+            self._limited(("callback", sub.key_expr), logging.ERROR,
+                          "%s/%s: error in subscriber callback of %s", self.name,
+                          self.instance, sub.key_expr, exc_info=True)
+
+    def _bump(self, name: str, n: float = 1) -> None:
+        self.extra[name] = self.extra.get(name, 0) + n
+
+    # --- publishing ---------------------------------------------------------------------
+
+    def publish(self, key: str, msg: Message) -> None:
+        """Publish ``msg`` on ``key`` with the key's QoS; counted in ``published``.
+
+        One publisher is declared per key on first use. Call from the service thread
+        (handlers, timers, the code around `poll`)."""
+        self._put(key, msg)
+        with self._lock:
+            self.published += 1
+
+    def _put(self, key: str, msg: Message) -> None:
+        entry = self._publishers.get(key)
+        if entry is None:
+            expected = keys.message_type_for(key)
+            publisher = self.session.declare_publisher(key, **publisher_options(key))
+            entry = self._publishers[key] = (publisher, expected)
+        publisher, expected = entry
+        if expected is not None and not isinstance(msg, expected):
+            raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
+        publisher.put(codec.encode(msg))
+
+    def progress(self, step: int) -> None:
+        """Record the last step handled (done automatically for messages with ``step``)."""
+        self.last_step = step
+
+    def count(self, name: str, n: float = 1) -> None:
+        """Add ``n`` to the ``extra`` counter ``name`` (sent in `ServiceStats`)."""
+        with self._lock:
+            self._bump(name, n)
+
+    def every(self, interval: float, fn: Callable[[], None]) -> None:
+        """Call ``fn()`` on the service thread every ``interval`` seconds."""
+        if not interval > 0:
+            raise ValueError(f"interval must be > 0, got {interval}")
+        self._timers.append(_Timer(interval, time.monotonic() + interval, fn))
+
+    # --- the loop -----------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Handle messages and timers until `stop` (or SIGINT/SIGTERM)."""
+        while not self._stop.is_set():
+            self.poll(_TICK_S)
+
+    def poll(self, timeout: float = 0.0) -> int:
+        """Run due timers and handle queued messages for up to ``timeout`` seconds
+        (only the ones already queued if ``timeout`` is 0); return how many."""
+        if not self._announced:
+            self._announce()
+        self._run_timers(time.monotonic())
+        handled = 0
+        if timeout <= 0:  # just what is queued now
+            for _ in range(len(self._inbox)):
+                got = self._inbox.get(0.0)
+                if got is None or self._stop.is_set():
+                    break
+                self._handle(got[1])
+                handled += 1
+            return handled
+        deadline = time.monotonic() + timeout
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            wait = min(deadline - now, _TICK_S, *(max(0.0, t.due - now) for t in self._timers))
+            got = self._inbox.get(wait)
+            if got is not None:
+                self._handle(got[1])
+                handled += 1
+            self._run_timers(time.monotonic())
+        return handled
+
+    def _announce(self) -> None:
+        self._announced = True
+        self._token = self.session.liveliness().declare_token(self._token_key)
+        now = time.monotonic()
+        self._timers.append(_Timer(self.config.heartbeat_interval, now, self._publish_heartbeat))
+        self._timers.append(_Timer(self.config.stats_interval, now, self._publish_stats))
+        log.info("%s/%s: live; %s", self.name, self.instance, describe(self.config))
+
+    def _run_timers(self, now: float) -> None:
+        for timer in self._timers:
+            if now >= timer.due:
+                timer.due = max(timer.due + timer.interval, now)
+                try:
+                    timer.fn()
+                except Exception:
+                    self.count("timer_errors")
+                    self._limited(("timer", timer.fn), logging.ERROR, "%s/%s: error in timer",
+                                  self.name, self.instance, exc_info=True)
+
+    def _handle(self, item: tuple[_Subscription, Message, float]) -> None:
+        sub, msg, arrived = item
+        try:
+            sub.handler(msg)
+        except Exception:
+            self.count("handler_errors")
+            self._limited(("handler", sub.key_expr), logging.ERROR,
+                          "%s/%s: handler of %s failed", self.name, self.instance,
+                          sub.key_expr, exc_info=True)
+            return
+        step = getattr(msg, "step", None)
+        if isinstance(step, int):
+            self.last_step = step
+        self._latency.add((time.monotonic() - arrived) * 1000.0)
+
+    # --- heartbeats and stats -----------------------------------------------------------
+
+    def _publish_heartbeat(self) -> None:
+        self._put(self._heartbeat_key, Heartbeat(
+            service=self.name, instance=self.instance, t_ns=time.time_ns(), pid=os.getpid(),
+            step=self.last_step))
+
+    def stats(self) -> ServiceStats:
+        """A snapshot of the counters, as published."""
+        p50, p99 = self._latency.percentiles()
+        with self._lock:
+            extra = {k: float(v) for k, v in self.extra.items()}
+            counts = (self.received, self.published, self.decode_errors, self.dropped)
+        extra["queued"] = float(len(self._inbox))
+        return ServiceStats(
+            camera_id=self.config.camera, service=self.name, instance=self.instance,
+            t_ns=time.time_ns(), uptime_s=time.monotonic() - self._started,
+            received=counts[0], published=counts[1], decode_errors=counts[2],
+            dropped=counts[3], last_step=self.last_step, latency_ms_p50=p50,
+            latency_ms_p99=p99, extra=extra)
+
+    def _publish_stats(self) -> None:
+        self._put(self._stats_key, self.stats())
+
+
+def _kind_of(key_expr: str) -> tuple[type[Message] | None, bool | None]:
+    """(message type, droppable) of a key expression built by `schemas.keys`, or
+    (None, None) for one spanning several kinds."""
+    try:
+        kind = keys.parse(key_expr).kind
+    except ValueError:
+        return None, None
+    type_ = keys.MESSAGE_TYPE[kind]
+    if type_ is None:
+        raise ValueError(f"{key_expr!r} carries no messages (liveliness tokens)")
+    return type_, keys.QOS[kind].droppable
+
+
+def _undeclare(entity: Any) -> None:
+    if entity is None:
+        return
+    try:
+        entity.undeclare()
+    except zenoh.ZError:  # already gone with the session
+        pass
+
+
+def configure_logging(level: str = "info") -> None:
+    """Python logs to stderr at ``level``; zenoh's own logs only if RUST_LOG is set."""
+    logging.basicConfig(level=level.upper(), format="%(asctime)s %(levelname)s %(name)s: "
+                        "%(message)s")
+    zenoh.try_init_log_from_env()
+
+
+def run_service(name: str, config: ServiceConfig, setup: Callable[[Service], None]) -> int:
+    """``with Service(name, config) as svc: setup(svc); svc.run()``; the exit status:
+    0 after a clean stop (SIGINT/SIGTERM included), 1 if no session, 130 if interrupted."""
+    configure_logging(config.log_level)
+    try:
+        with Service(name, config) as svc:
+            setup(svc)
+            svc.run()
+    except SessionError as exc:
+        log.error("%s: %s", name, exc)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    return 0

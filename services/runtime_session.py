@@ -1,0 +1,118 @@
+"""Opening Zenoh sessions the same way everywhere, and publisher QoS from `schemas.keys`.
+
+`zenoh_config` turns a `SessionConfig` into a ``zenoh.Config`` (after zenoh-python's
+examples/common/common.py: an optional config file first, then flags on top, every value
+JSON-encoded for ``insert_json5``):
+
+* ``mode``: as given, else client when there are endpoints to connect to, else peer.
+* ``connect/endpoints``, ``listen/endpoints``: as given. Without listen endpoints, peers
+  listen on ``tcp/127.0.0.1:0`` (loopback, any port) and routers on
+  ``tcp/127.0.0.1:7447`` instead of Zenoh's default of every interface; clients never
+  listen.
+* discovery: multicast scouting *and* gossip are off unless ``scouting`` is set, so a
+  process only talks to the endpoints it was given (no surprise links to other hosts'
+  sessions). Note that Zenoh peers expect a full mesh: peers behind a router do not see
+  each other's data without gossip, which is why services default to client mode.
+* ``scouting/delay`` 0 when scouting is off (nothing to wait for: opens ~0.5 s faster).
+* ``connect/timeout_ms``: how long start-up keeps trying the connect endpoints.
+* routers enable their admin space read-only (never writable), as zenohd does.
+
+`open_session` opens it and turns Zenoh's connection error into `SessionError`; the
+session is a context manager and must always be closed (``with``/``finally``): a process
+with an open session and callback subscribers hangs at exit.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import zenoh
+
+from schemas import keys
+
+from .runtime_config import DEFAULT_ROUTER, SessionConfig
+
+#: Where a peer listens when not told (loopback only, a free port).
+PEER_LISTEN = "tcp/127.0.0.1:0"
+
+
+class SessionError(RuntimeError):
+    """The session could not be opened (typically: no router reachable)."""
+
+
+def zenoh_config(config: SessionConfig) -> zenoh.Config:
+    """The ``zenoh.Config`` for ``config`` (see the module docstring)."""
+    conf = zenoh.Config.from_file(config.zenoh_config) if config.zenoh_config else zenoh.Config()
+    mode = config.session_mode
+    _insert(conf, "mode", mode)
+    _insert(conf, "connect/endpoints", list(config.connect))
+    if config.listen:
+        listen = list(config.listen)
+    elif mode == "peer":
+        listen = [PEER_LISTEN]
+    elif mode == "client":
+        listen = []
+    else:  # a router must listen somewhere: loopback by default, not every interface
+        listen = [DEFAULT_ROUTER]
+    _insert(conf, "listen/endpoints", listen)
+    _insert(conf, "scouting/multicast/enabled", config.scouting)
+    _insert(conf, "scouting/gossip/enabled", config.scouting)
+    if not config.scouting:
+        _insert(conf, "scouting/delay", 0)
+    if config.connect:
+        _insert(conf, "connect/timeout_ms", int(config.connect_timeout * 1000))
+    if mode == "router":  # read-only admin space: how `stare router` learns its locators
+        _insert(conf, "adminspace/enabled", True)
+        _insert(conf, "adminspace/permissions", {"read": True, "write": False})
+    return conf
+
+
+def _insert(conf: zenoh.Config, key: str, value: Any) -> None:
+    conf.insert_json5(key, json.dumps(value))
+
+
+def open_session(config: SessionConfig) -> zenoh.Session:
+    """Open a session for ``config``; `SessionError` with a readable reason on failure.
+
+    Use it as ``with open_session(config) as session: ...``.
+    """
+    try:
+        conf = zenoh_config(config)
+    except zenoh.ZError as exc:
+        raise SessionError(f"bad Zenoh configuration: {_first_line(exc)}") from exc
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        text = _first_line(exc)
+        if config.connect and "connect" in text.lower():
+            where = ", ".join(config.connect)
+            raise SessionError(
+                f"no Zenoh router reachable at {where} within {config.connect_timeout:g} s "
+                f"(is `stare router` running?): {text}") from exc
+        raise SessionError(f"cannot open Zenoh session: {text}") from exc
+
+
+def _first_line(exc: BaseException) -> str:
+    """Zenoh errors end with a source location (`` at /root/.cargo/...``): drop it."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    cut = text.find(" at /")
+    return text[:cut].rstrip() if cut > 0 else text
+
+
+def publisher_options(key: str) -> dict[str, Any]:
+    """``declare_publisher`` keyword arguments for ``key`` from `schemas.keys.QOS`.
+
+    Droppable kinds use CongestionControl.DROP (a slow subscriber loses samples instead of
+    stalling the publisher and everything else it sends), the rest BLOCK; reliability,
+    priority and express follow the table.
+    """
+    qos = keys.qos_for(key)
+    return {
+        "priority": getattr(zenoh.Priority, qos.priority.upper()),
+        "congestion_control": (zenoh.CongestionControl.DROP if qos.droppable
+                               else zenoh.CongestionControl.BLOCK),
+        "express": qos.express,
+        "reliability": (zenoh.Reliability.RELIABLE if qos.reliable
+                        else zenoh.Reliability.BEST_EFFORT),
+    }

@@ -1,0 +1,111 @@
+"""``stare router`` and ``stare status`` as real processes on loopback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import zenoh_fixtures
+from zenoh_fixtures import (
+    ROOT,
+    child_env,
+    free_port,
+    start_router,
+    stop_process,
+    wait_for,
+)
+
+from schemas import codec, keys
+from schemas.messages import StepTracks
+from services.runtime_config import SessionConfig
+
+# The shared fixtures: a real `stare router` and a client session of this process.
+router = zenoh_fixtures.router
+zsession = zenoh_fixtures.zsession
+
+
+def stare(*args: str, timeout: float = 20) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "stare", *args], cwd=ROOT, env=child_env(),
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_router_prints_endpoint_and_stops_on_sigterm():
+    port = free_port()
+    proc = start_router(port)
+    try:
+        line = proc.stdout.readline()
+        assert line.strip() == f"listening on tcp/127.0.0.1:{port}"
+        start = time.monotonic()
+        code = stop_process(proc)
+        assert code == 0 and time.monotonic() - start < 2.0
+    finally:
+        stop_process(proc)
+        _, err = proc.communicate()
+    assert "Traceback" not in err
+
+
+def test_second_router_on_the_same_port_fails_clearly(router):
+    result = stare("router", "--listen", router, timeout=10)
+    assert result.returncode == 1
+    assert "Address already in use" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_python_m_services_router_and_bad_settings():
+    result = subprocess.run([sys.executable, "-m", "services.router", "--listen-port", "1"],
+                            cwd=ROOT, env=child_env(), capture_output=True, text=True,
+                            timeout=20)
+    assert result.returncode == 2
+    assert "unknown argument '--listen-port'" in result.stderr and "--listen" in result.stderr
+    result = stare("router", "--connect-timeout", "-1")
+    assert result.returncode == 2 and "connect_timeout" in result.stderr
+
+
+def test_router_routes_between_clients(router, zsession):
+    from services.runtime_session import open_session
+
+    got: list[StepTracks] = []
+    sub = zsession.declare_subscriber(
+        keys.tracks("routed"), lambda s: got.append(codec.decode(s.payload, StepTracks)))
+    try:
+        with open_session(SessionConfig(connect=(router,))) as other:
+            msg = StepTracks(camera_id="routed", step=4, t_ns=time.time_ns(), frame_start=0,
+                             frame_end=1, tracks=[])
+
+            def delivered():
+                other.put(keys.tracks("routed"), codec.encode(msg))
+                return got
+
+            wait_for(delivered, 5, "a sample routed through the router", interval=0.1)
+        assert got[0] == msg
+    finally:
+        sub.undeclare()
+
+
+def test_status_without_router_says_so():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    result = stare("status", "--connect", endpoint, "--connect-timeout", "0.2")
+    assert result.returncode == 1
+    assert f"no Zenoh router reachable at {endpoint}" in result.stderr
+    assert "stare router" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_status_lists_a_token_without_heartbeat(router, zsession):
+    result = stare("status", "--connect", router, "--timeout", "0.3")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("no live services")
+    token = zsession.liveliness().declare_token(keys.liveliness("bare", "b1"))
+    try:
+        result = stare("status", "--connect", router, "--timeout", "0.3")
+    finally:
+        token.undeclare()
+    assert result.returncode == 0, result.stderr
+    head, row = result.stdout.splitlines()
+    assert head.split() == ["SERVICE", "INSTANCE", "STEP", "PID", "HEARTBEAT"]
+    assert row.split() == ["bare", "b1", "-", "-", "none"]
+
+
+def test_importing_stare_does_not_import_zenoh():
+    code = "import sys, stare.cli; assert 'zenoh' not in sys.modules, 'zenoh imported'"
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env(), check=True,
+                   timeout=20)
