@@ -33,6 +33,9 @@ Measurements, per case:
   the start and one at the end of the input, median over the R runs. With
   ``w = min(100, steps // 5)`` the windows are steps ``w/2 + 1 .. w/2 + w``
   (steps 51-150 for long inputs: "at step 100") and the last ``w`` steps.
+* ``us_median_step``: the median time of one step over the whole input.
+  Steps that another process preempts (a scheduler slice is a few ms) inflate
+  ``us_per_step`` on a busy machine, much less this median.
 * ``states``: states in the last column; ``live_origins``: columns that may
   still be completed.
 * ``peak_mb``: the tracemalloc peak over a separate, untimed run (numpy
@@ -292,6 +295,7 @@ def _measure(case: Case, budget: float | None, repeat: int,
     us = [1e6 * r.seconds / r.steps for r in runs]
     us_start = statistics.median(1e6 * float(np.median(r.step_seconds[s0:s1])) for r in runs)
     us_end = statistics.median(1e6 * float(np.median(r.step_seconds[e0:e1])) for r in runs)
+    us_median = statistics.median(1e6 * float(np.median(r.step_seconds)) for r in runs)
     result = {
         "case": case.name,
         "grammar": grammar.name,
@@ -303,6 +307,7 @@ def _measure(case: Case, budget: float | None, repeat: int,
         "repeats": len(runs),
         "us_per_step": statistics.median(us),
         "us_per_step_runs": us,
+        "us_median_step": us_median,
         "start_window": [s0 + 1, s1],  # 1-based, inclusive
         "us_start": us_start,
         "end_window": [e0 + 1, e1],
@@ -328,7 +333,9 @@ def _references(results: list[dict], cases: dict[str, Case]) -> list[dict]:
             continue
         ratio = r["us_per_step"] / case.reference_us
         out.append({"case": r["case"], "ours_us": r["us_per_step"], "cpp_us": case.reference_us,
-                    "ratio": ratio, "target": case.reference_target,
+                    "ratio": ratio, "ours_median_step_us": r["us_median_step"],
+                    "median_step_ratio": r["us_median_step"] / case.reference_us,
+                    "target": case.reference_target,
                     "ok": None if case.reference_target is None
                     else ratio <= case.reference_target})
     return out
@@ -409,14 +416,16 @@ def format_report(report: dict) -> str:
 
     if report["references"]:
         lines += ["", "Against the C++ implementation of the same algorithm (fixed figures; "
-                  "ratio = ours / C++):"]
-        rows = [["case", "ours µs/step", "C++ µs/step", "ratio", "target"]]
+                  "ratio = ours / C++ on µs/step;",
+                  "median-step ratio: the median step time / C++, which CPU contention "
+                  "distorts less):"]
+        rows = [["case", "ours µs/step", "C++ µs/step", "ratio", "median-step ratio", "target"]]
         for ref in report["references"]:
             target = ("" if ref["target"] is None else
                       f"<= {ref['target']:g}: {'ok' if ref['ok'] else 'OVER'}")
             rows.append([ref["case"], _us(ref["ours_us"]), f"~{ref['cpp_us']:,.0f}",
-                         f"{ref['ratio']:.2f}", target])
-        lines += ["  " + line for line in _table(rows, right={1, 2, 3})]
+                         f"{ref['ratio']:.2f}", f"{ref['median_step_ratio']:.2f}", target])
+        lines += ["  " + line for line in _table(rows, right={1, 2, 3, 4})]
     return "\n".join(lines)
 
 

@@ -12,8 +12,9 @@ from stare.cli_bench import load_suite
 
 CASE_KEYS = {
     "case", "grammar", "steps", "planned_steps", "truncated", "prune", "max_states", "repeats",
-    "us_per_step", "us_per_step_runs", "start_window", "us_start", "end_window", "us_end",
-    "end_over_start", "states", "live_origins", "peak_mb", "memory_steps", "seconds",
+    "us_per_step", "us_per_step_runs", "us_median_step", "start_window", "us_start",
+    "end_window", "us_end", "end_over_start", "states", "live_origins", "peak_mb",
+    "memory_steps", "seconds",
 }
 
 
@@ -43,6 +44,7 @@ def test_room_quick_structure(bench):
     for ref in refs.values():
         assert ref["cpp_us"] == 80.0 and ref["target"] == 3.0
         assert ref["ratio"] == pytest.approx(ref["ours_us"] / ref["cpp_us"])
+        assert ref["median_step_ratio"] == pytest.approx(ref["ours_median_step_us"] / 80.0)
         assert isinstance(ref["ok"], bool)
     table = out.getvalue()
     assert "µs/step" in table and "peak MB" in table and "C++" in table
