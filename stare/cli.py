@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from . import cli_bench, cli_parse, cli_services
+from . import cli_bench, cli_eval, cli_parse, cli_run, cli_services
 
 Subcommand = tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
@@ -23,6 +23,9 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "bench": (cli_bench.add_arguments, cli_bench.run),
     "router": (cli_services.add_router_arguments, cli_services.run_router),
     "status": (cli_services.add_status_arguments, cli_services.run_status),
+    "eval": (cli_eval.add_arguments, cli_eval.run),
+    "service": (cli_run.add_service_arguments, cli_run.run_service),
+    "run": (cli_run.add_run_arguments, cli_run.run_pipeline),
 }
 
 

@@ -1,0 +1,206 @@
+"""The parser: one shard of the tracks' activity beliefs (`services.handlers.ParserHandler`).
+
+::
+
+    python -m services.parser --grammars DIR [--shard I/N] [--prune 1e-12]
+        [--max-states N] [--confusion detector|identity] [--connect ...]
+    stare service parser ...
+
+Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
+        (`AttentionDecision`), ``keys.actions_all(camera)`` (`ActionLikelihoods`).
+Writes: ``keys.belief(camera, track)`` (`ActivityBelief`), ``keys.track_ended(camera)``
+        (`TrackEnded`), ``keys.beliefs_done(camera)`` (`BeliefsDone`, one per step).
+
+When a step is finished: step ``t`` is finished (``finish_step(t)``) once its
+``StepTracks`` and its ``AttentionDecision`` are in and the detector has answered every
+chosen track this shard owns (shard ``I`` of ``N`` owns ``track_id % N == I``), or
+``--step-timeout`` s after its ``StepTracks`` arrived (logged, counted in
+``step_timeouts``: the step is finished with the missing observations missing). Steps
+are finished in order; a later step that is ready finishes the earlier ones first.
+A ``StepTracks`` of step 0 after a finished stream starts a new stream (fresh beliefs).
+
+``--confusion detector`` (default) models the simulated detector's substitutions with
+``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from dataclasses import dataclass
+
+from schemas import keys
+from schemas.messages import (
+    ActionLikelihoods,
+    ActivityBelief,
+    AttentionDecision,
+    BeliefsDone,
+    StepTracks,
+    TrackEnded,
+)
+
+from .runtime import Service, ServiceConfig, config_or_exit, run_service
+from .runtime_config import setting
+
+log = logging.getLogger("services.parser")
+
+NAME = "parser"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ParserConfig(ServiceConfig):
+    grammars: str | None = setting(None, "directory of activity grammars (*.scfg)")
+    shard: str = setting("0/1", "this shard I of N shards (I/N)", pattern=r"[0-9]+/[1-9][0-9]*")
+    prune: float = setting(1e-12, "beam: drop states below X times the best", min=0.0,
+                           max=0.999999)
+    max_states: int | None = setting(None, "cap on origins per dotted rule and column", min=1)
+    confusion: str = setting("detector", "detector model in the predictions",
+                             choices=("detector", "identity"))
+    substitution_rate: float = setting(0.2, "the detector's substitution rate (--confusion "
+                                            "detector)", min=0.0, max=1.0)
+    viterbi: bool = setting(True, "Viterbi parse of each ended track")
+    step_timeout: float = setting(
+        5.0, "seconds after a step's tracks to finish it without the missing observations "
+             "(below the source's --step-timeout)",
+        min=0.01, max=3600.0)
+
+    def __post_init__(self) -> None:
+        if not self.grammars:
+            raise ValueError("--grammars is required (a directory of *.scfg files)")
+        index, n = (int(v) for v in self.shard.split("/"))
+        if index >= n:
+            raise ValueError(f"--shard {self.shard}: I must be below N")
+
+    @property
+    def shard_index(self) -> tuple[int, int]:
+        index, n = (int(v) for v in self.shard.split("/"))
+        return index, n
+
+
+class ParserShell:
+    """Decides when each step is finished (see the module docstring) and publishes."""
+
+    def __init__(self, svc: Service, config: ParserConfig) -> None:
+        from stare.evaluate import detector_confusion, load_grammars
+        from stare.virat import TERMINALS
+
+        self.svc = svc
+        self.config = config
+        self.compiled = load_grammars(config.grammars or "", TERMINALS)
+        self.alphabet = self.compiled[0].alphabet
+        self.confusion = (detector_confusion(self.alphabet, config.substitution_rate)
+                          if config.confusion == "detector" else None)
+        self.shard, self.n_shards = config.shard_index
+        self.handler = self._new_handler()
+        self._reset()
+
+    def _new_handler(self):
+        from .handlers import ParserHandler
+
+        c = self.config
+        return ParserHandler(self.compiled, self.alphabet, c.camera, self.shard, self.n_shards,
+                             prune=c.prune, max_states=c.max_states, confusion=self.confusion,
+                             viterbi=c.viterbi)
+
+    def _reset(self) -> None:
+        self.tracks: dict[int, tuple[StepTracks, float]] = {}  # step -> (msg, arrival)
+        self.wanted: dict[int, set[int]] = {}  # step -> chosen ids owned here
+        self.got: dict[int, set[int]] = {}  # step -> ids with an observation
+        self.finished: int | None = None
+
+    def owns(self, track_id: int) -> bool:
+        return self.handler.owns(track_id)
+
+    def on_tracks(self, msg: StepTracks) -> None:
+        if msg.step == 0 and self.finished is not None:
+            log.info("%s: step 0 again: a new stream, fresh beliefs", NAME)
+            self.handler = self._new_handler()
+            self.tracks.clear()  # the decisions and observations that came are the new ones
+            self.finished = None
+        if self.finished is not None and msg.step <= self.finished:
+            self.svc.count("late_tracks")
+            return
+        self.handler.on_tracks(msg)
+        self.tracks[msg.step] = (msg, time.monotonic())
+        self.try_finish()
+
+    def on_decision(self, msg: AttentionDecision) -> None:
+        self.wanted[msg.step] = {i for i in msg.chosen_track_ids if self.owns(i)}
+        self.try_finish()
+
+    def on_actions(self, msg: ActionLikelihoods) -> None:
+        self.handler.on_actions(msg)
+        if self.owns(msg.track_id):
+            self.got.setdefault(msg.step, set()).add(msg.track_id)
+        self.try_finish()
+
+    def _ready(self, step: int) -> bool:
+        if step not in self.wanted:
+            return False
+        live = {t.track_id for t in self.tracks[step][0].tracks}
+        return (self.wanted[step] & live) <= self.got.get(step, set())
+
+    def try_finish(self) -> None:
+        """Finish every step that is ready, timed out, or earlier than a ready one."""
+        now = time.monotonic()
+        pending = sorted(self.tracks)
+        ready = [s for s in pending if self._ready(s)]
+        last_ready = ready[-1] if ready else -1
+        for step in pending:
+            if step <= last_ready or self._ready(step):
+                self._finish(step)
+            elif now - self.tracks[step][1] > self.config.step_timeout:
+                self.svc.count("step_timeouts")
+                log.warning("%s: step %d: no answer of the detector within %g s; finishing "
+                            "it with %d observation(s) missing", NAME, step,
+                            self.config.step_timeout,
+                            len(self.wanted.get(step, set()) - self.got.get(step, set())))
+                self._finish(step)
+            else:
+                break
+
+    def _finish(self, step: int) -> None:
+        self.tracks.pop(step)
+        self.wanted.pop(step, None)
+        self.got.pop(step, None)
+        for old in [s for s in self.got if s < step]:
+            del self.got[old]
+        for old in [s for s in self.wanted if s < step]:
+            del self.wanted[old]
+        camera = self.config.camera
+        for msg in self.handler.finish_step(step):
+            if isinstance(msg, ActivityBelief):
+                self.svc.publish(keys.belief(camera, msg.track_id), msg)
+            elif isinstance(msg, TrackEnded):
+                self.svc.publish(keys.track_ended(camera), msg)
+            elif isinstance(msg, BeliefsDone):
+                self.svc.publish(keys.beliefs_done(camera), msg)
+        self.finished = step
+        self.svc.progress(step)
+
+
+def setup(svc: Service) -> None:
+    config: ParserConfig = svc.config  # type: ignore[assignment]
+    shell = ParserShell(svc, config)
+    svc.subscribe(keys.tracks(config.camera), shell.on_tracks)
+    svc.subscribe(keys.attention(config.camera), shell.on_decision)
+    svc.subscribe(keys.actions_all(config.camera), shell.on_actions, ActionLikelihoods)
+    svc.every(0.05, shell.try_finish)
+    log.info("%s: shard %d/%d, grammars %s", NAME, shell.shard, shell.n_shards,
+             ", ".join(shell.handler.grammar_names))
+
+
+def main(config: ParserConfig) -> int:
+    from .annotations import with_instance
+
+    try:
+        return run_service(NAME, with_instance(config, NAME, str(config.shard_index[0])),
+                           setup)
+    except (OSError, ValueError) as exc:  # unreadable or bad grammars
+        log.error("%s: %s", NAME, exc)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(config_or_exit(ParserConfig, prog="python -m services.parser")))

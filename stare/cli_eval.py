@@ -1,0 +1,181 @@
+"""``stare eval``: compare attention policies on annotated clips with a simulated detector.
+
+::
+
+    stare eval --annotations DIR [--annotations DIR ...] --grammars pipelines/virat/grammars
+               --policies mmia,mea,all,random,round-robin --budget 1 --seeds 5 --out OUT
+               [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
+               [--confusion detector|identity] [--substitution-rate R] [--no-progress]
+
+Runs `stare.evaluate.evaluate` (the service handlers in one process, see
+there for the metrics) and writes
+
+``OUT/report.json``
+    the report (sorted keys, the settings included, per-seed and per-track
+    results; no timings, so the same arguments give the same file);
+``OUT/roc.png``
+    ROC curves, one per policy: one panel per grammar (one-vs-rest) and the
+    macro average, pooled over seeds.
+
+It prints the table of means and the run time, with a tqdm progress bar on
+stderr. Bad input prints one ``stare eval: error: ...`` line and exits with
+status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+PROG = "stare eval"
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--annotations", action="append", required=True, metavar="DIR",
+                        help="a directory of VIRAT annotation files (every clip in it) or one "
+                             "clip's prefix. Repeatable")
+    parser.add_argument("--grammars", required=True, metavar="DIR",
+                        help="directory of activity grammars (*.scfg); each is named after its "
+                             "file stem, which is the activity label it scores")
+    parser.add_argument("--policies", default="mmia,mea,all,random,round-robin",
+                        metavar="P,P,...", help="comma-separated policies (default: all five)")
+    parser.add_argument("--budget", type=_positive_int, default=1, metavar="B",
+                        help="tracks observed per step (default 1; 'all' ignores it)")
+    parser.add_argument("--seeds", type=_positive_int, default=5, metavar="N",
+                        help="seeds 0 .. N-1 (default 5)")
+    parser.add_argument("--out", required=True, metavar="OUT",
+                        help="output directory for report.json and roc.png (created)")
+    parser.add_argument("--step-frames", type=_positive_int, default=15, metavar="F",
+                        help="video frames per step (default 15)")
+    parser.add_argument("--min-mi", type=_non_negative, default=0.0, metavar="X",
+                        help="mmia/mea do not observe a track whose MI is below X bits "
+                             "(default 0)")
+    parser.add_argument("--prune", type=_non_negative, default=1e-12, metavar="X",
+                        help="parser beam: drop states below X times the best (default 1e-12)")
+    parser.add_argument("--max-states", type=_positive_int, default=None, metavar="N",
+                        help="parser cap on origins per dotted rule and column (default none)")
+    parser.add_argument("--confusion", choices=("detector", "identity"), default="detector",
+                        help="detector model in the beliefs' predictions: the simulated "
+                             "detector's substitution confusion (default) or identity")
+    parser.add_argument("--substitution-rate", type=_non_negative, default=None, metavar="R",
+                        help="simulated detector's substitution rate (default 0.2)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate attention policies on annotated clips; write report.json and roc.png."""
+    from .attention import POLICIES
+    from .evaluate import EvaluationError, evaluate, format_table
+    from .grammar import GrammarError
+
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    unknown = [p for p in policies if p not in POLICIES]
+    if unknown or not policies:
+        what = f"unknown policy {unknown[0]!r}" if unknown else "no policies"
+        print(f"{PROG}: error: {what}; choose from {', '.join(POLICIES)}", file=sys.stderr)
+        return 2
+    detector = {}
+    if args.substitution_rate is not None:
+        if args.substitution_rate > 1:
+            print(f"{PROG}: error: --substitution-rate must be in [0, 1]", file=sys.stderr)
+            return 2
+        detector["substitution_rate"] = args.substitution_rate
+    if args.prune >= 1:
+        print(f"{PROG}: error: --prune must be in [0, 1)", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    try:
+        report = evaluate(
+            args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
+            step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
+            max_states=args.max_states, confusion=args.confusion, detector=detector,
+            progress=not args.no_progress)
+    except (EvaluationError, GrammarError, FileNotFoundError, NotADirectoryError,
+            ValueError) as error:
+        message = " ".join(str(error).split())
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
+    elapsed = time.perf_counter() - started
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(
+        json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
+    plot_roc(report, out / "roc.png")
+    print(format_table(report))
+    print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
+    return 0
+
+
+def plot_roc(report: dict, path: str | Path) -> None:
+    """ROC curves pooled over seeds: a panel per grammar and the macro average, a curve per
+    policy (the legend gives the mean AUC over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .metrics import macro_roc, roc_curve
+
+    names = report["settings"]["grammars"]
+    panels = [*names, "macro"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.8), squeeze=False)
+    for policy, entry in report["policies"].items():
+        tracks = [t for seed in entry["per_seed"] for t in seed["tracks"]]
+        truth = [t["activity"] for t in tracks]
+        probs = {g: [t["final_posterior"][g] for t in tracks] for g in names}
+        for ax, panel in zip(axes[0], panels, strict=True):
+            if panel == "macro":
+                curve = macro_roc(probs, truth) if tracks else None
+                auc = entry["mean"]["macro"]
+            else:
+                labels = [a == panel for a in truth]
+                curve = None
+                if any(labels) and not all(labels):
+                    fpr, tpr, _ = roc_curve(probs[panel], labels)
+                    curve = (fpr, tpr)
+                auc = entry["mean"]["auc"][panel]
+            if curve is None:
+                continue
+            label = f"{policy} ({auc:.3f})" if auc is not None else policy
+            ax.plot(curve[0], curve[1], label=label, linewidth=1.4)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        ax.plot([0, 1], [0, 1], color="0.8", linewidth=0.8, linestyle="--")
+        ax.set_title(panel if panel == "macro" else f"{panel} vs rest")
+        ax.set_xlabel("false positive rate")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.01)
+        if ax.lines[:-1]:
+            ax.legend(fontsize=7, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "one class only:\nno ROC", ha="center", va="center")
+    axes[0][0].set_ylabel("true positive rate")
+    s = report["settings"]
+    fig.suptitle(f"budget {s['budget']}, {len(s['seeds'])} seed(s), "
+                 f"{sum(c['n_tracks'] for c in report['clips'])} tracks", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
