@@ -67,7 +67,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .grammar import SKIP, SKIP_ALIASES, Grammar, GrammarError, is_nonterminal
+from .compiled import find_blocks
+from .grammar import SKIP, SKIP_ALIASES, Grammar, GrammarError, Rule, is_nonterminal
 
 __all__ = ["ParseTree", "ViterbiResult", "viterbi_parse"]
 
@@ -372,7 +373,8 @@ def viterbi_parse(
     n = obs.shape[0]
     if n == 0:
         return ViterbiResult(NEG_INF, None, (), ())
-    tab = _Tables(grammar, alphabet)
+    work, renames = left_linear_blocks(grammar)
+    tab = _Tables(work, alphabet)
     with np.errstate(divide="ignore"):
         log_l = np.log(obs)
         log_skip = np.log(obs.max(axis=1)) - math.log(len(alphabet))
@@ -388,7 +390,7 @@ def viterbi_parse(
             gc.enable()
     if score == NEG_INF:
         return ViterbiResult(NEG_INF, None, (), ())
-    tree = _build_tree(tab, bps, n, obs, alphabet)
+    tree = _build_tree(tab, bps, n, obs, alphabet, renames)
     symbols: list[str] = []
     skipped: list[bool] = []
     stack = [tree]
@@ -612,7 +614,39 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
     return bps, final[0] if final is not None else NEG_INF
 
 
-def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet) -> ParseTree:
+def left_linear_blocks(grammar: Grammar) -> tuple[Grammar, dict[str, str]]:
+    """The grammar with every block ``X -> X X [p] | leaves`` made left-linear.
+
+    Every binary tree over the same m leaves of a block has the probability
+    p^(m-1) times its leaves, so the best one may as well be left-branching:
+    ``X -> X X1 [p]``, with ``X1 -> leaf`` one leaf of X. Parsed literally, a
+    block keeps a state per split point; left-linear it keeps one. Returns
+    the new grammar and the renaming that maps X1 back to X in parse trees
+    (which are then derivations of the original grammar).
+    """
+    blocks = find_blocks(grammar)
+    if not blocks:
+        return grammar, {}
+    taken = set(grammar.nonterminals)
+    renames: dict[str, str] = {}
+    rules: list[Rule] = []
+    for rule in grammar.rules:
+        if rule.lhs in blocks and rule.rhs == (rule.lhs, rule.lhs):
+            leaf = rule.lhs + "_LEAF"
+            while leaf in taken:
+                leaf += "_"
+            taken.add(leaf)
+            renames[leaf] = rule.lhs
+            rules.append(Rule(rule.lhs, (rule.lhs, leaf), rule.prob, rule.line, rule.column))
+            rules.extend(Rule(leaf, (sym,), q, rule.line, rule.column)
+                         for sym, q in blocks[rule.lhs][1])
+        else:
+            rules.append(rule)
+    return Grammar(grammar.name, tuple(rules), grammar.source, grammar.start), renames
+
+
+def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet,
+                renames: dict[str, str]) -> ParseTree:
     """Rebuild the best tree from the back-pointers, iteratively."""
     kind, sym, lhs, names = tab.kind, tab.sym, tab.lhs, tab.names
     n_items = tab.n_items
@@ -664,5 +698,5 @@ def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet) -> ParseTr
     built: list[ParseTree | None] = [None] * len(nodes)
     for i in range(len(nodes) - 1, -1, -1):
         s, a, b, kids = nodes[i]
-        built[i] = ParseTree(s, a, b, tuple(built[x] for x in kids))
+        built[i] = ParseTree(renames.get(s, s), a, b, tuple(built[x] for x in kids))
     return built[root]
