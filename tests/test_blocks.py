@@ -116,3 +116,25 @@ def test_long_critical_block_has_its_closed_form():
     assert parser.sentence_log_likelihood() == pytest.approx(log_pmf[n], rel=1e-10)
     assert parser.prefix_log_likelihood == pytest.approx(log_surv[n - 1], rel=1e-10)
     assert parser.n_states <= 2
+
+
+@pytest.mark.parametrize("name", sorted(GRAMMARS))
+def test_viterbi_of_block_grammars_is_the_brute_force_best(name, rng):
+    # viterbi_parse rewrites blocks left-linear; the score and the tree it
+    # returns must still be the best derivation of the original grammar.
+    from reference import derivation_log_prob, viterbi_brute
+    from test_viterbi import as_tuple
+
+    from stare.viterbi import viterbi_parse
+
+    g = parse_grammar(GRAMMARS[name], name)
+    for _ in range(4):
+        lik = random_likelihoods(rng, 6, len(ALPHABET), missing_prob=0.0)
+        result = viterbi_parse(g, ALPHABET, lik, prune=0)
+        best, _ = viterbi_brute(g, ALPHABET, lik)
+        if best == -math.inf:
+            assert result.log_probability == -math.inf
+            continue
+        assert result.log_probability == pytest.approx(best, rel=1e-10)
+        score = derivation_log_prob(g, ALPHABET, lik, as_tuple(result.tree))
+        assert score == pytest.approx(best, rel=1e-10)
