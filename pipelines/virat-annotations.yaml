@@ -17,7 +17,7 @@ nodes:
   - id: annotations
     service: annotations
     parameters:
-      annotations: ../data/virat/annotations
+      annotations: ../recordings/synthetic/SYNTH_7_000
       step_frames: 15
       lockstep: true
       parser_shards: 1
