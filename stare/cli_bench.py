@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from .cli_args import positive_float, positive_int
+
 PROG = "stare bench"
 SUITES = ("parser",)
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,37 +39,17 @@ def load_suite(name: str) -> ModuleType:
     return importlib.import_module(f"benchmarks.bench_{name}")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("suite", choices=SUITES, help="which benchmark to run")
     parser.add_argument("--quick", action="store_true",
                         help="1 run per case and shorter inputs (a smoke test)")
-    parser.add_argument("--repeat", type=_positive_int, default=None, metavar="R",
+    parser.add_argument("--repeat", type=positive_int, default=None, metavar="R",
                         help="timed runs per case; the figures are medians (default 3, "
                              "--quick 1)")
     parser.add_argument("--case", action="append", default=None, metavar="NAME",
                         help="run only this case: a case name or a prefix of one at a '/' "
                              "(e.g. virat-10k, ss/a200, room). Repeatable")
-    parser.add_argument("--budget", type=_positive_float, default=300.0, metavar="SECONDS",
+    parser.add_argument("--budget", type=positive_float, default=300.0, metavar="SECONDS",
                         help="seconds per case before its input is cut short (default 300)")
     parser.add_argument("--json", metavar="OUT", default=None,
                         help="also write the figures to OUT as JSON")
