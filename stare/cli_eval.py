@@ -6,9 +6,12 @@
                --policies mmia,mea,all,random,round-robin --budget 1 --seeds 5 --out OUT
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
+               [--via-zenoh]
 
 Runs `stare.evaluate.evaluate` (the service handlers in one process, see
-there for the metrics) and writes
+there for the metrics), or with ``--via-zenoh`` `stare.evaluate_zenoh.evaluate_via_zenoh`
+(the same runs through the service processes and a router on loopback: the same report,
+much slower), and writes
 
 ``OUT/report.json``
     the report (sorted keys, the settings included, per-seed and per-track
@@ -84,6 +87,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--substitution-rate", type=_non_negative, default=None, metavar="R",
                         help="simulated detector's substitution rate (default 0.2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--via-zenoh", action="store_true",
+                        help="run every clip, policy and seed through the service processes "
+                             "over a Zenoh router on 127.0.0.1 (same report, slower)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -108,8 +114,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: --prune must be in [0, 1)", file=sys.stderr)
         return 2
     started = time.perf_counter()
+    run_evaluation, failures = evaluate, ()
+    if args.via_zenoh:  # the same arguments, the same report
+        from .evaluate_zenoh import ZenohRunError, evaluate_via_zenoh
+
+        run_evaluation, failures = evaluate_via_zenoh, (ZenohRunError,)
     try:
-        report = evaluate(
+        report = run_evaluation(
             args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
@@ -119,6 +130,9 @@ def run(args: argparse.Namespace) -> int:
         message = " ".join(str(error).split())
         print(f"{PROG}: error: {message}", file=sys.stderr)
         return 2
+    except failures as error:  # a run over Zenoh failed
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 1
     elapsed = time.perf_counter() - started
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
