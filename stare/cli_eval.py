@@ -29,32 +29,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
+from .cli_args import non_negative, positive_int
+
 PROG = "stare eval"
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -66,25 +47,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "file stem, which is the activity label it scores")
     parser.add_argument("--policies", default="mmia,mea,all,random,round-robin",
                         metavar="P,P,...", help="comma-separated policies (default: all five)")
-    parser.add_argument("--budget", type=_positive_int, default=1, metavar="B",
+    parser.add_argument("--budget", type=positive_int, default=1, metavar="B",
                         help="tracks observed per step (default 1; 'all' ignores it)")
-    parser.add_argument("--seeds", type=_positive_int, default=5, metavar="N",
+    parser.add_argument("--seeds", type=positive_int, default=5, metavar="N",
                         help="seeds 0 .. N-1 (default 5)")
     parser.add_argument("--out", required=True, metavar="OUT",
                         help="output directory for report.json and roc.png (created)")
-    parser.add_argument("--step-frames", type=_positive_int, default=15, metavar="F",
+    parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
                         help="video frames per step (default 15)")
-    parser.add_argument("--min-mi", type=_non_negative, default=0.0, metavar="X",
+    parser.add_argument("--min-mi", type=non_negative, default=0.0, metavar="X",
                         help="mmia/mea do not observe a track whose MI is below X bits "
                              "(default 0)")
-    parser.add_argument("--prune", type=_non_negative, default=1e-12, metavar="X",
+    parser.add_argument("--prune", type=non_negative, default=1e-12, metavar="X",
                         help="parser beam: drop states below X times the best (default 1e-12)")
-    parser.add_argument("--max-states", type=_positive_int, default=None, metavar="N",
+    parser.add_argument("--max-states", type=positive_int, default=None, metavar="N",
                         help="parser cap on origins per dotted rule and column (default none)")
     parser.add_argument("--confusion", choices=("detector", "identity"), default="detector",
                         help="detector model in the beliefs' predictions: the simulated "
                              "detector's substitution confusion (default) or identity")
-    parser.add_argument("--substitution-rate", type=_non_negative, default=None, metavar="R",
+    parser.add_argument("--substitution-rate", type=non_negative, default=None, metavar="R",
                         help="simulated detector's substitution rate (default 0.2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--via-zenoh", action="store_true",
