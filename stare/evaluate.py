@@ -314,6 +314,36 @@ def _summarise(per_seed: list[dict], names: Sequence[str]) -> tuple[dict, dict]:
 # --------------------------------------------------------------------------- evaluate
 
 
+def check_run_arguments(policies, budget, step_frames, seeds, min_mi, confident, detector):
+    """The checked (policies, budget, step_frames, seed list, detector settings) of a run."""
+    policies = list(policies)
+    if not policies:
+        raise EvaluationError("no policies given")
+    for p in policies:
+        if p not in POLICIES:
+            raise EvaluationError(f"unknown policy {p!r}; choose from {', '.join(POLICIES)}")
+    if len(set(policies)) != len(policies):
+        raise EvaluationError(f"a policy is listed twice: {policies}")
+    budget = _check_count("budget", budget, 1)
+    step_frames = _check_count("step_frames", step_frames, 1)
+    if isinstance(seeds, Sequence):
+        seed_list = [_check_count("seed", s, 0) for s in seeds]
+        if not seed_list or len(set(seed_list)) != len(seed_list):
+            raise EvaluationError(f"seeds must be distinct and at least one, got {seeds!r}")
+    else:
+        seed_list = list(range(_check_count("seeds", seeds, 1)))
+    if not (isinstance(min_mi, int | float) and math.isfinite(min_mi) and min_mi >= 0):
+        raise EvaluationError(f"min_mi must be a number >= 0, got {min_mi!r}")
+    if not 0.0 < float(confident) < 1.0:
+        raise EvaluationError(f"confident must be in (0, 1), got {confident!r}")
+    settings_detector = {**DEFAULT_DETECTOR, **(detector or {})}
+    unknown = sorted(set(settings_detector) - set(DEFAULT_DETECTOR))
+    if unknown:
+        raise EvaluationError(f"unknown detector setting {unknown[0]!r}; known: "
+                              f"{', '.join(DEFAULT_DETECTOR)}")
+    return policies, budget, step_frames, seed_list, settings_detector
+
+
 def evaluate(
     clips: Sequence[Clip] | str | Path,
     grammars: Sequence[CompiledGrammar | Grammar | str | Path] | str | Path,
@@ -344,31 +374,8 @@ def evaluate(
     compiled = load_grammars(grammars)
     names = tuple(c.grammar.name for c in compiled)
     alphabet = compiled[0].alphabet
-    policies = list(policies)
-    if not policies:
-        raise EvaluationError("no policies given")
-    for p in policies:
-        if p not in POLICIES:
-            raise EvaluationError(f"unknown policy {p!r}; choose from {', '.join(POLICIES)}")
-    if len(set(policies)) != len(policies):
-        raise EvaluationError(f"a policy is listed twice: {policies}")
-    budget = _check_count("budget", budget, 1)
-    step_frames = _check_count("step_frames", step_frames, 1)
-    if isinstance(seeds, Sequence):
-        seed_list = [_check_count("seed", s, 0) for s in seeds]
-        if not seed_list or len(set(seed_list)) != len(seed_list):
-            raise EvaluationError(f"seeds must be distinct and at least one, got {seeds!r}")
-    else:
-        seed_list = list(range(_check_count("seeds", seeds, 1)))
-    if not (isinstance(min_mi, int | float) and math.isfinite(min_mi) and min_mi >= 0):
-        raise EvaluationError(f"min_mi must be a number >= 0, got {min_mi!r}")
-    if not 0.0 < float(confident) < 1.0:
-        raise EvaluationError(f"confident must be in (0, 1), got {confident!r}")
-    settings_detector = {**DEFAULT_DETECTOR, **(detector or {})}
-    unknown = sorted(set(settings_detector) - set(DEFAULT_DETECTOR))
-    if unknown:
-        raise EvaluationError(f"unknown detector setting {unknown[0]!r}; known: "
-                              f"{', '.join(DEFAULT_DETECTOR)}")
+    policies, budget, step_frames, seed_list, settings_detector = check_run_arguments(
+        policies, budget, step_frames, seeds, min_mi, confident, detector)
     if isinstance(confusion, str):
         if confusion == "detector":
             matrix = detector_confusion(alphabet, settings_detector["substitution_rate"])

@@ -28,7 +28,6 @@ directory or one ``.scfg`` file.
 from __future__ import annotations
 
 import io
-import math
 import os
 import shutil
 import subprocess
@@ -48,11 +47,11 @@ from .evaluate import (
     DEFAULT_DETECTOR,
     EvaluationError,
     TrackResult,
-    _check_count,
     _clip_summary,
     _score,
     _summarise,
     _zero_clock,
+    check_run_arguments,
     load_clips,
     load_grammars,
 )
@@ -326,31 +325,8 @@ def evaluate_via_zenoh(
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
     names = tuple(c.grammar.name for c in compiled)
-    policies = list(policies)
-    if not policies:
-        raise EvaluationError("no policies given")
-    for p in policies:
-        if p not in POLICIES:
-            raise EvaluationError(f"unknown policy {p!r}; choose from {', '.join(POLICIES)}")
-    if len(set(policies)) != len(policies):
-        raise EvaluationError(f"a policy is listed twice: {policies}")
-    budget = _check_count("budget", budget, 1)
-    step_frames = _check_count("step_frames", step_frames, 1)
-    if isinstance(seeds, Sequence):
-        seed_list = [_check_count("seed", s, 0) for s in seeds]
-        if not seed_list or len(set(seed_list)) != len(seed_list):
-            raise EvaluationError(f"seeds must be distinct and at least one, got {seeds!r}")
-    else:
-        seed_list = list(range(_check_count("seeds", seeds, 1)))
-    if not (isinstance(min_mi, int | float) and math.isfinite(min_mi) and min_mi >= 0):
-        raise EvaluationError(f"min_mi must be a number >= 0, got {min_mi!r}")
-    if not 0.0 < float(confident) < 1.0:
-        raise EvaluationError(f"confident must be in (0, 1), got {confident!r}")
-    settings_detector = {**DEFAULT_DETECTOR, **(detector or {})}
-    unknown = sorted(set(settings_detector) - set(DEFAULT_DETECTOR))
-    if unknown:
-        raise EvaluationError(f"unknown detector setting {unknown[0]!r}; known: "
-                              f"{', '.join(DEFAULT_DETECTOR)}")
+    policies, budget, step_frames, seed_list, settings_detector = check_run_arguments(
+        policies, budget, step_frames, seeds, min_mi, confident, detector)
     grammar_path = str(Path(grammars).resolve())
     unscored = sorted({a for c in clip_list for a in c.activity_labels().values()} - set(names))
     clips_summary = [_clip_summary(c, step_frames) for c in clip_list]
