@@ -431,6 +431,24 @@ def format_report(report: dict) -> str:
 
 # --------------------------------------------------------------------- run
 
+def viterbi_timings(n: int, repeat: int) -> list[dict]:
+    """Seconds for one Viterbi parse of a whole n-step noisy Delivery, per VIRAT grammar."""
+    from stare.viterbi import viterbi_parse
+
+    obs = delivery_input(n)
+    rows = []
+    for name in ("delivery", "collection", "other"):
+        grammar = _virat(name)()
+        times = []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            viterbi_parse(grammar, VIRAT_ALPHABET, obs)
+            times.append(time.perf_counter() - t0)
+        rows.append({"grammar": name, "steps": n, "repeats": repeat,
+                     "seconds": float(np.median(times))})
+    return rows
+
+
 def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] | None = None,
         json_path: str | os.PathLike | None = None, budget: float | None = 300.0,
         out: TextIO | None = None, progress: TextIO | None = None) -> dict:
@@ -480,7 +498,12 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         "growth": _growth(results, by_name),
         "references": _references(results, by_name),
     }
+    if cases is None:
+        report["viterbi"] = viterbi_timings(150 if quick else 450, repeat)
     out.write(format_report(report) + "\n")
+    for row in report.get("viterbi", []):
+        out.write(f"viterbi {row['grammar']:<11} {row['steps']:>5} steps  "
+                  f"{row['seconds']:.3f} s per whole-track parse (median of {row['repeats']})\n")
     out.flush()
     if json_path is not None:
         Path(json_path).write_text(json.dumps(report, indent=2, allow_nan=False) + "\n",
