@@ -3,10 +3,12 @@
 ::
 
     stare bench parser [--quick] [--repeat R] [--case NAME ...] [--budget S] [--json OUT]
+    stare bench loop [--tracks 10,100,500] [--steps N] [--quick] [--budget S] [--json OUT]
 
 The benchmarks live in the repository's ``benchmarks`` package (not part of
 the installed ``stare`` package), e.g. ``benchmarks/bench_parser.py`` for
-``stare bench parser``; it is imported from the source tree this ``stare``
+``stare bench parser`` and ``benchmarks/bench_loop.py`` for ``stare bench loop`` (the
+services over Zenoh on loopback); it is imported from the source tree this ``stare``
 runs from. A benchmark prints figures and asserts nothing about speed, so
 its exit status is 0 unless the options are bad (status 2).
 """
@@ -22,7 +24,7 @@ from types import ModuleType
 from .cli_args import positive_float, positive_int
 
 PROG = "stare bench"
-SUITES = ("parser",)
+SUITES = ("parser", "loop")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -39,6 +41,13 @@ def load_suite(name: str) -> ModuleType:
     return importlib.import_module(f"benchmarks.bench_{name}")
 
 
+def _track_counts(text: str) -> list[int]:
+    counts = [part.strip() for part in text.split(",")]
+    if not counts or any(not part for part in counts):
+        raise argparse.ArgumentTypeError(f"expected track counts like 10,100,500, got {text!r}")
+    return [positive_int(part) for part in counts]
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("suite", choices=SUITES, help="which benchmark to run")
     parser.add_argument("--quick", action="store_true",
@@ -53,15 +62,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seconds per case before its input is cut short (default 300)")
     parser.add_argument("--json", metavar="OUT", default=None,
                         help="also write the figures to OUT as JSON")
+    parser.add_argument("--tracks", type=_track_counts, default=None, metavar="N,N,...",
+                        help="loop: people at once, one run each (default 10,100,500)")
+    parser.add_argument("--steps", type=positive_int, default=None, metavar="N",
+                        help="loop: steps per run (default 50, 20 for 500+ tracks; "
+                             "--quick 10)")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Benchmark the parser and print the figures (not a test: it asserts nothing)."""
+    """Run a benchmark and print the figures (not a test: it asserts nothing)."""
     try:
         suite = load_suite(args.suite)
-        suite.run(quick=args.quick, repeat=args.repeat, cases=args.case,
-                  json_path=args.json, budget=args.budget)
-    except (ValueError, FileNotFoundError) as error:
+        if args.suite == "loop":
+            if args.repeat is not None or args.case is not None:
+                raise ValueError("--repeat and --case are options of the parser benchmark")
+            suite.run(tracks=args.tracks, steps=args.steps, quick=args.quick,
+                      json_path=args.json, budget=args.budget)
+        else:
+            if args.tracks is not None or args.steps is not None:
+                raise ValueError("--tracks and --steps are options of the loop benchmark")
+            suite.run(quick=args.quick, repeat=args.repeat, cases=args.case,
+                      json_path=args.json, budget=args.budget)
+    except (ValueError, FileNotFoundError, RuntimeError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     return 0
