@@ -37,7 +37,6 @@ import math
 import os
 import platform
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -46,6 +45,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
+
+from services.launcher import free_port, port_accepts
 
 ROOT = Path(__file__).resolve().parents[1]
 GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
@@ -65,18 +66,6 @@ def default_steps(tracks: int, quick: bool) -> int:
 # --- processes ------------------------------------------------------------------------
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _accepts(port: int) -> bool:
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-            return True
-    except OSError:
-        return False
 
 
 def child_env() -> dict[str, str]:
@@ -122,7 +111,7 @@ def start_router(log: Path) -> tuple[subprocess.Popen, str]:
     endpoint = f"tcp/127.0.0.1:{port}"
     proc = _spawn([sys.executable, "-m", "stare", "router", "--listen", endpoint], log)
     deadline = time.monotonic() + 10.0
-    while not _accepts(port):
+    while not port_accepts(port):
         if proc.poll() is not None or time.monotonic() > deadline:
             stop([proc])
             raise RuntimeError(f"stare router did not listen on {endpoint}: "

@@ -43,7 +43,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def _accepts(port: int) -> bool:
+def port_accepts(port: int) -> bool:
     try:
         with socket.create_connection(("127.0.0.1", port), timeout=0.2):
             return True
@@ -149,7 +149,7 @@ class Launcher:
                                           "--listen", endpoint])
         self._start(self.router)
         deadline = time.monotonic() + 10.0
-        while not _accepts(port):
+        while not port_accepts(port):
             if self.router.proc is not None and self.router.proc.poll() is not None:
                 self.say("launcher", f"the router exited with {self.router.proc.returncode}")
                 return None

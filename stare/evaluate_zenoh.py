@@ -258,7 +258,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
 
 
 def _start_router(python: str) -> tuple[subprocess.Popen, str]:
-    from services.launcher import _accepts, free_port
+    from services.launcher import free_port, port_accepts
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
@@ -269,7 +269,7 @@ def _start_router(python: str) -> tuple[subprocess.Popen, str]:
                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.monotonic() + 10.0
-    while not _accepts(port):
+    while not port_accepts(port):
         if proc.poll() is not None or time.monotonic() > deadline:
             _stop(proc)
             raise ZenohRunError(f"the router did not listen on {endpoint}: "
