@@ -339,53 +339,83 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
                 end=end, log_scale=log_scale, log_err=c.log_err, steps=c.steps + 1,
                 gc_at=c.gc_at)
     if out.n_live >= out.gc_at:
-        out = collect(out)
+        out = collect(g, out)
     return out
 
 
-def collect(c: Chart) -> Chart:
-    """Drop the columns no state can complete again, and renumber the positions.
+def collect(g: CompiledGrammar, c: Chart) -> Chart:
+    """Drop the waiting states that can never advance again, and the columns left empty.
 
-    A column stays alive while its origin is the origin of a state or open
-    block in the current column, or of a waiting state in another live column
-    (that state may still be completed, and its completion then needs this
-    column). It runs when the live columns have grown by a quarter since the
-    last time, so its cost per step stays constant.
+    A waiting state ``X_q -> ... . Z ...`` stored in column r advances only
+    if a Z (or something Z reaches by unit rules) still completes with
+    origin r. What can still complete with origin p is known from the top
+    down: the left-hand sides of the current column's states and open blocks
+    with origin p, and of the live waiting states with origin p in later
+    columns. So one pass from the newest column down marks the live waiting
+    states; a column stays only while something can complete with its origin.
+    It runs when the live columns have grown by a quarter since the last
+    time, so its cost per step stays constant.
     """
     n_live = c.n_live
-    alive = np.zeros(n_live, dtype=bool)
-    alive[c.t_k] = True
-    alive[c.b_k] = True
-    alive[n_live - 1] = True
+    n = g.n_nonterminals
+    cur = n_live - 1
+    can = np.zeros((n_live, n), dtype=bool)
+    can[c.t_k, g.dot_lhs[c.t_d]] = True
+    can[c.b_k, g.block_nt[c.b_b]] = True
     starts = c.cols.data[:n_live, 1]
     ends = np.append(starts[1:], c.n_store)
-    s_k = c.ints.data[:, 1]
-    for p in range(n_live - 1, -1, -1):
-        if alive[p] and ends[p] > starts[p]:
-            alive[s_k[starts[p]:ends[p]]] = True
+    ints = c.ints.data[: c.n_store]
+    entry_live = np.zeros(c.n_store, dtype=bool)
+    entry_live[starts[cur]:] = True
+    reaches = g.unit_reach
+    for p in range(cur, -1, -1):
+        a, b = starts[p], ends[p]
+        if b == a:
+            continue
+        if p == cur:
+            live = np.arange(a, b)
+            can[ints[live, 1], g.dot_lhs[ints[live, 2]]] = True
+            continue
+        waits = g.dot_sym[ints[a:b, 2]]
+        # The column's own predictions (origin p) can make more of it live: repeat
+        # until what can complete with origin p stops growing.
+        while can[p].any():
+            before = can[p].copy()
+            entry_live[a:b] = reaches[:, before].any(axis=1)[waits]
+            live = np.flatnonzero(entry_live[a:b]) + a
+            can[ints[live, 1], g.dot_lhs[ints[live, 2]]] = True
+            if (can[p] == before).all():
+                break
+    alive = can.any(axis=1)
+    alive[cur] = True
     gc_at = max(64, int(np.count_nonzero(alive) * 1.25) + 1)
-    if alive.all():
+    if entry_live.all() and alive.all():
         return c.replace(gc_at=gc_at)
     new_pos = np.cumsum(alive) - 1
-    keep = alive[c.ints.data[: c.n_store, 0]]
-    ints = c.ints.data[: c.n_store][keep]
-    ints[:, :2] = new_pos[ints[:, :2]]
+    keep = entry_live & alive[ints[:, 0]]
+    kept = ints[keep]
+    kept[:, :2] = new_pos[kept[:, :2]]
     flts = c.flts.data[: c.n_store][keep]
     cols = c.cols.data[:n_live].copy()
     nc_owner = np.repeat(np.arange(n_live), np.diff(np.append(cols[:, 2], c.n_nc)))
-    nc_keep = alive[nc_owner]
-    nci = c.nci.data[: c.n_nc][nc_keep]
+    nci = c.nci.data[: c.n_nc]
+    z_live = (can.astype(np.int8) @ reaches.T.astype(np.int8)) > 0
+    z_live[cur] = True
+    nc_keep = alive[nc_owner] & z_live[nc_owner, nci[:, 2]]
+    nci = nci[nc_keep]
     nci[:, 0] = new_pos[nci[:, 0]]
     ncf = c.ncf.data[: c.n_nc][nc_keep]
+    nc_owner = new_pos[nc_owner[nc_keep]]
     cols = cols[alive]
-    counts = np.bincount(ints[:, 0], minlength=len(cols))
+    counts = np.bincount(kept[:, 0], minlength=len(cols))
     cols[:, 1] = np.cumsum(counts) - counts
-    nc_counts = np.bincount(new_pos[nc_owner[nc_keep]], minlength=len(cols))
+    nc_counts = np.bincount(nc_owner, minlength=len(cols))
     cols[:, 2] = np.cumsum(nc_counts) - nc_counts
-    has = cols[:, 3] >= 0
-    cols[has, 3] = new_pos[cols[has, 3]]
+    reach = np.full(len(cols), -1, dtype=np.int64)
+    np.maximum.at(reach, nc_owner, nci[:, 0])
+    cols[:, 3] = reach
     return c.replace(
-        cols=_Buffer(cols, len(cols)), n_live=len(cols), ints=_Buffer(ints, len(ints)),
-        flts=_Buffer(flts, len(flts)), n_store=len(ints), nci=_Buffer(nci, len(nci)),
+        cols=_Buffer(cols, len(cols)), n_live=len(cols), ints=_Buffer(kept, len(kept)),
+        flts=_Buffer(flts, len(flts)), n_store=len(kept), nci=_Buffer(nci, len(nci)),
         ncf=_Buffer(ncf, len(ncf)), n_nc=len(nci), t_k=new_pos[c.t_k], b_k=new_pos[c.b_k],
         gc_at=gc_at)

@@ -114,6 +114,8 @@ class CompiledGrammar:
         self.left_closure = _closure(p_left, grammar, "left-corner")
         self.unit_closure = _closure(p_unit, grammar, "unit-production")
         self.has_units = bool(p_unit.any())
+        # unit_reach[Y, X]: a complete X also completes Y through unit rules (Y =>* X).
+        self.unit_reach = self.unit_closure > 0
 
 
 def find_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple[str, float]]]]:
