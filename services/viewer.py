@@ -1,0 +1,132 @@
+"""The live viewer: the attention loop in rerun.
+
+::
+
+    python -m services.viewer (--save FILE.rrd | --serve | --spawn) [--grpc-port 9876]
+        [--web-port 9090] [--connect ...] [--camera cam0]
+
+Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
+        (`AttentionDecision`), ``keys.belief_all(camera)`` (`ActivityBelief`),
+        ``keys.track_ended(camera)`` (`TrackEnded`); all with droppable queues (oldest
+        dropped when full): viewing never slows the loop down.
+Writes: nothing but its heartbeat and stats (``extra``: messages logged per kind).
+
+What is logged where is `services.viewer_log`. Modes (exactly one):
+
+* ``--save FILE.rrd``: stream to a file (footer written at a clean stop, SIGTERM included);
+* ``--serve``: a gRPC server on ``--grpc-port`` and the web viewer on ``--web-port``
+  (127.0.0.1; both URLs printed at start);
+* ``--spawn``: start the desktop viewer (``rerun`` CLI). Never used in tests: the SDK
+  itself sends no usage data, the desktop viewer does unless ``rerun analytics disable``.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from dataclasses import dataclass
+
+from schemas import keys
+from schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
+
+from .runtime import Service, ServiceConfig, config_or_exit, configure_logging, run_service
+from .runtime_config import setting
+
+log = logging.getLogger("services.viewer")
+
+NAME = "viewer"
+APPLICATION_ID = "stare"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ViewerConfig(ServiceConfig):
+    save: str | None = setting(None, "stream the recording to this .rrd file")
+    serve: bool = setting(False, "serve gRPC + the web viewer on localhost")
+    spawn: bool = setting(False, "start the desktop viewer (not for tests or CI)")
+    grpc_port: int = setting(9876, "gRPC port for --serve", min=1, max=65535)
+    web_port: int = setting(9090, "web viewer port for --serve", min=1, max=65535)
+    open_browser: bool = setting(False, "--serve: open the web viewer in a browser")
+    queue_droppable: int = setting(
+        1000, "queue length per subscription (oldest dropped when full)", min=1,
+        max=100_000)
+
+    def __post_init__(self) -> None:
+        modes = [m for m, on in (("--save", bool(self.save)), ("--serve", self.serve),
+                                 ("--spawn", self.spawn)) if on]
+        if len(modes) != 1:
+            raise ValueError("give exactly one of --save FILE.rrd, --serve, --spawn"
+                             + (f" (got {', '.join(modes)})" if modes else ""))
+
+
+def open_recording(config: ViewerConfig):
+    """The explicit recording stream with its sink attached; (stream, printed URLs)."""
+    import rerun as rr
+
+    from .viewer_log import blueprint
+
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"stare-{config.camera}")
+    urls: list[str] = []
+    if config.save:
+        rec.save(config.save, default_blueprint=blueprint())
+    elif config.serve:
+        grpc = rec.serve_grpc(grpc_port=config.grpc_port, default_blueprint=blueprint())
+        rr.serve_web_viewer(web_port=config.web_port, open_browser=config.open_browser,
+                            connect_to=grpc)
+        urls = [f"gRPC: {grpc}",
+                f"web viewer: http://127.0.0.1:{config.web_port}/?url={grpc}"]
+    else:
+        rec.spawn(connect=True, default_blueprint=blueprint())
+    return rec, urls
+
+
+def make_setup(config: ViewerConfig, viewer):
+    """The `run_service` setup: droppable subscriptions feeding ``viewer`` (a ViewerLog),
+    each message counted in the stats' ``extra`` by kind."""
+
+    def setup(svc: Service) -> None:
+        def counted(kind: str, fn):
+            def handler(msg) -> None:
+                fn(msg)
+                svc.count(kind)
+
+            return handler
+
+        cam = config.camera
+        for key, kind, fn, type_ in (
+            (keys.tracks(cam), "tracks", viewer.on_tracks, StepTracks),
+            (keys.attention(cam), "decisions", viewer.on_decision, AttentionDecision),
+            (keys.belief_all(cam), "beliefs", viewer.on_belief, ActivityBelief),
+            (keys.track_ended(cam), "ended", viewer.on_ended, TrackEnded),
+        ):
+            svc.subscribe(key, counted(kind, fn), type_, droppable=True)
+        log.info("%s: viewing camera %s", NAME, cam)
+
+    return setup
+
+
+def main(config: ViewerConfig) -> int:
+    from .annotations import with_instance
+    from .viewer_log import ViewerLog
+
+    configure_logging(config.log_level)
+    config = with_instance(config, NAME)
+    try:
+        rec, urls = open_recording(config)
+    except (OSError, RuntimeError) as exc:  # a port in use, no rerun CLI for --spawn
+        log.error("%s: %s", NAME, exc)
+        return 1
+    for url in urls:
+        print(f"{NAME}: {url}", flush=True)
+    if config.save:
+        print(f"{NAME}: saving to {config.save}", flush=True)
+    viewer = ViewerLog(rec, send_blueprints=True)
+    try:
+        return run_service(NAME, config, make_setup(config, viewer))
+    finally:
+        rec.flush()
+        rec.disconnect()  # writes the .rrd footer
+        log.info("%s: %d messages logged", NAME, viewer.logged)
+
+
+if __name__ == "__main__":
+    sys.exit(main(config_or_exit(ViewerConfig, prog="python -m services.viewer")))

@@ -1,0 +1,160 @@
+"""Messages -> rerun calls: the pure part of the live viewer (no Zenoh).
+
+`ViewerLog` takes the loop's messages and logs them on an explicit
+``rr.RecordingStream`` at ``set_time("step", sequence=step)``:
+
+* ``/tracks/{id}/entropy``, ``/tracks/{id}/expected_entropy``,
+  ``/tracks/{id}/mutual_information``: `rr.Scalars` from each `ActivityBelief` (their
+  `rr.SeriesLines` styling is logged once per track, static);
+* ``/tracks/{id}/posterior/{grammar}``: the activity posterior, one scalar per grammar;
+* ``/camera/tracks``: `rr.Boxes2D` of the step's tracks labelled with their ids, the
+  attended ones in `ATTENDED` colour once the step's `AttentionDecision` is known;
+* ``/log/decisions``: `rr.TextLog` of every decision and every `TrackEnded` (with its
+  Viterbi symbols).
+
+`blueprint(track_ids)` is the default layout: the camera view on the left, a
+TimeSeriesView of entropies and one of mutual information on the right. Entity path
+filters only take wildcards at the end, so the series views list each track's paths;
+`ViewerLog` re-sends the blueprint when a new track appears (``send_blueprints=True``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
+
+TIMELINE = "step"
+CAMERA = "/camera/tracks"
+DECISIONS = "/log/decisions"
+SERIES = ("entropy", "expected_entropy", "mutual_information")
+ATTENDED = (255, 80, 40)
+UNATTENDED = (90, 160, 255)
+_STYLE = {
+    "entropy": ((90, 160, 255), 2.0),
+    "expected_entropy": ((160, 160, 160), 1.0),
+    "mutual_information": ((255, 80, 40), 2.0),
+}
+
+
+def track_path(track_id: int, what: str) -> str:
+    return f"/tracks/{track_id}/{what}"
+
+
+def blueprint(track_ids: Iterable[int] = ()) -> rrb.Blueprint:
+    ids = sorted(set(track_ids))
+    entropy = [track_path(i, s) for i in ids for s in ("entropy", "expected_entropy")]
+    mi = [track_path(i, "mutual_information") for i in ids]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial2DView(origin="/camera", name="camera"),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/tracks", contents=entropy or [],
+                                   name="entropy (bits)"),
+                rrb.TimeSeriesView(origin="/tracks", contents=mi or [],
+                                   name="mutual information (bits)"),
+            ),
+        ),
+        collapse_panels=False,
+    )
+
+
+class ViewerLog:
+    """Logs loop messages on ``rec``; every ``on_*`` method is one message."""
+
+    def __init__(self, rec: rr.RecordingStream, *, send_blueprints: bool = False) -> None:
+        self.rec = rec
+        self.send_blueprints = send_blueprints
+        self.styled: set[int] = set()
+        self.posterior_styled: set[tuple[int, str]] = set()
+        self.tracks: dict[int, StepTracks] = {}  # step -> its tracks (until decided)
+        self.decided: dict[int, set[int]] = {}  # step -> attended tracks
+        self.logged = 0
+
+    def _at(self, step: int) -> None:
+        self.rec.set_time(TIMELINE, sequence=step)
+
+    def _boxes(self, msg: StepTracks, attended: set[int]) -> None:
+        self._at(msg.step)
+        boxes = msg.tracks
+        self.rec.log(CAMERA, rr.Boxes2D(
+            mins=[(b.bbox_xywh_px[0], b.bbox_xywh_px[1]) for b in boxes],
+            sizes=[(b.bbox_xywh_px[2], b.bbox_xywh_px[3]) for b in boxes],
+            labels=[str(b.track_id) for b in boxes],
+            colors=[ATTENDED if b.track_id in attended else UNATTENDED for b in boxes],
+            show_labels=True,
+        ))
+        self.logged += 1
+
+    def on_tracks(self, msg: StepTracks) -> None:
+        if msg.step == 0:  # a new stream (its step-0 decision may already be here)
+            self.tracks.clear()
+            self.decided = {0: self.decided[0]} if 0 in self.decided else {}
+        self._boxes(msg, self.decided.pop(msg.step, set()))
+        self.tracks[msg.step] = msg
+        for old in [s for s in self.tracks if s < msg.step - 16]:
+            del self.tracks[old]
+        for old in [s for s in self.decided if s < msg.step - 16]:
+            del self.decided[old]
+
+    def on_decision(self, msg: AttentionDecision) -> None:
+        chosen = set(msg.chosen_track_ids)
+        tracks = self.tracks.pop(msg.step, None)
+        if tracks is not None:
+            self._boxes(tracks, chosen)  # the same step again, now coloured
+        else:
+            self.decided[msg.step] = chosen
+        self._at(msg.step)
+        ids = ", ".join(map(str, msg.chosen_track_ids)) or "none"
+        scores = " ".join(f"{s.track_id}:{s.mutual_information_bits:.3f}"
+                          for s in msg.scores)
+        text = f"step {msg.step}: {msg.policy} attends {ids}"
+        if scores:
+            text += f" (MI bits {scores})"
+        if msg.reason:
+            text += f"; {msg.reason}"
+        self.rec.log(DECISIONS, rr.TextLog(text, level="INFO"))
+        self.logged += 1
+
+    def _style(self, track_id: int) -> None:
+        if track_id in self.styled:
+            return
+        self.styled.add(track_id)
+        for what in SERIES:
+            color, width = _STYLE[what]
+            self.rec.log(track_path(track_id, what), rr.SeriesLines(
+                colors=[color], widths=[width], names=[f"{track_id} {what}"]), static=True)
+        if self.send_blueprints:
+            self.rec.send_blueprint(blueprint(self.styled))
+
+    def on_belief(self, msg: ActivityBelief) -> None:
+        self._style(msg.track_id)
+        self._at(msg.step)
+        i = msg.track_id
+        self.rec.log(track_path(i, "entropy"), rr.Scalars([msg.entropy_bits]))
+        self.rec.log(track_path(i, "expected_entropy"), rr.Scalars([msg.expected_entropy_bits]))
+        self.rec.log(track_path(i, "mutual_information"),
+                     rr.Scalars([msg.mutual_information_bits]))
+        for grammar, p in zip(msg.grammars, msg.posterior, strict=True):
+            path = track_path(i, f"posterior/{grammar}")
+            if (i, grammar) not in self.posterior_styled:
+                self.posterior_styled.add((i, grammar))
+                self.rec.log(path, rr.SeriesLines(names=[f"{i} {grammar}"]), static=True)
+            self.rec.log(path, rr.Scalars([p]))
+        self.logged += 1
+
+    def on_ended(self, msg: TrackEnded) -> None:
+        self._at(msg.step)
+        symbols = msg.viterbi_symbols.get(msg.best, [])
+        posterior = dict(zip(msg.grammars, msg.final_posterior, strict=True))
+        text = (f"track {msg.track_id} ended at step {msg.step}: best {msg.best} "
+                f"(p={posterior[msg.best]:.3f}, observed {msg.n_observed}/{msg.n_steps}); "
+                f"viterbi {' '.join(symbols) or '-'}")
+        others = {g: s for g, s in msg.viterbi_symbols.items() if g != msg.best}
+        for g, s in sorted(others.items()):
+            text += f"; {g}: {' '.join(s) or '-'}"
+        self.rec.log(DECISIONS, rr.TextLog(text, level="INFO"))
+        self.logged += 1
