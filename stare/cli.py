@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from . import cli_bench, cli_eval, cli_parse, cli_run, cli_services
+from . import cli_bench, cli_eval, cli_parse, cli_recording, cli_run, cli_services
 
 Subcommand = tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
@@ -26,6 +26,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "eval": (cli_eval.add_arguments, cli_eval.run),
     "service": (cli_run.add_service_arguments, cli_run.run_service),
     "run": (cli_run.add_run_arguments, cli_run.run_pipeline),
+    "recording": (cli_recording.add_arguments, cli_recording.run),
 }
 
 

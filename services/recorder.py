@@ -1,0 +1,341 @@
+"""The recorder: writes every message on the network to MCAP files, in its wire encoding.
+
+::
+
+    python -m services.recorder --out DIR [--keys KEY_EXPR ...] [--flush-interval 1.0]
+        [--max-bytes N] [--max-seconds S] [--connect ...]
+
+Reads:  `keys.everything()` (``stare/**`` plus the ``@stats``/``@heartbeat`` keys, which
+        wildcards never match), or the ``--keys`` expressions.
+Writes: ``DIR/stare-YYYYmmddTHHMMSSZ.mcap`` (the file's start time, UTC; ``_001``,
+        ``_002``... appended when that name is taken).
+
+Raw payloads: `Service.subscribe` always hands decoded objects to its handlers, so the
+recorder declares plain Zenoh subscribers on `Service.session` and queues
+``(key, payload bytes, receive time)`` in its own `Inbox` (the runtime's non-blocking
+bounded queues: one per kind of key, droppable kinds drop their oldest item, reliable kinds
+refuse new ones, both counted). Nothing is added to the runtime. Payloads are written as
+received; they are decoded only far enough to read ``t_ns`` (a payload that does not
+decode is still written, and counted in ``undecodable``).
+
+MCAP layout: one channel per key (topic = the key), message encoding ``msgpack``, the
+key's message type registered as the channel schema (``schemas/json/{Type}.json``,
+encoding ``jsonschema``; no schema for keys outside `schemas.keys`), zstd chunks,
+``log_time`` = receive time (ns since the epoch), ``publish_time`` = the message's
+``t_ns`` (receive time when it has none).
+
+Long sessions: the chunk in progress is finished and flushed to the OS at least every
+``--flush-interval`` seconds, so a SIGKILL loses at most that much; a new file is started
+once the current one reaches ``--max-bytes`` or ``--max-seconds`` (0: no limit). On
+SIGINT/SIGTERM the file is finished (summary, statistics, indexes) before exit.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+from typing import IO, Any
+
+import msgspec
+import zenoh
+from mcap.writer import CompressionType, Writer
+
+from schemas import keys
+
+from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime_config import setting
+from .runtime_loop import Inbox, Queue
+
+log = logging.getLogger("services.recorder")
+
+NAME = "recorder"
+SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas" / "json"
+MESSAGE_ENCODING = "msgpack"
+SCHEMA_ENCODING = "jsonschema"
+PROFILE = "stare"
+_TICK_S = 0.05
+#: Chunks are finished this much (at most a tenth of the interval) before they are due.
+_FLUSH_MARGIN_S = 0.05
+
+
+@dataclass(frozen=True, kw_only=True)
+class RecorderConfig(ServiceConfig):
+    out: str = setting("recordings", "directory the .mcap files are written to")
+    keys: tuple[str, ...] = setting(
+        (), "key expressions to record (repeatable; default: everything)")
+    flush_interval: float = setting(
+        1.0, "seconds between chunk flushes (at most this much is lost on a crash)",
+        min=0.01, max=3600.0)
+    max_bytes: int = setting(
+        0, "start a new file once this many bytes are written (0: no limit)",
+        min=0, max=2**62)
+    max_seconds: float = setting(
+        0.0, "start a new file after this many seconds (0: no limit)", min=0.0, max=10**7)
+    chunk_bytes: int = setting(
+        1024 * 1024, "uncompressed chunk size that finishes a chunk early",
+        min=1024, max=2**31 - 1)
+    queue_droppable: int = setting(
+        256, "queue length per droppable kind of key (oldest dropped when full)",
+        min=1, max=100_000)
+
+
+class _Stamp(msgspec.Struct):
+    """Just the ``t_ns`` of any message, every other field ignored."""
+
+    t_ns: int | None = None
+
+
+_stamp_decoder = msgspec.msgpack.Decoder(_Stamp)
+
+
+def publish_time(data: bytes, default: int) -> int | None:
+    """The ``t_ns`` in a msgpack message, ``default`` if it has none; None if it does
+    not decode."""
+    try:
+        t_ns = _stamp_decoder.decode(data).t_ns
+    except (msgspec.DecodeError, RecursionError):
+        return None
+    return t_ns if isinstance(t_ns, int) and 0 <= t_ns < 2**64 else default
+
+
+@cache
+def _schema_data(type_name: str) -> bytes:
+    return (SCHEMA_DIR / f"{type_name}.json").read_bytes()
+
+
+def schema_for(key: str) -> tuple[str, bytes] | None:
+    """(type name, JSON Schema bytes) of the messages on ``key``, None if unknown."""
+    try:
+        type_ = keys.message_type_for(key)
+    except ValueError:
+        return None
+    if type_ is None:
+        return None
+    return type_.__name__, _schema_data(type_.__name__)
+
+
+def file_name(out: Path, start_ns: int) -> Path:
+    """``out/stare-YYYYmmddTHHMMSSZ.mcap`` for ``start_ns``, made unique with ``_NNN``."""
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(start_ns / 1e9))
+    path = out / f"stare-{stamp}.mcap"
+    n = 0
+    while path.exists():
+        n += 1
+        path = out / f"stare-{stamp}_{n:03d}.mcap"
+    return path
+
+
+class McapFile:
+    """One open recording: channels and schemas registered on first use."""
+
+    def __init__(self, path: Path, chunk_bytes: int) -> None:
+        self.path = path
+        self.started = time.monotonic()
+        self._stream: IO[bytes] = path.open("xb")
+        self._writer = Writer(self._stream, chunk_size=chunk_bytes,
+                              compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE)
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self.messages = 0
+        self._pending = 0  # payload bytes since the last flush
+
+    def _channel(self, key: str) -> int:
+        channel = self._channels.get(key)
+        if channel is None:
+            schema_id = 0
+            schema = schema_for(key)
+            if schema is not None:
+                name, data = schema
+                schema_id = self._schemas.get(name, 0)
+                if not schema_id:
+                    schema_id = self._schemas[name] = self._writer.register_schema(
+                        name=name, encoding=SCHEMA_ENCODING, data=data)
+            channel = self._channels[key] = self._writer.register_channel(
+                topic=key, message_encoding=MESSAGE_ENCODING, schema_id=schema_id)
+        return channel
+
+    def write(self, key: str, data: bytes, log_time: int, publish_time: int) -> None:
+        self._writer.add_message(self._channel(key), log_time=log_time, data=data,
+                                 publish_time=publish_time, sequence=self.messages)
+        self.messages += 1
+        self._pending += len(data) + 64
+
+    @property
+    def size(self) -> int:
+        """Bytes on disk plus (uncompressed) bytes not flushed yet: an upper estimate."""
+        return self._stream.tell() + self._pending
+
+    def flush(self) -> None:
+        self._writer.flush()
+        self._pending = 0
+
+    def finish(self) -> None:
+        try:
+            self._writer.finish()
+        finally:
+            self._stream.close()
+
+
+class Recorder:
+    """Queues raw samples from Zenoh callbacks; writes them on the service thread."""
+
+    def __init__(self, svc: Service, config: RecorderConfig) -> None:
+        self.svc = svc
+        self.config = config
+        self.out = Path(config.out)
+        self.inbox = Inbox()
+        self._queues: dict[str, Queue] = {}
+        self._lock = threading.Lock()
+        self._subscribers: list[Any] = []
+        self.file: McapFile | None = None
+        self._last_flush = time.monotonic()
+
+    def start(self) -> None:
+        self.out.mkdir(parents=True, exist_ok=True)
+        self._open()
+        for key_expr in self.config.keys or keys.everything():
+            self._subscribers.append(
+                self.svc.session.declare_subscriber(key_expr, self._on_sample))
+        log.info("%s: recording %s into %s", NAME,
+                 ", ".join(self.config.keys or keys.everything()), self.out)
+
+    def _queue(self, key: str) -> Queue:
+        """The queue of ``key``'s kind (one per kind, not per key: track ids come and go)."""
+        try:
+            kind: str = keys.parse(key).kind
+        except ValueError:
+            kind = "other"
+        queue = self._queues.get(kind)
+        if queue is None:
+            with self._lock:
+                queue = self._queues.get(kind)
+                if queue is None:
+                    drop = kind != "other" and keys.QOS[keys.Kind(kind)].droppable
+                    size = (self.config.queue_droppable if drop
+                            else self.config.queue_reliable)
+                    queue = self._queues[kind] = self.inbox.queue(kind, size, drop)
+        return queue
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        """Zenoh callback thread: copy and queue, never block, never raise."""
+        received = time.time_ns()
+        try:
+            if sample.kind != zenoh.SampleKind.PUT:
+                return
+            key = str(sample.key_expr)
+            outcome = self.inbox.put(self._queue(key),
+                                     (key, sample.payload.to_bytes(), received))
+            if outcome == "dropped_oldest":
+                self.svc.count("queue_dropped")
+            elif outcome == "overflow":
+                self.svc.count("overflow")
+        except Exception:  # must not escape into Zenoh's thread
+            log.exception("%s: error in subscriber callback", NAME)
+
+    def _open(self) -> None:
+        path = file_name(self.out, time.time_ns())
+        self.file = McapFile(path, self.config.chunk_bytes)
+        self._last_flush = time.monotonic()
+        log.info("%s: writing %s", NAME, path)
+
+    def _close(self) -> None:
+        if self.file is not None:
+            current, self.file = self.file, None
+            current.finish()
+            log.info("%s: finished %s (%d messages)", NAME, current.path, current.messages)
+
+    def write(self, key: str, data: bytes, received: int) -> None:
+        stamp = publish_time(data, received)
+        if stamp is None:
+            self.svc.count("undecodable")
+            stamp = received
+        if self.file is None:
+            self._open()
+        assert self.file is not None
+        self.file.write(key, data, received, stamp)
+        self.svc.count("recorded")
+        if self.config.max_bytes and self.file.size >= self.config.max_bytes:
+            self.rotate()
+
+    def rotate(self) -> None:
+        self._close()
+        self._open()
+        self.svc.count("files")
+
+    @property
+    def flush_due(self) -> float:
+        """When the chunk in progress is to be finished (monotonic time): a little before
+        ``flush_interval`` is up, so that it is never longer than that."""
+        interval = self.config.flush_interval
+        return self._last_flush + interval - min(_FLUSH_MARGIN_S, interval / 10)
+
+    def tick(self) -> None:
+        """Flush and rotate by time."""
+        now = time.monotonic()
+        if self.file is None:
+            return
+        if self.config.max_seconds and now - self.file.started >= self.config.max_seconds:
+            if self.file.messages:
+                self.rotate()
+            else:  # nothing recorded yet: keep this file rather than leave empty ones
+                self.file.started = now
+        elif now >= self.flush_due:
+            self.file.flush()
+            self._last_flush = now
+
+    def run(self) -> None:
+        while not self.svc.stopping:
+            self.svc.poll(0.0)  # heartbeats and stats
+            deadline = min(time.monotonic() + _TICK_S, self.flush_due)
+            while time.monotonic() < deadline and not self.svc.stopping:
+                got = self.inbox.get(max(0.0, deadline - time.monotonic()))
+                if got is None:
+                    break
+                self.write(*got[1])
+            self.tick()
+
+    def close(self) -> None:
+        """Stop listening, write what is queued, finish the file."""
+        for sub in self._subscribers:
+            try:
+                sub.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._subscribers.clear()
+        try:
+            while (got := self.inbox.get(0.0)) is not None:
+                self.write(*got[1])
+        finally:
+            self.inbox.close()
+            self._close()
+
+
+def main(config: RecorderConfig) -> int:
+    configure_logging(config.log_level)
+    try:
+        with Service(NAME, config) as svc:
+            recorder = Recorder(svc, config)
+            try:
+                recorder.start()
+                recorder.run()
+            finally:
+                recorder.close()
+    except SessionError as exc:
+        log.error("%s: %s", NAME, exc)
+        return 1
+    except OSError as exc:
+        log.error("%s: %s", NAME, exc)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(config_or_exit(RecorderConfig, prog="python -m services.recorder")))

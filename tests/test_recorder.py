@@ -1,0 +1,245 @@
+"""The recorder as a real process against a real router on loopback.
+
+A client session of the test process publishes typed messages; the recorder writes them
+to MCAP; the files are read back with `stare.recording` and `stare recording`.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import zenoh_fixtures
+from mcap.reader import make_reader
+from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
+
+from schemas import codec, keys
+from schemas.messages import AttentionDecision, BeliefsDone, Heartbeat, StepTracks, TrackBox
+from services.runtime_session import publisher_options
+from stare.cli import main
+from stare.recording import info, iter_messages, scan
+
+router = zenoh_fixtures.router
+zsession = zenoh_fixtures.zsession
+
+CAMERA = "rec-test"
+
+
+def _start(router: str, out: Path, instance: str, *flags: str) -> subprocess.Popen:
+    log = out.parent / f"{instance}.log"
+    with log.open("w") as stream:
+        return subprocess.Popen(
+            [sys.executable, "-m", "services.recorder", "--connect", router, "--out",
+             str(out), "--instance", instance, "--stats-interval", "0.5", *flags],
+            cwd=ROOT, env=child_env(), stdout=stream, stderr=subprocess.STDOUT)
+
+
+def _wait_live(zsession, proc: subprocess.Popen, instance: str) -> None:
+    def live() -> bool:
+        assert proc.poll() is None, "the recorder exited early"
+        replies = zsession.liveliness().get(keys.liveliness("recorder", instance),
+                                            timeout=0.5)
+        return any(r.ok is not None for r in replies)
+
+    wait_for(live, 10, "the recorder's liveliness token")
+    time.sleep(0.3)  # its subscriptions reach the router with the token; a margin anyway
+
+
+class Publisher:
+    def __init__(self, session) -> None:
+        self.session = session
+        self.pubs: dict[str, object] = {}
+        self.sent: list[tuple[str, object, float]] = []  # (key, msg, wall time)
+
+    def put(self, key: str, msg) -> None:
+        pub = self.pubs.get(key)
+        if pub is None:
+            pub = self.pubs[key] = self.session.declare_publisher(key,
+                                                                  **publisher_options(key))
+        pub.put(codec.encode(msg))
+        self.sent.append((key, msg, time.time()))
+
+    def close(self) -> None:
+        for pub in self.pubs.values():
+            pub.undeclare()
+
+
+def _tracks(step: int) -> StepTracks:
+    return StepTracks(camera_id=CAMERA, step=step, t_ns=1_000_000 + step, frame_start=step,
+                      frame_end=step + 1, tracks=[TrackBox(track_id=1,
+                                                           bbox_xywh_px=(1.0, 2.0, 3.0, 4.0))])
+
+
+def _recorded(files) -> list[tuple[str, object]]:
+    out = []
+    for path in files:
+        for topic, m in iter_messages(path):
+            out.append((topic, codec.decode_for_key(topic, m.data)))
+    return out
+
+
+def _by_key(pairs, only=None) -> dict[str, list]:
+    """Messages per key, in order (Zenoh keeps the order per key, not across priorities)."""
+    out: dict[str, list] = {}
+    for k, m in pairs:
+        if only is None or k in only:
+            out.setdefault(k, []).append(m)
+    return out
+
+
+def test_records_typed_messages_and_finishes_on_sigterm(router, zsession, tmp_path, capsys):
+    out = tmp_path / "rec"
+    proc = _start(router, out, "rec-a")
+    pub = Publisher(zsession)
+    try:
+        _wait_live(zsession, proc, "rec-a")
+        for step in range(5):
+            pub.put(keys.tracks(CAMERA), _tracks(step))
+            pub.put(keys.attention(CAMERA), AttentionDecision(
+                camera_id=CAMERA, step=step, t_ns=2_000_000 + step, policy="mmia", budget=1,
+                chosen_track_ids=[1]))
+        for shard in range(2):
+            pub.put(keys.beliefs_done(CAMERA), BeliefsDone(
+                camera_id=CAMERA, step=4, t_ns=3_000_000 + shard, shard=shard, n_shards=2))
+        pub.put(keys.heartbeat("fake", "fake-1"), Heartbeat(
+            service="fake", instance="fake-1", t_ns=4_000_000, pid=7, step=4))
+        time.sleep(0.5)
+    finally:
+        pub.close()
+        assert stop_process(proc) == 0, (tmp_path / "rec-a.log").read_text()
+    files = sorted(out.glob("stare-*.mcap"))
+    assert len(files) == 1, files
+    with files[0].open("rb") as f:
+        summary = make_reader(f).get_summary()  # finished: summary and statistics
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count >= 13 and summary.chunk_indexes
+    rec = info(files[0])
+    assert rec.whole
+    channels = {c.topic: c for c in rec.channels}
+    assert (channels[keys.tracks(CAMERA)].messages, channels[keys.tracks(CAMERA)].schema) \
+        == (5, "StepTracks")
+    assert channels[keys.attention(CAMERA)].messages == 5
+    assert channels[keys.beliefs_done(CAMERA)].schema == "BeliefsDone"
+    assert channels[keys.beliefs_done(CAMERA)].messages == 2
+    assert channels[keys.heartbeat("fake", "fake-1")].schema == "Heartbeat"
+    assert all(c.schema_encoding == "jsonschema" and c.message_encoding == "msgpack"
+               for c in rec.channels)
+    # the recorder's own stats and heartbeats are recorded too (own subscriptions for @)
+    assert keys.stats("recorder", "rec-a") in channels
+    sent = _by_key((k, m) for k, m, _ in pub.sent)
+    assert _by_key(_recorded(files), set(sent)) == sent
+    stamps = {m.publish_time for t, m in iter_messages(files[0])
+              if t == keys.tracks(CAMERA)}
+    assert stamps == {1_000_000 + s for s in range(5)}
+    assert main(["recording", "info", str(files[0])]) == 0
+    text = capsys.readouterr().out
+    assert keys.tracks(CAMERA) in text and "StepTracks (jsonschema)" in text
+    assert main(["recording", "check", str(files[0])]) == 0
+
+
+def test_sigkill_loses_at_most_the_last_second(router, zsession, tmp_path, capsys):
+    out = tmp_path / "rec"
+    proc = _start(router, out, "rec-k")  # the default --flush-interval: 1 s
+    pub = Publisher(zsession)
+    try:
+        _wait_live(zsession, proc, "rec-k")
+        start = time.monotonic()
+        step = 0
+        while time.monotonic() - start < 2.5:
+            pub.put(keys.tracks(CAMERA), _tracks(step))
+            step += 1
+            time.sleep(0.02)
+        killed_at = time.time()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(5)
+    finally:
+        pub.close()
+        stop_process(proc)
+    files = sorted(out.glob("stare-*.mcap"))
+    assert len(files) == 1
+    rec = scan(files[0])
+    assert not rec.whole
+    got = {m.step for k, m in _recorded(files) if k == keys.tracks(CAMERA)}
+    old = {m.step for _, m, t in pub.sent if t < killed_at - 1.0}
+    assert len(old) > 50
+    assert old <= got
+    assert main(["recording", "check", str(files[0])]) == 1
+    text = capsys.readouterr().out
+    assert "recovered:" in text and "the last complete record ends at byte" in text
+
+
+def test_rotation_by_max_bytes_keeps_every_message(router, zsession, tmp_path):
+    out = tmp_path / "rec"
+    proc = _start(router, out, "rec-r", "--max-bytes", "4096", "--keys",
+                  keys.camera_all(CAMERA))
+    pub = Publisher(zsession)
+    try:
+        _wait_live(zsession, proc, "rec-r")
+        for step in range(200):
+            pub.put(keys.tracks(CAMERA), _tracks(step))
+            if step % 20 == 0:
+                time.sleep(0.01)
+        time.sleep(0.5)
+    finally:
+        pub.close()
+        assert stop_process(proc) == 0, (tmp_path / "rec-r.log").read_text()
+    files = sorted(out.glob("stare-*.mcap"))
+    assert len(files) >= 3, files
+    for path in files:
+        assert scan(path).whole
+        assert path.stat().st_size < 4096 + 2048  # one message and a summary over
+    got = _recorded(files)
+    assert got == [(k, m) for k, m, _ in pub.sent]  # in order, nothing lost or doubled
+
+
+def test_rotation_by_max_seconds(router, zsession, tmp_path):
+    out = tmp_path / "rec"
+    proc = _start(router, out, "rec-s", "--max-seconds", "0.5", "--keys",
+                  keys.tracks(CAMERA))
+    pub = Publisher(zsession)
+    try:
+        _wait_live(zsession, proc, "rec-s")
+        start = time.monotonic()
+        step = 0
+        while time.monotonic() - start < 1.8:
+            pub.put(keys.tracks(CAMERA), _tracks(step))
+            step += 1
+            time.sleep(0.02)
+        time.sleep(0.3)
+    finally:
+        pub.close()
+        assert stop_process(proc) == 0, (tmp_path / "rec-s.log").read_text()
+    files = sorted(out.glob("stare-*.mcap"))
+    assert len(files) >= 3, files
+    assert all(scan(path).whole for path in files)
+    assert _recorded(files) == [(k, m) for k, m, _ in pub.sent]
+
+
+@pytest.mark.parametrize("flags", [["--flush-interval", "0"], ["--max-bytes", "-1"]])
+def test_bad_settings_exit_2(flags):
+    proc = subprocess.run([sys.executable, "-m", "services.recorder", *flags], cwd=ROOT,
+                          env=child_env(), capture_output=True, text=True, timeout=20)
+    assert proc.returncode == 2 and "error" in proc.stderr
+
+
+def test_file_names_and_publish_times(tmp_path):
+    from services.recorder import file_name, publish_time, schema_for
+
+    t = 1_797_137_100_000_000_000  # 2026-12-13T04:45:00Z
+    first = file_name(tmp_path, t)
+    assert first.name == "stare-20261213T044500Z.mcap"
+    first.touch()
+    second = file_name(tmp_path, t)
+    assert second.name == "stare-20261213T044500Z_001.mcap"
+    assert sorted([second, first]) == [first, second]
+    assert publish_time(codec.encode(_tracks(3)), 99) == 1_000_003
+    assert publish_time(b"\x81\xa1x\x01", 99) == 99  # a map without t_ns
+    assert publish_time(b"\xc1", 99) is None  # not msgpack
+    name, data = schema_for(keys.tracks(CAMERA))
+    assert name == "StepTracks" and b'"$defs"' in data
+    assert schema_for("stare/@live/x/y") is None and schema_for("other/key") is None
