@@ -41,6 +41,8 @@ SERVICES: dict[str, tuple[str, str]] = {
     "simdetector": ("services.simdetector", "SimDetectorConfig"),
     "parser": ("services.parser", "ParserConfig"),
     "attention": ("services.attention", "AttentionConfig"),
+    "recorder": ("services.recorder", "RecorderConfig"),
+    "viewer": ("services.viewer", "ViewerConfig"),
 }
 
 #: Parameters that name files or directories.

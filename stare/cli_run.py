@@ -19,7 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-SERVICE_NAMES = ("annotations", "simdetector", "parser", "attention")
+SERVICE_NAMES = ("annotations", "simdetector", "parser", "attention", "recorder", "viewer")
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +29,7 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_service(args: argparse.Namespace) -> int:
-    """Run one attention-loop service (annotations, simdetector, parser, attention)."""
+    """Run one service (annotations, simdetector, parser, attention, recorder, viewer)."""
     import importlib
 
     from services.pipeline import SERVICES

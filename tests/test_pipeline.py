@@ -181,3 +181,10 @@ def test_a_crashing_node_is_restarted_with_backoff_then_given_up():
     assert "a exited with 1; restart in 1 s" in text
     assert "giving up" in text
     assert 1.4 < time.monotonic() - started < 5
+
+
+def test_stare_service_offers_every_service_of_the_pipeline_files():
+    from services.pipeline import SERVICES
+    from stare.cli_run import SERVICE_NAMES
+
+    assert set(SERVICE_NAMES) == set(SERVICES)
