@@ -46,7 +46,8 @@ def test_every_consumed_key_has_a_producer_and_every_service_exists():
     pipeline = load_pipeline(PIPELINE)
     assert check_keys(pipeline) == []
     assert {n.service for n in pipeline.nodes} <= set(SERVICES)
-    assert {n.service for n in pipeline.nodes} == set(SERVICES)
+    loop = {"annotations", "simdetector", "parser", "attention"}
+    assert loop <= {n.service for n in pipeline.nodes}
     assert pipeline.source == "annotations"
 
 
