@@ -15,8 +15,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .recording import Recording, format_ns, info, scan
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     actions = parser.add_subparsers(dest="action", metavar="ACTION", required=True)
@@ -26,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("file", metavar="FILE")
 
 
-def _print_channels(rec: Recording) -> None:
+def _print_channels(rec) -> None:
     rows = [(c.topic, f"{c.schema} ({c.schema_encoding})" if c.schema else "-",
              f"{c.messages}") for c in rec.channels]
     width = max([len("topic")] + [len(r[0]) for r in rows])
@@ -38,6 +36,8 @@ def _print_channels(rec: Recording) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Inspect or check MCAP recordings."""
+    from services.recording import format_ns, info, scan  # mcap stays out of `import stare`
+
     try:
         rec = info(args.file) if args.action == "info" else scan(args.file)
     except OSError as exc:

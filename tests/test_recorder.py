@@ -1,7 +1,7 @@
 """The recorder as a real process against a real router on loopback.
 
 A client session of the test process publishes typed messages; the recorder writes them
-to MCAP; the files are read back with `stare.recording` and `stare recording`.
+to MCAP; the files are read back with `services.recording` and `stare recording`.
 """
 
 from __future__ import annotations
@@ -20,9 +20,9 @@ from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
 from schemas import codec, keys
 from schemas.messages import AttentionDecision, BeliefsDone, Heartbeat, StepTracks, TrackBox
+from services.recording import info, iter_messages, scan
 from services.runtime_session import publisher_options
 from stare.cli import main
-from stare.recording import info, iter_messages, scan
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession

@@ -1,4 +1,4 @@
-"""`stare.recording` and `stare recording info/check` on MCAP files written in-process."""
+"""`services.recording` and `stare recording info/check` on MCAP files written in-process."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from mcap.reader import make_reader
 from schemas import codec, keys
 from schemas.messages import BeliefsDone, Heartbeat
 from services.recorder import McapFile, publish_time
+from services.recording import info, iter_messages, scan
 from stare.cli import main
-from stare.recording import info, iter_messages, scan
 
 
 def _write(path, n: int, flush_every: int | None = None, finish: bool = True):
