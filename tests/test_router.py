@@ -106,6 +106,12 @@ def test_status_lists_a_token_without_heartbeat(router, zsession):
 
 
 def test_importing_stare_does_not_import_zenoh():
-    code = "import sys, stare.cli; assert 'zenoh' not in sys.modules, 'zenoh imported'"
+    # The library and the CLI's start-up stay free of the I/O stacks; every stare module
+    # is imported, and none may pull in zenoh, mcap or rerun.
+    code = ("import sys, pkgutil, importlib, stare\n"
+            "for m in pkgutil.iter_modules(stare.__path__):\n"
+            "    if m.name != '__main__': importlib.import_module('stare.' + m.name)\n"
+            "bad = [n for n in ('zenoh', 'mcap', 'rerun') if n in sys.modules]\n"
+            "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env(), check=True,
                    timeout=20)
