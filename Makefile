@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench bench-loop clean
+.PHONY: demo demo-parse test lint bench bench-loop bench-soak fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -12,7 +12,29 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# The whole loop as separate processes (pipelines/demo.yaml: MMIA, lockstep, recorder and
+# viewer), then every policy on the recorded tracks. Outputs in $(DEMO) (gitignored).
+DEMO := out/demo
+DEMO_CLIP := recordings/synthetic/SYNTH_7_000
+
 demo: $(STAMP)
+	rm -rf $(DEMO) && mkdir -p $(DEMO)
+	@echo "== the pipeline: router + 6 processes (log: $(DEMO)/run.log)"
+	$(BIN)/stare run pipelines/demo.yaml --set annotations.annotations=$(DEMO_CLIP) \
+		--set recorder.out=$(DEMO) --set viewer.save=$(DEMO)/demo.rrd > $(DEMO)/run.log 2>&1 \
+		|| (tail -40 $(DEMO)/run.log; exit 1)
+	@grep -E "^launcher|end of stream|finished out|messages logged" $(DEMO)/run.log
+	mv $(DEMO)/stare-*.mcap $(DEMO)/demo.mcap
+	$(BIN)/stare recording info $(DEMO)/demo.mcap | tail -2
+	@echo "== every policy on the recorded tracks (in process, 3 seeds)"
+	$(BIN)/stare eval --recording $(DEMO)/demo.mcap --annotations $(DEMO_CLIP) \
+		--grammars pipelines/virat/grammars --seeds 3 --max-states 64 --out $(DEMO)/eval \
+		--no-progress
+	@echo "recording: $(DEMO)/demo.mcap  (stare recording info | stare replay | stare view)"
+	@echo "rerun view: $(DEMO)/demo.rrd  (open it with: $(BIN)/rerun $(DEMO)/demo.rrd)"
+	@echo "report: $(DEMO)/eval/report.json, ROC curves: $(DEMO)/eval/roc.png"
+
+demo-parse: $(STAMP)
 	$(BIN)/stare parse pipelines/virat/grammars/delivery.scfg pipelines/virat/grammars/collection.scfg \
 		pipelines/virat/grammars/other.scfg --obs recordings/example-delivery.csv
 
@@ -28,6 +50,15 @@ bench: $(STAMP)
 
 bench-loop: $(STAMP)
 	$(BIN)/stare bench loop
+
+# The fuzz tests with 10,000 inputs per target (`make test` runs 100 each, derandomized).
+FUZZ_EXAMPLES ?= 10000
+fuzz: $(STAMP)
+	STARE_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(BIN)/python -m pytest -q -p no:cacheprovider \
+		tests/test_fuzz_codec.py tests/test_fuzz_readers.py -k fuzzed --durations=0
+
+bench-soak: $(STAMP)
+	$(BIN)/stare bench soak
 
 clean:
 	rm -rf $(VENV) build *.egg-info

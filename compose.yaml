@@ -5,7 +5,11 @@
 #   docker compose up --build          # then: docker compose logs -f attention
 #
 # Paths inside the containers: the project is /app, recordings are /app/recordings.
+# The live viewer is optional (`docker compose --profile viewer up`): its web and gRPC
+# ports are published on the host's loopback only.
 name: stare
+# The pipeline file these services mirror (tests/test_compose.py compares the two).
+x-pipeline: pipelines/virat-annotations.yaml
 
 x-service: &service
   build: .
@@ -18,8 +22,10 @@ x-service: &service
 services:
   router:
     image: eclipse/zenoh:1.10.2
-    # Explicit endpoint, no multicast scouting: services find the router by name.
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    # Explicit endpoint, no multicast scouting and no gossip: services find the router by
+    # name on the compose network; its port is exposed to them, not published on the host.
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting",
+              "--cfg=scouting/gossip/enabled:false"]
     expose: ["7447"]
 
   annotations:
@@ -49,3 +55,10 @@ services:
               "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/1",
               "--prune", "1e-12", "--confusion", "detector", "--substitution-rate", "0.2",
               "--camera", "cam0"]
+
+  viewer:  # not a pipeline node: an optional observer (profile "viewer")
+    <<: *service
+    profiles: [viewer]
+    command: ["python", "-m", "services.viewer", "--connect", "tcp/router:7447", "--serve",
+              "--web-port", "9090", "--grpc-port", "9876", "--camera", "cam0"]
+    ports: ["127.0.0.1:9090:9090", "127.0.0.1:9876:9876"]

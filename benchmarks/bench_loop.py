@@ -23,6 +23,10 @@ Figures per track count:
   before it is stopped (total seconds, start-up included), and per step from the
   first BeliefsDone on (start-up left out; sampled every 10 ms, so about).
 
+``--shards 1,2`` runs every track count once per parser shard count: ``--shard i/S``
+processes share the tracks by id hash and the source waits for all S BeliefsDone markers
+(on this 2-core machine two shards are the most that can run in parallel).
+
 Default steps: 50, but 20 for 500 or more tracks (the clip has to be generated and
 loaded twice, and one step of 500 tracks takes the single parser process a while);
 ``--steps`` sets all, ``--quick`` 10. A run still going after ``budget`` seconds
@@ -207,13 +211,13 @@ def summarise(got: dict[str, list[tuple[int, object]]]) -> dict:
 
 
 def run_case(tracks: int, steps: int, work: Path, budget: float,
-             progress: TextIO) -> dict:
+             progress: TextIO, shards: int = 1) -> dict:
     """Generate the clip, run the loop over Zenoh for ``steps`` steps, return the figures."""
     from services.runtime_config import SessionConfig
     from services.runtime_session import open_session
     from stare.synthetic import make_annotation_set
 
-    case_dir = work / f"tracks{tracks}"
+    case_dir = work / f"tracks{tracks}-shards{shards}"
     clip_dir = case_dir / "clip"
     started = time.monotonic()
     make_annotation_set(clip_dir, 1, people_at_once=tracks,
@@ -223,14 +227,17 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
     py = sys.executable
     router, endpoint = start_router(case_dir / "router.log")
     procs: dict[str, subprocess.Popen] = {}
-    result: dict = {"tracks": tracks, "planned_steps": steps}
+    result: dict = {"tracks": tracks, "shards": shards, "planned_steps": steps}
     try:
         with open_session(SessionConfig(connect=(endpoint,), connect_timeout=5.0)) as session:
             recorder = Recorder(session)
             common = ["--connect", endpoint, "--camera", CAMERA]
-            procs["parser"] = _spawn(
-                [py, "-m", "services.parser", *common, "--grammars", str(GRAMMARS),
-                 "--shard", "0/1"], case_dir / "parser.log")
+            parsers = [f"parser{i}" if i else "parser" for i in range(shards)]
+            for i, name in enumerate(parsers):
+                procs[name] = _spawn(
+                    [py, "-m", "services.parser", *common, "--grammars", str(GRAMMARS),
+                     "--shard", f"{i}/{shards}", "--instance", name],
+                    case_dir / f"{name}.log")
             procs["attention"] = _spawn(
                 [py, "-m", "services.attention", *common, "--policy", "mmia", "--budget", "1",
                  "--seed", "0"], case_dir / "attention.log")
@@ -239,7 +246,7 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
                  "--seed", "0"], case_dir / "simdetector.log")
             procs["annotations"] = _spawn(
                 [py, "-m", "services.annotations", *common, "--annotations", str(clip_dir),
-                 "--step-frames", str(STEP_FRAMES), "--lockstep", "--parser-shards", "1",
+                 "--step-frames", str(STEP_FRAMES), "--lockstep", "--parser-shards", str(shards),
                  "--start-timeout", "120", "--step-timeout", "120"],
                 case_dir / "annotations.log")
             deadline = started + budget
@@ -247,17 +254,18 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
             truncated = False
             parser_cpu_at_first = None
             while source.poll() is None:
-                if parser_cpu_at_first is None and recorder.count("done") >= 1:
-                    parser_cpu_at_first = cpu_seconds(procs["parser"].pid)
+                if parser_cpu_at_first is None and recorder.count("done") >= shards:
+                    parser_cpu_at_first = _parser_cpu(procs, parsers)
                 if time.monotonic() > deadline:
                     truncated = True
                     break
                 time.sleep(0.01)
             # The source exits after the last BeliefsDone; let the last samples arrive.
             settle = time.monotonic() + 2.0
-            while time.monotonic() < settle and recorder.count("done") < steps:
+            while time.monotonic() < settle and recorder.count("done") < steps * shards:
                 time.sleep(0.02)
             cpu = {name: cpu_seconds(p.pid) for name, p in procs.items()}
+            parser_cpu = _parser_cpu(procs, parsers)
             recorder.close()
             got = recorder.decoded()
     finally:
@@ -266,16 +274,22 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
     result.update(summarise(got))
     result["truncated"] = truncated or result["steps"] < steps
     result["source_status"] = source.returncode
-    result["parser_cpu_s"] = cpu["parser"]
-    # Per step: from (about) the first BeliefsDone on, so start-up is left out.
+    result["parser_cpu_s"] = parser_cpu
+    # Per step: from (about) the first BeliefsDone on, so start-up is left out; summed
+    # over the shards (the work, not the wall time).
     result["parser_cpu_ms_per_step"] = (
-        (cpu["parser"] - parser_cpu_at_first) * 1000 / (result["steps"] - 1)
-        if None not in (cpu["parser"], parser_cpu_at_first) and result["steps"] > 1 else None)
+        (parser_cpu - parser_cpu_at_first) * 1000 / (result["steps"] - 1)
+        if None not in (parser_cpu, parser_cpu_at_first) and result["steps"] > 1 else None)
     result["cpu_s"] = cpu
     result["step_timeouts"] = (case_dir / "annotations.log").read_text(
         errors="replace").count("no BeliefsDone(")
     result["seconds"] = time.monotonic() - started
     return result
+
+
+def _parser_cpu(procs: dict[str, subprocess.Popen], names: Sequence[str]) -> float | None:
+    values = [cpu_seconds(procs[n].pid) for n in names]
+    return None if None in values else sum(values)
 
 
 # --- report ---------------------------------------------------------------------------
@@ -313,12 +327,13 @@ def _fmt(value, spec: str) -> str:
 
 
 def format_table(report: dict) -> str:
-    head = ("tracks", "steps", "steps/s", "decision p50 ms", "p99 ms", "parser CPU s",
+    head = ("tracks", "shards", "steps", "steps/s", "decision p50 ms", "p99 ms", "parser CPU s",
             "parser CPU ms/step")
     rows = []
     for r in report["cases"]:
         rows.append((
             str(r["tracks"]),
+            str(r.get("shards", 1)),
             f"{r['steps']}{'*' if r['truncated'] else ''}",
             _fmt(r["steps_per_s"], ".2f"),
             _fmt(r["latency_ms_p50"], ".2f"),
@@ -334,19 +349,23 @@ def format_table(report: dict) -> str:
     lines += ["", "* stopped short of the planned steps (budget or step time-out)",
               "parser CPU s: whole process incl. start-up; ms/step: from the first step on",
               "decision latency: last belief/BeliefsDone of step t -> AttentionDecision of "
-              "t + 1; 1 parser shard, 3 grammars, mmia, budget 1, lockstep",
+              "t + 1; 3 grammars, mmia, budget 1, lockstep; parser CPU summed over shards",
               f"machine: {m.get('cpu_model', m['machine'])}, {m['cpus']} CPU(s), "
               f"{m['platform']}, Python {m['python']}, zenoh {m['zenoh']}"]
     return "\n".join(lines) + "\n"
 
 
 def run(*, tracks: Sequence[int] | None = None, steps: int | None = None, quick: bool = False,
+        shards: Sequence[int] | None = None,
         json_path: str | os.PathLike | None = None, budget: float | None = None,
         out: TextIO | None = None, progress: TextIO | None = None, **_ignored) -> dict:
     """Run the benchmark, print its table on ``out`` (default stdout), return the figures."""
     tracks = tuple(DEFAULT_TRACKS if not tracks else tracks)
     if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in tracks):
         raise ValueError(f"track counts must be positive integers, got {tracks!r}")
+    shards = tuple(shards or (1,))
+    if any(isinstance(n, bool) or not isinstance(n, int) or n < 1 for n in shards):
+        raise ValueError(f"shard counts must be positive integers, got {shards!r}")
     if steps is not None and steps < 2:
         raise ValueError(f"steps must be at least 2, got {steps}")
     budget = (60.0 if quick else 300.0) if budget is None else float(budget)
@@ -355,11 +374,13 @@ def run(*, tracks: Sequence[int] | None = None, steps: int | None = None, quick:
     report = {"suite": "loop", "quick": quick, "budget_s": budget, "machine": machine_facts(),
               "cases": []}
     with tempfile.TemporaryDirectory(prefix="stare-bench-loop-") as work:
-        for k, n in enumerate(tracks, 1):
+        cases = [(n, s) for n in tracks for s in shards]
+        for k, (n, s) in enumerate(cases, 1):
             planned = steps if steps is not None else default_steps(n, quick)
-            progress.write(f"[{k}/{len(tracks)}] {n} tracks, {planned} steps: running\n")
+            progress.write(f"[{k}/{len(cases)}] {n} tracks, {s} parser shard(s), "
+                           f"{planned} steps: running\n")
             progress.flush()
-            report["cases"].append(run_case(n, planned, Path(work), budget, progress))
+            report["cases"].append(run_case(n, planned, Path(work), budget, progress, s))
     out.write(format_table(report))
     out.flush()
     if json_path is not None:

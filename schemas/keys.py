@@ -205,6 +205,13 @@ def everything() -> tuple[str, ...]:
     return (_key("**"), stats_all(), heartbeat_all())
 
 
+def kind_all(kind: Kind | str) -> str:
+    """The key expression matching every key of ``kind`` on every camera, service,
+    instance and track (each named chunk a wildcard), e.g. ``stare/*/frames``: what
+    access-control rules are written against. Not a `parse`-able key."""
+    return _key(*(ANY if c.startswith("{") else c for c in _LAYOUT[Kind(kind)]))
+
+
 # --- parsing ----------------------------------------------------------------------------
 
 

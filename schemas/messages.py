@@ -252,6 +252,12 @@ class Image(Message, kw_only=True):
 
     ``region_xywh_px`` is the part of the full frame shown (the whole frame for frames and
     previews), scaled to ``width_px`` x ``height_px``.
+
+    ``zoom`` is output px per full-frame px, never above 1 (nothing is upsampled): the
+    preview scale, 1 for full frames, the ePTZ window's zoom for crops (the window is
+    resized with its aspect kept and padded, see `stare.windows`); ``None`` if unknown.
+    ``final`` marks the ingest's end of stream on ``keys.preview``: no pixels (jpeg with
+    empty ``data``), ``frame_index`` = the stream's frame count, ``step`` its last step.
     """
 
     camera_id: Name
@@ -264,6 +270,8 @@ class Image(Message, kw_only=True):
     encoding: ImageEncoding
     data: bytes
     track_id: TrackId | None = None
+    zoom: Annotated[float, Meta(gt=0.0, le=1.0)] | None = None
+    final: bool = False
 
     def __post_init__(self):
         channels = _RAW_CHANNELS.get(self.encoding)

@@ -3,12 +3,26 @@
 * Starts ``python -m services.router`` on a free loopback port (unless ``connect`` names
   an existing router) and waits until it accepts connections.
 * Starts every node as ``python -m services.SERVICE --connect ROUTER <parameters as
-  flags>`` in its own process group; each output line (stdout and stderr) is printed
-  prefixed with the node id.
+  flags>`` in its own process group (with the pipeline's ``security:`` section, the
+  router gets ``--security PIPELINE`` and listens on ``tls/`` when it has ``tls``, and
+  each node its ``--user``/``--password-file``/``--tls-*`` flags); a node whose
+  parameters name its own ``connect`` router gets that instead. Each output line
+  (stdout and stderr) is printed prefixed with the node id.
 * A node that exits non-zero is restarted after a back-off of 0.5 s, 1 s, 2 s, ... (at
   most 10 s), at most ``max_restarts`` times; then the run fails (status 1). Exit status
   2 (bad settings) is not retried: the run fails with 2.
 * The run ends when the source node exits 0 (end of stream): status 0.
+* The router this launcher started is restarted the same way (same endpoint, same
+  back-off and limit) when it exits: the services' client sessions reconnect by
+  themselves, so a router restart costs the outage and no more.
+* Hung nodes (``hang_timeout`` s, ``--hang-timeout``; 0: off): a node whose process is
+  alive but whose `Heartbeat` (published by its loop every ``heartbeat_interval``, idle
+  or not, see `services.runtime`) has not arrived for ``hang_timeout`` s is SIGKILLed
+  and restarted like a crashed one (logged with its last step). The watch starts at the
+  node's first heartbeat (start-up, such as loading a clip, is not timed) and pauses
+  while the router is down.
+* At the end a report says what was lost: restarts and hangs per node, router outages,
+  and the tracks that ended ``reinitialised`` (their parser state was lost).
 * SIGINT/SIGTERM (and any other way out) stop everything: SIGTERM to every process, then
   SIGKILL to whatever is still running 4 s later, the router last; status 128 + signal.
 
@@ -34,6 +48,7 @@ from .pipeline import Node, Pipeline, node_argv
 ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 4.0
 ROUTER_GRACE_S = 1.0
+HANG_TIMEOUT_S = 60.0
 POLL_S = 0.05
 
 
@@ -59,6 +74,9 @@ class _Running:
     restarts: int = 0
     restart_at: float | None = None
     done: bool = False
+    hangs: int = 0
+    exits: list[int] = field(default_factory=list)  # non-zero exit statuses
+    down_since: float | None = None  # the router: when it went down
     readers: list[threading.Thread] = field(default_factory=list)
 
 
@@ -67,8 +85,16 @@ class Launcher:
 
     def __init__(self, pipeline: Pipeline, *, connect: str | None = None,
                  max_restarts: int = 3, out: IO[str] | None = None,
-                 python: str = sys.executable, env: dict[str, str] | None = None) -> None:
+                 python: str = sys.executable, env: dict[str, str] | None = None,
+                 hang_timeout: float = HANG_TIMEOUT_S) -> None:
+        if not hang_timeout >= 0:
+            raise ValueError(f"hang_timeout must be >= 0 (0: off), got {hang_timeout}")
         self.pipeline = pipeline
+        self.hang_timeout = hang_timeout
+        self.progress = None  # launcher_watch.Progress once the router is up
+        self.outages: list[float] = []
+        self._watch_from = 0.0  # hang checks count from here (the router's last return)
+        self.router_port = 0
         self.connect = connect
         self.max_restarts = max_restarts
         self.out = sys.stdout if out is None else out
@@ -128,25 +154,38 @@ class Launcher:
             endpoint = self.connect or self._start_router()
             if endpoint is None:
                 return 1
+            self._watch(endpoint)
             for node in self.pipeline.nodes:
                 run = _Running(node.id, self._node_argv(node, endpoint))
                 self.nodes[node.id] = run
                 self._start(run)
-            return self._supervise()
+            status = self._supervise()
+            self._report()
+            return status
         finally:
             self._stop_all()
+            if self.progress is not None:
+                self.progress.close()
             for sig, handler in old.items():
                 signal.signal(sig, handler)
 
     def _node_argv(self, node: Node, endpoint: str) -> list[str]:
-        return [self.python, "-m", node.module, "--connect", endpoint,
+        security = self.pipeline.security  # credentials and certificates: services.security
+        # A node with its own `connect` parameter meets the others through that router
+        # (several hosts: one router each, connected to each other).
+        connect = [] if node.parameters.get("connect") else ["--connect", endpoint]
+        return [self.python, "-m", node.module, *connect,
+                *(security.node_argv(node.id) if security else ()),
                 *node_argv(node, self.pipeline.camera)]
 
     def _start_router(self) -> str | None:
         port = free_port()
-        endpoint = f"tcp/127.0.0.1:{port}"
+        security = self.pipeline.security  # the router reads the file's security section
+        endpoint = f"{security.scheme if security else 'tcp'}/127.0.0.1:{port}"
         self.router = _Running("router", [self.python, "-m", "services.router",
-                                          "--listen", endpoint])
+                                          "--listen", endpoint,
+                                          *(["--security", self.pipeline.path] if security
+                                            else [])])
         self._start(self.router)
         deadline = time.monotonic() + 10.0
         while not port_accepts(port):
@@ -158,15 +197,112 @@ class Launcher:
                 return None
             time.sleep(0.02)
         self.say("launcher", f"router on {endpoint}")
+        self.router_port = port
         return endpoint
+
+    def _watch(self, endpoint: str) -> None:
+        """Open the watch (`services.launcher_watch`): heartbeats for the hang checks and
+        re-initialised tracks for the report; without it, neither."""
+        from .launcher_watch import Progress
+        from .runtime_config import ConfigError, SessionConfig, load_config
+        from .runtime_session import SessionError
+
+        security = self.pipeline.security
+        # Under access control the watch logs in as a node that may read heartbeats.
+        ids = [n.id for n in self.pipeline.nodes]
+        who = "recorder" if "recorder" in ids else self.pipeline.source
+        argv = ["--connect", endpoint, "--connect-timeout", "10",
+                *(security.node_argv(who) if security else ())]
+        try:
+            self.progress = Progress(load_config(SessionConfig, argv, {}))
+        except (ConfigError, SessionError) as exc:
+            self.say("launcher", f"no hang detection or lost-track report (cannot watch "
+                                 f"heartbeats): {exc}")
+
+    def _router_tick(self, now: float) -> int | None:
+        """Restart the router when it exits (see the module docstring); a status to stop."""
+        r = self.router
+        if r is None:
+            return None
+        if r.restart_at is not None:
+            if now >= r.restart_at:
+                self.say("launcher", f"restarting the router ({r.restarts}/"
+                                     f"{self.max_restarts})")
+                self._start(r)
+            return None
+        if r.down_since is not None:
+            if r.proc.poll() is None and port_accepts(self.router_port):
+                outage = now - r.down_since
+                self.outages.append(outage)
+                r.down_since = None
+                self._watch_from = now
+                self.say("launcher", f"the router is back after {outage:.1f} s")
+                return None
+        rc = r.proc.poll()
+        if rc is None:
+            return None
+        r.exits.append(rc)
+        if r.down_since is None:
+            r.down_since = now
+        if r.restarts >= self.max_restarts:
+            self.say("launcher", f"the router exited with {rc} after {r.restarts} "
+                                 "restart(s): giving up")
+            return 1
+        delay = min(10.0, 0.5 * 2 ** r.restarts)
+        r.restarts += 1
+        r.restart_at = now + delay
+        self.say("launcher", f"the router exited with {rc}; restart in {delay:g} s")
+        return None
+
+    def _check_hung(self, name: str, run: _Running, now: float) -> None:
+        """SIGKILL a live node whose heartbeats stopped (it is then restarted)."""
+        router_down = self.router is not None and self.router.down_since is not None
+        if self.progress is None or router_down or run.proc is None:
+            return
+        beat = self.progress.beat(run.proc.pid)
+        if beat is None:  # not armed before the first heartbeat: start-up is not timed
+            return
+        silent = now - max(beat.at, self._watch_from)
+        if silent > self.hang_timeout:
+            run.hangs += 1
+            step = "none yet" if beat.step is None else beat.step
+            self.say("launcher", f"{name} is alive but hung: no heartbeat for {silent:.1f} s "
+                                 f"(last step {step}); killing it")
+            _signal_group(run.proc, signal.SIGKILL)
+
+    def _report(self) -> None:
+        """What was lost: restarts, hangs, router outages, re-initialised tracks."""
+        lost = []
+        for name, run in self.nodes.items():
+            if run.restarts or run.exits:
+                lost.append(f"{name}: {len(run.exits)} exit(s) {run.exits}"
+                            + (f", {run.hangs} hang(s)" if run.hangs else "")
+                            + f", {run.restarts} restart(s): its in-memory state was lost")
+        if self.outages:
+            lost.append(f"router: {len(self.outages)} restart(s), outage "
+                        + ", ".join(f"{o:.1f} s" for o in self.outages)
+                        + ": messages published meanwhile were lost")
+        if self.progress is not None:
+            if lost:
+                time.sleep(0.3)  # the last TrackEnded of the final step
+            tracks = self.progress.reinitialised_tracks()
+            if tracks:
+                ids = ", ".join(f"{c}/{t}" for c, t in tracks)
+                lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
+                            f"mid-track): {len(tracks)}: {ids}")
+        if not lost:
+            self.say("launcher", "report: nothing lost")
+            return
+        for line in lost:
+            self.say("launcher", f"report: {line}")
 
     def _supervise(self) -> int:
         source = self.pipeline.source
         while not self._stop.wait(POLL_S):
             now = time.monotonic()
-            if self.router is not None and self.router.proc.poll() is not None:
-                self.say("launcher", f"the router exited with {self.router.proc.returncode}")
-                return 1
+            status = self._router_tick(now)
+            if status is not None:
+                return status
             for name, run in self.nodes.items():
                 if run.done:
                     continue
@@ -178,7 +314,11 @@ class Launcher:
                     continue
                 rc = run.proc.poll() if run.proc is not None else None
                 if rc is None:
+                    if self.hang_timeout:
+                        self._check_hung(name, run, now)
                     continue
+                if rc != 0:
+                    run.exits.append(rc)
                 if rc == 0:
                     run.done = True
                     if name == source:

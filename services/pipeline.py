@@ -43,10 +43,16 @@ SERVICES: dict[str, tuple[str, str]] = {
     "attention": ("services.attention", "AttentionConfig"),
     "recorder": ("services.recorder", "RecorderConfig"),
     "viewer": ("services.viewer", "ViewerConfig"),
+    "ingest": ("services.ingest", "IngestConfig"),
+    "tracker": ("services.tracker", "TrackerConfig"),
+    "eptz": ("services.eptz", "EptzConfig"),
+    "detector": ("services.detector", "DetectorConfig"),
 }
 
 #: Parameters that name files or directories.
-PATH_PARAMETERS = frozenset({"annotations", "grammars", "zenoh_config"})
+PATH_PARAMETERS = frozenset({"annotations", "grammars", "zenoh_config", "password_file",
+                             "tls_root_ca", "tls_certificate", "tls_private_key",
+                             "model"})
 
 _ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -74,6 +80,7 @@ class Pipeline:
     source: str
     camera: str | None = None
     path: str = "<pipeline>"
+    security: Any = None  # services.security.Security: access control (None: none)
 
     def node(self, node_id: str) -> Node:
         for n in self.nodes:
@@ -95,10 +102,10 @@ def parse_pipeline(data: Any, path: str = "<pipeline>") -> Pipeline:
     """A `Pipeline` from parsed YAML; `PipelineError` on anything malformed."""
     if not isinstance(data, dict):
         raise PipelineError(f"{path}: expected a mapping with 'nodes'")
-    unknown = sorted(set(data) - {"nodes", "source", "camera"})
+    unknown = sorted(set(data) - {"nodes", "source", "camera", "security"})
     if unknown:
         raise PipelineError(f"{path}: unknown top-level key {unknown[0]!r} "
-                            "(valid: camera, nodes, source)")
+                            "(valid: camera, nodes, security, source)")
     raw = data.get("nodes")
     if not isinstance(raw, list) or not raw:
         raise PipelineError(f"{path}: 'nodes' must be a non-empty list")
@@ -133,7 +140,15 @@ def parse_pipeline(data: Any, path: str = "<pipeline>") -> Pipeline:
     camera = data.get("camera")
     if camera is not None and not (isinstance(camera, str) and _ID.fullmatch(camera)):
         raise PipelineError(f"{path}: bad camera {camera!r}")
-    return Pipeline(tuple(nodes), source, camera, path)
+    security = None
+    if "security" in data:
+        from .security import SecurityError, parse_security
+
+        try:
+            security = parse_security(data["security"], f"{path}: security", ids)
+        except SecurityError as exc:
+            raise PipelineError(str(exc)) from None
+    return Pipeline(tuple(nodes), source, camera, path, security)
 
 
 def load_pipeline(path: str | Path) -> Pipeline:
@@ -158,7 +173,8 @@ def _absolute(value: Any, base: Path) -> Any:
 
 
 def _absolute_paths(pipeline: Pipeline, base: Path) -> Pipeline:
-    return dataclasses.replace(pipeline, nodes=tuple(
+    security = pipeline.security and pipeline.security.resolved(base)
+    return dataclasses.replace(pipeline, security=security, nodes=tuple(
         dataclasses.replace(n, parameters={
             k: _absolute(v, base) if k in PATH_PARAMETERS else v
             for k, v in n.parameters.items()}) for n in pipeline.nodes))

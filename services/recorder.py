@@ -229,10 +229,11 @@ class Recorder:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
             key = str(sample.key_expr)
-            outcome = self.inbox.put(self._queue(key),
-                                     (key, sample.payload.to_bytes(), received))
+            queue = self._queue(key)
+            outcome = self.inbox.put(queue, (key, sample.payload.to_bytes(), received))
             if outcome == "dropped_oldest":
                 self.svc.count("queue_dropped")
+                self.svc.count(f"dropped_{queue.name}")
             elif outcome == "overflow":
                 self.svc.count("overflow")
         except Exception:  # must not escape into Zenoh's thread
@@ -297,6 +298,7 @@ class Recorder:
                 got = self.inbox.get(max(0.0, deadline - time.monotonic()))
                 if got is None:
                     break
+                self.svc.fault_delay()  # the STARE_FAULT test hook (a slow disk); else nothing
                 self.write(*got[1])
             self.tick()
 

@@ -3,6 +3,7 @@
 ::
 
     stare router [--listen tcp/127.0.0.1:7447 ...] [--config FILE.yaml]
+                 [--security PIPELINE.yaml] [--auth-dictionary FILE] [--tls-* FILE ...]
     python -m services.router [same flags]
 
 Listens on ``tcp/127.0.0.1:7447`` unless told otherwise (loopback only), with multicast
@@ -10,6 +11,12 @@ scouting and gossip off (``--scouting`` turns them on). Prints the endpoints it 
 on, one line each (``listening on ENDPOINT``), then runs until SIGINT/SIGTERM and closes
 the session. Exit status 0 after a signal, 1 if the router cannot start (port in use),
 2 for bad settings.
+
+Access control (`services.security`): ``--security PIPELINE.yaml`` applies the file's
+``security:`` section (TLS listen certificates, the user/password dictionary, the ACL);
+``--auth-dictionary`` and the ``--tls-*`` flags set those parts by hand (the router's
+``--tls-certificate`` is both the one it listens with and the one it connects to other
+routers with), ``--user``/``--password-file`` log it in to a router it connects to.
 
 Importing this module does not import zenoh (``stare`` imports it for its flags).
 """
@@ -39,6 +46,10 @@ class RouterConfig(SessionConfig):
         (DEFAULT_ROUTER,), "Zenoh endpoint to listen on (repeatable)")
     mode: str | None = "router"
     connect: tuple[str, ...] = setting((), "another router to connect to (repeatable)")
+    security: str | None = setting(
+        None, "a pipeline file whose `security:` section (TLS, auth dictionary, ACL) to apply")
+    auth_dictionary: str | None = setting(
+        None, "file of `user:password` lines: refuse sessions that do not log in as one")
 
     def __post_init__(self) -> None:
         if not self.listen:
@@ -54,6 +65,14 @@ def main(config: RouterConfig, *, out=None) -> int:
 
     out = sys.stdout if out is None else out
     configure_logging(config.log_level)
+    if config.security:  # a bad section is a bad setting (2), not a failed start (1)
+        from .security import SecurityError, load_security_file
+
+        try:
+            load_security_file(config.security).router_entries()
+        except SecurityError as exc:
+            print(f"stare router: error: {exc}", file=sys.stderr)
+            return 2
     stop = threading.Event()
     old = {}
     if threading.current_thread() is threading.main_thread():

@@ -25,9 +25,17 @@ A service module is::
   (every sample delivered, good or bad), published (by `Service.publish`; heartbeats and
   stats are not counted), decode_errors, dropped (queue drops), last_step, latency
   p50/p99, and ``extra``: ``decode_<reason>`` per `codec.DecodeError` reason,
-  ``overflow`` (reliable queue full), ``handler_errors``, ``timer_errors``, ``queued``
+  ``dropped_<kind>`` per kind of key (droppable queues), ``overflow`` (reliable queue
+  full), ``handler_errors``, ``timer_errors``, ``queued``
   (current depth) and the service's own `Service.count` counters;
 * turns SIGINT/SIGTERM into a clean stop (a second signal interrupts a stuck handler).
+
+Test hook, for fault-injection tests only: ``STARE_FAULT=SERVICE:FAULT[@ONCE_FILE]``
+(see `Fault`) makes the service named SERVICE misbehave on purpose: ``hang_after_step:N``
+blocks its loop for good once it has handled step N (alive, token declared, but no more
+heartbeats: what the launcher's hang watch must catch); ``delay_ms:D`` sleeps D ms before
+each message is handled (a slow subscriber, for back-pressure tests). Unset, it costs
+nothing; nothing in the project sets it outside tests.
 
 Subscriptions decode in the Zenoh callback and hand the message to a bounded queue (see
 `services.runtime_loop` for the drop policy); handlers run on the service thread, one at
@@ -38,6 +46,7 @@ callback to the end of its handler (queueing plus handling), over the last 1024 
 
 from __future__ import annotations
 
+import collections
 import logging
 import os
 import signal
@@ -61,7 +70,7 @@ from .runtime_config import (
     load_config,
     setting,
 )
-from .runtime_loop import Inbox, LatencyWindow, Queue, RateLimitedLog
+from .runtime_loop import FAULT_ENV, Fault, Inbox, LatencyWindow, Queue, RateLimitedLog
 from .runtime_session import SessionError, open_session, publisher_options
 
 __all__ = [
@@ -75,7 +84,10 @@ log = logging.getLogger("services.runtime")
 Handler = Callable[[Any], None]
 #: The longest the loop sleeps, so a stop request is noticed within this many seconds.
 _TICK_S = 0.05
+#: Publishers kept declared (least recently used ones are undeclared beyond this).
+MAX_PUBLISHERS = 256
 _LOG_EVERY_S = 10.0
+
 
 
 @dataclass(eq=False)
@@ -117,7 +129,9 @@ class Service:
         self._stop = threading.Event()
         self._inbox = Inbox()
         self._subs: list[_Subscription] = []
-        self._publishers: dict[str, tuple[Any, type[Message] | None]] = {}
+        # key -> (publisher, type), least recently used first (see `_put`)
+        self._publishers: collections.OrderedDict[str, tuple[Any, type[Message] | None]] = (
+            collections.OrderedDict())
         self._token: Any = None
         self._timers: list[_Timer] = []
         self._lock = threading.Lock()  # counters touched by Zenoh callback threads
@@ -129,6 +143,7 @@ class Service:
         self._started = time.monotonic()
         self._announced = False
         self._closed = False
+        self._fault = Fault.from_env(name)
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -265,6 +280,7 @@ class Service:
             if outcome == "dropped_oldest":
                 with self._lock:
                     self.dropped += 1
+                    self._bump(f"dropped_{_kind_name(key)}")
             elif outcome == "overflow":
                 with self._lock:
                     self.dropped += 1
@@ -286,7 +302,8 @@ class Service:
     def publish(self, key: str, msg: Message) -> None:
         """Publish ``msg`` on ``key`` with the key's QoS; counted in ``published``.
 
-        One publisher is declared per key on first use. Call from the service thread
+        One publisher is declared per key on first use and kept while it is among the
+        `MAX_PUBLISHERS` most recently used. Call from the service thread
         (handlers, timers, the code around `poll`)."""
         self._put(key, msg)
         with self._lock:
@@ -298,6 +315,13 @@ class Service:
             expected = keys.message_type_for(key)
             publisher = self.session.declare_publisher(key, **publisher_options(key))
             entry = self._publishers[key] = (publisher, expected)
+            # Per-track keys come and go for as long as the service runs: keep the most
+            # recently used publishers only, or a long session holds one per track ever
+            # seen (memory here and in the router grows with every new track).
+            while len(self._publishers) > MAX_PUBLISHERS:
+                _undeclare(self._publishers.popitem(last=False)[1][0])
+        else:
+            self._publishers.move_to_end(key)
         publisher, expected = entry
         if expected is not None and not isinstance(msg, expected):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
@@ -306,6 +330,25 @@ class Service:
     def progress(self, step: int) -> None:
         """Record the last step handled (done automatically for messages with ``step``)."""
         self.last_step = step
+        if self._fault is not None:
+            self._fault_after_step()
+
+    def _fault_after_step(self) -> None:
+        """The `Fault` test hook: block for good once the step is reached."""
+        fault = self._fault
+        if fault is None or fault.hang_after_step is None or self.last_step is None:
+            return
+        if self.last_step >= fault.hang_after_step:
+            fault.fire()
+            log.warning("%s/%s: %s: hanging after step %d (test hook)", self.name,
+                        self.instance, FAULT_ENV, self.last_step)
+            while True:  # a blocked loop: no heartbeats; only a kill ends it
+                time.sleep(1.0)
+
+    def fault_delay(self) -> None:
+        """The `Fault` test hook ``delay_ms``: sleep before handling one message."""
+        if self._fault is not None and self._fault.delay_s:
+            time.sleep(self._fault.delay_s)
 
     def count(self, name: str, n: float = 1) -> None:
         """Add ``n`` to the ``extra`` counter ``name`` (sent in `ServiceStats`)."""
@@ -374,6 +417,8 @@ class Service:
 
     def _handle(self, item: tuple[_Subscription, Message, float]) -> None:
         sub, msg, arrived = item
+        if self._fault is not None:
+            self.fault_delay()
         try:
             sub.handler(msg)
         except Exception:
@@ -386,6 +431,8 @@ class Service:
         if isinstance(step, int):
             self.last_step = step
         self._latency.add((time.monotonic() - arrived) * 1000.0)
+        if self._fault is not None:
+            self._fault_after_step()
 
     # --- heartbeats and stats -----------------------------------------------------------
 
@@ -423,6 +470,14 @@ def _kind_of(key_expr: str) -> tuple[type[Message] | None, bool | None]:
     if type_ is None:
         raise ValueError(f"{key_expr!r} carries no messages (liveliness tokens)")
     return type_, keys.QOS[kind].droppable
+
+
+def _kind_name(key: str) -> str:
+    """The kind of a sample's key (``frames``, ``stats``...), for per-kind drop counts."""
+    try:
+        return keys.parse(key).kind.value
+    except ValueError:
+        return "other"
 
 
 def _undeclare(entity: Any) -> None:

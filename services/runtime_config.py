@@ -111,6 +111,21 @@ class SessionConfig:
         None, "a Zenoh JSON5 config file loaded first; the flags above override it")
     log_level: str = setting("info", "Python log level (zenoh's own logs: RUST_LOG)",
                              choices=LOG_LEVELS)
+    # Access control (services.security): the password is only ever read from a file, never
+    # taken as a flag or variable, so it does not show in `ps` or /proc/PID/environ.
+    user: str | None = setting(
+        None, "Zenoh user name for user/password authentication (needs --password-file)")
+    password_file: str | None = setting(
+        None, "file holding the Zenoh password of --user (first line; keep it mode 0600)")
+    tls_root_ca: str | None = setting(
+        None, "CA certificate (PEM) that tls/ endpoints' certificates must be signed by")
+    tls_certificate: str | None = setting(
+        None, "this process's TLS certificate (PEM): a client's for mTLS, a router's to "
+              "listen with")
+    tls_private_key: str | None = setting(
+        None, "the private key (PEM) of --tls-certificate")
+    tls_mtls: bool = setting(
+        False, "mutual TLS: a router requires client certificates signed by --tls-root-ca")
 
     @property
     def session_mode(self) -> str:

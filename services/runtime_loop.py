@@ -13,6 +13,8 @@ bounded queue and ``put`` never waits:
   now incomplete.
 
 One consumer (the service thread) takes items across all queues in arrival order.
+
+`Fault` is the fault-injection test hook of `services.runtime` (``STARE_FAULT``).
 """
 
 from __future__ import annotations
@@ -21,13 +23,18 @@ import collections
 import itertools
 import logging
 import math
+import os
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from .runtime_config import ConfigError
+
 Outcome = Literal["queued", "dropped_oldest", "overflow", "closed"]
+FAULT_ENV = "STARE_FAULT"
+log = logging.getLogger("services.runtime")
 
 
 @dataclass(eq=False)
@@ -149,3 +156,44 @@ class RateLimitedLog:
             args = (*args, suppressed)
         self._log.log(level, msg, *args, **kwargs)
         return True
+
+
+@dataclass(frozen=True)
+class Fault:
+    """The test hook of `FAULT_ENV` for one service (see the module docstring).
+
+    ``@ONCE_FILE``: fire once across restarts: the hook creates the file when it fires
+    and is off in a process that finds it already there.
+    """
+
+    hang_after_step: int | None = None
+    delay_s: float = 0.0
+    once_file: str | None = None
+
+    @classmethod
+    def from_env(cls, service: str, environ: dict[str, str] | None = None) -> Fault | None:
+        text = (os.environ if environ is None else environ).get(FAULT_ENV, "")
+        target, _, spec = text.partition(":")
+        if not text or target != service:
+            return None
+        spec, _, once = spec.partition("@")
+        kind, _, value = spec.partition(":")
+        try:
+            if kind == "hang_after_step":
+                fault = cls(hang_after_step=int(value), once_file=once or None)
+            elif kind == "delay_ms":
+                fault = cls(delay_s=float(value) / 1000.0, once_file=once or None)
+            else:
+                raise ValueError(kind)
+        except ValueError:
+            raise ConfigError(f"{FAULT_ENV}={text!r}: expected SERVICE:hang_after_step:N or "
+                              "SERVICE:delay_ms:D, optionally @ONCE_FILE (a test hook)") from None
+        if fault.once_file and os.path.exists(fault.once_file):
+            return None
+        log.warning("%s: test hook %s=%s is on", service, FAULT_ENV, text)
+        return fault
+
+    def fire(self) -> None:
+        if self.once_file:
+            with open(self.once_file, "a"):
+                pass

@@ -16,6 +16,9 @@ JSON-encoded for ``insert_json5``):
 * ``scouting/delay`` 0 when scouting is off (nothing to wait for: opens ~0.5 s faster).
 * ``connect/timeout_ms``: how long start-up keeps trying the connect endpoints.
 * routers enable their admin space read-only (never writable), as zenohd does.
+* access control (`security_entries`, with `services.security`): ``--user``/``--password-file``
+  (the password read from the file), TLS certificates, and for a router its
+  ``--auth-dictionary`` and the ACL of ``--security FILE``.
 
 `open_session` opens it and turns Zenoh's connection error into `SessionError`; the
 session is a context manager and must always be closed (``with``/``finally``): a process
@@ -31,7 +34,9 @@ import zenoh
 
 from schemas import keys
 
+from . import security
 from .runtime_config import DEFAULT_ROUTER, SessionConfig
+from .security import SecurityError
 
 #: Where a peer listens when not told (loopback only, a free port).
 PEER_LISTEN = "tcp/127.0.0.1:0"
@@ -65,7 +70,47 @@ def zenoh_config(config: SessionConfig) -> zenoh.Config:
     if mode == "router":  # read-only admin space: how `stare router` learns its locators
         _insert(conf, "adminspace/enabled", True)
         _insert(conf, "adminspace/permissions", {"read": True, "write": False})
+    for key, value in security_entries(config):
+        _insert(conf, key, value)
     return conf
+
+
+def security_entries(config: SessionConfig) -> list[tuple[str, Any]]:
+    """Zenoh config entries for the access-control flags of ``config`` (and a router's
+    ``auth_dictionary`` and ``security``); `SecurityError` on a missing or unreadable
+    secret. The password is read from ``password_file`` here, at the last moment."""
+    out: list[tuple[str, Any]] = []
+    router = config.session_mode == "router"
+    security_file = getattr(config, "security", None)
+    if security_file:
+        out += security.load_security_file(security_file).router_entries()
+    dictionary = getattr(config, "auth_dictionary", None)
+    if dictionary:
+        security.read_dictionary(dictionary, "--auth-dictionary")
+        out.append((security.USRPWD_CONFIG + "dictionary_file", dictionary))
+    if (config.user is None) != (config.password_file is None):
+        raise security.SecurityError("--user and --password-file go together")
+    if config.user is not None:
+        out.append((security.USRPWD_CONFIG + "user", config.user))
+        password = security.read_password(config.password_file, "--password-file")
+        out.append((security.USRPWD_CONFIG + "password", password))
+    if (config.tls_certificate is None) != (config.tls_private_key is None):
+        raise security.SecurityError("--tls-certificate and --tls-private-key go together")
+    for flag, path in (("--tls-root-ca", config.tls_root_ca),
+                       ("--tls-certificate", config.tls_certificate),
+                       ("--tls-private-key", config.tls_private_key)):
+        if path is not None:  # Zenoh's own error would not name the flag
+            security.read_text(path, flag)
+    if config.tls_root_ca is not None:
+        out.append((security.TLS_CONFIG + "root_ca_certificate", config.tls_root_ca))
+    if config.tls_certificate is not None:
+        sides = ("listen", "connect") if router else ("connect",)
+        for side in sides:
+            out.append((security.TLS_CONFIG + f"{side}_certificate", config.tls_certificate))
+            out.append((security.TLS_CONFIG + f"{side}_private_key", config.tls_private_key))
+    if config.tls_mtls:
+        out.append((security.TLS_CONFIG + "enable_mtls", True))
+    return out
 
 
 def _insert(conf: zenoh.Config, key: str, value: Any) -> None:
@@ -81,15 +126,21 @@ def open_session(config: SessionConfig) -> zenoh.Session:
         conf = zenoh_config(config)
     except zenoh.ZError as exc:
         raise SessionError(f"bad Zenoh configuration: {_first_line(exc)}") from exc
+    except SecurityError as exc:
+        raise SessionError(str(exc)) from exc
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
         text = _first_line(exc)
         if config.connect and "connect" in text.lower():
             where = ", ".join(config.connect)
+            # A refused login or certificate looks the same: the link never opens.
+            hint = ("is `stare router` running, and does it accept this --user/--password-file"
+                    " and these certificates?" if config.user or config.tls_root_ca
+                    else "is `stare router` running?")
             raise SessionError(
                 f"no Zenoh router reachable at {where} within {config.connect_timeout:g} s "
-                f"(is `stare router` running?): {text}") from exc
+                f"({hint}): {text}") from exc
         raise SessionError(f"cannot open Zenoh session: {text}") from exc
 
 

@@ -7,8 +7,9 @@
 
 Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
         (`AttentionDecision`), ``keys.belief_all(camera)`` (`ActivityBelief`),
-        ``keys.track_ended(camera)`` (`TrackEnded`); all with droppable queues (oldest
-        dropped when full): viewing never slows the loop down.
+        ``keys.track_ended(camera)`` (`TrackEnded`), ``keys.preview(camera)`` and
+        ``keys.crops_all(camera)`` (`Image`); all with droppable queues (oldest dropped
+        when full): viewing never slows the loop down.
 Writes: nothing but its heartbeat and stats (``extra``: messages logged per kind).
 
 What is logged where is `services.viewer_log`. Modes (exactly one):
@@ -25,9 +26,10 @@ from __future__ import annotations
 import logging
 import sys
 from dataclasses import dataclass
+from urllib.parse import quote
 
 from schemas import keys
-from schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
+from schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
 
 from .runtime import Service, ServiceConfig, config_or_exit, configure_logging, run_service
 from .runtime_config import setting
@@ -73,7 +75,7 @@ def open_recording(config: ViewerConfig):
         rr.serve_web_viewer(web_port=config.web_port, open_browser=config.open_browser,
                             connect_to=grpc)
         urls = [f"gRPC: {grpc}",
-                f"web viewer: http://127.0.0.1:{config.web_port}/?url={grpc}"]
+                f"web viewer: http://127.0.0.1:{config.web_port}/?url={quote(grpc, safe='')}"]
     else:
         rec.spawn(connect=True, default_blueprint=blueprint())
     return rec, urls
@@ -97,6 +99,8 @@ def make_setup(config: ViewerConfig, viewer):
             (keys.attention(cam), "decisions", viewer.on_decision, AttentionDecision),
             (keys.belief_all(cam), "beliefs", viewer.on_belief, ActivityBelief),
             (keys.track_ended(cam), "ended", viewer.on_ended, TrackEnded),
+            (keys.preview(cam), "previews", viewer.on_image, Image),
+            (keys.crops_all(cam), "crops", viewer.on_image, Image),
         ):
             svc.subscribe(key, counted(kind, fn), type_, droppable=True)
         log.info("%s: viewing camera %s", NAME, cam)

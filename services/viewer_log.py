@@ -10,10 +10,13 @@
 * ``/camera/tracks``: `rr.Boxes2D` of the step's tracks labelled with their ids, the
   attended ones in `ATTENDED` colour once the step's `AttentionDecision` is known;
 * ``/log/decisions``: `rr.TextLog` of every decision and every `TrackEnded` (with its
-  Viterbi symbols).
+  Viterbi symbols);
+* ``/camera/image``: the preview (`Image` on ``keys.preview``), placed by a transform over
+  the part of the full frame it shows, so the boxes (full-frame px) fall on the people;
+* ``/crops/attended``: the latest crop of an attended window (``keys.crops``).
 
-`blueprint(track_ids)` is the default layout: the camera view on the left, a
-TimeSeriesView of entropies and one of mutual information on the right. Entity path
+`blueprint(track_ids)` is the default layout: the camera view and the attended crop on the
+left, a TimeSeriesView of entropies and one of mutual information on the right. Entity path
 filters only take wildcards at the end, so the series views list each track's paths;
 `ViewerLog` re-sends the blueprint when a new track appears (``send_blueprints=True``).
 """
@@ -22,14 +25,19 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
+import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
+from schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
 
 TIMELINE = "step"
 CAMERA = "/camera/tracks"
 DECISIONS = "/log/decisions"
+PREVIEW = "/camera/image"
+CROP = "/crops/attended"
+_MEDIA = {"jpeg": "image/jpeg", "png": "image/png"}
+_RAW = {"mono8": ("L", 1), "rgb8": ("RGB", 3), "bgr8": ("BGR", 3)}
 SERIES = ("entropy", "expected_entropy", "mutual_information")
 ATTENDED = (255, 80, 40)
 UNATTENDED = (90, 160, 255)
@@ -50,7 +58,11 @@ def blueprint(track_ids: Iterable[int] = ()) -> rrb.Blueprint:
     mi = [track_path(i, "mutual_information") for i in ids]
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(origin="/camera", name="camera"),
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/camera", name="camera"),
+                rrb.Spatial2DView(origin="/crops", name="attended crop"),
+                row_shares=[3, 2],
+            ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="/tracks", contents=entropy or [],
                                    name="entropy (bits)"),
@@ -60,6 +72,18 @@ def blueprint(track_ids: Iterable[int] = ()) -> rrb.Blueprint:
         ),
         collapse_panels=False,
     )
+
+
+def image_archetype(msg: Image):
+    """The rerun archetype of an `Image` message's pixels (encoded or raw)."""
+    media = _MEDIA.get(msg.encoding)
+    if media is not None:
+        return rr.EncodedImage(contents=msg.data, media_type=media)
+    model, channels = _RAW[msg.encoding]
+    pixels = np.frombuffer(msg.data, dtype=np.uint8).reshape(
+        (msg.height_px, msg.width_px, channels) if channels > 1
+        else (msg.height_px, msg.width_px))
+    return rr.Image(pixels, color_model=model)
 
 
 class ViewerLog:
@@ -144,6 +168,21 @@ class ViewerLog:
                 self.posterior_styled.add((i, grammar))
                 self.rec.log(path, rr.SeriesLines(names=[f"{i} {grammar}"]), static=True)
             self.rec.log(path, rr.Scalars([p]))
+        self.logged += 1
+
+    def on_image(self, msg: Image) -> None:
+        """A preview (under the boxes) or a crop (the latest attended window)."""
+        if msg.final or not msg.data:  # the ingest's end-of-stream marker has no pixels
+            return
+        self._at(msg.step)
+        if msg.track_id is None:
+            x, y, w, _ = msg.region_xywh_px
+            scale = w / msg.width_px  # preview px -> full-frame px
+            self.rec.log(PREVIEW, rr.Transform3D(translation=[x, y, 0.0],
+                                                 scale=[scale, scale, 1.0]))
+            self.rec.log(PREVIEW, image_archetype(msg))
+        else:
+            self.rec.log(CROP, image_archetype(msg))
         self.logged += 1
 
     def on_ended(self, msg: TrackEnded) -> None:

@@ -14,7 +14,19 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 
-from . import cli_bench, cli_eval, cli_parse, cli_recording, cli_run, cli_services
+from . import (
+    cli_bench,
+    cli_eval,
+    cli_parse,
+    cli_recording,
+    cli_replay,
+    cli_run,
+    cli_services,
+    cli_synth,
+    cli_track,
+    cli_train,
+    cli_view,
+)
 
 Subcommand = tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
@@ -27,6 +39,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "service": (cli_run.add_service_arguments, cli_run.run_service),
     "run": (cli_run.add_run_arguments, cli_run.run_pipeline),
     "recording": (cli_recording.add_arguments, cli_recording.run),
+    "synth": (cli_synth.add_arguments, cli_synth.run),
+    "replay": (cli_replay.add_arguments, cli_replay.run),
+    "view": (cli_view.add_arguments, cli_view.run),
+    "train-detector": (cli_train.add_arguments, cli_train.run),
+    "track-eval": (cli_track.add_arguments, cli_track.run),
 }
 
 

@@ -3,7 +3,12 @@
 ::
 
     stare bench parser [--quick] [--repeat R] [--case NAME ...] [--budget S] [--json OUT]
-    stare bench loop [--tracks 10,100,500] [--steps N] [--quick] [--budget S] [--json OUT]
+    stare bench loop [--tracks 10,100,500] [--shards 1,2] [--steps N] [--quick] [--budget S]
+                     [--json OUT]
+    stare bench soak [--tracks 40] [--minutes 20] [--max-states 64] [--quick] [--json OUT]
+    stare bench synth [--quick] [--json OUT]
+    stare bench recording [--quick] [--repeat R] [--case tracks|frames] [--json OUT]
+    stare bench frontend [--quick] [--repeat R] [--json OUT]
 
 The benchmarks live in the repository's ``benchmarks`` package (not part of
 the installed ``stare`` package), e.g. ``benchmarks/bench_parser.py`` for
@@ -24,7 +29,7 @@ from types import ModuleType
 from .cli_args import positive_float, positive_int
 
 PROG = "stare bench"
-SUITES = ("parser", "loop")
+SUITES = ("parser", "loop", "soak", "synth", "recording", "frontend")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -64,20 +69,47 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also write the figures to OUT as JSON")
     parser.add_argument("--tracks", type=_track_counts, default=None, metavar="N,N,...",
                         help="loop: people at once, one run each (default 10,100,500)")
+    parser.add_argument("--shards", type=_track_counts, default=None, metavar="S,S,...",
+                        help="loop: parser shard counts, one run each per track count "
+                             "(default 1)")
     parser.add_argument("--steps", type=positive_int, default=None, metavar="N",
                         help="loop: steps per run (default 50, 20 for 500+ tracks; "
                              "--quick 10)")
+    parser.add_argument("--minutes", type=positive_int, default=None, metavar="M",
+                        help="soak: simulated minutes (default 20; --quick 2)")
+    parser.add_argument("--max-states", type=positive_int, default=64, metavar="N",
+                        help="soak: the parser's --max-states (default 64)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Run a benchmark and print the figures (not a test: it asserts nothing)."""
     try:
         suite = load_suite(args.suite)
-        if args.suite == "loop":
+        if args.suite == "soak":
+            if args.repeat is not None or args.case is not None or args.steps is not None:
+                raise ValueError("--repeat, --case and --steps are not options of the soak")
+            if args.tracks is not None and len(args.tracks) != 1:
+                raise ValueError("the soak takes one --tracks count")
+            suite.run(tracks=args.tracks[0] if args.tracks else 40,
+                      minutes=args.minutes or 20, max_states=args.max_states,
+                      quick=args.quick, json_path=args.json,
+                      budget=None if args.budget == 300.0 else args.budget)
+        elif args.suite == "recording":  # recorder and replay throughput over Zenoh
+            if args.tracks is not None or args.steps is not None:
+                raise ValueError("--tracks and --steps are options of the loop benchmark")
+            suite.run(quick=args.quick, repeat=args.repeat, cases=args.case,
+                      json_path=args.json)
+        elif args.suite == "frontend":  # decode vs ingest vs ingest + tracker + eptz fps
+            if args.tracks is not None or args.steps is not None or args.case is not None:
+                raise ValueError("--tracks, --steps and --case are not options of frontend")
+            suite.run(quick=args.quick, repeat=args.repeat, json_path=args.json)
+        elif args.suite == "synth":  # rendering speed of `stare synth`, one core
+            suite.run(quick=args.quick, json_path=args.json, budget=args.budget)
+        elif args.suite == "loop":
             if args.repeat is not None or args.case is not None:
                 raise ValueError("--repeat and --case are options of the parser benchmark")
             suite.run(tracks=args.tracks, steps=args.steps, quick=args.quick,
-                      json_path=args.json, budget=args.budget)
+                      shards=args.shards, json_path=args.json, budget=args.budget)
         else:
             if args.tracks is not None or args.steps is not None:
                 raise ValueError("--tracks and --steps are options of the loop benchmark")

@@ -7,6 +7,8 @@
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
                [--via-zenoh]
+    stare eval --recording FILE.mcap --annotations CLIP ... (the recorded tracks, the clip's
+               truth: `stare.evaluate_recording`)
 
 Runs `stare.evaluate.evaluate` (the service handlers in one process, see
 there for the metrics), or with ``--via-zenoh`` `stare.evaluate_zenoh.evaluate_via_zenoh`
@@ -71,6 +73,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--via-zenoh", action="store_true",
                         help="run every clip, policy and seed through the service processes "
                              "over a Zenoh router on 127.0.0.1 (same report, slower)")
+    parser.add_argument("--recording", metavar="FILE.mcap", default=None,
+                        help="evaluate on the tracks of a recorded session (stare replay's "
+                             "input) instead of the clip's; --annotations is then the one clip "
+                             "it was recorded from, the truth (see stare.evaluate_recording)")
+    parser.add_argument("--camera", default=None, metavar="CAM",
+                        help="--recording: whose tracks, when it holds several cameras'")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,7 +104,21 @@ def run(args: argparse.Namespace) -> int:
         return 2
     started = time.perf_counter()
     run_evaluation, failures = evaluate, ()
-    if args.via_zenoh:  # the same arguments, the same report
+    if args.camera and not args.recording:
+        print(f"{PROG}: error: --camera is an option of --recording", file=sys.stderr)
+        return 2
+    if args.recording:  # the recorded tracks, the annotations' truth
+        if args.via_zenoh:
+            print(f"{PROG}: error: --recording runs in process: not with --via-zenoh",
+                  file=sys.stderr)
+            return 2
+        import functools
+
+        from .evaluate_recording import evaluate_recording
+
+        run_evaluation = functools.partial(evaluate_recording, args.recording,
+                                           camera=args.camera)
+    elif args.via_zenoh:  # the same arguments, the same report
         from .evaluate_zenoh import ZenohRunError, evaluate_via_zenoh
 
         run_evaluation, failures = evaluate_via_zenoh, (ZenohRunError,)
@@ -121,8 +143,23 @@ def run(args: argparse.Namespace) -> int:
         json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
     plot_roc(report, out / "roc.png")
     print(format_table(report))
+    saved = calls_saved(report)
+    if saved:
+        print(saved)
     print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
     return 0
+
+
+def calls_saved(report: dict) -> str | None:
+    """One line: each policy's detector calls saved against ``all`` (None without it)."""
+    policies = report["policies"]
+    if "all" not in policies or not policies["all"]["mean"]["detector_calls"]:
+        return None
+    every = policies["all"]["mean"]["detector_calls"]
+    parts = [f"{p} {1 - e['mean']['detector_calls'] / every:.1%}"
+             for p, e in policies.items() if p != "all"]
+    return (f"detector calls saved against `all` ({every:.0f} calls): "
+            + (", ".join(parts) or "-"))
 
 
 def plot_roc(report: dict, path: str | Path) -> None:

@@ -19,7 +19,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-SERVICE_NAMES = ("annotations", "simdetector", "parser", "attention", "recorder", "viewer")
+SERVICE_NAMES = ("annotations", "simdetector", "parser", "attention", "recorder", "viewer",
+                 "ingest", "eptz", "detector")
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,6 +57,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="use this router instead of starting one")
     parser.add_argument("--max-restarts", type=int, default=3, metavar="N",
                         help="restarts of a crashed node before giving up (default 3)")
+    parser.add_argument("--hang-timeout", type=float, default=60.0, metavar="SECONDS",
+                        help="restart a node that is alive but has not sent a heartbeat "
+                             "for this long (default 60; 0: off)")
 
 
 def run_pipeline(args: argparse.Namespace) -> int:
@@ -67,11 +71,22 @@ def run_pipeline(args: argparse.Namespace) -> int:
     if args.max_restarts < 0:
         print(f"{prog}: error: --max-restarts must be >= 0", file=sys.stderr)
         return 2
+    if not args.hang_timeout >= 0:
+        print(f"{prog}: error: --hang-timeout must be >= 0 (0: off)", file=sys.stderr)
+        return 2
     try:
         pipeline = apply_sets(load_pipeline(args.pipeline), args.sets)
         extra = ["--connect", args.connect] if args.connect else []
         check_parameters(pipeline, extra)
+        if pipeline.security is not None:  # unreadable secrets fail here, not as timeouts
+            from services.security import SecurityError
+
+            try:
+                pipeline.security.check_files()
+            except SecurityError as exc:
+                raise PipelineError(str(exc)) from None
     except PipelineError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
-    return launch(pipeline, connect=args.connect, max_restarts=args.max_restarts)
+    return launch(pipeline, connect=args.connect, max_restarts=args.max_restarts,
+                  hang_timeout=args.hang_timeout)

@@ -211,9 +211,11 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
              detector: Mapping[str, float] | None = None, confusion: np.ndarray | None = None,
              priors: Mapping[str, float] | None = None, prune: float = 1e-12,
              max_states: int | None = None, confident: float = CONFIDENT,
-             on_step=None) -> tuple[list[TrackResult], dict[str, int]]:
+             on_step=None, steps=None) -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed, through the handlers; per-track results and the
-    counts (``detector_calls``, ``track_steps``, ``steps``)."""
+    counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
+    to play instead of the clip's (a recorded session, `stare.evaluate_recording`; the
+    clip is still the truth)."""
     from schemas.messages import ActivityBelief, TrackEnded
     from services.handlers import (
         AnnotationSourceHandler,
@@ -239,7 +241,7 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     seen_steps: Counter[int] = Counter()
     results: list[TrackResult] = []
     track_steps = 0
-    for tracks in source.steps():
+    for tracks in (source.steps() if steps is None else steps):
         parser.on_tracks(tracks)
         attention.on_tracks(tracks)
         decision = attention.decide(tracks.step)

@@ -36,6 +36,10 @@ an action event, as in VIRAT), so `stare.virat.load_clip` reads back each
 person's activity label (delivery iff an unloading event, collection iff a
 loading one) and per-step symbols. Object ids: cars 0 .. slots-1, then persons
 in order of appearance. Everything is deterministic for ``seed``.
+
+The scheduling (`plan_options` checks the arguments, `schedule_slots` fills the slots,
+`event_records` turns a person's segments into events) is shared with the rendered
+scenes of `stare.synth`, which use their own geometry and draw the people.
 """
 
 from __future__ import annotations
@@ -66,12 +70,17 @@ from .virat import (
 __all__ = [
     "FRAME_HEIGHT",
     "FRAME_WIDTH",
+    "PlanOptions",
     "Segment",
     "SyntheticClip",
     "SyntheticPerson",
+    "clip_rng",
+    "event_records",
     "make_annotation_set",
     "make_clip",
+    "plan_options",
     "sample_actions",
+    "schedule_slots",
 ]
 
 FRAME_WIDTH, FRAME_HEIGHT = 1920, 1080
@@ -310,22 +319,32 @@ def _union(a, b) -> tuple[int, int, int, int]:
 # --------------------------------------------------------------------------- clips
 
 
-def make_clip(
-    prefix: str | Path,
+@dataclass(frozen=True)
+class PlanOptions:
+    """Checked planning options shared by `make_clip` and the rendered scenes
+    (`stare.synth`); build with `plan_options`."""
+
+    n_frames: int
+    fps: int
+    names: tuple[str, ...]
+    p: np.ndarray
+    wander_probability: float
+    action_range: tuple[float, float]
+    wander_range: tuple[float, float]
+    minimum: int
+
+
+def plan_options(
     *,
-    people_at_once: int = 6,
     seconds: float = 120.0,
     fps: int = 30,
-    seed: int = 0,
     activity_weights: Mapping[str, float] | None = None,
     wander_probability: float = 0.25,
     action_seconds: Sequence[float] = (1.5, 5.0),
     wander_seconds: Sequence[float] = (2.0, 8.0),
     min_segment_seconds: float = 1.0,
-) -> SyntheticClip:
-    """Generate and write one clip at ``prefix`` (its directory must exist); see the module
-    docstring. ``seed`` may be an int or a sequence of ints (a SeedSequence entropy)."""
-    slots = _check_positive_int("people_at_once", people_at_once)
+) -> PlanOptions:
+    """Check the planning arguments of `make_clip` (ValueError naming the bad one)."""
     fps = _check_positive_int("fps", fps)
     seconds = float(seconds)
     if not (math.isfinite(seconds) and seconds > 0):
@@ -348,20 +367,31 @@ def make_clip(
     if minimum > n_frames:
         raise ValueError(
             f"the clip ({n_frames} frames) is shorter than one segment ({minimum} frames)")
+    return PlanOptions(n_frames, fps, tuple(names), p, float(wander_probability),
+                       action_range, wander_range, minimum)
 
+
+def clip_rng(seed) -> np.random.Generator:
+    """The generator of a clip: ``seed`` is an int or a sequence of ints (SeedSequence
+    entropy)."""
     entropy = list(seed) if isinstance(seed, Sequence) else [seed]
-    rng = np.random.default_rng(np.random.SeedSequence(entropy))
-    cars = [_car_box(k, slots) for k in range(slots)]
+    return np.random.default_rng(np.random.SeedSequence(entropy))
 
-    # Plan each slot: (start frame, activity, segments) per person, back to back.
-    planned: list[tuple[int, int, str, list[Segment]]] = []  # (start, slot, activity, segs)
+
+def schedule_slots(
+    rng: np.random.Generator, slots: int, opts: PlanOptions
+) -> list[tuple[int, int, str, list[Segment]]]:
+    """Each slot's people back to back over the clip: ``(start frame, slot, activity,
+    segments)`` sorted by start frame then slot (the order object ids are given in)."""
+    n_frames, minimum, names = opts.n_frames, opts.minimum, opts.names
+    planned: list[tuple[int, int, str, list[Segment]]] = []
     for slot in range(slots):
         t = 0
         while t < n_frames:
             remaining = n_frames - t
-            activity = names[int(rng.choice(len(names), p=p))]
-            actions = sample_actions(activity, rng, float(wander_probability))
-            durations = _durations(rng, actions, fps, action_range, wander_range)
+            activity = names[int(rng.choice(len(names), p=opts.p))]
+            actions = sample_actions(activity, rng, opts.wander_probability)
+            durations = _durations(rng, actions, opts.fps, opts.action_range, opts.wander_range)
             durations = [max(minimum, d) for d in durations]
             if sum(durations) > remaining:
                 if len(actions) * minimum <= remaining:
@@ -380,16 +410,65 @@ def make_clip(
                 f += d
             planned.append((t, slot, activity, segments))
             t = f
+    planned.sort(key=lambda item: (item[0], item[1]))
+    return planned
+
+
+def event_records(
+    segments: Sequence[Segment], person_id: int, car_id: int, first_event_id: int,
+    person_box, car_box,
+) -> tuple[list[EventRecord], list[MappingRecord]]:
+    """One event per action segment (ids from ``first_event_id``): per frame the union of
+    ``person_box(frame)`` and ``car_box(frame)``; the mapping flags person and car."""
+    events: list[EventRecord] = []
+    mapping: list[MappingRecord] = []
+    event_id = first_event_id
+    for seg in segments:
+        if seg.symbol == WANDER:
+            continue
+        etype = _EVENT_TYPE[seg.symbol]
+        start, end = seg.start_frame, seg.end_frame - 1
+        duration = end - start + 1
+        events += [EventRecord(event_id, etype, duration, start, end, f,
+                               _union(person_box(f), car_box(f)))
+                   for f in range(start, end + 1)]
+        mapping.append(MappingRecord(event_id, etype, duration, start, end,
+                                     tuple(sorted((person_id, car_id)))))
+        event_id += 1
+    return events, mapping
+
+
+def make_clip(
+    prefix: str | Path,
+    *,
+    people_at_once: int = 6,
+    seconds: float = 120.0,
+    fps: int = 30,
+    seed: int = 0,
+    activity_weights: Mapping[str, float] | None = None,
+    wander_probability: float = 0.25,
+    action_seconds: Sequence[float] = (1.5, 5.0),
+    wander_seconds: Sequence[float] = (2.0, 8.0),
+    min_segment_seconds: float = 1.0,
+) -> SyntheticClip:
+    """Generate and write one clip at ``prefix`` (its directory must exist); see the module
+    docstring. ``seed`` may be an int or a sequence of ints (a SeedSequence entropy)."""
+    slots = _check_positive_int("people_at_once", people_at_once)
+    opts = plan_options(seconds=seconds, fps=fps, activity_weights=activity_weights,
+                        wander_probability=wander_probability, action_seconds=action_seconds,
+                        wander_seconds=wander_seconds, min_segment_seconds=min_segment_seconds)
+    n_frames = opts.n_frames
+    rng = clip_rng(seed)
+    cars = [_car_box(k, slots) for k in range(slots)]
+    planned = schedule_slots(rng, slots, opts)
 
     # Ids: cars first, then persons in order of appearance (ties: slot order).
-    planned.sort(key=lambda item: (item[0], item[1]))
     objects: list[ObjectRecord] = []
     events: list[EventRecord] = []
     mapping: list[MappingRecord] = []
     for k, car in enumerate(cars):
         objects += [ObjectRecord(k, n_frames, f, car, ObjectType.CAR) for f in range(n_frames)]
     people = []
-    event_id = 0
     for index, (_, slot, activity, segments) in enumerate(planned):
         pid = slots + index
         boxes = _person_boxes(rng, segments, cars[slot])
@@ -397,19 +476,11 @@ def make_clip(
         n = len(boxes)
         objects += [ObjectRecord(pid, n, first + i, box, ObjectType.PERSON)
                     for i, box in enumerate(boxes)]
-        for seg in segments:
-            if seg.symbol == WANDER:
-                continue
-            etype = _EVENT_TYPE[seg.symbol]
-            start, end = seg.start_frame, seg.end_frame - 1
-            duration = end - start + 1
-            events += [
-                EventRecord(event_id, etype, duration, start, end, f,
-                            _union(boxes[f - first], cars[slot]))
-                for f in range(start, end + 1)
-            ]
-            mapping.append(MappingRecord(event_id, etype, duration, start, end, (pid, slot)))
-            event_id += 1
+        ev, mp = event_records(segments, pid, slot, len(mapping),
+                               lambda f, b=boxes, s=first: b[f - s],
+                               lambda f, c=cars[slot]: c)
+        events += ev
+        mapping += mp
         people.append(SyntheticPerson(pid, slot, activity, tuple(segments)))
     objects.sort(key=lambda r: (r.object_id, r.frame))
     files = write_clip(prefix, objects, events, mapping)

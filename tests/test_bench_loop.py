@@ -1,7 +1,8 @@
 """``stare bench loop``: a smoke test of the benchmark's plumbing (not of its speed).
 
 One --quick run with 3 people at once (10 steps) through a real router and the four
-services on loopback; only the structure of the figures is checked.
+services on loopback, once with one parser shard and once with two; only the structure
+of the figures is checked.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from stare.cli import main
 from stare.cli_bench import load_suite
 
 CASE_KEYS = {
-    "tracks", "planned_steps", "steps", "decisions", "beliefs", "steps_per_s",
+    "tracks", "shards", "planned_steps", "steps", "decisions", "beliefs", "steps_per_s",
     "latency_ms_p50", "latency_ms_p99", "latency_ms_max", "latency_samples", "truncated",
     "source_status", "parser_cpu_s", "parser_cpu_ms_per_step", "cpu_s", "step_timeouts",
     "seconds",
@@ -30,22 +31,27 @@ def bench():
 def test_quick_structure(bench, tmp_path):
     out, progress = io.StringIO(), io.StringIO()
     path = tmp_path / "loop.json"
-    report = bench.run(quick=True, tracks=[3], json_path=path, budget=15.0, out=out,
-                       progress=progress)
+    report = bench.run(quick=True, tracks=[3], shards=[1, 2], json_path=path, budget=120.0,
+                       out=out, progress=progress)
     assert report["suite"] == "loop" and report["quick"]
     assert report["machine"]["cpus"] >= 1
-    [case] = report["cases"]
-    assert set(case) == CASE_KEYS
-    assert case["tracks"] == 3 and case["planned_steps"] == 10
-    assert 1 <= case["steps"] <= 10 and case["beliefs"] >= case["steps"]
-    if case["steps"] > 2:
-        assert case["steps_per_s"] > 0
-        assert 0 < case["latency_ms_p50"] <= case["latency_ms_p99"] <= case["latency_ms_max"]
+    assert [c["shards"] for c in report["cases"]] == [1, 2]
+    for case in report["cases"]:
+        assert set(case) == CASE_KEYS
+        assert case["tracks"] == 3 and case["planned_steps"] == 10
+        assert 1 <= case["steps"] <= 10 and case["beliefs"] >= case["steps"]
+        if case["steps"] > 2:
+            assert case["steps_per_s"] > 0
+            assert 0 < case["latency_ms_p50"] <= case["latency_ms_p99"]
+            assert case["latency_ms_p99"] <= case["latency_ms_max"]
+    # Two shards: both parser processes did work (each owns some of the 3 tracks).
+    assert set(report["cases"][1]["cpu_s"]) >= {"parser", "parser1"}
+    case = report["cases"][0]
     assert json.loads(path.read_text(encoding="utf-8"))["cases"][0]["tracks"] == 3
     table = out.getvalue()
     assert "steps/s" in table and "p99 ms" in table and "parser CPU" in table
     assert "machine:" in table
-    assert "3 tracks" in progress.getvalue()
+    assert "3 tracks, 2 parser shard(s)" in progress.getvalue()
 
 
 def test_percentile(bench):
@@ -57,6 +63,7 @@ def test_percentile(bench):
 def test_cli_rejects_bad_options(capsys):
     assert main(["bench", "loop", "--tracks", "0"]) == 2
     assert main(["bench", "loop", "--tracks", "10,,20"]) == 2
+    assert main(["bench", "loop", "--shards", "0"]) == 2
     assert main(["bench", "loop", "--case", "room"]) == 2
     assert "options of the parser benchmark" in capsys.readouterr().err
     assert main(["bench", "parser", "--steps", "5"]) == 2

@@ -1,0 +1,108 @@
+# The pixel pipeline on a rendered parking-lot scene: video in, activity beliefs out.
+#
+#   stare run pipelines/virat-synthetic.yaml [--set ingest.source=VIDEO.mp4]
+#
+# Every node is its own process. The ingest renders a `stare synth` scene directly
+# (or plays a file: --set ingest.source=DIR/SYNTH_2_000.mp4) and publishes previews and
+# full-resolution frames (shared memory); the tracker turns previews into one StepTracks
+# per step; the attention controller picks the windows to look at; the ePTZ cropper cuts
+# those windows out of the full frames; the detector (models/svm-synthetic, trained by
+# `stare train-detector` on `stare synth --seed 1` clips) turns each window's crops into
+# likelihoods; the parsers update the beliefs, which feed the attention controller.
+#
+#   ingest --preview--> tracker --tracks(t)--> attention, eptz, detector, parser
+#   ingest --frames--> eptz --crops(t)--> detector --actions(t)--> parser
+#   parser --belief(t)--> attention --attention(t)--> eptz, detector, parser
+#   parser --beliefs-done(t)--> tracker (publishes step t + 1: lockstep)
+#
+# The run ends when the tracker has published the final step (it is the source).
+#
+# The parser's detector model (`confusion: detector`) uses the substitution rate
+# 1 - top-1 accuracy of the shipped model on held-out clips (see README.md, "Action
+# detectors"); the measured confusion matrix is models/svm-synthetic/confusion.csv.
+camera: cam0
+source: tracker
+nodes:
+  - id: ingest
+    service: ingest
+    parameters:
+      source: synth:seed=2,seconds=60,size=1280x720,fps=30
+      rate: realtime
+      step_frames: 15
+      frames: shm
+      frames_every: 1
+      wait_for: [tracker, eptz, detector, parser, attention]
+      start_timeout: 60.0
+    writes:
+      - stare/cam0/preview
+      - stare/cam0/frames
+
+  - id: tracker
+    service: tracker
+    parameters:
+      tracking: live
+      step_frames: ${ingest.step_frames}
+      lockstep: true
+      parser_shards: 1
+    reads:
+      - stare/cam0/preview
+      - stare/cam0/beliefs-done
+    writes:
+      - stare/cam0/tracks
+
+  - id: attention
+    service: attention
+    parameters:
+      policy: mmia
+      budget: 1
+      min_mi: 0.0
+      seed: 0
+    reads:
+      - stare/cam0/tracks
+      - stare/cam0/belief/*
+    writes:
+      - stare/cam0/attention
+
+  - id: eptz
+    service: eptz
+    parameters:
+      crop_size: 128x128
+      crop_encoding: jpeg
+      crop_every: 1
+    reads:
+      - stare/cam0/tracks
+      - stare/cam0/attention
+      - stare/cam0/frames
+    writes:
+      - stare/cam0/crops/*
+
+  - id: detector
+    service: detector
+    parameters:
+      model: ../models/svm-synthetic
+      step_frames: ${ingest.step_frames}
+      crop_every: ${eptz.crop_every}
+    reads:
+      - stare/cam0/crops/*
+      - stare/cam0/attention
+      - stare/cam0/tracks
+    writes:
+      - stare/cam0/actions/*
+
+  - id: parser
+    service: parser
+    parameters:
+      grammars: virat/grammars
+      shard: 0/1
+      prune: 1.0e-12
+      max_states: 64
+      confusion: detector
+      substitution_rate: 0.25
+    reads:
+      - stare/cam0/tracks
+      - stare/cam0/attention
+      - stare/cam0/actions/*
+    writes:
+      - stare/cam0/belief/*
+      - stare/cam0/ended
+      - stare/cam0/beliefs-done

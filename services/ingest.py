@@ -1,0 +1,357 @@
+"""The camera ingest: reads a video source, publishes previews and full-resolution frames.
+
+::
+
+    python -m services.ingest --source FILE|DIR|CAMERA_INDEX|URL|synth:K=V,...
+        [--rate realtime|max] [--loop] [--step-frames 15] [--preview-scale 0.25]
+        [--frames shm|plain|off] [--frames-every 1] [--wait-for tracker ...] [--connect ...]
+    stare service ingest ...
+
+Reads:  the liveliness tokens ``keys.liveliness_all(service)`` of ``--wait-for``.
+Writes: ``keys.preview(camera)`` (`Image`, JPEG, the whole view scaled by
+        ``--preview-scale``, one per frame; the last one has ``final=True``: end of stream),
+        ``keys.frames(camera)`` (`Image`, raw ``bgr8`` at full resolution, every
+        ``--frames-every``-th frame, unless ``--frames off``: full frames exist only to be
+        cropped, so this sets the crop rate, 10 per second at 30 fps by default).
+
+Sources: see `stare.video.open_source`; ``synth:seed=0,seconds=20,size=1280x720,fps=30``
+renders a `stare.synth.SceneSpec` directly (no file in between). Every `Image` carries the
+frame index and its step (``frame_index // --step-frames``): the tracker turns the
+previews into one ``StepTracks`` per step, so the step clock is the frame index. A frame
+that cannot be decoded is skipped (logged) but keeps its index. ``--rate realtime`` plays
+files at their frame rate, ``max`` as fast as they decode; ``--loop`` rewinds at the end
+(the index keeps counting).
+
+Full frames go to the cropper on the same host without passing through the router's
+sockets: with ``--frames shm`` each frame's payload is written into a Zenoh shared-memory
+buffer (``zenoh.shm.ShmProvider``, a pool of ``--shm-pool-frames`` frames) and only a
+reference travels; both sessions (and the router between them) must have
+``transport/shared_memory/enabled`` (Zenoh's default; a ``--zenoh-config`` that turns it
+off is refused). When the pool is exhausted the frame is published plainly (counted as
+``shm_fallbacks``). ``--frames plain`` always publishes the bytes.
+
+End of stream: after the last frame (or a source error) the final preview marker is sent
+reliably and the service exits 0; 2 if the source cannot be opened, 3 if a live source
+stopped delivering for ``--timeout`` s.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from schemas import codec, keys
+from schemas.messages import Image
+
+from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime_config import setting
+
+log = logging.getLogger("services.ingest")
+
+NAME = "ingest"
+FRAME_MODES = ("shm", "plain", "off")
+
+
+@dataclass(frozen=True, kw_only=True)
+class IngestConfig(ServiceConfig):
+    source: str | None = setting(
+        None, "video file, frame directory, camera index, rtsp/http URL, or synth:K=V,...")
+    rate: str = setting("realtime", "file playback pace", choices=("realtime", "max"))
+    loop: bool = setting(False, "rewind files and directories at the end")
+    fps: float | None = setting(None, "frame rate (default: the source's; directories 30)",
+                                min=0.001, max=10_000.0)
+    max_frames: int | None = setting(None, "stop after this many frames", min=1)
+    step_frames: int = setting(15, "video frames per step", min=1, max=100_000)
+    preview_scale: float = setting(0.5, "preview px per full-res px", min=0.01, max=1.0)
+    preview_quality: int = setting(80, "preview JPEG quality", min=1, max=100)
+    frames: str = setting("shm", "how full frames reach the cropper", choices=FRAME_MODES)
+    frames_every: int = setting(
+        3, "publish every k-th full frame (index % k == 0): the crop rate", min=1,
+        max=100_000)
+    shm_pool_frames: int = setting(8, "shared-memory pool size, in frames", min=2, max=1024)
+    timeout: float = setting(5.0, "seconds a live source may deliver nothing", min=0.01,
+                             max=3600.0)
+    wait_for: tuple[str, ...] = setting(
+        (), "services that must be live before the first frame (repeatable)")
+    start_timeout: float = setting(
+        10.0, "seconds to wait for the --wait-for services", min=0.0, max=3600.0)
+
+    def __post_init__(self) -> None:
+        if not self.source:
+            raise ValueError("--source is required (a video file, frame directory, camera "
+                             "index, URL or synth:...)")
+
+
+def shm_enabled(config: ServiceConfig) -> bool:
+    """Whether the session ``config`` opens has shared memory on (Zenoh's default)."""
+    import zenoh
+
+    if not config.zenoh_config:
+        return True
+    try:
+        value = zenoh.Config.from_file(config.zenoh_config).get_json(
+            "transport/shared_memory/enabled")
+    except zenoh.ZError:
+        return True  # the session itself will report the bad file
+    return value.strip().lower() != "false"
+
+
+def open_frames(config: IngestConfig):
+    """The `stare.video.FrameSource` for ``--source``."""
+    from stare.video import CameraSource, GeneratorSource, Prefetch, open_source
+
+    spec = config.source or ""
+    if spec.startswith("synth:"):
+        from stare.synth import SceneSpec, render_frames
+
+        scene = synth_spec(spec, SceneSpec)
+        return Prefetch(GeneratorSource(lambda: render_frames(scene), fps=config.fps or
+                                        scene.fps, name=spec, loop=config.loop))
+    source = open_source(spec, loop=config.loop, fps=config.fps, timeout_s=config.timeout)
+    # decode the next frame while this one is published (cameras have their own thread)
+    return source if isinstance(source, CameraSource) else Prefetch(source)
+
+
+def synth_spec(spec: str, scene_type: type) -> Any:
+    """``synth:seed=0,seconds=20,size=1280x720`` as a ``SceneSpec`` (its own field names;
+    ``size=WxH`` sets width and height)."""
+    import dataclasses
+
+    fields = {f.name: f for f in dataclasses.fields(scene_type)}
+    values: dict[str, Any] = {}
+    for item in filter(None, spec.removeprefix("synth:").split(",")):
+        name, sep, text = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep:
+            raise ValueError(f"bad synth source item {item!r} in {spec!r}: expected NAME=VALUE")
+        if name == "size":
+            w, _, h = text.partition("x")
+            if not (w.strip().isdigit() and h.strip().isdigit()):
+                raise ValueError(f"synth setting size must be WIDTHxHEIGHT, got {text!r}")
+            values["width"], values["height"] = int(w), int(h)
+            continue
+        if name not in fields:
+            raise ValueError(f"unknown synth source setting {name!r} in {spec!r}; valid: "
+                             f"size, {', '.join(sorted(fields))}")
+        values[name] = _scalar(name, text.strip(), fields[name].default)
+    return scene_type(**values)
+
+
+def _scalar(name: str, text: str, default: Any) -> Any:
+    if isinstance(default, bool):
+        if text.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
+            raise ValueError(f"synth setting {name} must be true or false, got {text!r}")
+        return text.lower() in ("1", "true", "yes", "on")
+    try:
+        return int(text) if isinstance(default, int) else float(text)
+    except ValueError:
+        raise ValueError(f"synth setting {name} must be a number, got {text!r}") from None
+
+
+class FramePublisher:
+    """Publishes full frames on ``keys.frames``: through a shared-memory pool, or plainly."""
+
+    def __init__(self, svc: Service, config: IngestConfig) -> None:
+        from .runtime_session import publisher_options
+
+        self.svc = svc
+        self.key = keys.frames(config.camera)
+        self.mode = config.frames
+        self.pool_frames = config.shm_pool_frames
+        self.provider: Any = None
+        self._publisher = svc.session.declare_publisher(self.key, **publisher_options(self.key))
+
+    def publish(self, msg: Image) -> None:
+        payload = codec.encode(msg)
+        if self.mode == "shm":
+            buffer = self._shm_buffer(len(payload))
+            if buffer is not None:
+                buffer[:] = payload
+                self._publisher.put(buffer)
+                self.svc.count("frames_shm")
+                return
+            self.svc.count("shm_fallbacks")
+        self._publisher.put(payload)
+        self.svc.count("frames_plain")
+
+    def _shm_buffer(self, size: int) -> Any:
+        import zenoh
+        from zenoh import shm
+
+        if self.provider is None:
+            self.provider = shm.ShmProvider.default_backend(size * self.pool_frames)
+        try:  # never block: a full pool (a slow reader) falls back to a plain put
+            return self.provider.alloc(size, shm.GarbageCollect())
+        except zenoh.ZError:
+            return None
+
+    def close(self) -> None:
+        self._publisher.undeclare()
+
+
+def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``image`` area-averaged down to ``size``: halved while it is at least twice as large
+    (OpenCV's 2x area path is several times faster than one large area step), then the
+    remainder in one step."""
+    import cv2
+
+    while image.shape[1] >= 2 * size[0] and image.shape[0] >= 2 * size[1]:
+        image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2),
+                           interpolation=cv2.INTER_AREA)
+    if (image.shape[1], image.shape[0]) != size:
+        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+    return image
+
+
+def preview_image(config: IngestConfig, image: np.ndarray, index: int, t_ns: int) -> Image:
+    import cv2
+
+    height, width = image.shape[:2]
+    size = (max(1, round(width * config.preview_scale)),
+            max(1, round(height * config.preview_scale)))
+    small = shrink(image, size)
+    ok, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, config.preview_quality])
+    if not ok:
+        raise ValueError(f"frame {index}: JPEG encoding failed")
+    return Image(camera_id=config.camera, step=index // config.step_frames, t_ns=t_ns,
+                 frame_index=index, region_xywh_px=(0.0, 0.0, float(width), float(height)),
+                 width_px=size[0], height_px=size[1], encoding="jpeg", data=jpeg.tobytes(),
+                 zoom=min(1.0, size[0] / width), final=False)
+
+
+def full_image(config: IngestConfig, image: np.ndarray, index: int, t_ns: int) -> Image:
+    height, width = image.shape[:2]
+    # a memoryview: msgpack encoding copies the pixels once, straight from the frame
+    data = np.ascontiguousarray(image).reshape(-1).data
+    return Image(camera_id=config.camera, step=index // config.step_frames, t_ns=t_ns,
+                 frame_index=index, region_xywh_px=(0.0, 0.0, float(width), float(height)),
+                 width_px=width, height_px=height, encoding="bgr8", data=data,  # type: ignore[arg-type]
+                 zoom=1.0)
+
+
+def _wait_for_peers(svc: Service, config: IngestConfig) -> None:
+    from .annotations import _live_count
+
+    wanted = [name for name in config.wait_for if name]
+    deadline = time.monotonic() + config.start_timeout
+    while wanted and not svc.stopping:
+        missing = [n for n in wanted if _live_count(svc, n, config.camera) < 1]
+        if not missing:
+            log.info("%s: every service is live: %s", NAME, ", ".join(wanted))
+            return
+        if time.monotonic() > deadline:
+            log.warning("%s: still not live after %g s: %s; starting anyway", NAME,
+                        config.start_timeout, ", ".join(missing))
+            return
+        svc.poll(0.1)
+
+
+def play(svc: Service, config: IngestConfig, source: Any) -> int:
+    """Publish every frame of ``source`` (see the module docstring); the exit status."""
+    from stare.video import Pacer, SourceTimeout
+
+    _wait_for_peers(svc, config)
+    pacer = Pacer(source.fps, config.rate)
+    frames = FramePublisher(svc, config) if config.frames != "off" else None
+    preview_key = keys.preview(config.camera)
+    status, size, started, published, cpu = 0, (1, 1), None, 0, 0.0
+    log.info("%s: playing %s at %g fps (%s), frames: %s", NAME, source.name, source.fps,
+             config.rate, config.frames)
+    try:
+        while not svc.stopping:
+            if config.max_frames is not None and source.next_index >= config.max_frames:
+                break
+            try:
+                frame = source.read()
+            except SourceTimeout as exc:
+                log.error("%s: %s", NAME, exc)
+                status = 3
+                break
+            if frame is None:
+                break
+            wait = pacer.delay(frame.index)
+            if wait > 0:
+                svc.poll(wait)
+            t_ns = time.time_ns()
+            size = frame.size_wh
+            if started is None:
+                started, cpu = time.monotonic(), time.process_time()
+            svc.publish(preview_key, preview_image(config, frame.image, frame.index, t_ns))
+            if frames is not None and frame.index % config.frames_every == 0:
+                frames.publish(full_image(config, frame.image, frame.index, t_ns))
+            svc.progress(frame.index // config.step_frames)
+            published += 1
+            svc.poll(0)
+    finally:
+        if frames is not None:
+            frames.close()
+    play_s = time.monotonic() - started if started is not None else 0.0
+    svc.count("skipped_frames", source.skipped)
+    svc.count("frames", published)
+    svc.count("play_s", play_s)
+    svc.count("fps", published / play_s if play_s > 0 else 0.0)
+    svc.count("play_cpu_s", time.process_time() - cpu if started is not None else 0.0)
+    _send_end(svc, config, source.next_index, size)
+    log.info("%s: end of stream after %d frames (%d skipped, %d loops) in %.2f s", NAME,
+             source.next_index, source.skipped, source.loops, play_s)
+    return status
+
+
+def _send_end(svc: Service, config: IngestConfig, n_frames: int, size: tuple[int, int]) -> None:
+    """The final preview marker and the final stats, reliably (previews and periodic stats
+    are best effort, and a session closing right after a put may lose it)."""
+    import zenoh
+
+    marker = Image(camera_id=config.camera, step=max(0, n_frames - 1) // config.step_frames,
+                   t_ns=time.time_ns(), frame_index=n_frames,
+                   region_xywh_px=(0.0, 0.0, float(size[0]), float(size[1])), width_px=1,
+                   height_px=1, encoding="jpeg", data=b"", final=True)
+    reliable = {"reliability": zenoh.Reliability.RELIABLE,
+                "congestion_control": zenoh.CongestionControl.BLOCK,
+                "priority": zenoh.Priority.DATA_LOW}
+    svc.count("end_markers")
+    for key, msg in ((keys.preview(config.camera), marker),
+                     (keys.stats(NAME, svc.instance), None)):
+        publisher = svc.session.declare_publisher(key, **reliable)
+        try:
+            publisher.put(codec.encode(msg or svc.stats()))
+        finally:
+            publisher.undeclare()
+    svc.poll(0.2)  # let them leave before the session closes
+
+
+def main(config: IngestConfig) -> int:
+    from stare.video import SourceError
+
+    from .annotations import with_instance
+
+    configure_logging(config.log_level)
+    config = with_instance(config, NAME)
+    if config.frames == "shm" and not shm_enabled(config):
+        log.error("%s: --frames shm, but %s turns transport/shared_memory/enabled off: "
+                  "enable it or use --frames plain", NAME, config.zenoh_config)
+        return 2
+    try:
+        source = open_frames(config)
+    except (OSError, ValueError, SourceError) as exc:
+        log.error("%s: %s", NAME, exc)
+        return 2
+    try:
+        with Service(NAME, config) as svc:
+            return play(svc, config, source)
+    except SessionError as exc:
+        log.error("%s: %s", NAME, exc)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        source.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main(config_or_exit(IngestConfig, prog="python -m services.ingest")))

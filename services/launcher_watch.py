@@ -1,0 +1,90 @@
+"""What the launcher watches on the router: heartbeats (progress) and lost parser state.
+
+`Progress` is one client session of the launcher (the same router as its nodes) with two
+subscriptions:
+
+* ``keys.heartbeat_all()``: the last `Heartbeat` of each process, by pid (the launcher
+  starts each node as its own process, so the pid names the node and its incarnation).
+  A service publishes its heartbeat from its loop, idle or not (`services.runtime`), so
+  an old heartbeat from a live process means the loop is blocked: hung;
+* ``keys.kind_all(TRACK_ENDED)``: the tracks that ended ``reinitialised`` (a parser met
+  them without state: it was restarted, or missed their start), for the final report.
+
+The session reconnects by itself after a router restart, like the services'.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+from schemas import codec, keys
+from schemas.messages import Heartbeat, TrackEnded
+
+from .runtime_config import SessionConfig
+from .runtime_session import open_session
+
+log = logging.getLogger("services.launcher")
+
+
+@dataclass(frozen=True)
+class Beat:
+    at: float  # time.monotonic() of arrival
+    step: int | None
+    service: str
+    instance: str
+
+
+class Progress:
+    """Heartbeats by pid and re-initialised tracks, from a session of its own."""
+
+    def __init__(self, config: SessionConfig) -> None:
+        self._lock = threading.Lock()
+        self._beats: dict[int, Beat] = {}
+        self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
+        self._session = open_session(config)
+        try:
+            self._subs = [
+                self._session.declare_subscriber(keys.heartbeat_all(), self._on_beat),
+                self._session.declare_subscriber(keys.kind_all(keys.Kind.TRACK_ENDED),
+                                                 self._on_ended),
+            ]
+        except BaseException:
+            self._session.close()
+            raise
+
+    def _on_beat(self, sample) -> None:
+        try:
+            msg = codec.decode(sample.payload, Heartbeat)
+        except codec.DecodeError:
+            return
+        with self._lock:
+            self._beats[msg.pid] = Beat(time.monotonic(), msg.step, msg.service, msg.instance)
+
+    def _on_ended(self, sample) -> None:
+        try:
+            msg = codec.decode(sample.payload, TrackEnded)
+        except codec.DecodeError:
+            return
+        if msg.reinitialised:
+            with self._lock:
+                self.reinitialised.add((msg.camera_id, msg.track_id))
+
+    def beat(self, pid: int) -> Beat | None:
+        """The last heartbeat of process ``pid``; None before its first."""
+        with self._lock:
+            return self._beats.get(pid)
+
+    def reinitialised_tracks(self) -> list[tuple[str, int]]:
+        with self._lock:
+            return sorted(self.reinitialised)
+
+    def close(self) -> None:
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:  # already gone with the session
+                pass
+        self._session.close()

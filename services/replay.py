@@ -1,0 +1,343 @@
+"""The replay: publishes a recording back onto Zenoh, timed or in lockstep with the loop.
+
+::
+
+    python -m services.replay --recording FILE.mcap [--recording NEXT.mcap ...]
+        [--keys KEY_EXPR ...] [--speed X | --speed max | --lockstep] [--parser-shards 1]
+        [--connect ...] [--camera cam0]
+    stare replay FILE.mcap [NEXT.mcap ...] [same flags]
+
+Reads:  the recorder's MCAP files (in the order given: rotated files one after another);
+        ``keys.beliefs_done(camera)`` (`BeliefsDone`, lockstep); the liveliness tokens
+        ``keys.liveliness_all(service)`` of ``--wait-for``.
+Writes: every selected message on its recorded key, payload bytes as recorded (the
+        messages keep their own ``t_ns``).
+
+Selection: by default the source side of the loop only, ``keys.tracks``, ``keys.preview``
+and ``keys.frames`` of every camera, so that the rest of the pipeline (attention,
+detector, parser...) runs live and may be another policy or detector than the recorded
+one. ``--keys`` replaces that by Zenoh key expressions (``stare/cam0/**``); with a
+live tracker, replay only the pixels (``--keys stare/cam0/preview --keys
+stare/cam0/frames``) or its tracks would be published twice.
+
+Timing: ``--speed X`` replays at X times the recorded pace (the messages' receive times,
+``log_time``; default 1), ``--speed max`` as fast as the network takes them.
+``--lockstep`` waits, before the first message of a later step, until every parser
+shard's ``BeliefsDone`` of the step just replayed is in (or ``--step-timeout`` s, logged
+and counted): the loop's own lockstep (`services.annotations`), with the recording as
+the source. In every mode the replay first waits for the ``--wait-for`` services (as the
+annotation source does) and, when a parser is among them, for the last step's
+``BeliefsDone`` before it exits 0.
+
+No silent loss: every key is published reliably with ``CongestionControl.BLOCK``, frames
+and previews included (unlike their live publishers, which drop): a replay is paced by
+its slowest subscriber instead of losing data. Whatever cannot be sent is counted: a
+payload that does not decode as its key's message type (``undecodable``; not sent, the
+live services would drop it), a put that fails (``failed``). The end of the run prints
+``replay: sent N ... dropped D`` on stdout (and logs it); the counters are also in the
+final `ServiceStats` (``extra``: sent, failed, undecodable, skipped, step_timeouts). A
+damaged or truncated file is replayed as far as it can be read and said so. Exit status:
+0 when everything selected was sent, 1 when something was dropped or a file was damaged,
+2 for bad settings or an unreadable file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from schemas import codec, keys
+from schemas.messages import BeliefsDone
+
+from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime_config import setting
+
+log = logging.getLogger("services.replay")
+
+NAME = "replay"
+#: The kinds replayed by default: the loop's input, not what the live services compute.
+SOURCE_KINDS = frozenset({keys.Kind.TRACKS, keys.Kind.PREVIEW, keys.Kind.FRAMES})
+_SPEED = r"max|[0-9]+(\.[0-9]*)?|\.[0-9]+"
+#: Sleeps shorter than this are skipped (timing is kept against the start, not per gap).
+_MIN_SLEEP_S = 0.0005
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReplayConfig(ServiceConfig):
+    recording: tuple[str, ...] = setting(
+        (), "MCAP file to replay (repeatable: played one after another)")
+    keys: tuple[str, ...] = setting(
+        (), "key expressions to replay (repeatable; default: tracks, preview and frames)")
+    speed: str | None = setting(
+        None, "times the recorded pace, or 'max' (default 1; not with --lockstep)",
+        pattern=_SPEED)
+    lockstep: bool = setting(
+        False, "wait for every parser shard's BeliefsDone of a step before the next step")
+    parser_shards: int = setting(1, "number of parser shards to wait for", min=1, max=1024)
+    step_timeout: float = setting(
+        10.0, "seconds to wait for a step's BeliefsDone before going on", min=0.01,
+        max=3600.0)
+    start_timeout: float = setting(
+        10.0, "seconds to wait for the --wait-for services at start-up", min=0.0,
+        max=3600.0)
+    wait_for: tuple[str, ...] = setting(
+        ("attention", "simdetector", "parser"),
+        "services that must be live before the first message (repeatable; '' for none)")
+
+    def __post_init__(self) -> None:
+        if not self.recording:
+            raise ValueError("--recording is required (the recorder's .mcap file)")
+        if self.lockstep and self.speed is not None:
+            raise ValueError("give either --speed or --lockstep, not both")
+        if self.speed is not None and self.speed != "max" and not float(self.speed) > 0:
+            raise ValueError(f"--speed must be > 0 or 'max', got {self.speed!r}")
+        for expr in self.keys:
+            try:
+                zenoh.KeyExpr(expr)
+            except zenoh.ZError as exc:
+                raise ValueError(f"--keys {expr!r} is not a key expression: "
+                                 f"{str(exc).splitlines()[0]}") from None
+
+    @property
+    def factor(self) -> float | None:
+        """Recorded seconds per replayed second; None: no timing (max or lockstep)."""
+        if self.lockstep or self.speed == "max":
+            return None
+        return float(self.speed) if self.speed is not None else 1.0
+
+
+@dataclass
+class Report:
+    """What a replay did (the figures of the last line)."""
+
+    sent: int = 0
+    failed: int = 0
+    undecodable: int = 0
+    skipped: int = 0  # messages on keys not selected
+    step_timeouts: int = 0
+    bytes_sent: int = 0
+    per_kind: dict[str, int] = field(default_factory=dict)
+    damaged: list[str] = field(default_factory=list)  # one line per damaged file
+    seconds: float = 0.0
+
+    @property
+    def dropped(self) -> int:
+        return self.failed + self.undecodable
+
+    def line(self) -> str:
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.per_kind.items())) or "nothing"
+        rate = self.sent / self.seconds if self.seconds > 0 else 0.0
+        text = (f"{NAME}: sent {self.sent} messages ({kinds}; {self.bytes_sent} bytes) in "
+                f"{self.seconds:.3f} s ({rate:.0f} msg/s); dropped {self.dropped} "
+                f"(failed {self.failed}, undecodable {self.undecodable}); skipped "
+                f"{self.skipped} on other keys; step timeouts {self.step_timeouts}")
+        for damage in self.damaged:
+            text += f"\n{NAME}: {damage}"
+        return text
+
+
+class Selection:
+    """Which recorded topics are replayed (decided once per topic)."""
+
+    def __init__(self, exprs: tuple[str, ...]) -> None:
+        self.exprs = [zenoh.KeyExpr(e) for e in exprs]
+        self._cache: dict[str, bool] = {}
+
+    def __call__(self, topic: str) -> bool:
+        chosen = self._cache.get(topic)
+        if chosen is None:
+            if self.exprs:
+                try:
+                    key = zenoh.KeyExpr(topic)
+                except zenoh.ZError:
+                    chosen = False
+                else:
+                    chosen = any(e.intersects(key) for e in self.exprs)
+            else:
+                try:
+                    chosen = keys.parse(topic).kind in SOURCE_KINDS
+                except ValueError:
+                    chosen = False
+            self._cache[topic] = chosen
+        return chosen
+
+
+def check_recordings(config: ReplayConfig, select: Selection) -> set[str]:
+    """The topics of ``config.recording`` that ``select`` replays; FileNotFoundError for a
+    missing file, ValueError when lockstep cannot work (another camera's keys)."""
+    from .recording import info
+
+    topics: set[str] = set()
+    for path in config.recording:
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"no such recording: {path}")
+        topics |= {c.topic for c in info(path).channels if select(c.topic)}
+    if config.lockstep:
+        cameras = set()
+        for topic in topics:
+            with contextlib.suppress(ValueError):
+                cameras.add(keys.parse(topic).fields.get("camera"))
+        others = sorted(c for c in cameras if isinstance(c, str) and c != config.camera)
+        if others:
+            raise ValueError(f"--lockstep waits for camera {config.camera}'s BeliefsDone but "
+                             f"the replayed keys are on camera {', '.join(others)}: pass "
+                             f"--camera {others[0]}")
+    return topics
+
+
+def recorded(paths: tuple[str, ...], report: Report) -> Iterator[tuple[str, Any]]:
+    """(topic, mcap message) of every readable message of ``paths`` in order; damage is
+    noted in ``report``."""
+    from .recording import Recording, iter_messages
+
+    for path in paths:
+        rec = Recording(path)
+        yield from iter_messages(path, rec)
+        if not rec.whole:
+            report.damaged.append(
+                f"{path} is damaged: read up to byte {rec.stopped_at} of {rec.size} "
+                f"({rec.error}); messages after that are not in the file")
+
+
+class Replayer:
+    """Publishes the selected messages of the recording (see the module docstring)."""
+
+    def __init__(self, svc: Service, config: ReplayConfig) -> None:
+        self.svc = svc
+        self.config = config
+        self.report = Report()
+        self.select = Selection(config.keys)
+        self._publishers: dict[str, Any] = {}
+        self._done: dict[int, set[int]] = {}
+        self._pending: int | None = None  # the step whose BeliefsDone lockstep awaits
+        self._last_step: int | None = None
+
+    def _publisher(self, topic: str):
+        pub = self._publishers.get(topic)
+        if pub is None:
+            try:
+                priority = getattr(zenoh.Priority, keys.qos_for(topic).priority.upper())
+            except ValueError:
+                priority = zenoh.Priority.DATA
+            pub = self._publishers[topic] = self.svc.session.declare_publisher(
+                topic, priority=priority, congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE)
+        return pub
+
+    def _on_done(self, msg: BeliefsDone) -> None:
+        self._done.setdefault(msg.step, set()).add(msg.shard)
+
+    def _await_done(self, step: int) -> None:
+        """Until every shard's BeliefsDone(step) is in, or the step timeout."""
+        deadline = time.monotonic() + self.config.step_timeout
+        shards = self.config.parser_shards
+        while len(self._done.get(step, ())) < shards and not self.svc.stopping:
+            if time.monotonic() > deadline:
+                self.report.step_timeouts += 1
+                self.svc.count("step_timeouts")
+                log.warning("%s: no BeliefsDone(%d) from %d of %d parser shard(s) within "
+                            "%g s; going on", NAME, step, shards - len(self._done.get(step, ())),
+                            shards, self.config.step_timeout)
+                break
+            self.svc.poll(0.005)
+        self._done.pop(step, None)
+
+    def _send(self, topic: str, data: bytes) -> bool:
+        try:
+            msg = codec.decode_for_key(topic, data, max_bytes=self.config.max_payload_bytes)
+        except (codec.DecodeError, ValueError) as exc:
+            self.report.undecodable += 1
+            self.svc.count("undecodable")
+            log.warning("%s: not sent: a payload on %s does not decode: %s", NAME, topic, exc)
+            return False
+        step = getattr(msg, "step", None)
+        if self.config.lockstep and isinstance(step, int):
+            if self._pending is not None and step != self._pending:
+                self._await_done(self._pending)
+            self._pending = step
+        try:
+            self._publisher(topic).put(data)
+        except zenoh.ZError as exc:
+            self.report.failed += 1
+            self.svc.count("failed")
+            log.error("%s: could not send a message on %s: %s", NAME, topic, exc)
+            return False
+        self.report.sent += 1
+        self.report.bytes_sent += len(data)
+        kind = keys.parse(topic).kind.value
+        self.report.per_kind[kind] = self.report.per_kind.get(kind, 0) + 1
+        self.svc.count("sent")
+        if isinstance(step, int):
+            self._last_step = step
+            self.svc.progress(step)
+        return True
+
+    def run(self) -> Report:
+        from .annotations import _wait_for_peers
+
+        config = self.config
+        lockstep_key = keys.beliefs_done(config.camera)
+        self.svc.subscribe(lockstep_key, self._on_done)
+        topics = check_recordings(config, self.select)
+        if not topics:
+            log.warning("%s: nothing to replay: no recorded key is selected", NAME)
+        messages = recorded(config.recording, self.report)
+        _wait_for_peers(self.svc, config)
+        factor = config.factor
+        log.info("%s: replaying %s (%s)", NAME, ", ".join(config.recording),
+                 "lockstep" if config.lockstep else
+                 "as fast as possible" if factor is None else f"speed {factor:g}")
+        started = time.monotonic()
+        first_log: int | None = None
+        for topic, message in messages:
+            if self.svc.stopping:
+                break
+            if not self.select(topic):
+                self.report.skipped += 1
+                continue
+            if factor is not None:
+                first_log = message.log_time if first_log is None else first_log
+                due = started + (message.log_time - first_log) / 1e9 / factor
+                while not self.svc.stopping and (wait := due - time.monotonic()) > _MIN_SLEEP_S:
+                    self.svc.poll(min(wait, 0.05))
+            else:
+                self.svc.poll(0.0)  # heartbeats, stats, BeliefsDone
+            self._send(topic, message.data)
+        last = self._pending if config.lockstep else self._last_step
+        if last is not None and "parser" in config.wait_for and not self.svc.stopping:
+            self._await_done(last)
+        self.report.seconds = time.monotonic() - started
+        return self.report
+
+
+def main(config: ReplayConfig) -> int:
+    from .annotations import with_instance
+
+    configure_logging(config.log_level)
+    config = with_instance(config, NAME)
+    try:
+        with Service(NAME, config) as svc:
+            report = Replayer(svc, config).run()
+    except SessionError as exc:
+        log.error("%s: %s", NAME, exc)
+        return 1
+    except (OSError, ValueError) as exc:
+        log.error("%s: %s", NAME, exc)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    print(report.line(), flush=True)
+    log.info("%s", report.line())
+    return 1 if report.dropped or report.damaged else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(config_or_exit(ReplayConfig, prog="python -m services.replay")))

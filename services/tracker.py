@@ -1,0 +1,304 @@
+"""The tracker: turns the ingest's preview frames into one ``StepTracks`` per step.
+
+::
+
+    python -m services.tracker [--tracking live|groundtruth] [--annotations PREFIX]
+        [--step-frames 15] [--lockstep | --no-lockstep] [--parser-shards 1]
+        [--wait-for attention --wait-for parser] [--connect ...]
+    stare service tracker ...
+
+Reads:  ``keys.preview(camera)`` (`Image`: JPEG/PNG or raw pixels of the whole view,
+        ``region_xywh_px`` = the full frame in full-resolution px; ``final=True`` marks
+        the end of the stream); ``keys.beliefs_done(camera)`` (`BeliefsDone`, lockstep);
+        the liveliness tokens ``keys.liveliness_all(service)`` of ``--wait-for``.
+Writes: ``keys.tracks(camera)`` (`StepTracks`, one per step, boxes in full-resolution px
+        with ``position_std_px``, ``ended_track_ids``, ``final=True`` on the last).
+
+``--tracking live``: each preview is decoded (``cv2.imdecode``) and handed to
+`stare.tracking.LiveTracker` with scale ``width_px / region width``. ``--tracking
+groundtruth``: the persons of ``--annotations`` (`stare.tracking.GroundTruthTracker`) at
+each preview's frame index, so a replay or evaluation gets the truth aligned to the
+ingest's frames; the pixels are not decoded.
+
+Steps follow the frame index, as the ingest numbers them: step ``s`` covers frames
+``[s * step_frames, (s + 1) * step_frames)``. A step is complete when a frame of a later
+step or the end marker arrives (so the last step can carry ``final``); steps without any
+frame (all dropped) are still published, with the tracks as they were. A track is in every step
+from the one where it was first reported to the one before it appears in
+``ended_track_ids``; an id never comes back.
+
+Lockstep (default), as ``services.annotations``: step ``t + 1`` is published once every
+parser shard's ``BeliefsDone(t)`` is in, or ``--step-timeout`` s after step ``t``; frames
+keep being tracked meanwhile and finished steps wait in order. Before step 0 the tracker
+waits (up to ``--start-timeout`` s) for the ``--wait-for`` services. ``--no-lockstep``:
+each step is published as soon as it is complete. After the final step (and its
+``BeliefsDone`` in lockstep) the service exits 0.
+
+A preview that does not decode, has the wrong size, or comes out of order is counted
+(``bad_images``, ``stale_frames``) and dropped.
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from schemas import keys
+from schemas.messages import BeliefsDone, Image, StepTracks, TrackBox
+
+from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime_config import setting
+
+log = logging.getLogger("services.tracker")
+
+NAME = "tracker"
+_RAW = {"bgr8": 3, "rgb8": 3, "mono8": 1}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrackerConfig(ServiceConfig):
+    # Not `mode`: that is the Zenoh session mode of every service.
+    tracking: str = setting("live", "live (blobs + Kalman on the preview) or groundtruth",
+                            choices=("live", "groundtruth"))
+    annotations: str | None = setting(
+        None, "groundtruth mode: the VIRAT clip prefix (or directory, see --clip-index)")
+    clip_index: int = setting(0, "which clip of the --annotations directory (sorted)", min=0)
+    step_frames: int = setting(15, "video frames per step (as the ingest's)", min=1,
+                               max=100_000)
+    lockstep: bool = setting(True, "publish step t + 1 only after every parser shard's "
+                                   "BeliefsDone(t) (--no-lockstep: as soon as complete)")
+    parser_shards: int = setting(1, "number of parser shards to wait for", min=1, max=1024)
+    step_timeout: float = setting(
+        10.0, "seconds to wait for a step's BeliefsDone before going on", min=0.01, max=3600.0)
+    start_timeout: float = setting(
+        10.0, "seconds to wait for the --wait-for services before step 0", min=0.0,
+        max=3600.0)
+    wait_for: tuple[str, ...] = setting(
+        ("attention", "parser"), "services that must be live before step 0 (repeatable; "
+                                 "'' for none)")
+    preview_queue: int = setting(64, "previews queued while busy (oldest dropped)", min=1,
+                                 max=100_000)
+    min_hits: int = setting(3, "live: consecutive detections to confirm a track", min=1,
+                            max=1000)
+    max_misses: int = setting(30, "live: missed frames before a moving track ends", min=0,
+                              max=100_000)
+
+    def __post_init__(self) -> None:
+        if self.tracking == "groundtruth" and not self.annotations:
+            raise ValueError("--tracking groundtruth needs --annotations (a VIRAT clip prefix)")
+
+
+def decode_preview(msg: Image) -> np.ndarray:
+    """The preview's pixels (BGR or grey uint8); ValueError if they do not decode or do
+    not match ``width_px`` x ``height_px``."""
+    import cv2
+
+    if msg.encoding in _RAW:
+        channels = _RAW[msg.encoding]
+        shape = (msg.height_px, msg.width_px) + ((channels,) if channels > 1 else ())
+        image = np.frombuffer(msg.data, np.uint8).reshape(shape)
+        return image[:, :, ::-1].copy() if msg.encoding == "rgb8" else image
+    image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if image is None:
+        raise ValueError(f"{msg.encoding} data of frame {msg.frame_index} does not decode")
+    if image.ndim == 3 and image.shape[2] == 4:
+        image = image[:, :, :3].copy()
+    if image.shape[:2] != (msg.height_px, msg.width_px):
+        raise ValueError(f"frame {msg.frame_index} decodes to {image.shape[1]}x"
+                         f"{image.shape[0]}, not the announced {msg.width_px}x{msg.height_px}")
+    return image
+
+
+class StepAssembler:
+    """Groups per-frame track states into `StepTracks` (no Zenoh: tested directly).
+
+    ``tracker`` is a `LiveTracker` (``live``) or a `GroundTruthTracker`; `add_frame`
+    returns the steps that the frame completed, `end` the rest.
+    """
+
+    def __init__(self, tracker, camera_id: str, step_frames: int, *, live: bool) -> None:
+        self.tracker = tracker
+        self.camera_id = camera_id
+        self.step_frames = step_frames
+        self.live = live
+        self.last_frame: int | None = None
+        self.step = 0  # the step being filled
+        self._current: dict[int, TrackBox] = {}
+        self._ended: set[int] = set()  # ended during the step being filled
+        self._gone: set[int] = set()  # ended, never to be reported again
+        self._published: set[int] = set()  # in the last completed step
+        self.finished = False
+
+    def add_frame(self, frame: np.ndarray | None, frame_index: int,
+                  scale: float = 1.0) -> list[StepTracks]:
+        """Track one frame; the steps completed by it (possibly several after a gap)."""
+        if self.finished:
+            raise ValueError("the stream has ended")
+        if self.last_frame is not None and frame_index <= self.last_frame:
+            raise ValueError(f"frame {frame_index} is not after frame {self.last_frame}")
+        done = self._close_until(frame_index // self.step_frames)
+        states = self.tracker.update(frame, frame_index, scale=scale)
+        if self.live:  # every live track that has an id, standing or coasting too
+            states = [s for s in self.tracker.states(include_hidden=True) if s.track_id >= 0]
+        self.last_frame = frame_index
+        self._ended.update(self.tracker.ended_track_ids)
+        self._current = {
+            s.track_id: TrackBox(track_id=s.track_id,
+                                 bbox_xywh_px=tuple(float(v) for v in s.bbox_xywh_px),
+                                 position_std_px=float(s.position_std_px))
+            for s in states if s.track_id not in self._gone}
+        return done
+
+    def end(self, n_frames: int | None = None) -> list[StepTracks]:
+        """The end of the stream (``n_frames`` frames in all, if known): the remaining
+        steps, the last with ``final=True`` (its tracks are ended by the parsers)."""
+        if self.finished:
+            return []
+        last_step = self.step
+        if n_frames is not None and n_frames > 0:
+            last_step = max(last_step, (n_frames - 1) // self.step_frames)
+        done = self._close_until(last_step)
+        done.append(self._emit(final=True, frame_end=n_frames))
+        self.finished = True
+        return done
+
+    def _close_until(self, step: int) -> list[StepTracks]:
+        done = []
+        while self.step < step:
+            done.append(self._emit(final=False))
+        return done
+
+    def _emit(self, *, final: bool, frame_end: int | None = None) -> StepTracks:
+        s, sf = self.step, self.step_frames
+        ended = sorted((self._ended | (self._published - set(self._current))) & (
+            self._published | set(self._current)))
+        self._gone.update(ended)
+        tracks = [b for i, b in sorted(self._current.items()) if i not in self._gone]
+        end = (s + 1) * sf
+        if final and frame_end is not None:
+            end = max(s * sf, min(end, frame_end))
+        msg = StepTracks(camera_id=self.camera_id, step=s, t_ns=time.time_ns(),
+                         frame_start=s * sf, frame_end=end, tracks=tracks,
+                         ended_track_ids=ended, final=final)
+        self._published = {b.track_id for b in tracks}
+        self._current = {i: b for i, b in self._current.items() if i not in self._gone}
+        self._ended = set()
+        self.step += 1
+        return msg
+
+
+def make_tracker(config: TrackerConfig):
+    if config.tracking == "groundtruth":
+        from stare.tracking import GroundTruthTracker
+
+        from .annotations import load_source_clip
+
+        return GroundTruthTracker(load_source_clip(config.annotations or "", config.clip_index))
+    from stare.tracking import LiveTracker, LiveTrackerConfig
+
+    return LiveTracker(LiveTrackerConfig(min_hits=config.min_hits,
+                                         max_misses=config.max_misses))
+
+
+def run(svc: Service, config: TrackerConfig) -> int:
+    """Track until the end of the stream (see the module docstring); the exit status."""
+    from .annotations import _wait_for_peers
+
+    live = config.tracking == "live"
+    assembler = StepAssembler(make_tracker(config), config.camera, config.step_frames,
+                              live=live)
+    pending: collections.deque[StepTracks] = collections.deque()
+    done: dict[int, set[int]] = {}
+    state = {"waiting": None, "since": 0.0, "ready": False}  # step awaiting BeliefsDone
+    tracks_key = keys.tracks(config.camera)
+
+    def on_preview(msg: Image) -> None:
+        if assembler.finished:
+            svc.count("after_end")
+            return
+        if msg.final:
+            pending.extend(assembler.end(msg.frame_index))
+            return
+        if assembler.last_frame is not None and msg.frame_index <= assembler.last_frame:
+            svc.count("stale_frames")
+            return
+        region_w = msg.region_xywh_px[2]
+        frame = None
+        try:
+            if region_w <= 0:
+                raise ValueError("region_xywh_px has no width")
+            if live:
+                frame = decode_preview(msg)
+        except ValueError as exc:
+            svc.count("bad_images")
+            log.warning("%s: dropped preview: %s", NAME, exc)
+            return
+        svc.count("frames")
+        pending.extend(assembler.add_frame(frame, msg.frame_index, msg.width_px / region_w))
+
+    def on_done(msg: BeliefsDone) -> None:
+        done.setdefault(msg.step, set()).add(msg.shard)
+
+    def flush() -> None:
+        while pending and state["ready"]:
+            waiting = state["waiting"]
+            if config.lockstep and waiting is not None:
+                if len(done.get(waiting, ())) < config.parser_shards:
+                    if time.monotonic() - state["since"] < config.step_timeout:
+                        return
+                    svc.count("step_timeouts")
+                    log.warning("%s: no BeliefsDone(%d) from every parser shard within %g s; "
+                                "going on", NAME, waiting, config.step_timeout)
+                done.pop(waiting, None)
+            msg = pending.popleft()
+            svc.publish(tracks_key, msg)
+            svc.progress(msg.step)
+            svc.count("steps")
+            state["waiting"], state["since"] = msg.step, time.monotonic()
+            if msg.final:
+                state["final"] = msg.step
+
+    svc.subscribe(keys.preview(config.camera), on_preview, droppable=True,
+                  queue_size=config.preview_queue)
+    svc.subscribe(keys.beliefs_done(config.camera), on_done)
+    _wait_for_peers(svc, config)
+    state["ready"] = True
+    log.info("%s: %s tracking, %d frames per step, %s", NAME, config.tracking, config.step_frames,
+             "lockstep" if config.lockstep else "free-running")
+    while not svc.stopping:
+        svc.poll(0.02)
+        flush()
+        final = state.get("final")
+        if final is not None and not pending:
+            if not config.lockstep or len(done.get(final, ())) >= config.parser_shards \
+                    or time.monotonic() - state["since"] >= config.step_timeout:
+                log.info("%s: end of stream after %d steps", NAME, final + 1)
+                return 0
+    return 0
+
+
+def main(config: TrackerConfig) -> int:
+    from .annotations import with_instance
+
+    configure_logging(config.log_level)
+    config = with_instance(config, NAME)
+    try:
+        with Service(NAME, config) as svc:
+            return run(svc, config)
+    except SessionError as exc:
+        log.error("%s: %s", NAME, exc)
+        return 1
+    except (OSError, ValueError) as exc:  # unreadable annotations
+        log.error("%s: %s", NAME, exc)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main(config_or_exit(TrackerConfig, prog="python -m services.tracker")))

@@ -1,0 +1,180 @@
+"""A recording in rerun, offline: the live viewer's view of an MCAP file (``stare view``).
+
+::
+
+    stare view FILE.mcap [NEXT.mcap ...] (--save OUT.rrd | --serve | --spawn)
+        [--camera CAM] [--grpc-port 9876] [--web-port 9090]
+
+Reads the recorder's files in order (rotated files one after another) and hands every
+message of one camera to `services.viewer_log.ViewerLog`, exactly as the live viewer
+(`services.viewer`) does with the messages it receives: the same entity paths, the same
+``step`` timeline, the same default blueprint (sent with the final set of tracks).
+Tracks, decisions, beliefs, ended tracks, previews and crops are shown; full frames are
+not (the preview is the camera view). A damaged file is shown as far as it can be read.
+
+No Zenoh here. ``--serve`` keeps serving until interrupted (Ctrl-C); ``--spawn`` starts
+the desktop viewer (never in tests).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from urllib.parse import quote
+
+from schemas import codec, keys
+
+log = logging.getLogger("services.view_offline")
+
+#: Which `ViewerLog` method takes each kind (full frames are left out: the preview shows it).
+HANDLERS = {
+    keys.Kind.TRACKS: "on_tracks",
+    keys.Kind.ATTENTION: "on_decision",
+    keys.Kind.BELIEF: "on_belief",
+    keys.Kind.TRACK_ENDED: "on_ended",
+    keys.Kind.PREVIEW: "on_image",
+    keys.Kind.CROPS: "on_image",
+}
+
+
+class ViewError(ValueError):
+    """A recording that cannot be shown as asked (no such file, no or several cameras)."""
+
+
+@dataclass
+class ViewSummary:
+    """What was shown."""
+
+    camera: str
+    logged: Counter = field(default_factory=Counter)  # messages per kind
+    undecodable: int = 0
+    other_cameras: int = 0  # messages of cameras not shown
+    tracks: int = 0  # distinct track ids with a belief
+    damaged: list[str] = field(default_factory=list)
+
+    def line(self) -> str:
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(self.logged.items())) or "nothing"
+        text = (f"view: camera {self.camera}: {sum(self.logged.values())} messages ({kinds}), "
+                f"{self.tracks} tracks; {self.undecodable} undecodable")
+        if self.other_cameras:
+            text += f"; {self.other_cameras} of other cameras left out (--camera)"
+        for damage in self.damaged:
+            text += f"\nview: {damage}"
+        return text
+
+
+def cameras(paths: Sequence[str | Path]) -> set[str]:
+    """The cameras that the files have per-camera keys of."""
+    from .recording import info
+
+    found: set[str] = set()
+    for path in paths:
+        for channel in info(path).channels:
+            with contextlib.suppress(ValueError):
+                camera = keys.parse(channel.topic).fields.get("camera")
+                if isinstance(camera, str):
+                    found.add(camera)
+    return found
+
+
+def pick_camera(paths: Sequence[str | Path], camera: str | None) -> str:
+    for path in paths:
+        if not Path(path).is_file():
+            raise ViewError(f"no such recording: {path}")
+    found = cameras(paths)
+    if camera is not None:
+        if camera not in found:
+            raise ViewError(f"camera {camera} is not in the recording (cameras: "
+                            f"{', '.join(sorted(found)) or 'none'})")
+        return camera
+    if len(found) != 1:
+        raise ViewError("the recording has " + (
+            f"several cameras ({', '.join(sorted(found))}): say which with --camera"
+            if found else "no per-camera messages to show"))
+    return found.pop()
+
+
+def log_recording(rec, paths: Sequence[str | Path], camera: str) -> ViewSummary:
+    """Log every message of ``camera`` in ``paths`` on the rerun stream ``rec``."""
+    from .recording import Recording, iter_messages
+    from .viewer_log import ViewerLog, blueprint
+
+    viewer = ViewerLog(rec)
+    summary = ViewSummary(camera)
+    for path in paths:
+        state = Recording(str(path))
+        for topic, message in iter_messages(path, state):
+            try:
+                parsed = keys.parse(topic)
+            except ValueError:
+                continue
+            method = HANDLERS.get(parsed.kind)
+            if method is None:
+                continue
+            if parsed.fields.get("camera") != camera:
+                summary.other_cameras += 1
+                continue
+            try:
+                msg = codec.decode_for_key(topic, message.data)
+            except (codec.DecodeError, ValueError):
+                summary.undecodable += 1
+                continue
+            getattr(viewer, method)(msg)
+            summary.logged[parsed.kind.value] += 1
+        if not state.whole:
+            summary.damaged.append(f"{path} is damaged: shown up to byte {state.stopped_at} "
+                                   f"of {state.size} ({state.error})")
+    summary.tracks = len(viewer.styled)
+    rec.send_blueprint(blueprint(viewer.styled))
+    return summary
+
+
+def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: bool = False,
+         spawn: bool = False, camera: str | None = None, grpc_port: int = 9876,
+         web_port: int = 9090, on_ready=print) -> ViewSummary:
+    """Show ``paths`` in rerun: saved to ``save``, served, or in a spawned viewer (exactly
+    one). ``--serve`` blocks until KeyboardInterrupt; ``on_ready`` gets the lines to print
+    (the URLs) once the data is available."""
+    import rerun as rr
+
+    from .viewer import APPLICATION_ID
+    from .viewer_log import blueprint
+
+    modes = [m for m, on in (("--save", bool(save)), ("--serve", serve), ("--spawn", spawn))
+             if on]
+    if len(modes) != 1:
+        raise ViewError("give exactly one of --save FILE.rrd, --serve, --spawn"
+                        + (f" (got {', '.join(modes)})" if modes else ""))
+    camera = pick_camera(paths, camera)
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{Path(paths[0]).stem}-{camera}")
+    urls: list[str] = []
+    if save:
+        rec.save(save, default_blueprint=blueprint())
+    elif serve:
+        grpc = rec.serve_grpc(grpc_port=grpc_port, default_blueprint=blueprint())
+        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc)
+        urls = [f"gRPC: {grpc}",
+                f"web viewer: http://127.0.0.1:{web_port}/?url={quote(grpc, safe='')}"]
+    else:
+        rec.spawn(connect=True, default_blueprint=blueprint())
+    try:
+        summary = log_recording(rec, paths, camera)
+        rec.flush()
+        on_ready(summary.line())
+        if save:
+            on_ready(f"view: saved {save} (open it with `rerun {save}`)")
+        for url in urls:
+            on_ready(f"view: {url}")
+        if serve:
+            on_ready("view: serving until Ctrl-C")
+            with contextlib.suppress(KeyboardInterrupt):
+                while True:
+                    time.sleep(3600)
+    finally:
+        rec.disconnect()  # the .rrd footer
+    return summary

@@ -1,0 +1,124 @@
+"""``stare synth``: render synthetic VIRAT-style parking-lot clips (video + annotations).
+
+::
+
+    stare synth --out DIR [--clips N] [--seconds S] [--size WxH] [--fps F] [--seed K]
+                [--people P] [--walkers M] [--no-noise] [--no-progress]
+
+Clip ``i`` is written as ``DIR/SYNTH_{K}_{i:03d}.mp4`` plus its
+``.viratdata.{objects,events,mapping}.txt`` files (`stare.virat.load_clip` reads
+them) and is rendered from the seed ``(K, i)``, so the same arguments give the
+same files and frames, and adding clips never changes the earlier ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from .cli_args import positive_float, positive_int
+
+PROG = "stare synth"
+
+
+def frame_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` in pixels, each at least 160."""
+    parts = text.lower().split("x")
+    try:
+        width, height = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a frame size like 1280x720, got {text!r}") from None
+    if width < 160 or height < 160:
+        raise argparse.ArgumentTypeError(f"the frame must be at least 160x160, got {text!r}")
+    if width % 2 or height % 2:
+        raise argparse.ArgumentTypeError(
+            f"width and height must be even (mp4 needs it), got {text!r}")
+    return width, height
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="output directory (created if needed)")
+    parser.add_argument("--clips", type=positive_int, default=1, metavar="N",
+                        help="number of clips (default 1)")
+    parser.add_argument("--seconds", type=positive_float, default=20.0, metavar="S",
+                        help="length of each clip in seconds (default 20)")
+    parser.add_argument("--size", type=frame_size, default=(1280, 720), metavar="WxH",
+                        help="frame size in pixels (default 1280x720)")
+    parser.add_argument("--fps", type=positive_int, default=30, metavar="F",
+                        help="frames per second (default 30)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0, metavar="K",
+                        help="seed (default 0); clip i uses (K, i)")
+    parser.add_argument("--people", type=positive_int, default=4, metavar="P",
+                        help="people busy at cars at any time (default 4)")
+    parser.add_argument("--walkers", type=_non_negative_int, default=2, metavar="M",
+                        help="lanes of people walking through the lot (default 2)")
+    parser.add_argument("--no-noise", action="store_true",
+                        help="no sensor noise or illumination drift")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Render synthetic parking-lot clips: mp4 video plus VIRAT annotation files."""
+    from tqdm import tqdm
+
+    from .synth import SceneSpec, check_scene, write_scene
+
+    width, height = args.size
+    if args.seconds < 1.0:
+        print(f"{PROG}: error: --seconds must be at least 1 (every action or walk lasts at "
+              f"least 1 s), got {args.seconds:g}", file=sys.stderr)
+        return 2
+    specs = []
+    try:
+        for i in range(args.clips):
+            specs.append(SceneSpec(width=width, height=height, fps=args.fps,
+                                   seconds=args.seconds, seed=(args.seed, i),
+                                   people=args.people, walkers=args.walkers,
+                                   noise=not args.no_noise))
+        n_frames = check_scene(specs[0])
+    except ValueError as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        print(f"{PROG}: error: --out {out} exists and is not a directory", file=sys.stderr)
+        return 2
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        print(f"{PROG}: error: cannot create the output directory {out}: {error.strerror}",
+              file=sys.stderr)
+        return 2
+    if not out.is_dir() or not os.access(out, os.W_OK | os.X_OK):
+        print(f"{PROG}: error: the output directory {out} is not writable", file=sys.stderr)
+        return 2
+    bar = tqdm(total=n_frames * args.clips, unit="frame", disable=args.no_progress,
+               desc=PROG, file=sys.stderr)
+    try:
+        for i, spec in enumerate(specs):
+            done = i * n_frames
+            written = write_scene(out / f"SYNTH_{args.seed}_{i:03d}", spec,
+                                  progress=lambda n, d=done: bar.update(d + n - bar.n))
+            if args.no_progress:
+                continue
+            bar.write(f"wrote {written.video} and {written.prefix}.viratdata.*.txt")
+    except (OSError, ValueError) as error:
+        bar.close()
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    bar.close()
+    return 0

@@ -1,0 +1,203 @@
+"""Moving blobs from a static camera: MOG2 background subtraction and connected components.
+
+Start-up (`BlobConfig.bootstrap_frames`): the first frames are only buffered; their
+per-pixel median, in which people walking through do not appear, becomes MOG2's initial
+background (learning rate 1). Starting from the first frame instead would put everyone
+visible in it into the background and leave a "ghost" blob where each of them stood.
+
+Then per frame (`BlobDetector.detect`):
+
+1. ``cv2.createBackgroundSubtractorMOG2`` gives a foreground mask with shadows marked 127
+   (``detectShadows``); only the 255 pixels are kept, so cast shadows do not widen boxes.
+2. A morphological opening (``open_px`` square) removes sensor-noise speckles, then a
+   closing with a tall ellipse (``close_px`` wide, twice as high) joins a person's head,
+   torso and legs, which the subtractor often returns as separate pieces.
+3. ``cv2.connectedComponentsWithStats`` (8-connected) gives one box per component;
+   components smaller than ``min_area_px``, larger than ``max_area_fraction`` of the
+   frame, or flatter than ``min_aspect`` (height / width; people stand upright, car doors
+   and trunk lids do not) are dropped.
+
+Sizes are in pixels of the frame handed in (the low-resolution preview); the tracker
+scales them back to full resolution.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class BlobConfig:
+    """Settings of `BlobDetector` (pixels of the frame it is given).
+
+    ``history``/``var_threshold``: MOG2's model length (frames) and squared Mahalanobis
+    threshold. ``bootstrap_frames``: frames whose median starts the background model
+    (no blobs are reported for them; 0 = start from the first frame, 1/n learning over
+    ``history``). ``learning_rate``: MOG2's rate afterwards (-1 = automatic).
+    ``background_ratio``: MOG2's weight share of the background components: a pixel that
+    changed and stayed joins the background once its new component's weight
+    ``1 - (1 - rate)^n`` exceeds ``1 - background_ratio``; at rate 0.002 and ratio 0.7
+    that takes ~180 frames (6 s at 30 fps), so a person standing at a trunk stays
+    foreground that long.
+    """
+
+    history: int = 300
+    var_threshold: float = 25.0
+    detect_shadows: bool = True
+    shadow_threshold: float = 0.5
+    bootstrap_frames: int = 30
+    bootstrap_stride: int = 1
+    learning_rate: float = 0.002
+    background_ratio: float = 0.7
+    open_px: int = 3
+    close_px: int = 7
+    min_area_px: float = 60.0
+    max_area_fraction: float = 0.25
+    min_aspect: float = 0.0
+
+    def __post_init__(self) -> None:
+        _positive_int("history", self.history)
+        _positive_int("open_px", self.open_px, zero=True)
+        _positive_int("close_px", self.close_px, zero=True)
+        _positive_int("bootstrap_frames", self.bootstrap_frames, zero=True)
+        _positive_int("bootstrap_stride", self.bootstrap_stride)
+        if not 0 < self.shadow_threshold < 1:
+            raise ValueError(f"shadow_threshold must be in (0, 1), got {self.shadow_threshold!r}")
+        if not (math.isfinite(self.var_threshold) and self.var_threshold > 0):
+            raise ValueError(f"var_threshold must be > 0, got {self.var_threshold!r}")
+        if not (self.learning_rate == -1 or 0 <= self.learning_rate <= 1):
+            raise ValueError(f"learning_rate must be -1 (auto) or in [0, 1], "
+                             f"got {self.learning_rate!r}")
+        if not 0 < self.background_ratio <= 1:
+            raise ValueError(f"background_ratio must be in (0, 1], "
+                             f"got {self.background_ratio!r}")
+        if not (math.isfinite(self.min_area_px) and self.min_area_px >= 1):
+            raise ValueError(f"min_area_px must be >= 1, got {self.min_area_px!r}")
+        if not 0 < self.max_area_fraction <= 1:
+            raise ValueError(f"max_area_fraction must be in (0, 1], "
+                             f"got {self.max_area_fraction!r}")
+        if not (math.isfinite(self.min_aspect) and self.min_aspect >= 0):
+            raise ValueError(f"min_aspect must be >= 0, got {self.min_aspect!r}")
+
+
+def _positive_int(name: str, value, *, zero: bool = False) -> None:
+    low = 0 if zero else 1
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
+class BlobDetector:
+    """Foreground blobs of successive frames of one static view (see the module doc).
+
+    Feed every frame in order to `detect`; it returns an ``(n, 4)`` float array of
+    ``(x, y, w, h)`` boxes in the frame's pixels. ``mask`` is the last cleaned mask.
+    """
+
+    def __init__(self, config: BlobConfig | None = None) -> None:
+        self.config = config or BlobConfig()
+        c = self.config
+        self._mog = cv2.createBackgroundSubtractorMOG2(
+            history=c.history, varThreshold=c.var_threshold, detectShadows=c.detect_shadows)
+        self._mog.setBackgroundRatio(c.background_ratio)
+        self._mog.setShadowThreshold(c.shadow_threshold)
+        self._open = (cv2.getStructuringElement(cv2.MORPH_RECT, (c.open_px, c.open_px))
+                      if c.open_px > 1 else None)
+        self._close = (cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (c.close_px, 2 * c.close_px))
+                       if c.close_px > 1 else None)
+        self._shape: tuple[int, ...] | None = None
+        self._buffer: list[np.ndarray] | None = [] if c.bootstrap_frames else None
+        self.frames_seen = 0
+        self.mask: np.ndarray | None = None
+
+    @property
+    def ready(self) -> bool:
+        """True once the background model exists (after the bootstrap frames)."""
+        return self._buffer is None
+
+    def detect(self, frame: np.ndarray) -> np.ndarray:
+        """Update the background model with ``frame`` and return its blobs' boxes.
+
+        ``frame``: uint8, ``(H, W, 3)`` BGR or ``(H, W)`` grey, the same size every call.
+        """
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 \
+                or frame.ndim not in (2, 3) or (frame.ndim == 3 and frame.shape[2] != 3) \
+                or frame.shape[0] < 2 or frame.shape[1] < 2:
+            raise ValueError("a frame is a uint8 array of shape (H, W, 3) or (H, W), got "
+                             f"{getattr(frame, 'dtype', type(frame))} "
+                             f"{getattr(frame, 'shape', '')}")
+        if self._shape is None:
+            self._shape = frame.shape
+        elif frame.shape != self._shape:
+            raise ValueError(f"frame shape {frame.shape} differs from the first frame's "
+                             f"{self._shape}: one BlobDetector per view and size")
+        c = self.config
+        self.frames_seen += 1
+        if self._buffer is not None:
+            if (self.frames_seen - 1) % c.bootstrap_stride == 0:
+                self._buffer.append(frame.copy())
+            if self.frames_seen < c.bootstrap_frames:
+                self.mask = np.zeros(frame.shape[:2], np.uint8)
+                return np.zeros((0, 4))
+            background = np.median(np.stack(self._buffer), axis=0).astype(np.uint8)
+            self._buffer = None
+            self._mog.apply(background, learningRate=1.0)
+        fg = self._mog.apply(frame, learningRate=c.learning_rate)
+        mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
+        if self._open is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
+        if self._close is not None:
+            mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
+        self.mask = mask
+        _n, _labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        stats = stats[1:]  # label 0 is the background
+        area = stats[:, cv2.CC_STAT_AREA].astype(float)
+        width = stats[:, cv2.CC_STAT_WIDTH].astype(float)
+        height = stats[:, cv2.CC_STAT_HEIGHT].astype(float)
+        max_area = c.max_area_fraction * frame.shape[0] * frame.shape[1]
+        keep = (area >= c.min_area_px) & (area <= max_area) & (height >= c.min_aspect * width)
+        boxes = stats[keep][:, [cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP, cv2.CC_STAT_WIDTH,
+                                cv2.CC_STAT_HEIGHT]]
+        return boxes.astype(float).reshape(-1, 4)
+
+
+def mask_integral(mask: np.ndarray) -> np.ndarray:
+    """The integral image of a 0/255 mask, counting foreground pixels (for `fit_box`)."""
+    return cv2.integral((mask > 0).astype(np.uint8))
+
+
+def fit_box(integral: np.ndarray, box_xywh, *, search: float = 0.3,
+            min_fill: float = 0.25) -> tuple[float, float, float, float] | None:
+    """Slide a box of the given size around its position to cover the most foreground.
+
+    ``integral``: `mask_integral` of the mask; ``box_xywh`` in the mask's pixels. Offsets
+    up to ``search`` times the width (horizontally) and half that times the height
+    (vertically) are tried; among placements within 5 % of the best count the one closest
+    to the given position wins, so a box lying on a larger blob (a person against an open
+    door) does not wander. None when even the best covers less than ``min_fill`` of the
+    box: nothing there. This measures a tracked person whose blob is merged with
+    something else or partly missing, which a whole-blob box would not.
+    """
+    x, y, w, h = (float(v) for v in box_xywh)
+    H, W = integral.shape[0] - 1, integral.shape[1] - 1
+    wi, hi = max(1, int(round(w))), max(1, int(round(h)))
+    if wi > W or hi > H:
+        return None
+    rx, ry = max(1, int(round(search * w))), max(1, int(round(search * h / 2)))
+    sx = max(1, rx // 6)
+    sy = max(1, ry // 6)
+    xs = np.clip(np.arange(-rx, rx + 1, sx) + int(round(x)), 0, W - wi)
+    ys = np.clip(np.arange(-ry, ry + 1, sy) + int(round(y)), 0, H - hi)
+    X, Y = np.meshgrid(xs, ys)
+    counts = (integral[Y + hi, X + wi] - integral[Y, X + wi] - integral[Y + hi, X]
+              + integral[Y, X]).astype(float)
+    best = counts.max()
+    if best < min_fill * wi * hi:
+        return None
+    near = counts >= 0.95 * best
+    distance = np.where(near, np.hypot(X - x, Y - y), np.inf)
+    k = np.unravel_index(int(np.argmin(distance)), distance.shape)
+    return (float(X[k]), float(Y[k]), w, h)

@@ -1,0 +1,350 @@
+"""The live tracker: blobs on the low-resolution view, one Kalman filter per person.
+
+`LiveTracker.update(frame_or_detections, frame_index)` handles one frame, like norfair's
+``Tracker.update``, and returns the confirmed tracks as `TrackState` (full-resolution
+pixels). Per frame:
+
+1. every track's filter predicts ``frame_index - previous frame_index`` frames ahead
+   (dropped frames widen the uncertainty instead of confusing the model);
+2. detections: `BlobDetector` boxes of the preview frame divided by the preview scale, or
+   boxes handed in directly (already in full-resolution pixels);
+3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
+   two or more confirmed tracks is people passing each other; those tracks coast on their
+   prediction (no miss counted) and the merged blob updates nobody and starts nothing,
+   so identities survive a crossing;
+4. association (`assignment.associate`, Hungarian with IoU/distance gating), confirmed
+   tracks first, then tentative tracks on the detections left, so a new spurious track
+   cannot take a confirmed track's detection;
+5. matched tracks are updated; unmatched ones count a miss per frame elapsed;
+6. birth: an unmatched detection lying mostly outside every track's box starts a
+   tentative track; it is confirmed after ``min_hits`` consecutive hits;
+7. reporting: a confirmed track is reported (and given the next id, 1, 2, ...) once its
+   centre has moved ``min_travel`` box heights from where it was born. Car doors, trunk
+   lids and "ghosts" (where a person stood when the background was learnt) make blobs
+   that never go anywhere; people walk before and after they stand at a car. Ids have
+   no gaps from such blobs or from noise. A reported track that missed this frame is
+   still returned (at its prediction) while it is standing (speed below
+   ``still_speed_px``) or for ``coast_report_frames`` frames;
+8. death: a tentative track after more than ``tentative_max_misses`` missed frames, a
+   confirmed one after more than ``max_misses`` (``max_misses_still`` while standing:
+   a person standing still fades into the background model and stops being detected
+   but has not gone anywhere), or when its predicted centre has left the frame. Reported
+   tracks that die are listed in `ended_track_ids`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .assignment import as_boxes, associate
+from .blobs import BlobConfig, BlobDetector, fit_box, mask_integral
+from .kalman import BoxKalman, KalmanNoise
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """One track after a frame.
+
+    ``bbox_xywh_px``: box in full-resolution pixels (top-left x, y, width, height), the
+    filtered estimate (the prediction while coasting). ``position_std_px``: RMS standard
+    deviation of the centre from the Kalman covariance. ``misses``: frames since the last
+    detection (0 = detected in this frame). ``hits``: detections so far.
+    """
+
+    track_id: int
+    bbox_xywh_px: tuple[float, float, float, float]
+    position_std_px: float
+    frame_index: int
+    velocity_px_per_frame: tuple[float, float] = (0.0, 0.0)
+    hits: int = 0
+    misses: int = 0
+    confirmed: bool = True
+
+
+@dataclass(frozen=True)
+class LiveTrackerConfig:
+    """Settings of `LiveTracker`.
+
+    ``preview_scale``: preview pixels per full-resolution pixel when `LiveTracker.update`
+    gets no ``scale`` (0.5 = half-size preview). ``min_iou``/``max_distance``: the
+    association gate (`assignment`). ``min_hits``: consecutive hits to confirm a track.
+    ``max_misses``/``tentative_max_misses``: missed frames tolerated before a confirmed /
+    tentative track dies. ``merge_overlap``: see the module docstring, step 3.
+    ``birth_max_overlap``: a detection with more than this fraction of its area inside a
+    live track's box starts no track (a split blob of a tracked person).
+    ``min_travel``, ``still_speed_px`` (px/frame), ``coast_report_frames``,
+    ``max_misses_still``: reporting and death, module docstring steps 7 and 8.
+    """
+
+    preview_scale: float = 1.0
+    blobs: BlobConfig = field(default_factory=BlobConfig)
+    noise: KalmanNoise = field(default_factory=KalmanNoise)
+    min_iou: float = 0.1
+    max_distance: float = 0.5
+    min_hits: int = 3
+    max_misses: int = 30
+    tentative_max_misses: int = 1
+    max_misses_still: int = 150
+    still_speed_px: float = 0.5
+    coast_report_frames: int = 5
+    min_travel: float = 0.5
+    merge_overlap: float = 0.5
+    birth_max_overlap: float = 0.3
+    fit_ratio: float = 1.4
+    fit_search: float = 0.3
+    fit_min_fill: float = 0.25
+
+    def __post_init__(self) -> None:
+        _check_scale(self.preview_scale)
+        for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
+                     "coast_report_frames"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
+                    or (name == "min_hits" and value < 1):
+                raise ValueError(f"{name} must be an integer >= {int(name == 'min_hits')}, "
+                                 f"got {value!r}")
+        for name in ("min_iou", "merge_overlap", "birth_max_overlap"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        for name in ("max_distance", "still_speed_px", "min_travel"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+def _check_scale(scale) -> float:
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) \
+            or not math.isfinite(scale) or not 0 < scale <= 16:
+        raise ValueError(f"the preview scale (preview px per full-res px) must be in (0, 16], "
+                         f"got {scale!r}")
+    return float(scale)
+
+
+class _Track:
+    __slots__ = ("kf", "track_id", "confirmed", "hits", "streak", "misses", "origin",
+                 "travelled")
+
+    def __init__(self, box, noise: KalmanNoise) -> None:
+        self.kf = BoxKalman(box, noise)
+        self.track_id: int | None = None  # given when first reported
+        self.confirmed = False
+        self.hits = 1
+        self.streak = 1
+        self.misses = 0
+        self.origin = (float(self.kf.x[0]), float(self.kf.x[1]))
+        self.travelled = 0.0  # farthest distance from the origin, in box heights
+
+    def state(self, frame_index: int) -> TrackState:
+        return TrackState(
+            track_id=-1 if self.track_id is None else self.track_id,
+            bbox_xywh_px=self.kf.box_xywh, position_std_px=self.kf.position_std_px,
+            frame_index=frame_index, velocity_px_per_frame=self.kf.velocity,
+            hits=self.hits, misses=self.misses, confirmed=self.confirmed)
+
+    def still(self, speed_px: float) -> bool:
+        return math.hypot(*self.kf.velocity) < speed_px
+
+
+class LiveTracker:
+    """Multi-person tracker over a static view (see the module docstring).
+
+    ``frame_size_wh``: the full-resolution frame size, to drop tracks that leave it; taken
+    from the first frame (divided by the scale) when not given.
+    """
+
+    def __init__(self, config: LiveTrackerConfig | None = None, *,
+                 frame_size_wh: tuple[int, int] | None = None) -> None:
+        self.config = config or LiveTrackerConfig()
+        self.blobs = BlobDetector(self.config.blobs)
+        self.frame_size_wh = frame_size_wh
+        self._tracks: list[_Track] = []
+        self._next_id = 1
+        self._last_frame: int | None = None
+        self.ended_track_ids: tuple[int, ...] = ()
+        self.last_detections = np.zeros((0, 4))
+        self._fit: tuple[np.ndarray, float] | None = None
+
+    @property
+    def last_frame_index(self) -> int | None:
+        return self._last_frame
+
+    def update(self, frame_or_detections, frame_index: int, *,
+               scale: float | None = None) -> list[TrackState]:
+        """Handle frame ``frame_index`` and return the reported tracks, by id.
+
+        ``frame_or_detections``: a preview frame (a uint8 numpy array, ``(H, W, 3)`` BGR or
+        ``(H, W)`` grey: blobs are found in it and scaled back by ``scale``), or detections
+        (anything else: an ``(n, 4)`` array-like of ``(x, y, w, h)`` full-resolution
+        boxes, possibly empty). ``frame_index`` must increase from call to call (gaps are
+        dropped frames). ``scale``: preview px per full-res px (default
+        ``config.preview_scale``). After the call `ended_track_ids` holds the reported
+        tracks that died in it.
+        """
+        if isinstance(frame_index, bool) or not isinstance(frame_index, (int, np.integer)) \
+                or frame_index < 0:
+            raise ValueError(f"frame_index must be a non-negative integer, got {frame_index!r}")
+        frame_index = int(frame_index)
+        if self._last_frame is not None and frame_index <= self._last_frame:
+            raise ValueError(f"frame_index {frame_index} does not follow the previous one "
+                             f"({self._last_frame}): frames must come in increasing order")
+        s = self.config.preview_scale if scale is None else _check_scale(scale)
+        if isinstance(frame_or_detections, np.ndarray) and frame_or_detections.dtype == np.uint8:
+            frame = frame_or_detections
+            boxes = self.blobs.detect(frame) / s
+            self._fit = (mask_integral(self.blobs.mask), s) if c_fit(self.config) else None
+            if self.frame_size_wh is None:
+                self.frame_size_wh = (round(frame.shape[1] / s), round(frame.shape[0] / s))
+        else:
+            boxes = as_boxes(frame_or_detections, "detections")
+            self._fit = None
+        dt = 1 if self._last_frame is None else frame_index - self._last_frame
+        self._last_frame = frame_index
+        self.last_detections = boxes
+        self._step(boxes, dt)
+        return self.states()
+
+    def states(self, *, include_hidden: bool = False) -> list[TrackState]:
+        """The tracks reported after the last frame (module docstring, step 7), by id;
+        ``include_hidden`` adds every other live track (``track_id`` -1)."""
+        c = self.config
+        index = self._last_frame or 0
+        out = [t.state(index) for t in self._tracks
+               if include_hidden or (t.track_id is not None and (
+                   t.misses <= c.coast_report_frames or t.still(c.still_speed_px)))]
+        return sorted(out, key=lambda st: (st.track_id < 0, st.track_id))
+
+    # --- one frame ----------------------------------------------------------------------
+
+    def _step(self, boxes: np.ndarray, dt: int) -> None:
+        c = self.config
+        for t in self._tracks:
+            t.kf.predict(dt)
+        confirmed = [i for i, t in enumerate(self._tracks) if t.confirmed]
+        tentative = [i for i, t in enumerate(self._tracks) if not t.confirmed]
+        predicted = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4)
+        merged_tracks, merged_dets = self._merges(predicted, confirmed, boxes)
+        free = [j for j in range(len(boxes)) if j not in merged_dets]
+        matched: dict[int, int] = {}
+        for group in ([i for i in confirmed if i not in merged_tracks], tentative):
+            if not group or not free:
+                continue
+            result = associate(predicted[group], boxes[free], min_iou=c.min_iou,
+                               max_distance=c.max_distance)
+            for ti, dj in result.matches:
+                matched[group[ti]] = free[dj]
+            free = [free[j] for j in result.unmatched_detections]
+        for i, t in enumerate(self._tracks):
+            measured = boxes[matched[i]] if i in matched else None
+            if t.confirmed and i not in merged_tracks and self._fit is not None and (
+                    measured is None or _larger(measured, predicted[i], c.fit_ratio)):
+                measured = self._fitted(predicted[i])
+            if measured is not None:
+                t.kf.update(measured)
+                t.hits += 1
+                t.streak += 1
+                t.misses = 0
+            elif i not in merged_tracks:
+                t.misses += dt
+                t.streak = 0
+            self._promote(t)
+        self._births(boxes[free])
+        self._deaths()
+
+    def _fitted(self, box: np.ndarray):
+        """`blobs.fit_box` of a predicted full-resolution box, in full-resolution px."""
+        assert self._fit is not None
+        integral, s = self._fit
+        got = fit_box(integral, box * s, search=self.config.fit_search,
+                      min_fill=self.config.fit_min_fill)
+        return None if got is None else np.asarray(got) / s
+
+    def _promote(self, t: _Track) -> None:
+        """Confirmation and reporting (module docstring, steps 6 and 7)."""
+        c = self.config
+        if not t.confirmed and t.streak >= c.min_hits:
+            t.confirmed = True
+        x = t.kf.x
+        t.travelled = max(t.travelled, math.hypot(x[0] - t.origin[0], x[1] - t.origin[1])
+                          / max(1.0, float(x[3])))
+        if t.confirmed and t.track_id is None and t.misses == 0 \
+                and t.travelled >= c.min_travel:
+            t.track_id = self._next_id
+            self._next_id += 1
+
+    def _merges(self, predicted: np.ndarray, confirmed: list[int],
+                boxes: np.ndarray) -> tuple[set[int], set[int]]:
+        """(track indices, detection indices) in merges (module docstring, step 3)."""
+        if len(confirmed) < 2 or not len(boxes):
+            return set(), set()
+        cover = _inside_fraction(predicted[confirmed], boxes)  # of each track's box
+        tracks: set[int] = set()
+        dets: set[int] = set()
+        for j in range(len(boxes)):
+            inside = [confirmed[k]
+                      for k in np.flatnonzero(cover[:, j] >= self.config.merge_overlap)]
+            if len(inside) >= 2:
+                tracks.update(inside)
+                dets.add(j)
+        return tracks, dets
+
+    def _births(self, boxes: np.ndarray) -> None:
+        if not len(boxes):
+            return
+        if self._tracks:
+            current = np.array([t.kf.box_xywh for t in self._tracks])
+            inside = _inside_fraction(boxes, current).max(axis=1)  # of each detection
+        else:
+            inside = np.zeros(len(boxes))
+        for box, frac in zip(boxes, inside, strict=True):
+            if frac <= self.config.birth_max_overlap:
+                t = _Track(box, self.config.noise)
+                self._promote(t)
+                self._tracks.append(t)
+
+    def _deaths(self) -> None:
+        c = self.config
+        ended: list[int] = []
+        alive: list[_Track] = []
+        for t in self._tracks:
+            if not t.confirmed:
+                limit = c.tentative_max_misses
+            elif t.still(c.still_speed_px):
+                limit = max(c.max_misses, c.max_misses_still)
+            else:
+                limit = c.max_misses
+            if t.misses <= limit and not self._outside(t):
+                alive.append(t)
+            elif t.track_id is not None:
+                ended.append(t.track_id)
+        self._tracks = alive
+        self.ended_track_ids = tuple(sorted(ended))
+
+    def _outside(self, t: _Track) -> bool:
+        if self.frame_size_wh is None:
+            return False
+        cx, cy = t.kf.x[0], t.kf.x[1]
+        w, h = self.frame_size_wh
+        return not (0 <= cx < w and 0 <= cy < h)
+
+
+def c_fit(config: LiveTrackerConfig) -> bool:
+    return config.fit_ratio > 1
+
+
+def _larger(a: np.ndarray, b: np.ndarray, ratio: float) -> bool:
+    """Box ``a`` wider or taller than ``ratio`` times box ``b``."""
+    return bool(np.any(a[2:] > ratio * b[2:]))
+
+
+def _inside_fraction(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(len(a), len(b))``: the fraction of each box of ``a``'s area inside each of ``b``."""
+    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
+    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
+    iw = np.minimum(ax2[:, None], bx2[None, :]) - np.maximum(a[:, None, 0], b[None, :, 0])
+    ih = np.minimum(ay2[:, None], by2[None, :]) - np.maximum(a[:, None, 1], b[None, :, 1])
+    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
+    return inter / (a[:, 2] * a[:, 3])[:, None]

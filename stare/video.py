@@ -1,0 +1,470 @@
+"""Frame sources behind one interface: video files, cameras and streams, frame directories,
+and generated scenes.
+
+`open_source` picks the source for a spec: a camera device index (``0``), an
+``rtsp://``/``http(s)://`` URL, a directory of ``.png``/``.jpg`` frames (sorted by name),
+or a video file. `GeneratorSource` wraps any iterator of frames (the scene generator's
+``render_frames``). Every source is read with `FrameSource.read`, one `Frame` per call and
+``None`` at the end of the stream (and on every call after it); sources are context
+managers and `FrameSource.close` is idempotent.
+
+The step clock is the frame index: it counts every frame position of the stream, so a
+frame that cannot be decoded is skipped (logged, counted in ``skipped``) but still takes
+its index, and a looping source (``loop=True``) keeps counting across rewinds. Step ``t``
+of a source with ``step_frames`` frames per step is frames
+``[t * step_frames, (t + 1) * step_frames)`` (`step_of`).
+
+Errors: a missing source raises FileNotFoundError naming it, an unreadable one
+`SourceError`; a camera or stream that stops delivering raises `SourceTimeout` after
+``timeout_s`` instead of blocking (its reads run on a daemon thread, so a capture that is
+stuck inside OpenCV cannot hang the caller).
+
+`Prefetch` decodes ahead on a thread (OpenCV releases the GIL while it decodes, so the
+next frame is decoded while the caller works on the current one).
+
+`Pacer` paces file playback at the source's frame rate (``rate="realtime"``) or not at all
+(``"max"``): it only computes how long to wait, the caller does the waiting.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import re
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+__all__ = [
+    "CameraSource", "DirectorySource", "Frame", "FrameSource", "GeneratorSource", "Pacer",
+    "Prefetch", "SourceError", "SourceTimeout", "VideoFileSource", "open_source", "step_of",
+]
+
+log = logging.getLogger("stare.video")
+
+FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
+RATES = ("realtime", "max")
+#: A file whose reads keep failing this many times in a row has ended (or is unreadable).
+_MAX_CONSECUTIVE_FAILURES = 25
+_URL = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+
+
+class SourceError(RuntimeError):
+    """A source that cannot be opened or read; the message names it."""
+
+
+class SourceTimeout(SourceError):
+    """A live source delivered no frame within its timeout."""
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One frame: ``index`` on the step clock (from 0), BGR uint8 pixels (H, W, 3)."""
+
+    index: int
+    image: np.ndarray
+
+    @property
+    def size_wh(self) -> tuple[int, int]:
+        return (self.image.shape[1], self.image.shape[0])
+
+
+def step_of(frame_index: int, step_frames: int) -> int:
+    """The step a frame belongs to."""
+    if step_frames < 1:
+        raise ValueError(f"step_frames must be >= 1, got {step_frames}")
+    return frame_index // step_frames
+
+
+class FrameSource:
+    """Base of every source: `read` frames until ``None``.
+
+    Subclasses implement ``_next() -> np.ndarray | None | SKIP`` (one stream position) and,
+    if they can loop, ``_rewind() -> bool``. ``name`` identifies the source in messages;
+    ``fps`` is its nominal frame rate (used for pacing).
+    """
+
+    SKIP: Any = object()
+
+    def __init__(self, name: str, fps: float, *, loop: bool = False) -> None:
+        if not (math.isfinite(fps) and fps > 0):
+            raise SourceError(f"{name}: frame rate must be > 0, got {fps!r}")
+        self.name = name
+        self.fps = float(fps)
+        self.loop = loop
+        self.skipped = 0
+        self.loops = 0
+        self._index = 0
+        self._ended = False
+        self._closed = False
+
+    def read(self) -> Frame | None:
+        """The next frame, or ``None`` at the end of the stream."""
+        if self._closed:
+            raise SourceError(f"{self.name}: read after close")
+        rewound_empty = False
+        while not self._ended:
+            image = self._next()
+            if image is None:
+                if self.loop and not rewound_empty and self._rewind():
+                    self.loops += 1
+                    rewound_empty = True  # a rewind that yields nothing twice: stop
+                    continue
+                self._ended = True
+                break
+            index = self._index
+            self._index += 1
+            if image is FrameSource.SKIP:
+                self.skipped += 1
+                continue
+            rewound_empty = False
+            return Frame(index, image)
+        return None
+
+    def __iter__(self) -> Iterator[Frame]:
+        while (frame := self.read()) is not None:
+            yield frame
+
+    @property
+    def next_index(self) -> int:
+        """Index the next frame would have (= frames so far, skipped ones included)."""
+        return self._index
+
+    def _next(self) -> Any:
+        raise NotImplementedError
+
+    def _rewind(self) -> bool:
+        raise SourceError(f"{self.name}: this source cannot loop")
+
+    def close(self) -> None:
+        self._closed = True
+        self._release()
+
+    def _release(self) -> None:
+        pass
+
+    def __enter__(self) -> FrameSource:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _skip(name: str, position: int, why: str) -> Any:
+    log.warning("%s: skipped frame %d: %s", name, position, why)
+    return FrameSource.SKIP
+
+
+class VideoFileSource(FrameSource):
+    """A video file decoded by OpenCV. A read that fails before the file's frame count is a
+    corrupt frame (skipped); after it, or after many failures in a row, the end."""
+
+    def __init__(self, path: str | Path, *, loop: bool = False, fps: float | None = None):
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"video file {str(path)!r} does not exist")
+        self.path = path
+        self._cap = cv2.VideoCapture(str(path))
+        if not self._cap.isOpened():
+            self._cap.release()
+            raise SourceError(f"cannot open video file {str(path)!r}: OpenCV cannot decode it")
+        native = self._cap.get(cv2.CAP_PROP_FPS)
+        self.frame_count = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self._position = 0
+        super().__init__(str(path), fps or (native if native > 0 else 30.0), loop=loop)
+
+    def _next(self) -> Any:
+        failures = 0
+        while True:
+            ok, image = self._cap.read()
+            position = self._position
+            self._position += 1
+            if ok and image is not None:
+                return image
+            failures += 1
+            if position >= self.frame_count or failures >= _MAX_CONSECUTIVE_FAILURES:
+                return None
+            if failures == 1:
+                return _skip(self.name, position, "cannot be decoded")
+
+    def _rewind(self) -> bool:
+        self._cap.release()
+        self._cap = cv2.VideoCapture(str(self.path))
+        self._position = 0
+        return self._cap.isOpened()
+
+    def _release(self) -> None:
+        self._cap.release()
+
+
+class DirectorySource(FrameSource):
+    """The ``.png``/``.jpg`` files of a directory, sorted by name, at ``fps``. A file that
+    does not decode, or whose size differs from the first frame's, is skipped."""
+
+    def __init__(self, directory: str | Path, *, fps: float = 30.0, loop: bool = False):
+        directory = Path(directory)
+        if not directory.is_dir():
+            raise FileNotFoundError(f"frame directory {str(directory)!r} does not exist")
+        self.files = sorted(p for p in directory.iterdir()
+                            if p.suffix.lower() in FRAME_SUFFIXES and p.is_file())
+        if not self.files:
+            raise SourceError(f"frame directory {str(directory)!r} has no "
+                              f"{'/'.join(FRAME_SUFFIXES)} files")
+        self._position = 0
+        self._size: tuple[int, ...] | None = None
+        super().__init__(str(directory), fps, loop=loop)
+
+    def _next(self) -> Any:
+        if self._position >= len(self.files):
+            return None
+        path = self.files[self._position]
+        self._position += 1
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            return _skip(self.name, self._position - 1, f"{path.name} cannot be decoded")
+        if self._size is None:
+            self._size = image.shape
+        elif image.shape != self._size:
+            return _skip(self.name, self._position - 1, f"{path.name} is "
+                         f"{image.shape[1]}x{image.shape[0]}, not {self._size[1]}x{self._size[0]}")
+        return image
+
+    def _rewind(self) -> bool:
+        self._position = 0
+        return True
+
+
+class GeneratorSource(FrameSource):
+    """Frames from an iterable of BGR uint8 arrays (e.g. ``stare.synth.render_frames``).
+    ``factory`` (called again on rewind) makes looping possible."""
+
+    def __init__(self, frames: Iterable[np.ndarray] | Callable[[], Iterable[np.ndarray]], *,
+                 fps: float = 30.0, name: str = "generator", loop: bool = False):
+        self._factory = frames if callable(frames) else None
+        if loop and self._factory is None:
+            raise SourceError(f"{name}: looping needs a factory of frame iterators")
+        self._frames = iter(self._factory() if self._factory else frames)
+        super().__init__(name, fps, loop=loop)
+
+    def _next(self) -> Any:
+        image = next(self._frames, None)
+        if image is None:
+            return None
+        if not (isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3
+                and image.dtype == np.uint8):
+            return _skip(self.name, self._index, "not an H x W x 3 uint8 array")
+        return image
+
+    def _rewind(self) -> bool:
+        if self._factory is None:
+            return False
+        self._frames = iter(self._factory())
+        return True
+
+
+class CameraSource(FrameSource):
+    """A camera device index or stream URL through ``cv2.VideoCapture``.
+
+    A daemon thread reads the capture into a queue of ``buffer`` frames (the oldest are
+    dropped when the consumer is slower: a live camera does not wait, and the dropped
+    frames still take their index). `read` raises `SourceTimeout` when no frame came for
+    ``timeout_s``; a capture that reports its end is the end of the stream.
+    ``open_capture`` makes the capture (tests pass fakes).
+    """
+
+    def __init__(self, source: int | str, *, timeout_s: float = 5.0, fps: float | None = None,
+                 buffer: int = 2, open_capture: Callable[[int | str], Any] | None = None):
+        what = f"camera device {source}" if isinstance(source, int) else f"stream {source!r}"
+        if not timeout_s > 0:
+            raise SourceError(f"{what}: timeout_s must be > 0, got {timeout_s!r}")
+        self.timeout_s = float(timeout_s)
+        self._cap = (open_capture or self._open)(source)
+        if not self._cap.isOpened():
+            self._cap.release()
+            raise SourceError(f"cannot open {what}: no such device, unreachable, or no "
+                              f"answer within {self.timeout_s:g} s")
+        native = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        super().__init__(what, fps or (native if 0 < native < 1000 else 30.0))
+        self._queue: queue.Queue[tuple[int, np.ndarray | None]] = queue.Queue(max(1, buffer))
+        self._stop = threading.Event()
+        self._captured = 0
+        self._thread = threading.Thread(target=self._pump, name=f"capture {what}", daemon=True)
+        self._thread.start()
+
+    def _open(self, source: int | str) -> Any:
+        if isinstance(source, int):
+            return cv2.VideoCapture(source)
+        # FFmpeg's own timeouts, so that opening an unresponsive stream gives up too
+        ms = max(1, round(self.timeout_s * 1000))
+        return cv2.VideoCapture(source, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, ms,
+                                                         cv2.CAP_PROP_READ_TIMEOUT_MSEC, ms])
+
+    def _pump(self) -> None:
+        while not self._stop.is_set():
+            try:
+                ok, image = self._cap.read()
+            except cv2.error as exc:
+                log.warning("%s: read failed: %s", self.name, exc)
+                ok, image = False, None
+            item = (self._captured, image if ok else None)
+            self._captured += 1
+            while True:
+                try:
+                    self._queue.put_nowait(item)
+                    break
+                except queue.Full:
+                    try:
+                        self._queue.get_nowait()  # drop the oldest: live sources do not wait
+                    except queue.Empty:
+                        pass
+            if not ok:
+                return
+
+    def _next(self) -> Any:
+        try:
+            position, image = self._queue.get(timeout=self.timeout_s)
+        except queue.Empty:
+            raise SourceTimeout(f"{self.name} delivered no frame for {self.timeout_s:g} s "
+                                "(disconnected or stalled?)") from None
+        self._index = position  # frames dropped by the queue still take their index
+        return image
+
+    def _release(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=0.5)  # a read stuck inside OpenCV stays on its daemon
+        self._cap.release()
+
+
+class Prefetch:
+    """Reads ``source`` on a daemon thread, up to ``depth`` frames ahead; the same `read`
+    (an error of the source is raised by the `read` that reaches it), ``name``, ``fps``,
+    ``skipped``, ``loops`` and ``next_index`` (of the frames handed out) as ``source``.
+    `close` closes the source."""
+
+    def __init__(self, source: FrameSource, depth: int = 4) -> None:
+        if depth < 1:
+            raise ValueError(f"depth must be >= 1, got {depth}")
+        self.source = source
+        self.name, self.fps = source.name, source.fps
+        self._queue: queue.Queue[Frame | None | BaseException] = queue.Queue(depth)
+        self._stop = threading.Event()
+        self._done = False
+        self._next_index = 0
+        self._thread = threading.Thread(target=self._pump, name=f"prefetch {source.name}",
+                                        daemon=True)
+        self._thread.start()
+
+    def _pump(self) -> None:
+        while not self._stop.is_set():
+            try:
+                item: Frame | None | BaseException = self.source.read()
+            except BaseException as exc:  # handed to the reader
+                item = exc
+            while not self._stop.is_set():
+                try:
+                    self._queue.put(item, timeout=0.05)
+                    break
+                except queue.Full:
+                    continue
+            if not isinstance(item, Frame):
+                return
+
+    def read(self) -> Frame | None:
+        if self._done:
+            return None
+        item = self._queue.get()
+        if isinstance(item, BaseException):
+            self._done = True
+            raise item
+        if item is None:
+            self._done = True
+            self._next_index = self.source.next_index
+            return None
+        self._next_index = item.index + 1
+        return item
+
+    @property
+    def skipped(self) -> int:
+        return self.source.skipped
+
+    @property
+    def loops(self) -> int:
+        return self.source.loops
+
+    @property
+    def next_index(self) -> int:
+        return self._next_index
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.source.close()
+
+    def __enter__(self) -> Prefetch:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_source(spec: str | int | Path, *, loop: bool = False, fps: float | None = None,
+                timeout_s: float = 5.0) -> FrameSource:
+    """The source named by ``spec`` (see the module docstring); ``fps`` overrides the
+    source's own rate (the default for directories is 30)."""
+    if isinstance(spec, bool):
+        raise TypeError(f"not a video source: {spec!r}")
+    if isinstance(spec, int) or (isinstance(spec, str) and spec.isdigit()):
+        if loop:
+            raise SourceError(f"camera device {spec} cannot loop")
+        return CameraSource(int(spec), timeout_s=timeout_s, fps=fps)
+    text = str(spec)
+    if _URL.match(text) and not text.startswith("file://"):
+        if loop:
+            raise SourceError(f"stream {text!r} cannot loop")
+        return CameraSource(text, timeout_s=timeout_s, fps=fps)
+    path = Path(text.removeprefix("file://"))
+    if path.is_dir():
+        return DirectorySource(path, fps=fps or 30.0, loop=loop)
+    if path.exists():
+        return VideoFileSource(path, loop=loop, fps=fps)
+    raise FileNotFoundError(f"video source {text!r} does not exist (expected a video file, "
+                            "a frame directory, a camera index or an rtsp/http URL)")
+
+
+class Pacer:
+    """How long to wait before frame ``index`` so playback runs at ``fps`` (``rate``
+    ``"realtime"``) or as fast as possible (``"max"``: always 0). The schedule starts at the
+    first frame asked for; after a stall it resumes from the late frame instead of
+    rushing through the backlog."""
+
+    def __init__(self, fps: float, rate: str = "realtime",
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if rate not in RATES:
+            raise ValueError(f"rate must be one of {', '.join(RATES)}, got {rate!r}")
+        if not (math.isfinite(fps) and fps > 0):
+            raise ValueError(f"fps must be > 0, got {fps!r}")
+        self.fps = float(fps)
+        self.rate = rate
+        self._clock = clock
+        self._origin: tuple[float, int] | None = None
+
+    def delay(self, index: int) -> float:
+        """Seconds to wait before showing frame ``index`` (>= 0)."""
+        if self.rate == "max":
+            return 0.0
+        now = self._clock()
+        if self._origin is None:
+            self._origin = (now, index)
+        start, first = self._origin
+        due = start + (index - first) / self.fps
+        if now - due > 1.0:  # more than a second behind: restart the schedule here
+            self._origin = (now, index)
+            return 0.0
+        return max(0.0, due - now)
