@@ -82,7 +82,9 @@ from stare.scfg import load_grammar, parse_grammar
 __all__ = ["Case", "define_cases", "run", "select_cases"]
 
 ROOT = Path(__file__).resolve().parents[1]
-VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
+# The thesis grammars: their X -> X X blocks are the parser's hardest case (and the
+# figures in README.md are for them; README also gives the shipped grammars' figure).
+VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-thesis"
 VIRAT_NAMES = ("delivery", "collection", "other")
 VIRAT_ALPHABET = ("getout", "open", "unload", "load", "close", "getin", "wander")
 DELIVERY_SCRIPT = (("wander", 1), ("getout", 2), ("wander", 1), ("open", 1),

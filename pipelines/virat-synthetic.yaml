@@ -18,8 +18,8 @@
 # The run ends when the tracker has published the final step (it is the source).
 #
 # The parser's detector model (`confusion: detector`) uses the substitution rate
-# 1 - top-1 accuracy of the shipped model on held-out clips (see README.md, "Action
-# detectors"); the measured confusion matrix is models/svm-synthetic/confusion.csv.
+# 1 - top-1 accuracy of the shipped model on held-out clips (0.866, see README.md,
+# "Action detectors"); the measured matrix is models/svm-synthetic/confusion.csv.
 camera: cam0
 source: tracker
 nodes:
@@ -97,7 +97,7 @@ nodes:
       prune: 1.0e-12
       max_states: 64
       confusion: detector
-      substitution_rate: 0.25
+      substitution_rate: 0.13
     reads:
       - stare/cam0/tracks
       - stare/cam0/attention

@@ -28,7 +28,12 @@ Stats (``ServiceStats.extra``): ``crops``, ``windows``, ``crop_bytes_per_s`` (cr
 sent), ``all_tracks_bytes_per_s`` (had every track's window been cropped, estimated from
 the mean crop size), ``full_frame_bytes_per_s`` (the raw full frames the crops were cut
 from), and the ratios ``bytes_vs_all_tracks``, ``bytes_vs_full_frame``; per second of
-the service's uptime since its first frame.
+the service's uptime since its first frame. Counters: ``frames_in``, ``frames_late``
+(their step was handled and is gone), ``frames_evicted``, ``frames_unusable`` (pixels
+that do not decode), ``chosen_unknown`` (a decision names a track its step lacks).
+
+How many frames a chosen track gets per step is set by the ingest's ``--frames-every``
+(only those frames are sent at full resolution) and thinned further by ``--crop-every``.
 """
 
 from __future__ import annotations

@@ -103,7 +103,8 @@ def shm_enabled(config: ServiceConfig) -> bool:
 
 def open_frames(config: IngestConfig):
     """The `stare.video.FrameSource` for ``--source``."""
-    from stare.video import CameraSource, GeneratorSource, Prefetch, open_source
+    from stare.video import GeneratorSource, open_source
+    from stare.video_live import CameraSource, Prefetch
 
     spec = config.source or ""
     if spec.startswith("synth:"):
@@ -184,7 +185,15 @@ class FramePublisher:
         from zenoh import shm
 
         if self.provider is None:
-            self.provider = shm.ShmProvider.default_backend(size * self.pool_frames)
+            try:
+                # the allocator keeps a little per buffer: a page each is plenty
+                self.provider = shm.ShmProvider.default_backend(
+                    (size + 4096) * self.pool_frames)
+            except zenoh.ZError as exc:  # e.g. a container's small /dev/shm
+                log.warning("%s: no shared-memory pool of %d frames (%s): publishing plainly",
+                            NAME, self.pool_frames, exc)
+                self.mode = "plain"
+                return None
         try:  # never block: a full pool (a slow reader) falls back to a plain put
             return self.provider.alloc(size, shm.GarbageCollect())
         except zenoh.ZError:

@@ -49,6 +49,7 @@ ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 4.0
 ROUTER_GRACE_S = 1.0
 HANG_TIMEOUT_S = 60.0
+WATCH_CONNECT_S = 3.0
 POLL_S = 0.05
 
 
@@ -95,6 +96,8 @@ class Launcher:
         self.outages: list[float] = []
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
         self.router_port = 0
+        self._closing = False
+        self._watch_thread: threading.Thread | None = None
         self.connect = connect
         self.max_restarts = max_restarts
         self.out = sys.stdout if out is None else out
@@ -164,8 +167,13 @@ class Launcher:
             return status
         finally:
             self._stop_all()
-            if self.progress is not None:
-                self.progress.close()
+            if self._watch_thread is not None:  # Zenoh must not be mid-open at exit
+                self._watch_thread.join(WATCH_CONNECT_S + 1.0)
+            with self._lock:
+                self._closing = True
+                progress, self.progress = self.progress, None
+            if progress is not None:
+                progress.close()
             for sig, handler in old.items():
                 signal.signal(sig, handler)
 
@@ -202,22 +210,40 @@ class Launcher:
 
     def _watch(self, endpoint: str) -> None:
         """Open the watch (`services.launcher_watch`): heartbeats for the hang checks and
-        re-initialised tracks for the report; without it, neither."""
-        from .launcher_watch import Progress
+        re-initialised tracks for the report; without it, neither. Opened on a thread of
+        its own so that an unreachable router does not hold up the nodes' start."""
         from .runtime_config import ConfigError, SessionConfig, load_config
-        from .runtime_session import SessionError
 
         security = self.pipeline.security
         # Under access control the watch logs in as a node that may read heartbeats.
         ids = [n.id for n in self.pipeline.nodes]
         who = "recorder" if "recorder" in ids else self.pipeline.source
-        argv = ["--connect", endpoint, "--connect-timeout", "10",
+        argv = ["--connect", endpoint, "--connect-timeout", str(WATCH_CONNECT_S),
                 *(security.node_argv(who) if security else ())]
         try:
-            self.progress = Progress(load_config(SessionConfig, argv, {}))
-        except (ConfigError, SessionError) as exc:
+            config = load_config(SessionConfig, argv, {})
+        except ConfigError as exc:
+            self.say("launcher", f"no hang detection or lost-track report: {exc}")
+            return
+        self._watch_thread = threading.Thread(target=self._open_watch, args=(config,),
+                                              daemon=True)
+        self._watch_thread.start()
+
+    def _open_watch(self, config) -> None:
+        from .launcher_watch import Progress
+        from .runtime_session import SessionError
+
+        try:
+            progress = Progress(config)
+        except SessionError as exc:
             self.say("launcher", f"no hang detection or lost-track report (cannot watch "
                                  f"heartbeats): {exc}")
+            return
+        with self._lock:
+            if not self._closing:
+                self.progress = progress
+                return
+        progress.close()  # the run ended while the session was opening
 
     def _router_tick(self, now: float) -> int | None:
         """Restart the router when it exits (see the module docstring); a status to stop."""
@@ -303,6 +329,8 @@ class Launcher:
             status = self._router_tick(now)
             if status is not None:
                 return status
+            if self.progress is not None:
+                self.progress.poll()
             for name, run in self.nodes.items():
                 if run.done:
                     continue

@@ -16,7 +16,6 @@ The session reconnects by itself after a router restart, like the services'.
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from dataclasses import dataclass
 
@@ -38,51 +37,52 @@ class Beat:
 
 
 class Progress:
-    """Heartbeats by pid and re-initialised tracks, from a session of its own."""
+    """Heartbeats by pid and re-initialised tracks, from a session of its own.
+
+    The samples wait in Zenoh's own channels until `poll` (called by the launcher's
+    loop) reads them: no Python callback runs on Zenoh's threads, so none can be caught
+    half-way by the interpreter's exit."""
 
     def __init__(self, config: SessionConfig) -> None:
-        self._lock = threading.Lock()
         self._beats: dict[int, Beat] = {}
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
         self._session = open_session(config)
         try:
-            self._subs = [
-                self._session.declare_subscriber(keys.heartbeat_all(), self._on_beat),
-                self._session.declare_subscriber(keys.kind_all(keys.Kind.TRACK_ENDED),
-                                                 self._on_ended),
-            ]
+            self._beat_sub = self._session.declare_subscriber(keys.heartbeat_all())
+            self._ended_sub = self._session.declare_subscriber(
+                keys.kind_all(keys.Kind.TRACK_ENDED))
         except BaseException:
             self._session.close()
             raise
 
-    def _on_beat(self, sample) -> None:
-        try:
-            msg = codec.decode(sample.payload, Heartbeat)
-        except codec.DecodeError:
-            return
-        with self._lock:
-            self._beats[msg.pid] = Beat(time.monotonic(), msg.step, msg.service, msg.instance)
-
-    def _on_ended(self, sample) -> None:
-        try:
-            msg = codec.decode(sample.payload, TrackEnded)
-        except codec.DecodeError:
-            return
-        if msg.reinitialised:
-            with self._lock:
+    def poll(self) -> None:
+        """Read what arrived since the last call."""
+        now = time.monotonic()
+        while (sample := self._beat_sub.try_recv()) is not None:
+            try:
+                msg = codec.decode(sample.payload, Heartbeat)
+            except codec.DecodeError:
+                continue
+            self._beats[msg.pid] = Beat(now, msg.step, msg.service, msg.instance)
+        while (sample := self._ended_sub.try_recv()) is not None:
+            try:
+                msg = codec.decode(sample.payload, TrackEnded)
+            except codec.DecodeError:
+                continue
+            if msg.reinitialised:
                 self.reinitialised.add((msg.camera_id, msg.track_id))
 
     def beat(self, pid: int) -> Beat | None:
-        """The last heartbeat of process ``pid``; None before its first."""
-        with self._lock:
-            return self._beats.get(pid)
+        """The last heartbeat of process ``pid`` (as of the last `poll`); None before its
+        first."""
+        return self._beats.get(pid)
 
     def reinitialised_tracks(self) -> list[tuple[str, int]]:
-        with self._lock:
-            return sorted(self.reinitialised)
+        self.poll()
+        return sorted(self.reinitialised)
 
     def close(self) -> None:
-        for sub in self._subs:
+        for sub in (self._beat_sub, self._ended_sub):
             try:
                 sub.undeclare()
             except Exception:  # already gone with the session

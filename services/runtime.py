@@ -132,6 +132,7 @@ class Service:
         # key -> (publisher, type), least recently used first (see `_put`)
         self._publishers: collections.OrderedDict[str, tuple[Any, type[Message] | None]] = (
             collections.OrderedDict())
+        self._track_options: dict[keys.Kind, dict[str, Any]] = {}
         self._token: Any = None
         self._timers: list[_Timer] = []
         self._lock = threading.Lock()  # counters touched by Zenoh callback threads
@@ -302,9 +303,13 @@ class Service:
     def publish(self, key: str, msg: Message) -> None:
         """Publish ``msg`` on ``key`` with the key's QoS; counted in ``published``.
 
-        One publisher is declared per key on first use and kept while it is among the
-        `MAX_PUBLISHERS` most recently used. Call from the service thread
-        (handlers, timers, the code around `poll`)."""
+        A publisher is declared per key on first use and kept while it is among the
+        `MAX_PUBLISHERS` most recently used; per-track keys (``belief/{track}``,
+        ``actions/{track}``, ``crops/{track}``) get none: every declared key expression
+        stays in the router's tables for good (~2 KB each, measured), so over a long
+        session with tracks coming and going the router would grow with every track
+        ever seen; `zenoh.Session.put` with the same QoS leaves nothing behind. Call
+        from the service thread (handlers, timers, the code around `poll`)."""
         self._put(key, msg)
         with self._lock:
             self.published += 1
@@ -312,12 +317,13 @@ class Service:
     def _put(self, key: str, msg: Message) -> None:
         entry = self._publishers.get(key)
         if entry is None:
+            parsed = _parse_key(key)
+            if parsed is not None and "track" in parsed.fields:
+                self._put_per_track(key, parsed.kind, msg)
+                return
             expected = keys.message_type_for(key)
             publisher = self.session.declare_publisher(key, **publisher_options(key))
             entry = self._publishers[key] = (publisher, expected)
-            # Per-track keys come and go for as long as the service runs: keep the most
-            # recently used publishers only, or a long session holds one per track ever
-            # seen (memory here and in the router grows with every new track).
             while len(self._publishers) > MAX_PUBLISHERS:
                 _undeclare(self._publishers.popitem(last=False)[1][0])
         else:
@@ -326,6 +332,17 @@ class Service:
         if expected is not None and not isinstance(msg, expected):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
         publisher.put(codec.encode(msg))
+
+    def _put_per_track(self, key: str, kind: keys.Kind, msg: Message) -> None:
+        expected = keys.MESSAGE_TYPE[kind]
+        if expected is not None and not isinstance(msg, expected):
+            raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
+        options = self._track_options.get(kind)
+        if options is None:
+            options = publisher_options(key)
+            options.pop("reliability")  # a put is reliable; not an option of Session.put
+            self._track_options[kind] = options
+        self.session.put(key, codec.encode(msg), **options)
 
     def progress(self, step: int) -> None:
         """Record the last step handled (done automatically for messages with ``step``)."""
@@ -470,6 +487,13 @@ def _kind_of(key_expr: str) -> tuple[type[Message] | None, bool | None]:
     if type_ is None:
         raise ValueError(f"{key_expr!r} carries no messages (liveliness tokens)")
     return type_, keys.QOS[kind].droppable
+
+
+def _parse_key(key: str) -> keys.ParsedKey | None:
+    try:
+        return keys.parse(key)
+    except ValueError:
+        return None
 
 
 def _kind_name(key: str) -> str:

@@ -13,6 +13,18 @@ and whose leaves are independent draws from q / (1-p). The parser therefore
 keeps one state per open block (its origin) instead of one per split point,
 with exactly the same prefix, sentence and next-symbol probabilities.
 
+The same holds for the right-linear idiom ``X -> x X [a_x] | ... | x [c_x] ...``
+("geometric blocks") when the continuing and the final leaves are drawn from
+the same mix (a_x / sum(a) = c_x / sum(c) for every leaf x): there a run of m
+leaves has the one derivation p^(m-1) (1-p) times its leaves, with
+p = sum(a), so
+
+    P(M = m) = p^(m-1) (1-p)
+
+and the leaves are again independent draws from c / (1-p). Parsed literally, a
+run of m steps nests m incomplete states, completed in a chain of m rounds
+every step; as a block it is one open state.
+
 This module holds the length-distribution tables: log P(M = m) and the
 survival function log P(M > m), computed without cancellation.
 """
@@ -66,11 +78,30 @@ def length_tables(p: float, size: int) -> tuple[np.ndarray, np.ndarray]:
     return log_pmf, log_surv
 
 
-class LengthTables:
-    """Growable per-block tables, extended by doubling as runs get longer."""
+def geometric_length_tables(p: float, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(log P(M = m), log P(M > m)) for m = 0 .. size-1 of a geometric block
+    (continue with probability p < 1): p^(m-1) (1-p) and p^m."""
+    m = np.arange(size, dtype=float)
+    log_p = math.log(p) if p > 0.0 else -math.inf
+    with np.errstate(invalid="ignore"):
+        log_pmf = np.where(m >= 1, (m - 1) * log_p + math.log1p(-p), -np.inf)
+        log_surv = np.where(m >= 1, m * log_p, 0.0)
+    return log_pmf, log_surv
 
-    def __init__(self, probs: np.ndarray, size: int = 256):
+
+class LengthTables:
+    """Growable per-block tables, extended by doubling as runs get longer.
+
+    ``geometric[i]`` says block i is right-linear (geometric length) rather than
+    ``X -> X X`` (Catalan length); default: none is.
+    """
+
+    def __init__(self, probs: np.ndarray, size: int = 256, geometric: np.ndarray | None = None):
         self.probs = np.asarray(probs, dtype=float)
+        self.geometric = (np.zeros(len(self.probs), dtype=bool) if geometric is None
+                          else np.asarray(geometric, dtype=bool))
+        if self.geometric.shape != self.probs.shape:
+            raise ValueError("one geometric flag per block is needed")
         self.size = 0
         self.log_pmf = np.zeros((len(self.probs), 0))
         self.log_surv = np.zeros((len(self.probs), 0))
@@ -80,13 +111,15 @@ class LengthTables:
         if m_max < self.size:
             return
         size = max(2 * self.size, m_max + 1, 256)
-        cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        cache: dict[tuple[float, bool], tuple[np.ndarray, np.ndarray]] = {}
         pmf, surv = [], []
-        for p in self.probs:
-            if p not in cache:
-                cache[p] = length_tables(float(p), size)
-            pmf.append(cache[p][0])
-            surv.append(cache[p][1])
+        for p, geometric in zip(self.probs, self.geometric, strict=True):
+            key = (float(p), bool(geometric))
+            if key not in cache:
+                tables = geometric_length_tables if geometric else length_tables
+                cache[key] = tables(float(p), size)
+            pmf.append(cache[key][0])
+            surv.append(cache[key][1])
         self.log_pmf = np.array(pmf).reshape(len(self.probs), size)
         self.log_surv = np.array(surv).reshape(len(self.probs), size)
         self.size = size

@@ -9,6 +9,7 @@
     stare bench synth [--quick] [--json OUT]
     stare bench recording [--quick] [--repeat R] [--case tracks|frames] [--json OUT]
     stare bench frontend [--quick] [--repeat R] [--json OUT]
+    stare bench detector [--quick] [--repeat R] [--json OUT]
 
 The benchmarks live in the repository's ``benchmarks`` package (not part of
 the installed ``stare`` package), e.g. ``benchmarks/bench_parser.py`` for
@@ -29,7 +30,7 @@ from types import ModuleType
 from .cli_args import positive_float, positive_int
 
 PROG = "stare bench"
-SUITES = ("parser", "loop", "soak", "synth", "recording", "frontend")
+SUITES = ("parser", "loop", "soak", "synth", "recording", "frontend", "detector")
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -102,6 +103,10 @@ def run(args: argparse.Namespace) -> int:
         elif args.suite == "frontend":  # decode vs ingest vs ingest + tracker + eptz fps
             if args.tracks is not None or args.steps is not None or args.case is not None:
                 raise ValueError("--tracks, --steps and --case are not options of frontend")
+            suite.run(quick=args.quick, repeat=args.repeat, json_path=args.json)
+        elif args.suite == "detector":  # CPU per detector call on ePTZ crops
+            if args.tracks is not None or args.steps is not None or args.case is not None:
+                raise ValueError("--tracks, --steps and --case are not options of detector")
             suite.run(quick=args.quick, repeat=args.repeat, json_path=args.json)
         elif args.suite == "synth":  # rendering speed of `stare synth`, one core
             suite.run(quick=args.quick, json_path=args.json, budget=args.budget)

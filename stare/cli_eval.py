@@ -9,6 +9,21 @@
                [--via-zenoh]
     stare eval --recording FILE.mcap --annotations CLIP ... (the recorded tracks, the clip's
                truth: `stare.evaluate_recording`)
+    stare eval --pipeline pipelines/virat-synthetic.yaml --clips DIR
+               [--tracks groundtruth|live] [--model DIR] --policies ... --out OUT
+               (from pixels: the clips' videos, ePTZ crops and the trained detector,
+               `stare.evaluate_pixels`)
+
+With ``--clips`` the pipeline file (optional) gives the defaults: the grammar
+directory, ``prune`` and ``max_states`` of its parser node, the ``model`` of its
+detector node, ``budget``/``min_mi`` of its attention node, ``step_frames`` and the
+preview settings of its ingest node, the window settings of its eptz node and
+``min_hits``/``max_misses`` of its tracker node; the command-line flags override them
+(``--grammars``, ``--model``, ``--budget``, ``--step-frames``, ``--min-mi``, ``--prune``,
+``--max-states``). Without a pipeline: ``--grammars`` is required and the model defaults
+to the shipped one. ``--tracks`` defaults to ``groundtruth``. The report adds per
+policy ``cpu`` (detector CPU seconds; see `stare.evaluate_pixels`), printed after the
+table.
 
 Runs `stare.evaluate.evaluate` (the service handlers in one process, see
 there for the metrics), or with ``--via-zenoh`` `stare.evaluate_zenoh.evaluate_via_zenoh`
@@ -41,26 +56,26 @@ PROG = "stare eval"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--annotations", action="append", required=True, metavar="DIR",
+    parser.add_argument("--annotations", action="append", default=None, metavar="DIR",
                         help="a directory of VIRAT annotation files (every clip in it) or one "
                              "clip's prefix. Repeatable")
-    parser.add_argument("--grammars", required=True, metavar="DIR",
+    parser.add_argument("--grammars", default=None, metavar="DIR",
                         help="directory of activity grammars (*.scfg); each is named after its "
                              "file stem, which is the activity label it scores")
     parser.add_argument("--policies", default="mmia,mea,all,random,round-robin",
                         metavar="P,P,...", help="comma-separated policies (default: all five)")
-    parser.add_argument("--budget", type=positive_int, default=1, metavar="B",
+    parser.add_argument("--budget", type=positive_int, default=None, metavar="B",
                         help="tracks observed per step (default 1; 'all' ignores it)")
     parser.add_argument("--seeds", type=positive_int, default=5, metavar="N",
                         help="seeds 0 .. N-1 (default 5)")
     parser.add_argument("--out", required=True, metavar="OUT",
                         help="output directory for report.json and roc.png (created)")
-    parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
+    parser.add_argument("--step-frames", type=positive_int, default=None, metavar="F",
                         help="video frames per step (default 15)")
-    parser.add_argument("--min-mi", type=non_negative, default=0.0, metavar="X",
+    parser.add_argument("--min-mi", type=non_negative, default=None, metavar="X",
                         help="mmia/mea do not observe a track whose MI is below X bits "
                              "(default 0)")
-    parser.add_argument("--prune", type=non_negative, default=1e-12, metavar="X",
+    parser.add_argument("--prune", type=non_negative, default=None, metavar="X",
                         help="parser beam: drop states below X times the best (default 1e-12)")
     parser.add_argument("--max-states", type=positive_int, default=None, metavar="N",
                         help="parser cap on origins per dotted rule and column (default none)")
@@ -79,6 +94,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "it was recorded from, the truth (see stare.evaluate_recording)")
     parser.add_argument("--camera", default=None, metavar="CAM",
                         help="--recording: whose tracks, when it holds several cameras'")
+    parser.add_argument("--clips", action="append", default=None, metavar="DIR",
+                        help="evaluate from pixels: a directory of clips (PREFIX.mp4 next to "
+                             "its VIRAT annotation files, as `stare synth` writes) or one "
+                             "clip's prefix. Repeatable")
+    parser.add_argument("--pipeline", default=None, metavar="FILE",
+                        help="--clips: the pipeline file giving the defaults (grammars, "
+                             "model, step frames, budget, parser beam, window settings)")
+    parser.add_argument("--tracks", choices=("groundtruth", "live"), default="groundtruth",
+                        help="--clips: the annotated persons (default) or the live tracker's "
+                             "tracks on the preview")
+    parser.add_argument("--model", default=None, metavar="DIR",
+                        help="--clips: the detector model directory (default: the pipeline's "
+                             "detector model, else models/svm-synthetic)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -93,6 +121,22 @@ def run(args: argparse.Namespace) -> int:
         what = f"unknown policy {unknown[0]!r}" if unknown else "no policies"
         print(f"{PROG}: error: {what}; choose from {', '.join(POLICIES)}", file=sys.stderr)
         return 2
+    if args.clips or args.pipeline:
+        return run_pixels(args, policies)
+    if args.model or args.tracks != "groundtruth":
+        print(f"{PROG}: error: --model and --tracks are options of --clips (evaluation from "
+              "pixels)", file=sys.stderr)
+        return 2
+    missing = [f for f, v in (("--annotations", args.annotations), ("--grammars", args.grammars))
+               if not v]
+    if missing:
+        print(f"{PROG}: error: {' and '.join(missing)} required (or --clips to evaluate "
+              "from pixels)", file=sys.stderr)
+        return 2
+    for name, default in (("budget", 1), ("step_frames", 15), ("min_mi", 0.0),
+                          ("prune", 1e-12)):
+        if getattr(args, name) is None:
+            setattr(args, name, default)
     detector = {}
     if args.substitution_rate is not None:
         if args.substitution_rate > 1:
@@ -143,6 +187,68 @@ def run(args: argparse.Namespace) -> int:
         json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
     plot_roc(report, out / "roc.png")
     print(format_table(report))
+    saved = calls_saved(report)
+    if saved:
+        print(saved)
+    print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
+    return 0
+
+
+def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
+    """``stare eval --clips DIR [--pipeline FILE]``: `stare.evaluate_pixels.evaluate_pixels`."""
+    from .detectors import ModelError
+    from .evaluate import EvaluationError, format_table
+    from .evaluate_pixels import evaluate_pixels, format_cpu, pipeline_settings
+    from .evaluate_pixels_features import PixelSettings
+    from .grammar import GrammarError
+
+    def fail(message: str) -> int:
+        print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
+        return 2
+
+    if not args.clips:
+        return fail("--pipeline evaluates from pixels: give --clips DIR (videos with their "
+                    "VIRAT annotation files)")
+    for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
+                        ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
+                        ("--substitution-rate", args.substitution_rate)):
+        if value not in (None, False):
+            return fail(f"{flag} is not an option of --clips (the detector is the trained "
+                        "model; the truth comes from each clip's annotation files)")
+    if args.confusion != "detector":
+        return fail("--confusion is not an option of --clips (the model's confusion.csv is "
+                    "used)")
+    started = time.perf_counter()
+    try:
+        found = pipeline_settings(args.pipeline) if args.pipeline else {}
+    except ValueError as error:  # PipelineError
+        return fail(error)
+    given = {"grammars": args.grammars, "model": args.model, "budget": args.budget,
+             "step_frames": args.step_frames, "min_mi": args.min_mi, "prune": args.prune,
+             "max_states": args.max_states}
+    chosen = {**found, **{k: v for k, v in given.items() if v is not None}}
+    if not chosen.get("grammars"):
+        return fail("--grammars is required (or a --pipeline whose parser node names them)")
+    pixel_fields = ("step_frames", "crop_size", "margin", "std_gain", "crop_every", "crop_quality",
+                    "preview_scale", "preview_quality", "min_hits", "max_misses")
+    try:
+        settings = PixelSettings(**{k: chosen[k] for k in pixel_fields if k in chosen})
+        report = evaluate_pixels(
+            args.clips, chosen["grammars"], policies, budget=chosen.get("budget", 1),
+            seeds=args.seeds, tracks=args.tracks, model=chosen.get("model"), settings=settings,
+            min_mi=chosen.get("min_mi", 0.0), prune=chosen.get("prune", 1e-12),
+            max_states=chosen.get("max_states"), progress=not args.no_progress)
+    except (EvaluationError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
+            ValueError, TypeError) as error:
+        return fail(error)
+    elapsed = time.perf_counter() - started
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(
+        json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
+    plot_roc(report, out / "roc.png")
+    print(format_table(report))
+    print(format_cpu(report))
     saved = calls_saved(report)
     if saved:
         print(saved)

@@ -20,7 +20,7 @@ import argparse
 import sys
 
 SERVICE_NAMES = ("annotations", "simdetector", "parser", "attention", "recorder", "viewer",
-                 "ingest", "eptz", "detector")
+                 "ingest", "tracker", "eptz", "detector")
 
 
 def add_service_arguments(parser: argparse.ArgumentParser) -> None:

@@ -3,12 +3,20 @@
 ::
 
     stare synth --out DIR [--clips N] [--seconds S] [--size WxH] [--fps F] [--seed K]
-                [--people P] [--walkers M] [--no-noise] [--no-progress]
+                [--people P] [--walkers M] [--warmup S] [--figure-boxes] [--no-noise]
+                [--no-progress]
 
 Clip ``i`` is written as ``DIR/SYNTH_{K}_{i:03d}.mp4`` plus its
 ``.viratdata.{objects,events,mapping}.txt`` files (`stare.virat.load_clip` reads
 them) and is rendered from the seed ``(K, i)``, so the same arguments give the
 same files and frames, and adding clips never changes the earlier ones.
+
+Each clip starts with an empty-lot warm-up (``--warmup``, default 2 s but at most a
+quarter of the clip, leaving at least 1 s): nobody is at a car yet, as when a camera is
+installed before activity starts, so a tracker can learn the lot's background (walkers
+may pass).
+Person boxes cover the visible part of each person, as in VIRAT (``--figure-boxes``:
+the whole drawn figure, legs hidden behind a car included).
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ from pathlib import Path
 from .cli_args import positive_float, positive_int
 
 PROG = "stare synth"
+DEFAULT_WARMUP_SECONDS = 2.0
 
 
 def frame_size(text: str) -> tuple[int, int]:
@@ -37,6 +46,16 @@ def frame_size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(
             f"width and height must be even (mp4 needs it), got {text!r}")
     return width, height
+
+
+def _non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
+    if not value >= 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return value
 
 
 def _non_negative_int(text: str) -> int:
@@ -66,6 +85,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="people busy at cars at any time (default 4)")
     parser.add_argument("--walkers", type=_non_negative_int, default=2, metavar="M",
                         help="lanes of people walking through the lot (default 2)")
+    parser.add_argument("--warmup", type=_non_negative_float, default=None, metavar="S",
+                        help="seconds of empty lot (no people at cars) at the start "
+                             f"(default {DEFAULT_WARMUP_SECONDS:g}, at most a quarter of "
+                             "the clip)")
+    parser.add_argument("--figure-boxes", action="store_true",
+                        help="person boxes around the whole drawn figure instead of its "
+                             "visible part")
     parser.add_argument("--no-noise", action="store_true",
                         help="no sensor noise or illumination drift")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -82,13 +108,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: --seconds must be at least 1 (every action or walk lasts at "
               f"least 1 s), got {args.seconds:g}", file=sys.stderr)
         return 2
+    warmup = (max(0.0, min(DEFAULT_WARMUP_SECONDS, args.seconds / 4, args.seconds - 1))
+              if args.warmup is None else args.warmup)
     specs = []
     try:
         for i in range(args.clips):
             specs.append(SceneSpec(width=width, height=height, fps=args.fps,
                                    seconds=args.seconds, seed=(args.seed, i),
                                    people=args.people, walkers=args.walkers,
-                                   noise=not args.no_noise))
+                                   noise=not args.no_noise, warmup_seconds=warmup,
+                                   visible_boxes=not args.figure_boxes))
         n_frames = check_scene(specs[0])
     except ValueError as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)

@@ -10,7 +10,9 @@
 video next to them (``PREFIX.mp4``), as ``stare synth`` writes them. Every annotated
 person is cropped per frame exactly as the ePTZ service does
 (`stare.detectors.dataset`), and every step in which it is visible is one sample
-labelled with its true symbol. The model is trained on all of ``--data``; the
+labelled with its true symbol; with several ``--position-std`` values every training
+person is cropped once per value (the wider windows a less certain track gets, as
+augmentation). The model is trained on all of ``--data``; the
 confusion matrix (``confusion.csv``, for the parser's noisy-detector model) and the
 test scores come from ``--test`` clips, or, without ``--test``, from a random
 ``--held-out`` fraction of the persons, which are then left out of the training.
@@ -59,9 +61,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "matrix (default: hold out --held-out of the persons). Repeatable")
     parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
                         help="video frames per step (default 15)")
-    parser.add_argument("--position-std", type=non_negative, default=0.0, metavar="PX",
+    parser.add_argument("--position-std", type=non_negative, action="append", default=None,
+                        metavar="PX",
                         help="track position std given to propose_window (default 0: "
-                             "ground-truth boxes)")
+                             "ground-truth boxes). Repeatable: the training clips are "
+                             "cropped once per value (wider windows as augmentation); the "
+                             "held-out steps use the first")
     parser.add_argument("--window-steps", type=positive_int, default=None, metavar="N",
                         help="observed steps accumulated per sample (default: the feature "
                              "default)")
@@ -90,7 +95,7 @@ def _clips(directories: list[str]) -> list[Path]:
     return clips
 
 
-def _read(clips: list[Path], features, terminals, args, what: str):
+def _read(clips: list[Path], features, terminals, args, what: str, std: float):
     import cv2
     from tqdm import tqdm
 
@@ -107,7 +112,7 @@ def _read(clips: list[Path], features, terminals, args, what: str):
     try:
         return [ts for prefix in clips for ts in read_clip_steps(
             prefix, features, terminals, step_frames=args.step_frames,
-            position_std_px=args.position_std, progress=bar.update)]
+            position_std_px=std, progress=bar.update)]
     finally:
         bar.close()
 
@@ -138,23 +143,29 @@ def run(args: argparse.Namespace) -> int:
                                            flow_words=args.words)
         train_clips = _clips(args.data)
         test_clips = _clips(args.test) if args.test else []
-        tracks = _read(train_clips, features, TERMINALS, args, "training clips")
+        stds = args.position_std or [0.0]
+        views = [_read(train_clips, features, TERMINALS, args,
+                       f"training clips, std {std:g} px", std) for std in stds]
+        tracks = views[0]
         if test_clips:
-            held_out = _read(test_clips, features, TERMINALS, args, "test clips")
+            held_out = _read(test_clips, features, TERMINALS, args, "test clips", stds[0])
             held_what = f"test clips ({', '.join(p.name for p in test_clips)})"
         else:
             tracks, held_out = split_tracks(tracks, args.held_out, args.seed)
             held_what = f"held-out persons ({len(held_out)} of {len(tracks) + len(held_out)})"
+        # The same persons, cropped with the other stds (never a held-out one).
+        kept = {(t.clip, t.track_id) for t in tracks}
+        tracks = tracks + [t for view in views[1:] for t in view if (t.clip, t.track_id) in kept]
         detector = train_detector(args.detector, tracks, TERMINALS, features,
                                   floor=args.floor, seed=args.seed)
     except (OSError, ValueError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     trained = evaluate(detector, tracks)
-    print(format_scores(trained, f"{args.detector} on its training steps"))
+    print(format_scores(trained, f"{args.detector} on its training steps (every std)"))
     print()
     training = {"detector": args.detector, "seed": args.seed, "step_frames": args.step_frames,
-                "position_std_px": args.position_std,
+                "position_std_px": stds,
                 "train_clips": [p.name for p in train_clips],
                 "test_clips": [p.name for p in test_clips],
                 "train": trained.to_json()}

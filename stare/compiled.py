@@ -52,6 +52,9 @@ class CompiledGrammar:
         self.start = nt[grammar.start]
 
         blocks = find_blocks(grammar)
+        geometric = find_geometric_blocks(grammar)
+        self.block_geometric = np.array([False] * len(blocks) + [True] * len(geometric))
+        blocks = {**blocks, **geometric}
         self.block_nt = np.array([nt[b] for b in blocks], dtype=np.int64)
         self.block_p = np.array([blocks[b][0] for b in blocks])
         # Leaf weights per block over the alphabet plus the wildcard's slot.
@@ -62,7 +65,7 @@ class CompiledGrammar:
         self.n_blocks = len(blocks)
         self.block_of_nt = np.full(n, -1, dtype=np.int64)
         self.block_of_nt[self.block_nt] = np.arange(self.n_blocks)
-        self.lengths = LengthTables(self.block_p)
+        self.lengths = LengthTables(self.block_p, geometric=self.block_geometric)
         rules = tuple(r for r in grammar.rules if r.lhs not in blocks)
         self.rules = rules
         self.rule_lhs = np.array([nt[r.lhs] for r in rules], dtype=np.int64)
@@ -130,6 +133,40 @@ def find_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple[str, floa
         leaves = [r for r in rules if len(r.rhs) == 1 and not is_nonterminal(r.rhs[0])]
         if len(binary) == 1 and leaves and len(binary) + len(leaves) == len(rules):
             out[name] = (binary[0].prob, [(r.rhs[0], r.prob) for r in leaves])
+    return out
+
+
+# Continuing and final leaf mixes of a geometric block must agree to this relative
+# tolerance; otherwise the block is parsed literally (exact, only slower).
+_MIX_TOLERANCE = 1e-12
+
+
+def find_geometric_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple[str, float]]]]:
+    """Nonterminals whose rules are exactly ``X -> l X [a_l]`` and ``X -> l [c_l]`` over the
+    same single-terminal leaves l (SKIP counts as one), with a_l proportional to c_l.
+
+    Returns {name: (p, [(leaf, c_l), ...])} with p = sum(a), the probability that the run
+    goes on (the final weights sum to 1 - p); see stare.blocks.
+    """
+    out = {}
+    for name in grammar.nonterminals:
+        go: dict[str, float] = {}
+        stop: dict[str, float] = {}
+        for r in grammar.rules_for(name):
+            if len(r.rhs) == 2 and r.rhs[1] == name and not is_nonterminal(r.rhs[0]):
+                go[r.rhs[0]] = go.get(r.rhs[0], 0.0) + r.prob
+            elif len(r.rhs) == 1 and not is_nonterminal(r.rhs[0]):
+                stop[r.rhs[0]] = stop.get(r.rhs[0], 0.0) + r.prob
+            else:
+                break
+        else:
+            if not go or set(go) != set(stop):
+                continue
+            p, q = sum(go.values()), sum(stop.values())
+            if not (0.0 < p < 1.0) or not all(
+                    abs(go[x] / p - stop[x] / q) <= _MIX_TOLERANCE * (stop[x] / q) for x in go):
+                continue
+            out[name] = (p, list(stop.items()))
     return out
 
 

@@ -1,7 +1,9 @@
-"""The closed form for ``X -> X X | leaves`` blocks against the literal grammar.
+"""The closed forms for blocks against the literal grammar.
 
-The parser treats such nonterminals as segments with a Catalan length
-distribution (stare.blocks); these tests check that this changes no number:
+The parser treats ``X -> X X | leaves`` nonterminals as segments with a Catalan
+length distribution, and right-linear ``X -> l X | l`` ones with a shared leaf mix
+as segments with a geometric one (stare.blocks); these tests check that this
+changes no number:
 the tables against direct sums, and whole parses against the independent
 reference DP of tests/reference.py, which knows nothing about blocks.
 """
@@ -13,8 +15,8 @@ import pytest
 from reference import inside, prefix, random_likelihoods
 from scipy.special import comb
 
-from stare.blocks import length_tables, log_length_pmf, total_mass
-from stare.compiled import CompiledGrammar, find_blocks
+from stare.blocks import geometric_length_tables, length_tables, log_length_pmf, total_mass
+from stare.compiled import CompiledGrammar, find_blocks, find_geometric_blocks
 from stare.parser import EarleyParser
 from stare.scfg import parse_grammar
 
@@ -80,13 +82,20 @@ GRAMMARS = {
                 "B -> B B [0.2] | b [0.8]",
     "unit-to-block": "S -> A [0.3] | A C [0.7]\nA -> A A [0.5] | a [0.5]\nC -> c [0.6] | C A [0.4]",
     "block-in-middle": "S -> a B c [1.0]\nB -> B B [0.4] | b [0.3] | SKIP [0.3]",
+    # Geometric blocks: continuing and final leaves in the same proportions.
+    "geometric-start": "S -> a S [0.6] | SKIP S [0.2] | a [0.15] | SKIP [0.05]",
+    "geometric-sequence": "S -> A B [0.7] | B [0.3]\nA -> a A [0.5] | a [0.5]\n"
+                          "B -> b B [0.32] | c B [0.48] | b [0.08] | c [0.12]",
+    "geometric-and-binary": "S -> A C [1.0]\nA -> a A [0.45] | SKIP A [0.45] | a [0.05] | "
+                            "SKIP [0.05]\nC -> C C [0.3] | c [0.7]",
+    "geometric-in-middle": "S -> b W b [0.6] | W [0.4]\nW -> c W [0.9] | c [0.1]",
 }
 
 
 @pytest.mark.parametrize("name", sorted(GRAMMARS))
 def test_block_grammars_match_the_reference_exactly(name, rng):
     g = parse_grammar(GRAMMARS[name], name)
-    assert find_blocks(g)
+    assert find_blocks(g) or find_geometric_blocks(g)
     for _ in range(4):
         lik = random_likelihoods(rng, 7, len(ALPHABET))
         parser = EarleyParser(g, ALPHABET, prune=0)
@@ -102,6 +111,47 @@ def test_block_grammars_match_the_reference_exactly(name, rng):
             nxt, end = parser.next_symbol_distribution()
             if math.isfinite(parser.prefix_log_likelihood):
                 assert nxt.sum() + end == pytest.approx(1.0, abs=1e-12)
+
+
+def test_geometric_tables_are_the_geometric_distribution():
+    p = 0.85
+    log_pmf, log_surv = geometric_length_tables(p, 300)
+    m = np.arange(1, 300)
+    assert log_pmf[0] == -math.inf and log_surv[0] == 0.0
+    np.testing.assert_allclose(np.exp(log_pmf[1:]), p ** (m - 1) * (1 - p), rtol=1e-12)
+    np.testing.assert_allclose(np.exp(log_surv[1:]), p ** m, rtol=1e-12)
+    # The survival function is the tail sum of the pmf.
+    assert math.exp(log_surv[10]) == pytest.approx(np.exp(log_pmf[11:]).sum(), rel=1e-9)
+
+
+def test_find_geometric_blocks_only_takes_the_shared_mix():
+    g = parse_grammar(
+        "S -> A B [0.3] | C [0.3] | D [0.4]\n"
+        "A -> a A [0.765] | SKIP A [0.085] | a [0.135] | SKIP [0.015]\n"  # 9:1 both ways
+        "B -> b B [0.80] | SKIP B [0.05] | b [0.13] | SKIP [0.02]\n"      # mixes differ
+        "C -> c C [0.5] | c [0.3] | a [0.2]\n"                            # leaf sets differ
+        "D -> a D [0.5] | A [0.5]\n",                                     # not a leaf
+        "g",
+    )
+    assert set(find_geometric_blocks(g)) == {"A"}
+    p, leaves = find_geometric_blocks(g)["A"]
+    assert p == pytest.approx(0.85) and dict(leaves) == {"a": 0.135, "SKIP": 0.015}
+    compiled = CompiledGrammar(g, ALPHABET)
+    assert compiled.n_blocks == 1 and compiled.block_geometric.tolist() == [True]
+    assert all(r.lhs != "A" for r in compiled.rules)
+
+
+def test_long_geometric_block_stays_one_state():
+    # S -> a S [0.9] | a [0.1] on a^n: prefix P(M >= n) = 0.9^(n-1), sentence P(M = n).
+    g = parse_grammar("S -> a S [0.9] | a [0.1]", "geo")
+    parser = EarleyParser(g, ("a",), prune=0)
+    n = 3000
+    for _ in range(n):
+        parser.step([1.0])
+    assert parser.prefix_log_likelihood == pytest.approx((n - 1) * math.log(0.9), rel=1e-10)
+    assert parser.sentence_log_likelihood() == pytest.approx(
+        (n - 1) * math.log(0.9) + math.log(0.1), rel=1e-10)
+    assert parser.n_states <= 2
 
 
 def test_long_critical_block_has_its_closed_form():

@@ -103,21 +103,26 @@ def _uses_shared_memory(module: str) -> bool:
 
 
 def test_shared_memory_services_share_ipc_and_have_shm_size():
+    """A service using Zenoh shared memory shares the IPC namespace (and /dev/shm) of a
+    ``shareable`` owner with enough ``shm_size`` (Docker sizes /dev/shm on the owner)."""
     assert _uses_shared_memory("services.ingest") and not _uses_shared_memory("services.parser")
-    for name, service in _normalised().items():
+    services = _normalised()
+    for name, service in services.items():
         command = service.get("command") or []
         if command[:2] != ["python", "-m"] or not _uses_shared_memory(command[2]):
             continue
         ipc = service.get("ipc", "")
-        assert ipc in ("shareable", "host") or ipc.startswith("service:"), name
-        assert int(service.get("shm_size", 0)) >= 64 * 2**20, name
+        owner = ipc.removeprefix("service:") if ipc.startswith("service:") else name
+        assert services[owner].get("ipc") == "shareable", (name, ipc)
+        assert int(services[owner].get("shm_size", 0)) >= 64 * 2**20, (name, owner)
 
 
 def test_container_data_paths_are_mounted():
+    # Recordings and models are not in the image (see the Dockerfile): volumes.
     for name, service in _normalised().items():
         mounts = [v["target"] for v in service.get("volumes") or []]
         for arg in service.get("command") or []:
-            if arg.startswith(CONTAINER_ROOT + "/recordings"):
+            if arg.startswith((CONTAINER_ROOT + "/recordings", CONTAINER_ROOT + "/models")):
                 assert any(arg.startswith(m + "/") for m in mounts), (name, arg)
 
 

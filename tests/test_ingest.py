@@ -144,3 +144,43 @@ def test_a_corrupt_frame_is_skipped_but_keeps_its_index(router, zsession, tmp_pa
         sub.undeclare()
     assert [(p.frame_index, p.step, p.final) for p in got] == [
         (0, 0, False), (1, 0, False), (2, 1, False), (4, 2, False), (5, 2, False), (6, 2, True)]
+
+
+class _FakeService:
+    """What `FramePublisher` uses of a `Service`: a session that declares publishers."""
+
+    def __init__(self) -> None:
+        self.puts: list = []
+        self.counts: dict[str, float] = {}
+        self.session = self
+
+    def declare_publisher(self, key, **_options):
+        assert key == keys.frames(CAMERA)
+        return self
+
+    def put(self, payload) -> None:
+        self.puts.append(payload)
+
+    def undeclare(self) -> None:
+        pass
+
+    def count(self, name: str, n: float = 1) -> None:
+        self.counts[name] = self.counts.get(name, 0) + n
+
+
+def test_frames_go_to_shared_memory_and_fall_back_to_plain_when_the_pool_is_full():
+    from zenoh.shm import ZShmMut
+
+    from services.ingest import FramePublisher
+
+    svc = _FakeService()
+    config = IngestConfig(source="x", camera=CAMERA, frames="shm", shm_pool_frames=2)
+    frames = FramePublisher(svc, config)  # type: ignore[arg-type]
+    image = np.full((360, 640, 3), 7, np.uint8)
+    msgs = [full_image(config, image, i, 1) for i in range(3)]
+    for msg in msgs:  # the puts hold their buffers, as slow readers would
+        frames.publish(msg)
+    assert [type(p) for p in svc.puts] == [ZShmMut, ZShmMut, bytes]
+    assert svc.counts == {"frames_shm": 2, "shm_fallbacks": 1, "frames_plain": 1}
+    assert codec.decode(bytes(svc.puts[0]), Image).data == image.tobytes()
+    assert codec.decode(svc.puts[2], Image) == codec.decode(codec.encode(msgs[2]), Image)

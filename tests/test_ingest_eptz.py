@@ -150,6 +150,8 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
         assert len({t for t, _ in expected}) >= 2, "the clip should show two people"
         wait_for(lambda: {(c.track_id, c.frame_index) for c in list(inbox.crops)} >= expected,
                  15, "the crops of every chosen track and frame")
+        wait_for(lambda: inbox.extra("eptz", "crops") == len(expected), 5,
+                 "the eptz stats after the last crop")
     finally:
         for proc in (ingest, eptz):
             if proc is not None:
@@ -186,7 +188,9 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
     assert {(p.width_px, p.height_px, p.zoom) for p in frames} == {(160, 90, 0.25)}
     assert all(p.region_xywh_px == (0, 0, 640, 360) for p in frames)
     assert len(inbox.frames_shm) >= n_frames // CROP_EVERY * 0.8 and all(inbox.frames_shm)
-    assert inbox.extra("ingest", "frames_shm") == n_frames // CROP_EVERY
+    shm, plain = (inbox.extra("ingest", k) or 0 for k in ("frames_shm", "frames_plain"))
+    # a full pool (readers slower than the camera) falls back to a plain put
+    assert shm + plain == n_frames // CROP_EVERY and shm >= plain, (shm, plain)
     assert inbox.extra("ingest", "end_markers") == 1
     rates = {k: inbox.extra("eptz", k) for k in ("bytes_vs_all_tracks", "bytes_vs_full_frame")}
     assert 0 < rates["bytes_vs_all_tracks"] < 1 and 0 < rates["bytes_vs_full_frame"] < 0.2

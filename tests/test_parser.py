@@ -46,6 +46,7 @@ from stare.scfg import load_grammar, parse_grammar
 
 NEG_INF = float("-inf")
 GRAMMAR_DIR = Path(__file__).resolve().parent.parent / "pipelines" / "virat" / "grammars"
+THESIS_DIR = GRAMMAR_DIR.parent / "grammars-thesis"  # X -> X X blocks (closed form)
 VIRAT_ALPHABET = ("getout", "open", "load", "unload", "close", "getin", "wander")
 VIRAT_NAMES = ("delivery", "collection", "other")
 
@@ -391,9 +392,10 @@ def test_block_grammars_equal_the_reference_hypothesis(seed, k, n):
     check_against_reference(grammar, alphabet, random_likelihoods(rng, n, k))
 
 
+@pytest.mark.parametrize("directory", [GRAMMAR_DIR, THESIS_DIR], ids=["shipped", "thesis"])
 @pytest.mark.parametrize("name", VIRAT_NAMES)
-def test_virat_grammars_equal_the_reference_on_short_inputs(name):
-    grammar = load_grammar(GRAMMAR_DIR / f"{name}.scfg")
+def test_virat_grammars_equal_the_reference_on_short_inputs(name, directory):
+    grammar = load_grammar(directory / f"{name}.scfg")
     rng = np.random.default_rng(len(name))
     L = np.clip(rng.normal(0.3, 0.3, (7, len(VIRAT_ALPHABET))), 0.0, 1.0)
     check_against_reference(grammar, VIRAT_ALPHABET, L)
@@ -418,13 +420,14 @@ def test_pruning_keeps_the_distribution_normalised_and_bounds_below(prune, max_s
                 assert math.fsum(nxt) + end == pytest.approx(1.0, abs=1e-12)
 
 
+@pytest.mark.parametrize("directory", [GRAMMAR_DIR, THESIS_DIR], ids=["shipped", "thesis"])
 @pytest.mark.parametrize("name", VIRAT_NAMES)
 @pytest.mark.parametrize("prune, tol", [(0.0, 1e-12), (1e-12, 1e-9)])
-def test_virat_scanned_mass_identity(name, prune, tol):
+def test_virat_scanned_mass_identity(name, prune, tol, directory):
     """Exact charts satisfy the identity to rounding. With a beam the distribution is
     renormalised over the states kept, so the identity is off by log(kept mass), at
     most about prune x (states in the column): 1e-12 x ~1000 states."""
-    grammar = load_grammar(GRAMMAR_DIR / f"{name}.scfg")
+    grammar = load_grammar(directory / f"{name}.scfg")
     rng = np.random.default_rng(3)
     parser = EarleyParser(grammar, VIRAT_ALPHABET, prune=prune)
     for _ in range(60):

@@ -43,7 +43,7 @@ def test_collection_is_exact_on_random_grammars(monkeypatch):
 @pytest.mark.parametrize("kw", [dict(prune=1e-12), dict(prune=1e-12, max_states=32)])
 def test_collection_is_exact_and_shrinks_the_store_on_virat(monkeypatch, kw):
     alphabet = ("getout", "open", "unload", "load", "close", "getin", "wander")
-    g = load_grammar("pipelines/virat/grammars/delivery.scfg")
+    g = load_grammar("pipelines/virat/grammars-thesis/delivery.scfg")
     rng = np.random.default_rng(4)
     truth = np.repeat(np.arange(len(alphabet)), 40)
     lik = np.clip(rng.normal(0.15, 0.1, (len(truth), len(alphabet))), 0.01, 1.0)

@@ -246,3 +246,59 @@ def test_person_box_is_exactly_the_drawn_figure():
         draw_person(canvas, shape, white)
         ys, xs = np.nonzero(canvas.max(axis=2))
         assert drawn_extent(shape) == (xs.min(), ys.min(), xs.max(), ys.max())
+
+
+def test_empty_lot_warmup_keeps_people_away_from_cars_at_the_start():
+    spec = SceneSpec(seconds=4, seed=(6, 0), warmup_seconds=1.5, **SMALL)
+    plan = plan_scene(spec)
+    at_cars = [p for p in plan.people if p.car_id is not None]
+    assert at_cars and min(p.first_frame for p in at_cars) == 45
+    assert all(p.end_frame <= plan.n_frames for p in plan.people)
+    assert all(c.lid[:45].max() == 0 and c.door[:45].max() == 0 for c in plan.cars)
+    with pytest.raises(ValueError, match="warmup_seconds"):
+        SceneSpec(seconds=4, warmup_seconds=3.5)
+
+
+def test_visible_boxes_are_the_extent_of_each_persons_visible_pixels():
+    from dataclasses import replace
+
+    from stare.synth.figures import Look
+    from stare.synth.render import render_plan
+    from stare.synth.visible import visible_boxes
+
+    spec = SceneSpec(width=640, height=360, seconds=6, seed=(4, 0), noise=False,
+                     visible_boxes=True)
+    plan = plan_scene(spec)
+    seen = visible_boxes(plan)
+    frames = list(render_plan(plan))
+    cut = 0
+    for p in plan.people:
+        # the same frames with this person dressed all in white: what differs is exactly
+        # its visible part
+        white = Look((255, 255, 255), (255, 255, 255), (255, 255, 255), (255, 255, 255))
+        recoloured = render_plan(replace(plan, people=[
+            replace(q, look=white) if q is p else q for q in plan.people]))
+        for f, other in enumerate(recoloured):
+            if f % 15 or not p.first_frame <= f < p.end_frame \
+                    or p.poses[f - p.first_frame].hold:  # a held box keeps its colour
+                continue
+            diff = np.flatnonzero(np.abs(frames[f].astype(int) - other).sum(axis=2).ravel())
+            x, y, w, h = seen[p.track_id][f - p.first_frame]
+            if not diff.size:
+                assert w == 0
+                continue
+            rows, cols = np.divmod(diff, spec.width)
+            # the box holds every changed pixel; antialiased edge pixels the figure touches
+            # may round to the colour underneath, so a side may be one pixel out
+            got = np.array([x, y, x + w - 1, y + h - 1])
+            changed = np.array([cols.min(), rows.min(), cols.max(), rows.max()])
+            assert (got[:2] <= changed[:2]).all() and (got[2:] >= changed[2:]).all()
+            assert np.abs(got - changed).max() <= 1
+            fx, fy, fw, fh = p.boxes[f - p.first_frame]
+            assert fx <= x and fy <= y and x + w <= fx + fw and y + h <= fy + fh
+            cut += h < fh
+    assert cut > 0  # someone's legs were behind a car
+    objects = annotation_records(plan)[0]
+    person = next(p for p in plan.people if p.car_id is not None)
+    assert [tuple(r.bbox) for r in objects if r.object_id == person.track_id][:3] == [
+        b for b in seen[person.track_id] if b[2] > 0][:3]

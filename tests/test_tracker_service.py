@@ -17,7 +17,7 @@ from test_tracking import RECTANGLES, moving_rectangles, write_rectangles_clip
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
 from schemas import codec, keys
-from schemas.messages import Image, ServiceStats, StepTracks
+from schemas.messages import BeliefsDone, Image, ServiceStats, StepTracks
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -61,11 +61,12 @@ class Collector:
         self._sub.undeclare()
 
 
-def _start(router: str, log: Path, camera: str, *flags: str) -> subprocess.Popen:
+def _start(router: str, log: Path, camera: str, *flags: str,
+           lockstep: str = "--no-lockstep") -> subprocess.Popen:
     with log.open("w") as out:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(
             [sys.executable, "-m", "services.tracker", "--connect", router, "--camera",
-             camera, "--step-frames", str(STEP), "--no-lockstep", "--wait-for", "",
+             camera, "--step-frames", str(STEP), lockstep, "--wait-for", "",
              "--stats-interval", "0.2", *flags],
             cwd=ROOT, env=child_env(), stdout=out, stderr=subprocess.STDOUT)
 
@@ -149,6 +150,38 @@ def test_groundtruth_mode_publishes_the_annotations_at_the_ingest_frames(
     got = {t.track_id: t.bbox_xywh_px for t in steps[-1].tracks}
     assert got == {i: tuple(float(v) for v in b) for i, b in truth.items()}
     assert all(t.position_std_px == 0 for m in steps for t in m.tracks)
+
+
+def test_lockstep_waits_for_beliefs_done_before_the_next_step(router, zsession, tmp_path):
+    camera = "trk3"
+    frames = [f for f, _ in moving_rectangles(30)]
+    tracks = Collector(zsession, keys.tracks(camera), StepTracks)
+    proc = _start(router, tmp_path / "tracker.log", camera, "--tracking", "groundtruth",
+                  "--annotations", str(write_rectangles_clip(tmp_path / "R", 30))[:-4],
+                  "--step-timeout", "60", lockstep="--lockstep")
+    done = zsession.declare_publisher(keys.beliefs_done(camera))
+    try:
+        live = keys.liveliness("tracker", f"tracker-{camera}")
+        wait_for(lambda: list(zsession.liveliness().get(live, timeout=0.5)), 15, "the tracker")
+        pub = zsession.declare_publisher(keys.preview(camera))
+        try:
+            for i, frame in enumerate(frames):  # every frame at once: 3 steps are complete
+                pub.put(codec.encode(_preview(camera, frame, i)))
+                time.sleep(0.005)
+            pub.put(codec.encode(_end(camera, len(frames))))
+        finally:
+            pub.undeclare()
+        for step in range(3):
+            wait_for(lambda s=step: len(tracks.snapshot()) > s, 15, f"StepTracks({step})")
+            time.sleep(0.5)  # the next step must not come before its BeliefsDone
+            assert [m.step for m in tracks.snapshot()] == list(range(step + 1))
+            done.put(codec.encode(BeliefsDone(camera_id=camera, step=step, t_ns=time.time_ns())))
+        assert proc.wait(15) == 0
+    finally:
+        done.undeclare()
+        stop_process(proc)
+        tracks.close()
+    assert [m.final for m in tracks.snapshot()] == [False, False, True]
 
 
 def test_bad_settings_exit_2(tmp_path):

@@ -188,7 +188,7 @@ def box_at(f: int) -> tuple[float, float, float, float]:
 
 
 def test_birth_after_min_hits_and_death_after_max_misses():
-    config = LiveTrackerConfig(min_hits=3, max_misses=4)
+    config = LiveTrackerConfig(min_hits=3, max_misses=4, min_travel=0.0, coast_report_frames=5)
     tracker = LiveTracker(config)
     assert tracker.update([box_at(0)], 0) == []
     assert tracker.update([box_at(1)], 1) == []
@@ -208,7 +208,7 @@ def test_birth_after_min_hits_and_death_after_max_misses():
 
 
 def test_noise_never_gets_an_id_and_ids_have_no_gaps():
-    tracker = LiveTracker(LiveTrackerConfig(min_hits=3, tentative_max_misses=1))
+    tracker = LiveTracker(LiveTrackerConfig(min_hits=3, tentative_max_misses=1, min_travel=0.0))
     rng = np.random.default_rng(1)
     for f in range(30):
         # a real track plus one flicker per frame at a random far-away place
@@ -221,8 +221,49 @@ def test_noise_never_gets_an_id_and_ids_have_no_gaps():
     assert [s.track_id for s in states] == [1, 2]
 
 
+def test_a_blob_that_never_moves_is_tracked_but_not_reported():
+    tracker = LiveTracker(LiveTrackerConfig(min_hits=3, min_travel=0.5))
+    door = (600.0, 300.0, 30.0, 60.0)
+    for f in range(20):  # box_at moves 3 px/frame: half its 50 px height after 9 frames
+        states = tracker.update([door, box_at(f)], f)
+        if f == 5:
+            assert states == []
+            hidden = tracker.states(include_hidden=True)
+            assert len(hidden) == 2 and all(s.confirmed and s.track_id == -1 for s in hidden)
+    assert [(s.track_id, round(s.bbox_xywh_px[0])) for s in states] == [(1, box_at(19)[0])]
+
+
+def test_fit_box_slides_to_the_foreground():
+    from stare.tracking.blobs import fit_box, mask_integral
+
+    mask = np.zeros((100, 200), np.uint8)
+    mask[20:60, 50:70] = 255
+    integral = mask_integral(mask)
+    # 44 -> 49: within 5 % of the full cover (19 of 20 columns), the nearest placement
+    assert fit_box(integral, (44, 20, 20, 40)) == (49.0, 20.0, 20.0, 40.0)
+    mask[20:60, 70:120] = 255  # an open door next to the person: the box stays put
+    assert fit_box(mask_integral(mask), (52, 20, 20, 40)) == (52.0, 20.0, 20.0, 40.0)
+    assert fit_box(integral, (150, 20, 20, 40)) is None  # nothing there
+
+
+def test_protected_boxes_are_not_learnt_into_the_background():
+    from stare.tracking import BlobConfig, BlobDetector
+
+    def run(protect):
+        blobs = BlobDetector(BlobConfig(bootstrap_frames=1, learning_rate=0.2, min_area_px=1,
+                                        min_aspect=0.0, detect_shadows=False))
+        frame = np.full((60, 80, 3), 100, np.uint8)
+        blobs.detect(frame)
+        frame[20:40, 30:40] = 220  # something arrives and stays
+        return [len(blobs.detect(frame, protect=protect)) for _ in range(30)]
+
+    faded = run(())
+    assert faded[0] == 1 and faded[-1] == 0  # learnt into the background
+    assert run([(28, 18, 14, 24)]) == [1] * 30  # stays foreground under its box
+
+
 def test_dropped_frames_are_predicted_over():
-    tracker = LiveTracker(LiveTrackerConfig(min_hits=2))
+    tracker = LiveTracker(LiveTrackerConfig(min_hits=2, min_travel=0.0))
     for f in (0, 1, 2, 3):
         tracker.update([box_at(f)], f)
     states = tracker.update([box_at(8)], 8)  # frames 4-7 lost: still the same track
@@ -280,12 +321,13 @@ def test_ids_stay_stable_through_a_crossing_in_an_mp4(tmp_path):
             _, truth = next(truths)
             for object_id, track_id in match_ids(states, truth).items():
                 seen[object_id].add(track_id)
-                matched_frames += 1
+                # 30 bootstrap frames, then half a box height of travel before reporting
+                matched_frames += f >= 45
     finally:
         cap.release()
     assert f == 100
     assert len(seen[1]) == 1 and len(seen[2]) == 1 and seen[1] != seen[2], seen
-    assert matched_frames >= 2 * 100 * 0.8  # both boxes found in most frames, full-res px
+    assert matched_frames >= 2 * 55 * 0.9  # both boxes found in most frames, full-res px
     assert all(s.position_std_px > 0 for s in states)
 
 
@@ -309,3 +351,14 @@ def test_ground_truth_tracker_holds_boxes_through_gaps_and_ends_tracks(tmp_path)
     assert gt.boxes_at(5) == [] and gt.boxes_at(4) == [(9, (50, 50, 5, 5))]
     with pytest.raises(ValueError, match="increasing order"):
         gt.update(None, 3)
+
+
+def test_flat_tracks_are_not_reported_until_they_stand_upright():
+    # an open trunk lid sliding along (wider than tall) gets no id; a person does
+    tracker = LiveTracker(LiveTrackerConfig(min_hits=2, min_travel=0.0, report_min_aspect=1.3))
+    for f in range(6):
+        states = tracker.update([(100.0 + 3 * f, 50.0, 60.0, 30.0),
+                                 (400.0 + 3 * f, 50.0, 20.0, 50.0)], f)
+    assert [s.bbox_xywh_px[2] for s in states] == [pytest.approx(20.0, abs=1.0)]
+    assert [s.track_id for s in states] == [1]
+    assert len(tracker.states(include_hidden=True)) == 2

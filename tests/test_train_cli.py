@@ -29,10 +29,11 @@ def test_kinds_match():
 def test_trains_prints_scores_and_writes_a_model(data, tmp_path, capsys):
     out = tmp_path / "models" / "tiny"
     status = main(["train-detector", "--data", str(data), "--detector", "svm", "--out",
-                   str(out), "--words", "8", "--window-steps", "1", "--no-progress"])
+                   str(out), "--words", "8", "--window-steps", "1", "--no-progress",
+                   "--position-std", "0", "--position-std", "6"])
     text = capsys.readouterr()
     assert status == 0, text.err
-    assert "svm on its training steps: top-1 accuracy" in text.out
+    assert "svm on its training steps (every std): top-1 accuracy" in text.out
     assert "svm on the held-out persons" in text.out
     assert "confusion (rows: reported, columns: true)" in text.out
     assert "precision" in text.out and "recall" in text.out
@@ -42,6 +43,9 @@ def test_trains_prints_scores_and_writes_a_model(data, tmp_path, capsys):
     assert confusion.shape == (7, 7) and (confusion > 0).all()
     meta = json.loads((out / "model.json").read_text())
     assert meta["training"]["train_clips"] == ["SYNTH_6_000"]
+    assert meta["training"]["position_std_px"] == [0.0, 6.0]
+    train, held = meta["training"]["train"]["steps"], meta["training"]["held_out"]["steps"]
+    assert train > held > 0  # the held-out persons are in neither copy of the training set
     assert 0 <= meta["training"]["held_out"]["accuracy"] <= 1
 
 

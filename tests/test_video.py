@@ -1,4 +1,5 @@
-"""Frame sources (stare.video): files, directories, generators, cameras, pacing."""
+"""Frame sources (stare.video, stare.video_live): files, directories, generators, cameras,
+read-ahead, pacing."""
 
 from __future__ import annotations
 
@@ -13,17 +14,16 @@ import numpy as np
 import pytest
 
 from stare.video import (
-    CameraSource,
     DirectorySource,
     GeneratorSource,
     Pacer,
-    Prefetch,
     SourceError,
     SourceTimeout,
     VideoFileSource,
     open_source,
     step_of,
 )
+from stare.video_live import CameraSource, Prefetch
 
 W, H = 64, 48
 

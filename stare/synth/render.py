@@ -90,6 +90,39 @@ def _overlap(a, b) -> bool:
     return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
 
 
+def frame_items(plan: ScenePlan, people, f: int) -> list:
+    """What is drawn over the empty lot in frame ``f``, back to front: ``(depth, order,
+    kind, payload)`` with kind "person" (payload ``(person, index)``), "car" (``(car,
+    lid, door)``; only cars with an open lid or door, or with someone behind them) or
+    "gbox" (a box on the ground). ``people``: ``plan.people`` sorted by first frame."""
+    items = []  # (depth, order, kind, payload)
+    active = []
+    for p in people:
+        if p.first_frame > f:
+            break
+        if f >= p.end_frame:
+            continue
+        box = p.rough[f - p.first_frame]
+        if box[2] == 0:
+            continue
+        k = f - p.first_frame
+        active.append((p, box))
+        items.append((float(p.foot[k, 1]), 1, "person", (p, k)))
+    for car in plan.cars:
+        x, y, w, h = car.box
+        depth = y + 0.84 * h
+        lid, door = float(car.lid[f]), float(car.door[f])
+        if car.ground_box[f]:
+            gx, gy, gw, gh = car.ground_box_rect
+            items.append((float(gy + gh), 2, "gbox", car.ground_box_rect))
+        behind = any(p.foot[f - p.first_frame, 1] < depth and _overlap(b, car.box)
+                     for p, b in active)
+        if lid > 0 or door > 0 or behind:
+            items.append((depth, 0, "car", (car, lid, door)))
+    items.sort(key=lambda it: (it[0], it[1]))
+    return items
+
+
 def render_plan(plan: ScenePlan) -> Iterator[np.ndarray]:
     """Yield the BGR frames of ``plan`` in order (each a new array)."""
     spec = plan.spec
@@ -122,31 +155,7 @@ def render_plan(plan: ScenePlan) -> Iterator[np.ndarray]:
         else:
             frame = base.copy()
             tone = None
-        items = []  # (depth, order, kind, payload)
-        active = []
-        for p in people:
-            if p.first_frame > f:
-                break
-            if f >= p.end_frame:
-                continue
-            box = p.rough[f - p.first_frame]
-            if box[2] == 0:
-                continue
-            k = f - p.first_frame
-            active.append((p, box))
-            items.append((float(p.foot[k, 1]), 1, "person", (p, k)))
-        for car in plan.cars:
-            x, y, w, h = car.box
-            depth = y + 0.84 * h
-            lid, door = float(car.lid[f]), float(car.door[f])
-            if car.ground_box[f]:
-                gx, gy, gw, gh = car.ground_box_rect
-                items.append((float(gy + gh), 2, "gbox", car.ground_box_rect))
-            behind = any(p.foot[f - p.first_frame, 1] < depth and _overlap(b, car.box)
-                         for p, b in active)
-            if lid > 0 or door > 0 or behind:
-                items.append((depth, 0, "car", (car, lid, door)))
-        items.sort(key=lambda it: (it[0], it[1]))
+        items = frame_items(plan, people, f)
         for _, _, kind, payload in items:
             if kind == "person":
                 p, k = payload

@@ -18,6 +18,7 @@ collection.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -44,6 +45,13 @@ class SceneSpec:
 
     ``seed`` is an int or a sequence of ints (SeedSequence entropy); `stare synth` uses
     ``(seed, clip index)``. ``noise`` adds sensor noise and illumination drift.
+    ``warmup_seconds``: the empty-lot warm-up, like a camera installed before activity
+    starts: for that long at the start nobody is at a car (only walkers pass), so a
+    background model can be learnt from the empty lot; the people at cars' schedules fill
+    the rest of the clip (at least 1 s must remain). ``visible_boxes``: annotate each
+    person's visible part (as VIRAT does: legs behind a car are not in the box; a person
+    wholly hidden has no box in that frame) instead of the whole drawn figure
+    (`PersonPlan.boxes`); see `stare.synth.visible`.
     """
 
     width: int = 1280
@@ -55,8 +63,15 @@ class SceneSpec:
     walkers: int = 2
     noise: bool = True
     activity_weights: dict | None = field(default=None, hash=False)
+    warmup_seconds: float = 0.0
+    visible_boxes: bool = False
 
     def __post_init__(self) -> None:
+        w = self.warmup_seconds
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) \
+                or w < 0 or (w > 0 and self.seconds - w < 1):
+            raise ValueError(f"warmup_seconds must be >= 0 and leave at least 1 s of the "
+                             f"{self.seconds:g} s clip, got {w!r}")
         for name in ("width", "height"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 160:
@@ -255,6 +270,17 @@ def _walkers(rng, spec: SceneSpec, lanes: list[float], n_frames: int):
     return out
 
 
+def _after_warmup(rng, spec: SceneSpec, opts: PlanOptions):
+    """`schedule_slots` over the frames after the empty-lot warm-up, in clip frames."""
+    warm = int(round(spec.warmup_seconds * spec.fps))
+    if warm == 0:
+        return schedule_slots(rng, spec.people, opts)
+    rest = dataclasses.replace(opts, n_frames=opts.n_frames - warm)
+    return [(start + warm, slot, activity,
+             [Segment(g.symbol, g.start_frame + warm, g.end_frame + warm) for g in segs])
+            for start, slot, activity, segs in schedule_slots(rng, spec.people, rest)]
+
+
 def check_scene(spec: SceneSpec) -> int:
     """Check ``spec`` without planning it (ValueError naming the problem); returns the
     number of frames."""
@@ -291,7 +317,7 @@ def plan_scene(spec: SceneSpec, opts: PlanOptions | None = None) -> ScenePlan:
                             np.zeros(n_frames), np.zeros(n_frames), np.zeros(n_frames, bool),
                             ground_rect))
     rects = [footprint(c.box) for c in cars]
-    planned = schedule_slots(rng, spec.people, opts)
+    planned = _after_warmup(rng, spec, opts)
     walkers = _walkers(rng, spec, lanes, n_frames)
     entries = [(start, 0, slot, ("slot", activity, segs))
                for start, slot, activity, segs in planned]

@@ -3,8 +3,10 @@
 Object ids: cars first (0 .. cars-1, every frame, box = the drawn car with its
 lid and door), then persons in order of appearance, with one box per frame in
 which any of the figure is inside the frame (the figure's drawn extent clipped
-to the frame). Every action is one event (as in `stare.synthetic`): per frame
-the union of the person's and the car's boxes, the mapping flagging both.
+to the frame; with ``SceneSpec.visible_boxes`` the extent of its visible pixels,
+and no box in frames where none is, `stare.synth.visible`). Every action is one
+event (as in `stare.synthetic`): per frame the union of the person's and the car's
+boxes, the mapping flagging both.
 Walking between actions is not annotated.
 """
 
@@ -29,6 +31,7 @@ from ..virat import (
 from .figures import car_extent
 from .render import render_plan
 from .scene import ScenePlan, SceneSpec, plan_scene
+from .visible import visible_boxes
 
 __all__ = ["WrittenScene", "annotation_records", "scene_clip", "write_scene"]
 
@@ -61,14 +64,22 @@ def annotation_records(plan: ScenePlan):
     for c in plan.cars:
         objects += [ObjectRecord(c.car_id, n, f, car_boxes[c.car_id][f], ObjectType.CAR)
                     for f in range(n)]
+    seen = visible_boxes(plan) if plan.spec.visible_boxes else {}
     for p in plan.people:
-        visible = [(p.first_frame + i, b) for i, b in enumerate(p.boxes) if b[2] > 0]
+        boxes = p.boxes
+        if p.track_id in seen:  # events keep the figure's box while it is hidden
+            boxes = [v if v[2] > 0 else b for v, b in zip(seen[p.track_id], boxes,
+                                                          strict=True)]
+            visible = [(p.first_frame + i, b) for i, b in enumerate(seen[p.track_id])
+                       if b[2] > 0]
+        else:
+            visible = [(p.first_frame + i, b) for i, b in enumerate(boxes) if b[2] > 0]
         objects += [ObjectRecord(p.track_id, len(visible), f, b, ObjectType.PERSON)
                     for f, b in visible]
         if p.car_id is None:
             continue
         ev, mp = event_records(p.segments, p.track_id, p.car_id, len(mapping),
-                               lambda f, p=p: p.boxes[f - p.first_frame],
+                               lambda f, p=p, b=boxes: b[f - p.first_frame],
                                lambda f, c=p.car_id: car_boxes[c][f])
         events += ev
         mapping += mp

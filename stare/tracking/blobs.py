@@ -9,13 +9,17 @@ Then per frame (`BlobDetector.detect`):
 
 1. ``cv2.createBackgroundSubtractorMOG2`` gives a foreground mask with shadows marked 127
    (``detectShadows``); only the 255 pixels are kept, so cast shadows do not widen boxes.
+   ``shadow_threshold`` 0.8 (MOG2's default is 0.5) counts only pixels at 80-100 % of the
+   background's brightness as shadow: dark clothes on grey asphalt are darker than that
+   and would otherwise be cut out of the person.
 2. A morphological opening (``open_px`` square) removes sensor-noise speckles, then a
    closing with a tall ellipse (``close_px`` wide, twice as high) joins a person's head,
    torso and legs, which the subtractor often returns as separate pieces.
 3. ``cv2.connectedComponentsWithStats`` (8-connected) gives one box per component;
    components smaller than ``min_area_px``, larger than ``max_area_fraction`` of the
-   frame, or flatter than ``min_aspect`` (height / width; people stand upright, car doors
-   and trunk lids do not) are dropped.
+   frame, or flatter than ``min_aspect`` (height / width; 0 by default: a person merged
+   with an open door or trunk lid makes a wide blob, and the tracker's mask fit finds the
+   person in it) are dropped.
 
 Sizes are in pixels of the frame handed in (the low-resolution preview); the tracker
 scales them back to full resolution.
@@ -35,9 +39,11 @@ class BlobConfig:
     """Settings of `BlobDetector` (pixels of the frame it is given).
 
     ``history``/``var_threshold``: MOG2's model length (frames) and squared Mahalanobis
-    threshold. ``bootstrap_frames``: frames whose median starts the background model
-    (no blobs are reported for them; 0 = start from the first frame, 1/n learning over
-    ``history``). ``learning_rate``: MOG2's rate afterwards (-1 = automatic).
+    threshold (8, below MOG2's 16: trousers nearly as grey as the asphalt still count as
+    foreground; the sensor noise stays below it). ``bootstrap_frames``: frames whose
+    median starts the background model (no blobs are reported for them; 0 = start from
+    the first frame, 1/n learning over ``history``). ``learning_rate``: MOG2's rate
+    afterwards (-1 = automatic).
     ``background_ratio``: MOG2's weight share of the background components: a pixel that
     changed and stayed joins the background once its new component's weight
     ``1 - (1 - rate)^n`` exceeds ``1 - background_ratio``; at rate 0.002 and ratio 0.7
@@ -46,16 +52,16 @@ class BlobConfig:
     """
 
     history: int = 300
-    var_threshold: float = 25.0
+    var_threshold: float = 8.0
     detect_shadows: bool = True
-    shadow_threshold: float = 0.5
+    shadow_threshold: float = 0.8
     bootstrap_frames: int = 30
     bootstrap_stride: int = 1
     learning_rate: float = 0.002
     background_ratio: float = 0.7
     open_px: int = 3
     close_px: int = 7
-    min_area_px: float = 60.0
+    min_area_px: float = 200.0
     max_area_fraction: float = 0.25
     min_aspect: float = 0.0
 
@@ -118,10 +124,14 @@ class BlobDetector:
         """True once the background model exists (after the bootstrap frames)."""
         return self._buffer is None
 
-    def detect(self, frame: np.ndarray) -> np.ndarray:
+    def detect(self, frame: np.ndarray, protect=()) -> np.ndarray:
         """Update the background model with ``frame`` and return its blobs' boxes.
 
         ``frame``: uint8, ``(H, W, 3)`` BGR or ``(H, W)`` grey, the same size every call.
+        ``protect``: ``(x, y, w, h)`` boxes (frame px) whose pixels the model does not
+        learn from this frame (selective update): the foreground is found on ``frame``
+        without learning, then the model learns from ``frame`` with those boxes replaced
+        by its current background image.
         """
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 \
                 or frame.ndim not in (2, 3) or (frame.ndim == 3 and frame.shape[2] != 3) \
@@ -145,7 +155,19 @@ class BlobDetector:
             background = np.median(np.stack(self._buffer), axis=0).astype(np.uint8)
             self._buffer = None
             self._mog.apply(background, learningRate=1.0)
-        fg = self._mog.apply(frame, learningRate=c.learning_rate)
+        if len(protect) and c.learning_rate != 0:
+            fg = self._mog.apply(frame, learningRate=0.0)
+            learn = frame.copy()
+            background = self._mog.getBackgroundImage()
+            H, W = frame.shape[:2]
+            for x, y, w, h in protect:
+                x0, y0 = max(0, int(x)), max(0, int(y))
+                x1, y1 = min(W, int(np.ceil(x + w))), min(H, int(np.ceil(y + h)))
+                if x1 > x0 and y1 > y0:
+                    learn[y0:y1, x0:x1] = background[y0:y1, x0:x1]
+            self._mog.apply(learn, learningRate=c.learning_rate)
+        else:
+            fg = self._mog.apply(frame, learningRate=c.learning_rate)
         mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)

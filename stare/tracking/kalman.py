@@ -43,9 +43,9 @@ class KalmanNoise:
     """
 
     accel_std_px: float = 0.5
-    size_accel_std_px: float = 0.2
+    size_accel_std_px: float = 1.0
     meas_std_px: float = 3.0
-    size_meas_std_px: float = 6.0
+    size_meas_std_px: float = 3.0
     init_velocity_std_px: float = 4.0
 
     def __post_init__(self) -> None:

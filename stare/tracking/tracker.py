@@ -6,6 +6,10 @@ pixels). Per frame:
 
 1. every track's filter predicts ``frame_index - previous frame_index`` frames ahead
    (dropped frames widen the uncertainty instead of confusing the model);
+   with ``protect_tracks``, the predicted boxes of the reported tracks are kept out of
+   the background model's learning (`BlobDetector.detect`'s ``protect``), so a person
+   standing at a trunk does not fade into the background while an open door, a trunk
+   lid or a ghost does;
 2. detections: `BlobDetector` boxes of the preview frame divided by the preview scale, or
    boxes handed in directly (already in full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
@@ -15,16 +19,23 @@ pixels). Per frame:
 4. association (`assignment.associate`, Hungarian with IoU/distance gating), confirmed
    tracks first, then tentative tracks on the detections left, so a new spurious track
    cannot take a confirmed track's detection;
-5. matched tracks are updated; unmatched ones count a miss per frame elapsed;
+5. matched tracks are updated; with a preview frame, a confirmed track whose blob has
+   more than ``fit_ratio`` times the area of its last blob (it merged with an open door,
+   a trunk lid, a carried box) or that has no blob (``fit_unmatched``: partly hidden or
+   fading into the background) is measured instead by sliding a box of its last blob's
+   size around its prediction to cover the most foreground (`blobs.fit_box`); unmatched
+   tracks without such a fit count a miss per frame elapsed;
 6. birth: an unmatched detection lying mostly outside every track's box starts a
    tentative track; it is confirmed after ``min_hits`` consecutive hits;
 7. reporting: a confirmed track is reported (and given the next id, 1, 2, ...) once its
    centre has moved ``min_travel`` box heights from where it was born. Car doors, trunk
    lids and "ghosts" (where a person stood when the background was learnt) make blobs
    that never go anywhere; people walk before and after they stand at a car. Ids have
-   no gaps from such blobs or from noise. A reported track that missed this frame is
-   still returned (at its prediction) while it is standing (speed below
-   ``still_speed_px``) or for ``coast_report_frames`` frames;
+   no gaps from such blobs or from noise. A track flatter than ``report_min_aspect``
+   (height / width) is not reported (nor given an id) while it is: people stand
+   upright. A reported track that missed this frame is still returned (at its
+   prediction) while it is standing (speed below ``still_speed_px``) or for
+   ``coast_report_frames`` frames;
 8. death: a tentative track after more than ``tentative_max_misses`` missed frames, a
    confirmed one after more than ``max_misses`` (``max_misses_still`` while standing:
    a person standing still fades into the background model and stops being detected
@@ -75,8 +86,16 @@ class LiveTrackerConfig:
     tentative track dies. ``merge_overlap``: see the module docstring, step 3.
     ``birth_max_overlap``: a detection with more than this fraction of its area inside a
     live track's box starts no track (a split blob of a tracked person).
-    ``min_travel``, ``still_speed_px`` (px/frame), ``coast_report_frames``,
-    ``max_misses_still``: reporting and death, module docstring steps 7 and 8.
+    ``min_travel``, ``still_speed_px`` (px/frame; 0 = no standing rule),
+    ``coast_report_frames``, ``max_misses_still``: reporting and death, module docstring
+    steps 7 and 8. ``fit_ratio`` (1 = never fit), ``fit_unmatched``, ``fit_search``,
+    ``fit_min_fill``: the mask fit of step 5 (see `blobs.fit_box`). ``protect_tracks``:
+    step 1 (off: on the synthetic scene wrong tracks then keep their blobs alive).
+    ``report_min_aspect``: a track whose box is flatter than this (height / width) is not
+    reported (step 7): a person stands upright, an open trunk lid or door alone does not.
+
+    The defaults are the best found on the default ``stare synth`` scene (README.md,
+    "Tracking"); the standing rule made it worse there, so it is off.
     """
 
     preview_scale: float = 1.0
@@ -88,14 +107,17 @@ class LiveTrackerConfig:
     max_misses: int = 30
     tentative_max_misses: int = 1
     max_misses_still: int = 150
-    still_speed_px: float = 0.5
-    coast_report_frames: int = 5
+    still_speed_px: float = 0.0
+    coast_report_frames: int = 2
     min_travel: float = 0.5
     merge_overlap: float = 0.5
     birth_max_overlap: float = 0.3
-    fit_ratio: float = 1.4
+    fit_ratio: float = 1.8
+    fit_unmatched: bool = True
     fit_search: float = 0.3
     fit_min_fill: float = 0.25
+    protect_tracks: bool = False
+    report_min_aspect: float = 1.3
 
     def __post_init__(self) -> None:
         _check_scale(self.preview_scale)
@@ -106,11 +128,14 @@ class LiveTrackerConfig:
                     or (name == "min_hits" and value < 1):
                 raise ValueError(f"{name} must be an integer >= {int(name == 'min_hits')}, "
                                  f"got {value!r}")
-        for name in ("min_iou", "merge_overlap", "birth_max_overlap"):
+        if not (math.isfinite(self.fit_ratio) and self.fit_ratio >= 1):
+            raise ValueError(f"fit_ratio must be >= 1 (1: never fit), got {self.fit_ratio!r}")
+        for name in ("min_iou", "merge_overlap", "birth_max_overlap", "fit_min_fill"):
             value = getattr(self, name)
             if not 0 <= value <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        for name in ("max_distance", "still_speed_px", "min_travel"):
+        for name in ("max_distance", "still_speed_px", "min_travel", "fit_search",
+                     "report_min_aspect"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")
@@ -126,7 +151,7 @@ def _check_scale(scale) -> float:
 
 class _Track:
     __slots__ = ("kf", "track_id", "confirmed", "hits", "streak", "misses", "origin",
-                 "travelled")
+                 "travelled", "size")
 
     def __init__(self, box, noise: KalmanNoise) -> None:
         self.kf = BoxKalman(box, noise)
@@ -137,6 +162,7 @@ class _Track:
         self.misses = 0
         self.origin = (float(self.kf.x[0]), float(self.kf.x[1]))
         self.travelled = 0.0  # farthest distance from the origin, in box heights
+        self.size = np.asarray(box, dtype=float)[2:].copy()  # of the last blob measured
 
     def state(self, frame_index: int) -> TrackState:
         return TrackState(
@@ -192,16 +218,24 @@ class LiveTracker:
             raise ValueError(f"frame_index {frame_index} does not follow the previous one "
                              f"({self._last_frame}): frames must come in increasing order")
         s = self.config.preview_scale if scale is None else _check_scale(scale)
-        if isinstance(frame_or_detections, np.ndarray) and frame_or_detections.dtype == np.uint8:
+        is_frame = isinstance(frame_or_detections, np.ndarray) \
+            and frame_or_detections.dtype == np.uint8
+        detections = None if is_frame else as_boxes(frame_or_detections, "detections")
+        dt = 1 if self._last_frame is None else frame_index - self._last_frame
+        for t in self._tracks:
+            t.kf.predict(dt)
+        if is_frame:
             frame = frame_or_detections
-            boxes = self.blobs.detect(frame) / s
-            self._fit = (mask_integral(self.blobs.mask), s) if c_fit(self.config) else None
+            protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
+                       if t.track_id is not None] if self.config.protect_tracks else []
+            boxes = self.blobs.detect(frame, protect=protect) / s
+            fits = self.config.fit_ratio > 1 and self.blobs.mask is not None
+            self._fit = (mask_integral(self.blobs.mask), s) if fits else None
             if self.frame_size_wh is None:
                 self.frame_size_wh = (round(frame.shape[1] / s), round(frame.shape[0] / s))
         else:
-            boxes = as_boxes(frame_or_detections, "detections")
+            boxes = detections
             self._fit = None
-        dt = 1 if self._last_frame is None else frame_index - self._last_frame
         self._last_frame = frame_index
         self.last_detections = boxes
         self._step(boxes, dt)
@@ -213,7 +247,7 @@ class LiveTracker:
         c = self.config
         index = self._last_frame or 0
         out = [t.state(index) for t in self._tracks
-               if include_hidden or (t.track_id is not None and (
+               if include_hidden or (t.track_id is not None and self._upright(t) and (
                    t.misses <= c.coast_report_frames or t.still(c.still_speed_px)))]
         return sorted(out, key=lambda st: (st.track_id < 0, st.track_id))
 
@@ -221,8 +255,6 @@ class LiveTracker:
 
     def _step(self, boxes: np.ndarray, dt: int) -> None:
         c = self.config
-        for t in self._tracks:
-            t.kf.predict(dt)
         confirmed = [i for i, t in enumerate(self._tracks) if t.confirmed]
         tentative = [i for i, t in enumerate(self._tracks) if not t.confirmed]
         predicted = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4)
@@ -240,8 +272,11 @@ class LiveTracker:
         for i, t in enumerate(self._tracks):
             measured = boxes[matched[i]] if i in matched else None
             if t.confirmed and i not in merged_tracks and self._fit is not None and (
-                    measured is None or _larger(measured, predicted[i], c.fit_ratio)):
-                measured = self._fitted(predicted[i])
+                    (measured is None and c.fit_unmatched)
+                    or (measured is not None and _larger(measured, t.size, c.fit_ratio))):
+                measured = self._fitted(t)
+            elif measured is not None:
+                t.size = measured[2:].copy()
             if measured is not None:
                 t.kf.update(measured)
                 t.hits += 1
@@ -254,10 +289,14 @@ class LiveTracker:
         self._births(boxes[free])
         self._deaths()
 
-    def _fitted(self, box: np.ndarray):
-        """`blobs.fit_box` of a predicted full-resolution box, in full-resolution px."""
+    def _fitted(self, t: _Track):
+        """`blobs.fit_box` around the track's predicted centre with the size of its last
+        blob (not the predicted size, which a run of fits would let drift), in
+        full-resolution px."""
         assert self._fit is not None
         integral, s = self._fit
+        cx, cy = t.kf.x[0], t.kf.x[1]
+        box = np.array([cx - t.size[0] / 2, cy - t.size[1] / 2, t.size[0], t.size[1]])
         got = fit_box(integral, box * s, search=self.config.fit_search,
                       min_fill=self.config.fit_min_fill)
         return None if got is None else np.asarray(got) / s
@@ -271,9 +310,12 @@ class LiveTracker:
         t.travelled = max(t.travelled, math.hypot(x[0] - t.origin[0], x[1] - t.origin[1])
                           / max(1.0, float(x[3])))
         if t.confirmed and t.track_id is None and t.misses == 0 \
-                and t.travelled >= c.min_travel:
+                and t.travelled >= c.min_travel and self._upright(t):
             t.track_id = self._next_id
             self._next_id += 1
+
+    def _upright(self, t: _Track) -> bool:
+        return float(t.kf.x[3]) >= self.config.report_min_aspect * float(t.kf.x[2])
 
     def _merges(self, predicted: np.ndarray, confirmed: list[int],
                 boxes: np.ndarray) -> tuple[set[int], set[int]]:
@@ -331,13 +373,9 @@ class LiveTracker:
         return not (0 <= cx < w and 0 <= cy < h)
 
 
-def c_fit(config: LiveTrackerConfig) -> bool:
-    return config.fit_ratio > 1
-
-
-def _larger(a: np.ndarray, b: np.ndarray, ratio: float) -> bool:
-    """Box ``a`` wider or taller than ``ratio`` times box ``b``."""
-    return bool(np.any(a[2:] > ratio * b[2:]))
+def _larger(box: np.ndarray, size: np.ndarray, ratio: float) -> bool:
+    """``box`` has more than ``ratio`` times the area of a ``size`` (w, h) box."""
+    return bool(box[2] * box[3] > ratio * size[0] * size[1])
 
 
 def _inside_fraction(a: np.ndarray, b: np.ndarray) -> np.ndarray:
