@@ -232,12 +232,13 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
         with open_session(SessionConfig(connect=(endpoint,), connect_timeout=5.0)) as session:
             recorder = Recorder(session)
             common = ["--connect", endpoint, "--camera", CAMERA]
+            # Shard instances are parser-CAMERA-I, the names the source waits for.
             parsers = [f"parser{i}" if i else "parser" for i in range(shards)]
             for i, name in enumerate(parsers):
+                instance = ["--instance", f"parser-{CAMERA}-{i}"] if shards > 1 else []
                 procs[name] = _spawn(
                     [py, "-m", "services.parser", *common, "--grammars", str(GRAMMARS),
-                     "--shard", f"{i}/{shards}", "--instance", name],
-                    case_dir / f"{name}.log")
+                     "--shard", f"{i}/{shards}", *instance], case_dir / f"{name}.log")
             procs["attention"] = _spawn(
                 [py, "-m", "services.attention", *common, "--policy", "mmia", "--budget", "1",
                  "--seed", "0"], case_dir / "attention.log")

@@ -460,10 +460,10 @@ def test_shipped_activity_grammars_keep_the_thesis_core(stem, action):
         (("CORE",), 0.70), (("WANDER", "CORE"), 0.15), (("CORE", "WANDER"), 0.10),
         (("WANDER", "CORE", "WANDER"), 0.05)])
     assert [(r.rhs, r.prob) for r in grammar.rules_for(action)] == [
-        ((action.lower(), action), 0.80),
-        (("SKIP", action), 0.05),
-        ((action.lower(),), 0.13),
-        (("SKIP",), 0.02),
+        ((action.lower(), action), 0.765),
+        (("SKIP", action), 0.085),
+        ((action.lower(),), 0.135),
+        (("SKIP",), 0.015),
     ]
 
 
