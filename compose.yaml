@@ -1,22 +1,21 @@
-# The attention loop of pipelines/virat-annotations.yaml as containers: the same nodes
+# The pixel pipeline of pipelines/virat-synthetic.yaml as containers: the same nodes
 # with the same parameters (tests/test_compose.py keeps the two in step), meeting at a
-# Zenoh router from the official image. Recordings are mounted read-only.
+# Zenoh router from the official image. Models are mounted read-only; full frames travel
+# in shared memory, so the router, the ingest and the ePTZ cropper share one IPC
+# namespace (the router's) and its /dev/shm.
 #
-#   docker compose up --build          # then: docker compose logs -f attention
+#   docker compose up --build                      # then: docker compose logs -f attention
+#   docker compose --profile viewer up --build     # plus the live viewer on 127.0.0.1:9090
 #
-# Paths inside the containers: the project is /app, recordings are /app/recordings.
-# The live viewer is optional (`docker compose --profile viewer up`): its web and gRPC
-# ports are published on the host's loopback only.
+# Paths inside the containers: the project is /app, models are /app/models.
 name: stare
 # The pipeline file these services mirror (tests/test_compose.py compares the two).
-x-pipeline: pipelines/virat-annotations.yaml
+x-pipeline: pipelines/virat-synthetic.yaml
 
 x-service: &service
   build: .
   image: stare:latest
   depends_on: [router]
-  volumes:
-    - ./recordings:/app/recordings:ro
   restart: on-failure
 
 services:
@@ -27,34 +26,37 @@ services:
     command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting",
               "--cfg=scouting/gossip/enabled:false"]
     expose: ["7447"]
+    ipc: shareable
+    shm_size: 512m
 
-  annotations:
+  ingest:
     <<: *service
-    restart: "no"  # the source ends with the clip
-    command: ["python", "-m", "services.annotations", "--connect", "tcp/router:7447",
-              "--annotations", "/app/recordings/synthetic/SYNTH_7_000",
-              "--step-frames", "15", "--lockstep", "--parser-shards", "1",
-              "--step-timeout", "10.0", "--camera", "cam0"]
+    ipc: "service:router"
+    command: ["python", "-m", "services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--start-timeout", "60.0", "--camera", "cam0"]
+
+  tracker:
+    <<: *service
+    restart: "no"  # the source ends with the stream
+    command: ["python", "-m", "services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--step-frames", "15", "--lockstep", "--parser-shards", "1", "--camera", "cam0"]
 
   attention:
     <<: *service
-    command: ["python", "-m", "services.attention", "--connect", "tcp/router:7447",
-              "--policy", "mmia", "--budget", "1", "--min-mi", "0.0", "--seed", "0",
-              "--camera", "cam0"]
+    command: ["python", "-m", "services.attention", "--connect", "tcp/router:7447", "--policy", "mmia", "--budget", "1", "--min-mi", "0.0", "--seed", "0", "--camera", "cam0"]
 
-  simdetector:
+  eptz:
     <<: *service
-    command: ["python", "-m", "services.simdetector", "--connect", "tcp/router:7447",
-              "--annotations", "/app/recordings/synthetic/SYNTH_7_000",
-              "--step-frames", "15", "--seed", "0", "--substitution-rate", "0.2",
-              "--camera", "cam0"]
+    ipc: "service:router"
+    command: ["python", "-m", "services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--camera", "cam0"]
+
+  detector:
+    <<: *service
+    volumes:
+      - ./models:/app/models:ro
+    command: ["python", "-m", "services.detector", "--connect", "tcp/router:7447", "--model", "/app/models/svm-synthetic", "--step-frames", "15", "--crop-every", "1", "--camera", "cam0"]
 
   parser:
     <<: *service
-    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447",
-              "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/1",
-              "--prune", "1e-12", "--confusion", "detector", "--substitution-rate", "0.2",
-              "--camera", "cam0"]
+    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/1", "--prune", "1e-12", "--max-states", "64", "--confusion", "detector", "--substitution-rate", "0.13", "--camera", "cam0"]
 
   viewer:  # not a pipeline node: an optional observer (profile "viewer")
     <<: *service

@@ -1,4 +1,5 @@
-"""compose.yaml runs the same pipeline as pipelines/virat-annotations.yaml.
+"""compose.yaml runs the same pipeline as the file its `x-pipeline` names
+(pipelines/virat-synthetic.yaml, the pixel pipeline).
 
 No Docker engine runs here, so the file is validated by a real Compose binary
 (the compose-go package ships one; its Python wrapper always exits 0, so the
