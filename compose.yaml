@@ -56,7 +56,9 @@ services:
 
   parser:
     <<: *service
-    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/1", "--prune", "1e-12", "--max-states", "64", "--confusion", "detector", "--substitution-rate", "0.13", "--camera", "cam0"]
+    volumes:
+      - ./models:/app/models:ro
+    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/1", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
 
   viewer:  # not a pipeline node: an optional observer (profile "viewer")
     <<: *service

@@ -17,9 +17,8 @@
 #
 # The run ends when the tracker has published the final step (it is the source).
 #
-# The parser's detector model (`confusion: detector`) uses the substitution rate
-# 1 - top-1 accuracy of the shipped model on held-out clips (0.866, see README.md,
-# "Action detectors"); the measured matrix is models/svm-synthetic/confusion.csv.
+# The parser's detector model is the shipped model's confusion matrix measured on
+# held-out clips (models/svm-synthetic/confusion.csv; README.md, "Action detectors").
 camera: cam0
 source: tracker
 nodes:
@@ -96,8 +95,7 @@ nodes:
       shard: 0/1
       prune: 1.0e-12
       max_states: 64
-      confusion: detector
-      substitution_rate: 0.13
+      confusion_file: ../models/svm-synthetic/confusion.csv
     reads:
       - stare/cam0/tracks
       - stare/cam0/attention

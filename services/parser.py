@@ -20,7 +20,8 @@ are finished in order; a later step that is ready finishes the earlier ones firs
 A ``StepTracks`` of step 0 after a finished stream starts a new stream (fresh beliefs).
 
 ``--confusion detector`` (default) models the simulated detector's substitutions with
-``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does.
+``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does;
+``--confusion-file`` takes a trained detector's measured matrix instead.
 """
 
 from __future__ import annotations
@@ -59,6 +60,9 @@ class ParserConfig(ServiceConfig):
                              choices=("detector", "identity"))
     substitution_rate: float = setting(0.2, "the detector's substitution rate (--confusion "
                                             "detector)", min=0.0, max=1.0)
+    confusion_file: str | None = setting(
+        None, "a measured confusion matrix C[r, q] = P(report r | true q) as CSV, e.g. a "
+              "trained model's confusion.csv (models/NAME/); overrides --confusion")
     viterbi: bool = setting(True, "Viterbi parse of each ended track")
     step_timeout: float = setting(
         5.0, "seconds after a step's tracks to finish it without the missing observations "
@@ -89,8 +93,13 @@ class ParserShell:
         self.config = config
         self.compiled = load_grammars(config.grammars or "", TERMINALS)
         self.alphabet = self.compiled[0].alphabet
-        self.confusion = (detector_confusion(self.alphabet, config.substitution_rate)
-                          if config.confusion == "detector" else None)
+        if config.confusion_file:
+            from stare.observations import read_confusion
+
+            self.confusion = read_confusion(config.confusion_file, self.alphabet)
+        else:
+            self.confusion = (detector_confusion(self.alphabet, config.substitution_rate)
+                              if config.confusion == "detector" else None)
         self.shard, self.n_shards = config.shard_index
         self.handler = self._new_handler()
         self._reset()

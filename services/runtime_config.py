@@ -316,11 +316,16 @@ def _read_yaml(path: str, fields: Mapping[str, _Field]) -> dict[str, tuple[Any, 
     return out
 
 
+# STARE_* variables that are not settings: the config file, and the fault-injection test
+# hook read by services.runtime_loop (same name; not imported, to keep this module light).
+_NOT_SETTINGS = frozenset({ENV_CONFIG, "STARE_FAULT"})
+
+
 def _read_env(env: Mapping[str, str], fields: Mapping[str, _Field]) -> dict[str, tuple]:
     out = {}
     by_env = {f.env: f for f in fields.values()}
     for var, text in env.items():
-        if not var.startswith(ENV_PREFIX) or var == ENV_CONFIG:
+        if not var.startswith(ENV_PREFIX) or var in _NOT_SETTINGS:
             continue
         f = by_env.get(var)
         if f is None:

@@ -507,3 +507,11 @@ def test_service_in_process_handler_errors_and_publish_checks(zsession, router):
         assert seen == [2] and stats.extra["handler_errors"] == 1 and stats.last_step == 2
         assert stats.received == 2 and stats.published == 0 and ticks
     assert svc.session.is_closed()
+
+
+def test_the_fault_hook_variable_is_not_taken_for_an_unknown_setting():
+    # runtime_config names the variable itself (it does not import runtime_loop): keep in step.
+    from services.runtime_config import _NOT_SETTINGS
+    from services.runtime_loop import FAULT_ENV
+
+    assert FAULT_ENV in _NOT_SETTINGS
