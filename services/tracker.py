@@ -49,7 +49,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from schemas import keys
-from schemas.messages import BeliefsDone, Image, StepTracks, TrackBox
+from schemas.messages import BeliefsDone, Image, StepTracks
+from stare.tracking.steps import StepAssembler
 
 from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
 from .runtime_config import setting
@@ -112,84 +113,6 @@ def decode_preview(msg: Image) -> np.ndarray:
         raise ValueError(f"frame {msg.frame_index} decodes to {image.shape[1]}x"
                          f"{image.shape[0]}, not the announced {msg.width_px}x{msg.height_px}")
     return image
-
-
-class StepAssembler:
-    """Groups per-frame track states into `StepTracks` (no Zenoh: tested directly).
-
-    ``tracker`` is a `LiveTracker` (``live``) or a `GroundTruthTracker`; `add_frame`
-    returns the steps that the frame completed, `end` the rest.
-    """
-
-    def __init__(self, tracker, camera_id: str, step_frames: int, *, live: bool) -> None:
-        self.tracker = tracker
-        self.camera_id = camera_id
-        self.step_frames = step_frames
-        self.live = live
-        self.last_frame: int | None = None
-        self.step = 0  # the step being filled
-        self._current: dict[int, TrackBox] = {}
-        self._ended: set[int] = set()  # ended during the step being filled
-        self._gone: set[int] = set()  # ended, never to be reported again
-        self._published: set[int] = set()  # in the last completed step
-        self.finished = False
-
-    def add_frame(self, frame: np.ndarray | None, frame_index: int,
-                  scale: float = 1.0) -> list[StepTracks]:
-        """Track one frame; the steps completed by it (possibly several after a gap)."""
-        if self.finished:
-            raise ValueError("the stream has ended")
-        if self.last_frame is not None and frame_index <= self.last_frame:
-            raise ValueError(f"frame {frame_index} is not after frame {self.last_frame}")
-        done = self._close_until(frame_index // self.step_frames)
-        states = self.tracker.update(frame, frame_index, scale=scale)
-        if self.live:  # every live track that has an id, standing or coasting too
-            states = [s for s in self.tracker.states(include_hidden=True) if s.track_id >= 0]
-        self.last_frame = frame_index
-        self._ended.update(self.tracker.ended_track_ids)
-        self._current = {
-            s.track_id: TrackBox(track_id=s.track_id,
-                                 bbox_xywh_px=tuple(float(v) for v in s.bbox_xywh_px),
-                                 position_std_px=float(s.position_std_px))
-            for s in states if s.track_id not in self._gone}
-        return done
-
-    def end(self, n_frames: int | None = None) -> list[StepTracks]:
-        """The end of the stream (``n_frames`` frames in all, if known): the remaining
-        steps, the last with ``final=True`` (its tracks are ended by the parsers)."""
-        if self.finished:
-            return []
-        last_step = self.step
-        if n_frames is not None and n_frames > 0:
-            last_step = max(last_step, (n_frames - 1) // self.step_frames)
-        done = self._close_until(last_step)
-        done.append(self._emit(final=True, frame_end=n_frames))
-        self.finished = True
-        return done
-
-    def _close_until(self, step: int) -> list[StepTracks]:
-        done = []
-        while self.step < step:
-            done.append(self._emit(final=False))
-        return done
-
-    def _emit(self, *, final: bool, frame_end: int | None = None) -> StepTracks:
-        s, sf = self.step, self.step_frames
-        ended = sorted((self._ended | (self._published - set(self._current))) & (
-            self._published | set(self._current)))
-        self._gone.update(ended)
-        tracks = [b for i, b in sorted(self._current.items()) if i not in self._gone]
-        end = (s + 1) * sf
-        if final and frame_end is not None:
-            end = max(s * sf, min(end, frame_end))
-        msg = StepTracks(camera_id=self.camera_id, step=s, t_ns=time.time_ns(),
-                         frame_start=s * sf, frame_end=end, tracks=tracks,
-                         ended_track_ids=ended, final=final)
-        self._published = {b.track_id for b in tracks}
-        self._current = {i: b for i, b in self._current.items() if i not in self._gone}
-        self._ended = set()
-        self.step += 1
-        return msg
 
 
 def make_tracker(config: TrackerConfig):

@@ -26,7 +26,7 @@ import os
 import sys
 from pathlib import Path
 
-from .cli_args import positive_float, positive_int
+from .cli_args import non_negative, non_negative_int, positive_float, positive_int
 
 PROG = "stare synth"
 DEFAULT_WARMUP_SECONDS = 2.0
@@ -48,26 +48,6 @@ def frame_size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def _non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output directory (created if needed)")
@@ -79,13 +59,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frame size in pixels (default 1280x720)")
     parser.add_argument("--fps", type=positive_int, default=30, metavar="F",
                         help="frames per second (default 30)")
-    parser.add_argument("--seed", type=_non_negative_int, default=0, metavar="K",
+    parser.add_argument("--seed", type=non_negative_int, default=0, metavar="K",
                         help="seed (default 0); clip i uses (K, i)")
     parser.add_argument("--people", type=positive_int, default=4, metavar="P",
                         help="people busy at cars at any time (default 4)")
-    parser.add_argument("--walkers", type=_non_negative_int, default=2, metavar="M",
+    parser.add_argument("--walkers", type=non_negative_int, default=2, metavar="M",
                         help="lanes of people walking through the lot (default 2)")
-    parser.add_argument("--warmup", type=_non_negative_float, default=None, metavar="S",
+    parser.add_argument("--warmup", type=non_negative, default=None, metavar="S",
                         help="seconds of empty lot (no people at cars) at the start "
                              f"(default {DEFAULT_WARMUP_SECONDS:g}, at most a quarter of "
                              "the clip)")

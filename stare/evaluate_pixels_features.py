@@ -10,13 +10,13 @@ Tracks. ``groundtruth``: the clip's persons exactly as the annotation source pla
 (`services.handlers.AnnotationSourceHandler`: a box per step, held through gaps).
 ``live``: `stare.tracking.LiveTracker` on a preview of each frame shrunk by
 ``preview_scale`` (area averaging, then a JPEG round trip at ``preview_quality`` as the
-ingest publishes it), grouped into steps as the tracker service does
-(`services.tracker.StepAssembler`, re-implemented in `_StepAssembler` because that module
-imports Zenoh). Each live track takes the activity of the annotated person it overlaps
-most: the person with the largest sum of per-step IoU over the track's steps, if the mean
-IoU over the track's steps reaches ``match_iou``; otherwise the track is *unmatched* and
-labelled ``other`` (a blob on a car door is not a person doing an activity; scoring it as
-``other`` charges the policies for attending it, as it would be charged live).
+ingest publishes it), grouped into steps by the tracker service's own
+`stare.tracking.steps.StepAssembler`. Each live track takes the activity of the annotated
+person it overlaps most: the person with the largest sum of per-step IoU over the track's
+steps, if the mean IoU over the track's steps reaches ``match_iou``; otherwise the track
+is *unmatched* and labelled ``other`` (a blob on a car door is not a person doing an
+activity; scoring it as ``other`` charges the policies for attending it, as it would be
+charged live).
 
 Crops, as `services.eptz.Cropper` cuts them: every ``crop_every``-th frame of the step
 (frame index % crop_every == 0); the window (`stare.windows.propose_window` with the
@@ -148,64 +148,6 @@ def descriptors_for(cf: ClipFeatures, track_id: int, step: int,
 
 
 # --------------------------------------------------------------------------- live steps
-
-
-class _StepAssembler:
-    """`services.tracker.StepAssembler`'s grouping of per-frame live tracks into steps
-    (same rules: a track is in every step from its first report to the step before it is
-    listed in ``ended_track_ids``; ids never come back)."""
-
-    def __init__(self, tracker, camera_id: str, step_frames: int) -> None:
-        self.tracker, self.camera_id, self.step_frames = tracker, camera_id, step_frames
-        self.step = 0
-        self._current: dict = {}
-        self._ended: set[int] = set()
-        self._gone: set[int] = set()
-        self._published: set[int] = set()
-
-    def add_frame(self, frame: np.ndarray, frame_index: int, scale: float) -> list:
-        from schemas.messages import TrackBox
-
-        done = self._close_until(frame_index // self.step_frames)
-        self.tracker.update(frame, frame_index, scale=scale)
-        states = [s for s in self.tracker.states(include_hidden=True) if s.track_id >= 0]
-        self._ended.update(self.tracker.ended_track_ids)
-        self._current = {
-            s.track_id: TrackBox(track_id=s.track_id,
-                                 bbox_xywh_px=tuple(float(v) for v in s.bbox_xywh_px),
-                                 position_std_px=float(s.position_std_px))
-            for s in states if s.track_id not in self._gone}
-        return done
-
-    def end(self, n_frames: int) -> list:
-        done = self._close_until(max(self.step, (n_frames - 1) // self.step_frames))
-        done.append(self._emit(final=True, frame_end=n_frames))
-        return done
-
-    def _close_until(self, step: int) -> list:
-        done = []
-        while self.step < step:
-            done.append(self._emit(final=False))
-        return done
-
-    def _emit(self, *, final: bool, frame_end: int | None = None):
-        from schemas.messages import StepTracks
-
-        s, sf = self.step, self.step_frames
-        ended = sorted((self._ended | (self._published - set(self._current)))
-                       & (self._published | set(self._current)))
-        self._gone.update(ended)
-        tracks = [b for i, b in sorted(self._current.items()) if i not in self._gone]
-        end = (s + 1) * sf
-        if final and frame_end is not None:
-            end = max(s * sf, min(end, frame_end))
-        msg = StepTracks(camera_id=self.camera_id, step=s, t_ns=0, frame_start=s * sf,
-                         frame_end=end, tracks=tracks, ended_track_ids=ended, final=final)
-        self._published = {b.track_id for b in tracks}
-        self._current = {i: b for i, b in self._current.items() if i not in self._gone}
-        self._ended = set()
-        self.step += 1
-        return msg
 
 
 def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
@@ -360,10 +302,12 @@ def extract_clip(clip: Clip, video: str | Path, features: FeatureConfig,
     assembler = None
     if tracks == "live":
         from .tracking import LiveTracker, LiveTrackerConfig
+        from .tracking.steps import StepAssembler
 
-        assembler = _StepAssembler(LiveTracker(LiveTrackerConfig(
+        assembler = StepAssembler(LiveTracker(LiveTrackerConfig(
             preview_scale=settings.preview_scale, min_hits=settings.min_hits,
-            max_misses=settings.max_misses)), camera_id, settings.step_frames)
+            max_misses=settings.max_misses)), camera_id, settings.step_frames, live=True,
+            clock=lambda: 0)
     gt_steps = list(source.steps()) if assembler is None else []
     sf = settings.step_frames
     capture = cv2.VideoCapture(str(video))

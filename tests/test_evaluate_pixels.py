@@ -249,33 +249,3 @@ def test_cli_bad_inputs_name_the_file(clip_dir, model, tmp_path, capsys):
     assert str(tmp_path / "no.yaml") in err
 
 
-def test_live_steps_are_the_tracker_services(clip_dir):
-    """`_StepAssembler` (re-implemented: services.tracker imports Zenoh) groups the live
-    tracker's frames into the same StepTracks as the tracker service's StepAssembler."""
-    from services.tracker import StepAssembler
-    from stare.evaluate_pixels_features import _preview, _StepAssembler
-    from stare.tracking import LiveTracker, LiveTrackerConfig
-
-    settings = PixelSettings()
-    config = LiveTrackerConfig(preview_scale=settings.preview_scale)
-    ours = _StepAssembler(LiveTracker(config), "cam", 15)
-    theirs = StepAssembler(LiveTracker(config), "cam", 15, live=True)
-    a, b = [], []
-    capture = cv2.VideoCapture(str(clip_dir / "SYNTH_5_000.mp4"))
-    index = 0
-    while True:
-        ok, frame = capture.read()
-        if not ok:
-            break
-        small, scale = _preview(frame, settings)
-        a += ours.add_frame(small, index, scale)
-        b += theirs.add_frame(small, index, scale)
-        index += 1
-    capture.release()
-    a += ours.end(index)
-    b += theirs.end(index)
-    assert len(a) == len(b) == -(-index // 15)
-    strip = lambda m: (m.step, m.frame_start, m.frame_end, m.tracks, m.ended_track_ids,  # noqa: E731
-                       m.final)
-    assert [strip(m) for m in a] == [strip(m) for m in b]
-    assert any(m.tracks for m in a)
