@@ -37,7 +37,7 @@ services:
   tracker:
     <<: *service
     restart: "no"  # the source ends with the stream
-    command: ["python", "-m", "services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--step-frames", "15", "--lockstep", "--parser-shards", "1", "--camera", "cam0"]
+    command: ["python", "-m", "services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--step-frames", "15", "--lockstep", "--parser-shards", "2", "--camera", "cam0"]
 
   attention:
     <<: *service
@@ -58,7 +58,13 @@ services:
     <<: *service
     volumes:
       - ./models:/app/models:ro
-    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/1", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
+    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
+
+  parser1:
+    <<: *service
+    volumes:
+      - ./models:/app/models:ro
+    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "1/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
 
   viewer:  # not a pipeline node: an optional observer (profile "viewer")
     <<: *service

@@ -15,6 +15,9 @@
 #   parser --belief(t)--> attention --attention(t)--> eptz, detector, parser
 #   parser --beliefs-done(t)--> tracker (publishes step t + 1: lockstep)
 #
+# Two parser shards (parser, parser1) split the tracks by id hash; the tracker waits
+# for both BeliefsDone markers of a step. Put a shard on another host to add cores.
+#
 # The run ends when the tracker has published the final step (it is the source).
 #
 # The parser's detector model is the shipped model's confusion matrix measured on
@@ -42,7 +45,7 @@ nodes:
       tracking: live
       step_frames: ${ingest.step_frames}
       lockstep: true
-      parser_shards: 1
+      parser_shards: 2
     reads:
       - stare/cam0/preview
       - stare/cam0/beliefs-done
@@ -92,7 +95,24 @@ nodes:
     service: parser
     parameters:
       grammars: virat/grammars
-      shard: 0/1
+      shard: 0/2
+      prune: 1.0e-12
+      max_states: 64
+      confusion_file: ../models/svm-synthetic/confusion.csv
+    reads:
+      - stare/cam0/tracks
+      - stare/cam0/attention
+      - stare/cam0/actions/*
+    writes:
+      - stare/cam0/belief/*
+      - stare/cam0/ended
+      - stare/cam0/beliefs-done
+
+  - id: parser1
+    service: parser
+    parameters:
+      grammars: virat/grammars
+      shard: 1/2
       prune: 1.0e-12
       max_states: 64
       confusion_file: ../models/svm-synthetic/confusion.csv
