@@ -216,7 +216,6 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
     to play instead of the clip's (a recorded session, `stare.evaluate_recording`; the
     clip is still the truth)."""
-    from schemas.messages import ActivityBelief, TrackEnded
     from services.handlers import (
         AnnotationSourceHandler,
         AttentionHandler,
@@ -236,41 +235,56 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
                            clock=_zero_clock)
     attention = AttentionHandler(make_policy(policy, seed=_derived_seed(seed, clip_index, 1)),
                                  budget, min_mi, camera_id=camera, clock=_zero_clock)
+    results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
+                                     attention, det, source.activities, clip.name,
+                                     confident=confident, on_step=on_step)
+    counts = {"detector_calls": det.calls, "track_steps": track_steps,
+              "steps": source.n_steps}
+    return results, counts
+
+
+def run_steps(steps, parser, attention, detector, activities: Mapping[int, str], clip: str, *,
+              confident: float = CONFIDENT, on_step=None) -> tuple[list[TrackResult], int]:
+    """The loop of one clip through the handlers: per step, tracks to the parser and the
+    attention (and to the detector, if it has ``on_tracks``), the decision to the
+    detector, its observations to the parser, the parser's beliefs back to the attention.
+    Returns the ended tracks' results (by track id) and the number of track-steps."""
+    from schemas.messages import ActivityBelief, TrackEnded
+
     names = parser.grammar_names
+    detector_tracks = getattr(detector, "on_tracks", None)
     first_confident: dict[int, int] = {}
     seen_steps: Counter[int] = Counter()
     results: list[TrackResult] = []
     track_steps = 0
-    for tracks in (source.steps() if steps is None else steps):
+    for tracks in steps:
         parser.on_tracks(tracks)
         attention.on_tracks(tracks)
+        if detector_tracks is not None:
+            detector_tracks(tracks)
         decision = attention.decide(tracks.step)
-        for msg in det.on_decision(decision, tracks):
+        for msg in detector.on_decision(decision, tracks):
             parser.on_actions(msg)
         track_steps += len(tracks.tracks)
         for msg in parser.finish_step(tracks.step):
             if isinstance(msg, ActivityBelief):
                 attention.on_belief(msg)
                 seen_steps[msg.track_id] += 1
-                truth = source.activities[msg.track_id]
+                truth = activities[msg.track_id]
                 if msg.track_id not in first_confident and truth in names:
                     if msg.posterior[names.index(truth)] > confident:
                         first_confident[msg.track_id] = seen_steps[msg.track_id]
             elif isinstance(msg, TrackEnded):
-                posterior = dict(zip(msg.grammars, msg.final_posterior, strict=True))
-                reached = msg.track_id in first_confident
                 results.append(TrackResult(
-                    clip=clip.name, track_id=msg.track_id,
-                    activity=source.activities[msg.track_id], final_posterior=posterior,
+                    clip=clip, track_id=msg.track_id, activity=activities[msg.track_id],
+                    final_posterior=dict(zip(msg.grammars, msg.final_posterior, strict=True)),
                     best=msg.best, n_steps=msg.n_steps, n_observed=msg.n_observed,
                     steps_to_confident=first_confident.get(msg.track_id, msg.n_steps),
-                    confident=reached))
+                    confident=msg.track_id in first_confident))
         if on_step is not None:
             on_step()
     results.sort(key=lambda r: r.track_id)
-    counts = {"detector_calls": det.calls, "track_steps": track_steps,
-              "steps": source.n_steps}
-    return results, counts
+    return results, track_steps
 
 
 # --------------------------------------------------------------------------- metrics

@@ -68,6 +68,7 @@ from .evaluate import (
     check_run_arguments,
     load_clips,
     load_grammars,
+    run_steps,
 )
 from .evaluate_pixels_features import TRACKS, ClipFeatures, PixelSettings, descriptors_for
 from .virat import TERMINALS
@@ -170,7 +171,6 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
                    on_step=None) -> tuple[list[TrackResult], dict]:
     """One clip under one policy and seed (the loop of `stare.evaluate.run_clip`, with
     `PixelDetectorHandler`); per-track results and the counts."""
-    from schemas.messages import ActivityBelief, TrackEnded
     from services.handlers import AttentionHandler, ParserHandler, camera_id_for
 
     camera = camera_id_for(cf.name or f"clip{clip_index}")
@@ -180,37 +180,8 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
                            confusion=confusion, viterbi=False, clock=_zero_clock)
     attention = AttentionHandler(make_policy(policy, seed=_derived_seed(seed, clip_index, 1)),
                                  budget, min_mi, camera_id=camera, clock=_zero_clock)
-    names = parser.grammar_names
-    first_confident: dict[int, int] = {}
-    seen: Counter[int] = Counter()
-    results: list[TrackResult] = []
-    track_steps = 0
-    for tracks in cf.steps:
-        parser.on_tracks(tracks)
-        attention.on_tracks(tracks)
-        det.on_tracks(tracks)
-        decision = attention.decide(tracks.step)
-        for msg in det.on_decision(decision, tracks):
-            parser.on_actions(msg)
-        track_steps += len(tracks.tracks)
-        for msg in parser.finish_step(tracks.step):
-            if isinstance(msg, ActivityBelief):
-                attention.on_belief(msg)
-                seen[msg.track_id] += 1
-                truth = cf.activities[msg.track_id]
-                if msg.track_id not in first_confident and truth in names:
-                    if msg.posterior[names.index(truth)] > confident:
-                        first_confident[msg.track_id] = seen[msg.track_id]
-            elif isinstance(msg, TrackEnded):
-                results.append(TrackResult(
-                    clip=cf.name, track_id=msg.track_id, activity=cf.activities[msg.track_id],
-                    final_posterior=dict(zip(msg.grammars, msg.final_posterior, strict=True)),
-                    best=msg.best, n_steps=msg.n_steps, n_observed=msg.n_observed,
-                    steps_to_confident=first_confident.get(msg.track_id, msg.n_steps),
-                    confident=msg.track_id in first_confident))
-        if on_step is not None:
-            on_step()
-    results.sort(key=lambda r: r.track_id)
+    results, track_steps = run_steps(cf.steps, parser, attention, det, cf.activities, cf.name,
+                                     confident=confident, on_step=on_step)
     counts = {"detector_calls": det.calls, "track_steps": track_steps, "steps": cf.n_steps,
               "missing_crops": det.missing, "top1": det.top1, "top1_known": det.top1_known,
               "unmatched_calls": det.unmatched_calls}
