@@ -146,6 +146,8 @@ class ActivityBelief(Message, kw_only=True):
     ``next_symbol`` is the predicted distribution over ``terminals`` (the remainder of one
     is the probability that the activity ends). ``reinitialised`` says the parser state was
     lost and rebuilt, so the history before this step is missing.
+    ``phase_information_bits`` is what the next report would tell about the person's true
+    next symbol (`stare.belief`), used by mmia with a phase weight.
     """
 
     camera_id: Name
@@ -162,6 +164,7 @@ class ActivityBelief(Message, kw_only=True):
     next_symbol: list[Probability]
     observed: bool
     reinitialised: bool = False
+    phase_information_bits: Bits = 0.0
 
     def __post_init__(self):
         check_unique("grammars", self.grammars)

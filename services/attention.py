@@ -46,6 +46,9 @@ class AttentionConfig(ServiceConfig):
                           max=100_000)
     min_mi: float = setting(0.0, "mmia/mea skip tracks whose MI is below X bits", min=0.0,
                             max=1000.0)
+    phase_weight: float = setting(
+        0.0, "mmia only: score MI + W x H x phase information (0: the thesis's MMIA)",
+        min=0.0, max=100.0)
     seed: int = setting(0, "evaluation seed (random's is derived with --clip-index)", min=0,
                         max=2**32 - 1)
     clip_index: int = setting(0, "the clip's number, for the seed derivation", min=0)
@@ -70,7 +73,8 @@ class AttentionShell:
         from .handlers import AttentionHandler
 
         c = self.config
-        policy = make_policy(c.policy, seed=derived_seed(c.seed, c.clip_index, 1))
+        policy = make_policy(c.policy, seed=derived_seed(c.seed, c.clip_index, 1),
+                             phase_weight=c.phase_weight if c.policy == "mmia" else 0.0)
         return AttentionHandler(policy, c.budget, c.min_mi, camera_id=c.camera)
 
     def on_tracks(self, msg: StepTracks) -> None:

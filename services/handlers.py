@@ -458,7 +458,8 @@ class ParserHandler:
             expected_entropy_bits=max(0.0, float(s.expected_entropy_bits)),
             mutual_information_bits=max(0.0, float(s.mutual_information_bits)),
             terminals=list(s.alphabet), next_symbol=next_symbol, observed=s.observed,
-            reinitialised=state.reinitialised)
+            reinitialised=state.reinitialised,
+            phase_information_bits=max(0.0, float(s.phase_information_bits)))
 
     def _ended(self, track_id: int, state: _TrackState, now: int) -> TrackEnded:
         final = state.belief.final(viterbi=self.viterbi)

@@ -130,10 +130,12 @@ class Candidate:
     entropy_bits: float
     expected_entropy_bits: float
     mutual_information_bits: float
+    phase_information_bits: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "track_id", _track_id(self.track_id))
-        for name in ("entropy_bits", "expected_entropy_bits", "mutual_information_bits"):
+        for name in ("entropy_bits", "expected_entropy_bits", "mutual_information_bits",
+                     "phase_information_bits"):
             value = _bits(getattr(self, name), f"{name} of track {self.track_id}")
             object.__setattr__(self, name, value)
 
@@ -149,7 +151,8 @@ class Candidate:
             return value
         names = ("entropy_bits", "expected_entropy_bits", "mutual_information_bits")
         if all(hasattr(value, a) for a in names):
-            return cls(track_id, *(getattr(value, a) for a in names))
+            return cls(track_id, *(getattr(value, a) for a in names),
+                       phase_information_bits=getattr(value, "phase_information_bits", 0.0))
         try:
             h, eh, mi = value  # type: ignore[misc]
         except (TypeError, ValueError):
@@ -324,13 +327,28 @@ class Policy:
 
 
 class MmiaPolicy(Policy):
-    """Maximum mutual information attention (thesis eq. 6.12), top-``budget`` by MI."""
+    """Maximum mutual information attention (thesis eq. 6.12), top-``budget`` by MI.
+
+    ``phase_weight`` w > 0 scores ``MI + w * H(E | o) * I(Q; r)`` instead: a look also
+    tells where the person is in their activity (the phase information of
+    `stare.belief`), which makes later looks at them count while their activity is
+    still uncertain. The default 0 is the thesis's policy.
+    """
 
     name, tag, uses_min_mi = "mmia", "max-mi", True
 
+    def __init__(self, phase_weight: float = 0.0) -> None:
+        self.phase_weight = _bits(phase_weight, "phase_weight")
+
     def _rate(self, c, step):
-        return Score(c.track_id, c.mutual_information_bits, c.mutual_information_bits,
+        score = c.mutual_information_bits
+        if self.phase_weight:
+            score += self.phase_weight * c.entropy_bits * c.phase_information_bits
+        return Score(c.track_id, score, c.mutual_information_bits,
                      c.expected_entropy_bits, c.entropy_bits)
+
+    def __repr__(self) -> str:
+        return f"MmiaPolicy(phase_weight={self.phase_weight!r})"
 
     _pick = Policy._top
 
@@ -425,14 +443,17 @@ _CLASSES: dict[str, type[Policy]] = {
 }
 
 
-def make_policy(name: str, *, seed: int = 0) -> Policy:
-    """A fresh policy by name (one of `POLICIES`); ``seed`` is used by ``random`` only."""
+def make_policy(name: str, *, seed: int = 0, phase_weight: float = 0.0) -> Policy:
+    """A fresh policy by name (one of `POLICIES`); ``seed`` is used by ``random`` only,
+    ``phase_weight`` by ``mmia`` only (see `MmiaPolicy`)."""
     cls = _CLASSES.get(name) if isinstance(name, str) else None
     if cls is None:
         raise AttentionError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
     if cls is RandomPolicy:
         return RandomPolicy(seed)
     _track_id(seed, "seed")
+    if cls is MmiaPolicy:
+        return MmiaPolicy(phase_weight)
     return cls()
 
 

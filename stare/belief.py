@@ -43,6 +43,13 @@ Mutual information (thesis eqs. 6.2 and 6.3)
         E[H'] = Σ_r P(r | o, cont) H(E | o, r, cont)               (eq. 6.3)
         MI    = H(E | o, cont) - E[H']                              (eq. 6.2)
 
+    Phase information
+        ``phase_information_bits`` = I(Q; r | o, cont): what the next report tells
+        about the person's true next symbol, i.e. where they are in their activity
+        (H(r) - sum_q P(q) H(C[:, q]); H(Q) with an identity detector). MMIA's score
+        ignores it, but knowing the phase makes later looks count (an option of
+        `stare.attention.MmiaPolicy`).
+
     This is a true mutual information, so 0 <= MI <= H(E | o, cont), and
     H(E | o, cont) (``continuing_entropy_bits``) is exactly the entropy the
     belief has after a missing observation (an all-ones step: the parser
@@ -129,6 +136,7 @@ class BeliefState:
     next_symbol: np.ndarray
     end_probability: dict[str, float]
     all_impossible: bool
+    phase_information_bits: float = 0.0
 
     @property
     def next_symbol_by_name(self) -> dict[str, float]:
@@ -410,6 +418,7 @@ class ActivityBelief:
         joint = post[:, None] * reports
         joint[~possible] = 0.0
         z = float(joint.sum())
+        phase = 0.0
         if all_impossible or not z > 0.0:
             h_cont, expected, mi = h, h, 0.0
             predictive = np.zeros(len(self._alphabet))
@@ -426,6 +435,7 @@ class ActivityBelief:
                 raise AssertionError(
                     f"mutual information came out negative ({mi!r} bits): this is a bug")
             mi = max(mi, 0.0)
+            phase = self._phase_information(post, nxt, possible, predictive)
 
         return BeliefState(
             t=self._t,
@@ -442,4 +452,17 @@ class ActivityBelief:
             next_symbol=_frozen(predictive),
             end_probability=dict(zip(names, map(float, end), strict=True)),
             all_impossible=all_impossible,
+            phase_information_bits=phase,
         )
+
+    def _phase_information(self, post, nxt, possible, predictive) -> float:
+        """I(Q; r | o, cont) in bits (see the module docstring), >= 0."""
+        true_next = post[:, None] * nxt
+        true_next[~possible] = 0.0
+        true_next = true_next.sum(axis=0)
+        true_next /= true_next.sum()
+        if self._identity:
+            return entropy_bits(true_next)
+        noise = sum(float(pq) * entropy_bits(self._confusion[:, q])
+                    for q, pq in enumerate(true_next) if pq > 0.0)
+        return max(0.0, entropy_bits(predictive) - noise)

@@ -75,6 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-mi", type=non_negative, default=None, metavar="X",
                         help="mmia/mea do not observe a track whose MI is below X bits "
                              "(default 0)")
+    parser.add_argument("--phase-weight", type=non_negative, default=0.0, metavar="W",
+                        help="mmia scores MI + W x H x phase information (default 0: the "
+                             "thesis's MMIA; in-process annotation evaluation only)")
     parser.add_argument("--prune", type=non_negative, default=None, metavar="X",
                         help="parser beam: drop states below X times the best (default 1e-12)")
     parser.add_argument("--max-states", type=positive_int, default=None, metavar="N",
@@ -148,6 +151,13 @@ def run(args: argparse.Namespace) -> int:
         return 2
     started = time.perf_counter()
     run_evaluation, failures = evaluate, ()
+    extra = {}
+    if args.phase_weight:
+        if args.recording or args.via_zenoh:
+            print(f"{PROG}: error: --phase-weight is an option of the in-process annotation "
+                  "evaluation (not --recording or --via-zenoh)", file=sys.stderr)
+            return 2
+        extra["phase_weight"] = args.phase_weight
     if args.camera and not args.recording:
         print(f"{PROG}: error: --camera is an option of --recording", file=sys.stderr)
         return 2
@@ -171,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
             args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
-            progress=not args.no_progress)
+            progress=not args.no_progress, **extra)
     except (EvaluationError, GrammarError, FileNotFoundError, NotADirectoryError,
             ValueError) as error:
         message = " ".join(str(error).split())
@@ -211,7 +221,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
                     "VIRAT annotation files)")
     for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
                         ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
-                        ("--substitution-rate", args.substitution_rate)):
+                        ("--substitution-rate", args.substitution_rate),
+                        ("--phase-weight", args.phase_weight or None)):
         if value not in (None, False):
             return fail(f"{flag} is not an option of --clips (the detector is the trained "
                         "model; the truth comes from each clip's annotation files)")

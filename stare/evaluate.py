@@ -211,7 +211,8 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
              detector: Mapping[str, float] | None = None, confusion: np.ndarray | None = None,
              priors: Mapping[str, float] | None = None, prune: float = 1e-12,
              max_states: int | None = None, confident: float = CONFIDENT,
-             on_step=None, steps=None) -> tuple[list[TrackResult], dict[str, int]]:
+             on_step=None, steps=None,
+             phase_weight: float = 0.0) -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed, through the handlers; per-track results and the
     counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
     to play instead of the clip's (a recorded session, `stare.evaluate_recording`; the
@@ -233,8 +234,10 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            priors=priors, confusion=confusion, viterbi=False,
                            clock=_zero_clock)
-    attention = AttentionHandler(make_policy(policy, seed=_derived_seed(seed, clip_index, 1)),
-                                 budget, min_mi, camera_id=camera, clock=_zero_clock)
+    attention = AttentionHandler(
+        make_policy(policy, seed=_derived_seed(seed, clip_index, 1),
+                    phase_weight=phase_weight if policy == "mmia" else 0.0),
+        budget, min_mi, camera_id=camera, clock=_zero_clock)
     results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
                                      attention, det, source.activities, clip.name,
                                      confident=confident, on_step=on_step)
@@ -376,6 +379,7 @@ def evaluate(
     detector: Mapping[str, float] | None = None,
     confident: float = CONFIDENT,
     progress: bool = True,
+    phase_weight: float = 0.0,
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -384,7 +388,8 @@ def evaluate(
     beliefs' detector model: ``"detector"`` (default) derives it from the detector's
     substitution rate (`detector_confusion`), ``None`` or ``"identity"`` trusts the
     detector, or give the matrix. ``prune``/``max_states``: the parsers' beam.
-    ``progress`` shows a tqdm bar on stderr.
+    ``progress`` shows a tqdm bar on stderr. ``phase_weight``: mmia's weight of the phase
+    information (`stare.attention.MmiaPolicy`; 0, the default, is the thesis's MMIA).
     """
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
@@ -392,6 +397,9 @@ def evaluate(
     alphabet = compiled[0].alphabet
     policies, budget, step_frames, seed_list, settings_detector = check_run_arguments(
         policies, budget, step_frames, seeds, min_mi, confident, detector)
+    if not (isinstance(phase_weight, int | float) and math.isfinite(phase_weight)
+            and phase_weight >= 0):
+        raise EvaluationError(f"phase_weight must be a number >= 0, got {phase_weight!r}")
     if isinstance(confusion, str):
         if confusion == "detector":
             matrix = detector_confusion(alphabet, settings_detector["substitution_rate"])
@@ -427,7 +435,7 @@ def evaluate(
                         clip, k, compiled, policy, seed, budget=budget, min_mi=min_mi,
                         step_frames=step_frames, detector=settings_detector, confusion=matrix,
                         priors=priors, prune=prune, max_states=max_states, confident=confident,
-                        on_step=lambda: bar.update(1))
+                        on_step=lambda: bar.update(1), phase_weight=phase_weight)
                     tracks += found
                     counts.update(c)
                 scored = _score(tracks, names, counts)
@@ -443,6 +451,7 @@ def evaluate(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
+            "phase_weight": float(phase_weight),
             "max_states": max_states, "priors": dict(priors) if priors else None,
             "confusion": confusion_name, "detector": settings_detector,
             "grammars": list(names), "confident": float(confident),

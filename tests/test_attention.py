@@ -184,3 +184,31 @@ def test_every_policy_by_name():
         assert policy.name == name
         chosen = policy.select(CANDS, 2, step=1).chosen_ids
         assert len(chosen) == (4 if name == "all" else 2)
+
+
+def test_mmia_phase_weight_adds_the_phase_information_of_uncertain_tracks():
+    # Track 1 has the most MI; track 2 less MI but an uncertain activity and phase.
+    cands = {1: Candidate(1, 0.2, 0.1, 0.30, phase_information_bits=0.1),
+             2: Candidate(2, 1.5, 1.3, 0.20, phase_information_bits=1.0),
+             3: Candidate(3, 0.0, 0.0, 0.00, phase_information_bits=2.0)}  # known activity
+    assert make_policy("mmia").select(cands, 1).chosen_ids == (1,)
+    weighted = make_policy("mmia", phase_weight=0.1)
+    choice = weighted.select(cands, 1)
+    assert choice.chosen_ids == (2,)
+    scores = {s.track_id: s.score for s in choice.scores}
+    assert scores[2] == pytest.approx(0.20 + 0.1 * 1.5 * 1.0)
+    assert scores[3] == 0.0  # no uncertainty about the activity: the phase is worth nothing
+    assert make_policy("mea", phase_weight=0.1).select(cands, 1).chosen_ids == (3,)
+    with pytest.raises(AttentionError):
+        make_policy("mmia", phase_weight=-1.0)
+
+
+def test_candidates_read_the_phase_information_of_a_belief_message():
+    from schemas.messages import ActivityBelief
+
+    msg = ActivityBelief(camera_id="c", step=0, track_id=4, t_ns=0, grammars=["g"],
+                         posterior=[1.0], prefix_log_likelihood=[0.0], entropy_bits=0.0,
+                         expected_entropy_bits=0.0, mutual_information_bits=0.0,
+                         terminals=["a"], next_symbol=[1.0], observed=True,
+                         phase_information_bits=0.5)
+    assert Candidate.of(4, msg).phase_information_bits == 0.5

@@ -392,3 +392,40 @@ def test_entropy_bits():
 def test_numpy_beam_values_are_accepted():
     belief = ActivityBelief(GRAMMARS, ALPHABET, prune=np.float32(1e-6), max_states=np.int64(40))
     assert belief.step(OBS[0]).posterior.sum() == pytest.approx(1.0)
+
+
+def _phase_by_forking(belief: ActivityBelief) -> float:
+    """I(Q; r | o, cont) from the true next symbol's distribution found by stepping every
+    parser with one-hot likelihoods (P(q | o) ∝ sum_E P(E | o) P_pre(o q | E) / P_pre(o | E))."""
+    parsers = belief.parsers
+    logl = np.array([p.prefix_log_likelihood for p in parsers])
+    post = _posterior(np.log(belief.prior), logl)
+    n = len(belief.alphabet)
+    p_q = np.zeros(n)
+    for q in range(n):
+        one_hot = np.eye(n)[q]
+        for p, w, before in zip(parsers, post, logl, strict=True):
+            if w > 0 and np.isfinite(before):
+                p_q[q] += w * math.exp(p.fork().step(one_hot) - before)
+    p_q /= p_q.sum()
+    c = belief.confusion
+    p_r = c @ p_q
+    info = 0.0
+    for q in range(n):
+        for r in range(n):
+            if p_q[q] > 0 and c[r, q] > 0:
+                info += p_q[q] * c[r, q] * math.log2(c[r, q] / p_r[r])
+    return info
+
+
+@pytest.mark.parametrize("confusion", [None, CONFUSION], ids=["identity", "confusion"])
+def test_phase_information_is_the_mutual_information_of_symbol_and_report(confusion):
+    belief = ActivityBelief(GRAMMARS, ALPHABET, confusion=confusion, prune=0.0,
+                            priors={"ab": 0.5, "ba": 0.3, "cyc": 0.2})
+    for obs in OBS:
+        s = belief.state()
+        if s.next_symbol.sum() > 0:
+            assert s.phase_information_bits == pytest.approx(_phase_by_forking(belief),
+                                                             abs=1e-9)
+            assert 0.0 <= s.phase_information_bits <= entropy_bits(s.next_symbol) + 1e-12
+        belief.step(obs)

@@ -87,6 +87,25 @@ def test_min_mi_observes_less(tiny):
     assert report["settings"]["min_mi"] == 0.1
 
 
+def test_phase_weight_changes_mmia_only(tiny, tmp_path, capsys):
+    plain = evaluate(tiny, GRAMMARS, policies=["mmia", "random"], seeds=[0], progress=False)
+    weighted = evaluate(tiny, GRAMMARS, policies=["mmia", "random"], seeds=[0],
+                        phase_weight=1.0, progress=False)
+    assert weighted["settings"]["phase_weight"] == 1.0
+    assert plain["settings"]["phase_weight"] == 0.0
+    observed = [[t["n_observed"] for t in r["policies"]["mmia"]["per_seed"][0]["tracks"]]
+                for r in (plain, weighted)]
+    assert observed[0] != observed[1]  # another allocation of the same budget
+    assert sum(observed[0]) == sum(observed[1])
+    assert plain["policies"]["random"] == weighted["policies"]["random"]
+    with pytest.raises(EvaluationError):
+        evaluate(tiny, GRAMMARS, policies=["mmia"], seeds=[0], phase_weight=-1, progress=False)
+    assert main(["eval", "--annotations", str(tiny), "--grammars", str(GRAMMARS),
+                 "--policies", "mmia", "--seeds", "1", "--out", str(tmp_path / "o"),
+                 "--phase-weight", "0.1", "--via-zenoh", "--no-progress"]) == 2
+    assert "--phase-weight" in capsys.readouterr().err
+
+
 @pytest.mark.skipif(not VIRAT_SAMPLE.with_name(VIRAT_SAMPLE.name + ".viratdata.objects.txt")
                     .exists(), reason="the shared VIRAT sample (../shared/data/virat/"
                     "VIRAT_S_000004.*) is not on this machine")
