@@ -194,6 +194,7 @@ def evaluate_recording(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
+            "phase_weight": 0.0,
             "max_states": max_states, "priors": dict(priors) if priors else None,
             "confusion": confusion or "identity", "detector": settings_detector,
             "grammars": list(names), "confident": float(confident),

@@ -388,6 +388,7 @@ def evaluate_via_zenoh(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
+            "phase_weight": 0.0,
             "max_states": max_states, "priors": None, "confusion": confusion,
             "detector": settings_detector, "grammars": list(names),
             "confident": float(confident), "unscored_activities": unscored,
