@@ -37,7 +37,12 @@ from schemas import keys
 from schemas.messages import BeliefsDone
 from schemas.types import NAME_MAX_LENGTH
 
-from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime import (
+    Service,
+    ServiceConfig,
+    config_or_exit,
+    run_program,
+)
 from .runtime_config import setting
 
 log = logging.getLogger("services.annotations")
@@ -172,19 +177,8 @@ def play(svc: Service, config: AnnotationsConfig) -> int:
 
 
 def main(config: AnnotationsConfig) -> int:
-    configure_logging(config.log_level)
     config = with_instance(config, NAME)
-    try:
-        with Service(NAME, config) as svc:
-            return play(svc, config)
-    except SessionError as exc:
-        log.error("%s: %s", NAME, exc)
-        return 1
-    except (OSError, ValueError) as exc:
-        log.error("%s: %s", NAME, exc)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return run_program(NAME, config, lambda svc: play(svc, config))
 
 
 if __name__ == "__main__":

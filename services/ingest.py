@@ -48,7 +48,13 @@ import numpy as np
 from schemas import codec, keys
 from schemas.messages import Image
 
-from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime import (
+    Service,
+    ServiceConfig,
+    config_or_exit,
+    configure_logging,
+    run_program,
+)
 from .runtime_config import setting
 
 log = logging.getLogger("services.ingest")
@@ -351,13 +357,7 @@ def main(config: IngestConfig) -> int:
         log.error("%s: %s", NAME, exc)
         return 2
     try:
-        with Service(NAME, config) as svc:
-            return play(svc, config, source)
-    except SessionError as exc:
-        log.error("%s: %s", NAME, exc)
-        return 1
-    except KeyboardInterrupt:
-        return 130
+        return run_program(NAME, config, lambda svc: play(svc, config, source))
     finally:
         source.close()
 

@@ -57,7 +57,12 @@ import zenoh
 from schemas import codec, keys
 from schemas.messages import BeliefsDone
 
-from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime import (
+    Service,
+    ServiceConfig,
+    config_or_exit,
+    run_program,
+)
 from .runtime_config import setting
 
 log = logging.getLogger("services.replay")
@@ -321,22 +326,15 @@ class Replayer:
 def main(config: ReplayConfig) -> int:
     from .annotations import with_instance
 
-    configure_logging(config.log_level)
     config = with_instance(config, NAME)
-    try:
-        with Service(NAME, config) as svc:
-            report = Replayer(svc, config).run()
-    except SessionError as exc:
-        log.error("%s: %s", NAME, exc)
-        return 1
-    except (OSError, ValueError) as exc:
-        log.error("%s: %s", NAME, exc)
-        return 2
-    except KeyboardInterrupt:
-        return 130
-    print(report.line(), flush=True)
-    log.info("%s", report.line())
-    return 1 if report.dropped or report.damaged else 0
+
+    def body(svc) -> int:
+        report = Replayer(svc, config).run()
+        print(report.line(), flush=True)
+        log.info("%s", report.line())
+        return 1 if report.dropped or report.damaged else 0
+
+    return run_program(NAME, config, body)
 
 
 if __name__ == "__main__":

@@ -520,6 +520,24 @@ def configure_logging(level: str = "info") -> None:
     zenoh.try_init_log_from_env()
 
 
+def run_program(name: str, config: ServiceConfig, body: Callable[[Service], int]) -> int:
+    """``with Service(name, config) as svc: return body(svc)`` for services that drive their
+    own loop (sources, replay); the exit status: ``body``'s, 1 if no session, 2 on bad
+    input (OSError, ValueError: logged, no traceback), 130 if interrupted."""
+    configure_logging(config.log_level)
+    try:
+        with Service(name, config) as svc:
+            return int(body(svc))
+    except SessionError as exc:
+        log.error("%s: %s", name, exc)
+        return 1
+    except (OSError, ValueError) as exc:
+        log.error("%s: %s", name, exc)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
 def run_service(name: str, config: ServiceConfig, setup: Callable[[Service], None]) -> int:
     """``with Service(name, config) as svc: setup(svc); svc.run()``; the exit status:
     0 after a clean stop (SIGINT/SIGTERM included), 1 if no session, 130 if interrupted."""

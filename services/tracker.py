@@ -52,7 +52,12 @@ from schemas import keys
 from schemas.messages import BeliefsDone, Image, StepTracks
 from stare.tracking.steps import StepAssembler
 
-from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
+from .runtime import (
+    Service,
+    ServiceConfig,
+    config_or_exit,
+    run_program,
+)
 from .runtime_config import setting
 
 log = logging.getLogger("services.tracker")
@@ -208,19 +213,8 @@ def run(svc: Service, config: TrackerConfig) -> int:
 def main(config: TrackerConfig) -> int:
     from .annotations import with_instance
 
-    configure_logging(config.log_level)
     config = with_instance(config, NAME)
-    try:
-        with Service(NAME, config) as svc:
-            return run(svc, config)
-    except SessionError as exc:
-        log.error("%s: %s", NAME, exc)
-        return 1
-    except (OSError, ValueError) as exc:  # unreadable annotations
-        log.error("%s: %s", NAME, exc)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return run_program(NAME, config, lambda svc: run(svc, config))
 
 
 if __name__ == "__main__":
