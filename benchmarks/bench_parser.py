@@ -6,7 +6,10 @@ Cases (``--quick`` lengths in brackets):
 
 ``virat-1k/G``
     Each VIRAT grammar G (delivery, collection, other) on a 1,000-step [200]
-    noisy Delivery input, default pruning.
+    noisy Delivery input, default pruning. ``virat-*`` use the thesis grammars
+    (pipelines/virat/grammars-thesis).
+``shipped-1k/G``
+    The same with the shipped grammars (pipelines/virat/grammars: geometric blocks).
 ``virat-10k/G/prune``, ``virat-10k/G/max64``
     The same on 10,000 [1,000] steps, default pruning, and default pruning
     with ``max_states=64``. Per-step time must not grow with the input: the
@@ -85,6 +88,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # The thesis grammars: their X -> X X blocks are the parser's hardest case (and the
 # figures in README.md are for them; README also gives the shipped grammars' figure).
 VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-thesis"
+SHIPPED_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"  # geometric blocks
 VIRAT_NAMES = ("delivery", "collection", "other")
 VIRAT_ALPHABET = ("getout", "open", "unload", "load", "close", "getin", "wander")
 DELIVERY_SCRIPT = (("wander", 1), ("getout", 2), ("wander", 1), ("open", 1),
@@ -165,8 +169,8 @@ class Case:
     growth_target: float | None = None  # us_end / us_start to aim for
 
 
-def _virat(name: str) -> Callable[[], Grammar]:
-    return lambda: load_grammar(VIRAT_GRAMMARS / f"{name}.scfg")
+def _virat(name: str, directory: Path = VIRAT_GRAMMARS) -> Callable[[], Grammar]:
+    return lambda: load_grammar(directory / f"{name}.scfg")
 
 
 def define_cases(quick: bool = False) -> list[Case]:
@@ -177,6 +181,8 @@ def define_cases(quick: bool = False) -> list[Case]:
     # The names keep the full lengths under --quick, so that --case filters work for both.
     cases = [Case(f"virat-1k/{g}", _virat(g), VIRAT_ALPHABET, lambda: delivery_input(short))
              for g in VIRAT_NAMES]
+    cases += [Case(f"shipped-1k/{g}", _virat(g, SHIPPED_GRAMMARS), VIRAT_ALPHABET,
+                   lambda: delivery_input(short)) for g in VIRAT_NAMES]
     for g in VIRAT_NAMES:
         for suffix, cap in (("prune", None), ("max64", 64)):
             cases.append(Case(f"virat-10k/{g}/{suffix}", _virat(g), VIRAT_ALPHABET,
