@@ -202,7 +202,9 @@ def test_a_stream_that_never_answers_fails_within_its_timeout():
 
 def test_camera_source_on_a_real_capture_reaches_the_end(tmp_path):
     path = _write_video(tmp_path / "clip.avi", 4)
-    source = CameraSource(str(path), timeout_s=5.0)
+    # A buffer for every frame and the end: with the default 2 the reader thread may drop
+    # the oldest frames (as it should for a live camera) before the test reads them.
+    source = CameraSource(str(path), timeout_s=5.0, buffer=8)
     try:
         frames = list(source)
     finally:
