@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo demo-parse test lint bench bench-loop bench-soak fuzz clean
+.PHONY: demo demo-parse grammars test lint bench bench-loop bench-soak fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,7 +28,9 @@ demo: $(STAMP)
 	$(BIN)/stare recording info $(DEMO)/demo.mcap | tail -2
 	@echo "== every policy on the recorded tracks (in process, 3 seeds)"
 	$(BIN)/stare eval --recording $(DEMO)/demo.mcap --annotations $(DEMO_CLIP) \
-		--grammars pipelines/virat/grammars --seeds 3 --max-states 64 --out $(DEMO)/eval \
+		--grammars pipelines/virat/grammars-durations --seeds 3 --max-states 64 \
+		--observation report \
+		--out $(DEMO)/eval \
 		--no-progress
 	@echo "recording: $(DEMO)/demo.mcap  (stare recording info | stare replay | stare view)"
 	@echo "rerun view: $(DEMO)/demo.rrd  (open it with: $(BIN)/rerun $(DEMO)/demo.rrd)"
@@ -41,6 +43,18 @@ demo-parse: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
+
+# The grammars with learnt action durations (pipelines/virat/grammars-durations): the
+# shipped grammars' structure, durations counted on a generated training set (seed 5;
+# the evaluation sets use other seeds). tests/test_durations.py checks they are current.
+DURATIONS_TRAIN := out/durations-train
+
+grammars: $(STAMP)
+	rm -rf $(DURATIONS_TRAIN)
+	$(BIN)/stare synth --annotations-only --out $(DURATIONS_TRAIN) --clips 4 --seconds 120 \
+		--seed 5
+	$(BIN)/stare fit-durations --annotations $(DURATIONS_TRAIN) \
+		--grammars pipelines/virat/grammars --out pipelines/virat/grammars-durations
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -32,7 +32,7 @@ services:
   ingest:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--start-timeout", "60.0", "--camera", "cam0"]
+    command: ["python", "-m", "services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--start-timeout", "60.0", "--max-ahead", "2", "--camera", "cam0"]
 
   tracker:
     <<: *service
@@ -46,7 +46,7 @@ services:
   eptz:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--camera", "cam0"]
+    command: ["python", "-m", "services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--max-buffer-frames", "64", "--frame-queue", "64", "--camera", "cam0"]
 
   detector:
     <<: *service

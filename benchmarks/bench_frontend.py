@@ -12,13 +12,18 @@ a temporary directory. Then, ``--repeat`` times (default 3, ``--quick`` 1), inte
   ``services.attention`` (round-robin, budget 1, no belief wait, so every step has a
   decision), ``services.eptz`` and ``services.ingest --rate max --frames shm``, each a
   separate process; the ingest starts once the others are live. Previews are half size
-  (the ingest's default); ``frontend@0.25`` repeats it with quarter-size previews.
+  (the ingest's default), one per frame at JPEG quality 80 (the ingest's defaults);
+  ``frontend/2`` is the pipeline's setting (pipelines/virat-synthetic.yaml): a preview
+  for every 2nd frame of each step (``--preview-every 2``, so the tracker runs on every
+  2nd frame) at JPEG quality 95; ``frontend/3`` every 3rd.
 
 The ingest's rate is its frames / the wall time from its first frame read to its last
 frame published (its final ``ServiceStats``: ``fps``), start-up excluded. For the front
 end the downstream services' ``received`` counters say how many previews (tracker) and
-full frames (eptz) reached them: best-effort data is dropped rather than let it slow the
-camera down, so a rate is only good if those stay close to the frame count. Figures are
+full frames (eptz) reached them, and the tracker's ``frames`` how many it tracked (it
+drops the oldest queued previews when it falls behind): best-effort data is dropped
+rather than let it slow the camera down, so a rate is only good if those stay close to
+the number sent. Figures are
 medians over the runs; ``ratio`` = front-end fps / decode-only fps (the target: >= 0.8).
 
 ``CPU ms/frame``: user + system CPU time per frame of the decode loop (its process time),
@@ -43,8 +48,9 @@ CAMERA = "bench-frontend"
 SIZE = (1280, 720)
 FPS = 30
 STEP_FRAMES = 15
-#: ``frontend@0.25``: the front end with a quarter-size preview instead of half-size.
-CASES = ("decode", "ingest", "frontend", "frontend@0.25")
+#: The front-end cases: ingest flags (preview every k-th frame, JPEG quality).
+FRONTENDS = {"frontend": ("1", "80"), "frontend/2": ("2", "95"), "frontend/3": ("3", "95")}
+CASES = ("decode", "ingest", *FRONTENDS)
 
 
 def render_clip(out: Path, seconds: float) -> tuple[Path, int]:
@@ -113,7 +119,8 @@ def _wait_live(session, services: list[str], timeout: float = 30.0) -> None:
             raise RuntimeError(f"not live after {timeout:g} s: {', '.join(missing)}")
 
 
-def run_pipeline(video: Path, work: Path, full: bool, preview_scale: float = 0.5) -> dict:
+def run_pipeline(video: Path, work: Path, full: bool, preview_every: str = "1",
+                 preview_quality: str = "80") -> dict:
     """One ingest run (with the tracker, attention and eptz if ``full``); its figures."""
     from services.runtime_config import SessionConfig
     from services.runtime_session import open_session
@@ -138,7 +145,8 @@ def run_pipeline(video: Path, work: Path, full: bool, preview_scale: float = 0.5
                 ingest = _service(
                     "services.ingest", endpoint, work / "ingest.log", "--source", str(video),
                     "--rate", "max", "--frames", "shm" if full else "off", "--step-frames",
-                    str(STEP_FRAMES), "--preview-scale", str(preview_scale),
+                    str(STEP_FRAMES), "--preview-every", preview_every,
+                    "--preview-quality", preview_quality,
                     *(f for s in wait for f in ("--wait-for", s)))
                 procs.append(ingest)
                 cpu0 = {p.pid: cpu_seconds(p.pid) for p in procs[:-1]}
@@ -167,11 +175,13 @@ def _figures(stats: Stats, full: bool) -> dict:
     frames = int(ingest.extra.get("frames", 0))
     out = {"fps": ingest.extra.get("fps", 0.0), "frames": frames,
            "ingest_cpu_ms": 1000 * ingest.extra.get("play_cpu_s", 0.0) / max(1, frames),
+           "previews": int(ingest.extra.get("previews", frames)),
            "frames_sent": int(ingest.extra.get("frames_shm", 0)
                               + ingest.extra.get("frames_plain", 0))}
     if full:
         tracker, eptz = stats.get("tracker"), stats.get("eptz")
         out["tracker_received"] = tracker.received if tracker else 0
+        out["tracked"] = int(tracker.extra.get("frames", 0)) if tracker else 0
         out["eptz_received"] = int(eptz.extra.get("frames_in", 0)) if eptz else 0
         out["crops"] = int(eptz.extra.get("crops", 0)) if eptz else 0
         out["bytes_vs_all_tracks"] = eptz.extra.get("bytes_vs_all_tracks") if eptz else None
@@ -199,8 +209,8 @@ def run(*, quick: bool = False, repeat: int | None = None, json_path: str | None
             runs["decode"].append({"fps": fps, "frames": n, "decode_cpu_ms": cpu_ms})
             runs["ingest"].append(run_pipeline(video, work, full=False))
             if full:
-                runs["frontend"].append(run_pipeline(video, work, full=True))
-                runs["frontend@0.25"].append(run_pipeline(video, work, True, 0.25))
+                for case, flags in FRONTENDS.items():
+                    runs[case].append(run_pipeline(video, work, True, *flags))
             print(f"run {r + 1}/{repeat}: " + ", ".join(
                 f"{k} {v[-1]['fps']:.1f} fps" for k, v in runs.items() if v), flush=True)
     report = {"machine": machine_facts(), "size": list(SIZE), "frames": n_frames,
@@ -234,7 +244,9 @@ def format_table(report: dict) -> str:
         total = f"{sum(cpu.values()):.1f}" if cpu else "-"
         note = " + ".join(f"{k} {v:.1f}" for k, v in cpu.items()) if len(cpu) > 1 else ""
         if case.startswith("frontend"):
-            note += (f"; tracker got {m['tracker_received'] / n:.0%} of the previews, eptz "
+            note += (f"; tracker got {m['tracker_received'] / max(1, m['previews']):.0%} "
+                     f"of the {m['previews']:.0f} previews and tracked "
+                     f"{m['tracked'] / max(1, m['previews']):.0%}, eptz "
                      f"{m['eptz_received'] / max(1, m['frames_sent']):.0%} of the "
                      f"{m['frames_sent']:.0f} full frames sent, {m['crops']:.0f} crops")
             if m.get("bytes_vs_all_tracks") is not None:

@@ -10,6 +10,11 @@ Cases (``--quick`` lengths in brackets):
     (pipelines/virat/grammars-thesis).
 ``shipped-1k/G``
     The same with the shipped grammars (pipelines/virat/grammars: geometric blocks).
+``durations-1k/G``
+    The same with the learnt-duration grammars (pipelines/virat/grammars-durations,
+    `stare fit-durations`: chains of 6 positions, then a geometric tail).
+``shipped-1k/G/max64``, ``durations-1k/G/max64``
+    Both with ``max_states=64``, the pipelines' setting.
 ``virat-10k/G/prune``, ``virat-10k/G/max64``
     The same on 10,000 [1,000] steps, default pruning, and default pruning
     with ``max_states=64``. Per-step time must not grow with the input: the
@@ -89,6 +94,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # figures in README.md are for them; README also gives the shipped grammars' figure).
 VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-thesis"
 SHIPPED_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"  # geometric blocks
+DURATION_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-durations"
 VIRAT_NAMES = ("delivery", "collection", "other")
 VIRAT_ALPHABET = ("getout", "open", "unload", "load", "close", "getin", "wander")
 DELIVERY_SCRIPT = (("wander", 1), ("getout", 2), ("wander", 1), ("open", 1),
@@ -183,6 +189,11 @@ def define_cases(quick: bool = False) -> list[Case]:
              for g in VIRAT_NAMES]
     cases += [Case(f"shipped-1k/{g}", _virat(g, SHIPPED_GRAMMARS), VIRAT_ALPHABET,
                    lambda: delivery_input(short)) for g in VIRAT_NAMES]
+    cases += [Case(f"durations-1k/{g}", _virat(g, DURATION_GRAMMARS), VIRAT_ALPHABET,
+                   lambda: delivery_input(short)) for g in VIRAT_NAMES]
+    for kind, directory in (("shipped", SHIPPED_GRAMMARS), ("durations", DURATION_GRAMMARS)):
+        cases += [Case(f"{kind}-1k/{g}/max64", _virat(g, directory), VIRAT_ALPHABET,
+                       lambda: delivery_input(short), max_states=64) for g in VIRAT_NAMES]
     for g in VIRAT_NAMES:
         for suffix, cap in (("prune", None), ("max64", 64)):
             cases.append(Case(f"virat-10k/{g}/{suffix}", _virat(g), VIRAT_ALPHABET,

@@ -70,10 +70,11 @@ nodes:
   - id: parser
     service: parser
     parameters:
-      grammars: virat/grammars
+      grammars: virat/grammars-durations   # learnt durations: make grammars
       shard: 0/1
       prune: 1.0e-12
       confusion: detector
       substitution_rate: 0.2
+      observation: report   # the confusion row of each report: the update the MI assumes
     reads: [stare/cam0/tracks, stare/cam0/attention, stare/cam0/actions/*]
     writes: [stare/cam0/belief/*, stare/cam0/ended, stare/cam0/beliefs-done]

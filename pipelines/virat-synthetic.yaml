@@ -20,6 +20,11 @@
 #
 # The run ends when the tracker has published the final step (it is the source).
 #
+# Lockstep without loss: the ingest publishes step s only after the tracker's step s - 2
+# (max_ahead), so at most 4 steps of full frames (60) wait in the cropper for their
+# attention decision and none is evicted (max_buffer_frames, frame_queue >= 60): a slow
+# loop slows the video down instead of losing crops.
+#
 # The parser's detector model is the shipped model's confusion matrix measured on
 # held-out clips (models/svm-synthetic/confusion.csv; README.md, "Action detectors").
 camera: cam0
@@ -31,10 +36,13 @@ nodes:
       source: synth:seed=2,seconds=60,size=1280x720,fps=30
       rate: realtime
       step_frames: 15
+      preview_every: 2  # the tracker runs on every 2nd frame (README.md, "Pixel front end")
+      preview_quality: 95
       frames: shm
       frames_every: 1
       wait_for: [tracker, eptz, detector, parser, attention]
       start_timeout: 60.0
+      max_ahead: 2
     writes:
       - stare/cam0/preview
       - stare/cam0/frames
@@ -71,6 +79,8 @@ nodes:
       crop_size: 128x128
       crop_encoding: jpeg
       crop_every: 1
+      max_buffer_frames: 64
+      frame_queue: 64
     reads:
       - stare/cam0/tracks
       - stare/cam0/attention

@@ -305,8 +305,8 @@ class ParserHandler:
     """Activity beliefs of the tracks of one parser shard.
 
     ``grammars`` are shared by every track (pass `CompiledGrammar` objects for
-    ``alphabet`` to compile once); ``prune``, ``max_states``, ``priors`` and
-    ``confusion`` go to every `stare.belief.ActivityBelief`. ``viterbi=False``
+    ``alphabet`` to compile once); ``prune``, ``max_states``, ``priors``,
+    ``confusion`` and ``observation`` go to every `stare.belief.ActivityBelief`. ``viterbi=False``
     skips the Viterbi parse at the end of a track (it costs about as much as
     the whole incremental parse): ``TrackEnded.viterbi_symbols`` is then empty
     and ``viterbi_log_probability`` all ``None``, which then means "not
@@ -325,6 +325,7 @@ class ParserHandler:
         max_states: int | None = None,
         priors: Mapping[str, float] | None = None,
         confusion: np.ndarray | None = None,
+        observation: str = "soft",
         viterbi: bool = True,
         clock: Clock = time.time_ns,
     ):
@@ -338,7 +339,7 @@ class ParserHandler:
         self.camera_id = camera_id
         self.shard, self.n_shards = shard, n_shards
         self._options = {"priors": priors, "confusion": confusion, "prune": prune,
-                         "max_states": max_states}
+                         "max_states": max_states, "observation": observation}
         # Build one belief now so that bad options fail at construction.
         probe = Belief(self.compiled, self.alphabet, **self._options)
         self.grammar_names = probe.grammar_names

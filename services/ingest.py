@@ -4,12 +4,17 @@
 
     python -m services.ingest --source FILE|DIR|CAMERA_INDEX|URL|synth:K=V,...
         [--rate realtime|max] [--loop] [--step-frames 15] [--preview-scale 0.25]
+        [--preview-every 1] [--preview-quality 80]
         [--frames shm|plain|off] [--frames-every 1] [--wait-for tracker ...] [--connect ...]
+        [--max-ahead 2]
     stare service ingest ...
 
-Reads:  the liveliness tokens ``keys.liveliness_all(service)`` of ``--wait-for``.
+Reads:  the liveliness tokens ``keys.liveliness_all(service)`` of ``--wait-for``;
+        ``keys.tracks(camera)`` (`StepTracks`) with ``--max-ahead``.
 Writes: ``keys.preview(camera)`` (`Image`, JPEG, the whole view scaled by
-        ``--preview-scale``, one per frame; the last one has ``final=True``: end of stream),
+        ``--preview-scale``, one per frame, or with ``--preview-every k`` one for every
+        k-th frame of each step counted from its first, so every step starts with a
+        preview whatever k; the last one has ``final=True``: end of stream),
         ``keys.frames(camera)`` (`Image`, raw ``bgr8`` at full resolution, every
         ``--frames-every``-th frame, unless ``--frames off``: full frames exist only to be
         cropped, so this sets the crop rate, 10 per second at 30 fps by default).
@@ -30,6 +35,18 @@ reference travels; both sessions (and the router between them) must have
 off is refused). When the pool is exhausted the frame is published plainly (counted as
 ``shm_fallbacks``). ``--frames plain`` always publishes the bytes.
 
+Pacing (``--max-ahead N``, for a tracker in lockstep): a frame of step ``s`` is published
+only once the tracker has published ``StepTracks(s - N)`` (N >= 2: the tracker completes
+step ``t`` on the first frame of ``t + 1``). In lockstep the tracker publishes step ``t +
+1`` only after the beliefs of ``t``, so the frames in flight (in the cropper's buffer,
+waiting for their step's attention decision) stay within N + 2 steps however slow the loop
+is, and none has to be evicted: a loaded machine slows the run down instead of losing
+crops. The full frames are then sent reliably, blocking rather than dropped under
+congestion (the cropper's ``--frame-queue`` should hold N + 2 steps of them). ``--rate
+realtime`` stays the upper pace. If no ``StepTracks`` comes for
+``--pace-timeout`` s (a dead tracker) the ingest goes on one step (``pace_timeouts``).
+Stats: ``paced_waits`` (frames held back), ``paced_s`` (seconds held).
+
 End of stream: after the last frame (or a source error) the final preview marker is sent
 reliably and the service exits 0; 2 if the source cannot be opened, 3 if a live source
 stopped delivering for ``--timeout`` s.
@@ -46,8 +63,9 @@ from typing import Any
 import numpy as np
 
 from schemas import codec, keys
-from schemas.messages import Image
+from schemas.messages import Image, StepTracks
 
+from .ingest_source import open_frames, synth_spec
 from .runtime import (
     Service,
     ServiceConfig,
@@ -60,6 +78,7 @@ from .runtime_config import setting
 log = logging.getLogger("services.ingest")
 
 NAME = "ingest"
+__all__ = ["IngestConfig", "main", "open_frames", "synth_spec"]
 FRAME_MODES = ("shm", "plain", "off")
 
 
@@ -75,6 +94,9 @@ class IngestConfig(ServiceConfig):
     step_frames: int = setting(15, "video frames per step", min=1, max=100_000)
     preview_scale: float = setting(0.5, "preview px per full-res px", min=0.01, max=1.0)
     preview_quality: int = setting(80, "preview JPEG quality", min=1, max=100)
+    preview_every: int = setting(
+        1, "publish the preview of every k-th frame of each step (its first frame, then "
+           "every k-th: the tracking rate)", min=1, max=100_000)
     frames: str = setting("shm", "how full frames reach the cropper", choices=FRAME_MODES)
     frames_every: int = setting(
         3, "publish every k-th full frame (index % k == 0): the crop rate", min=1,
@@ -86,6 +108,12 @@ class IngestConfig(ServiceConfig):
         (), "services that must be live before the first frame (repeatable)")
     start_timeout: float = setting(
         10.0, "seconds to wait for the --wait-for services", min=0.0, max=3600.0)
+    max_ahead: int | None = setting(
+        None, "lockstep pacing: publish step s only after the tracker's step s - N "
+              "(N >= 2; default: not paced)", min=2, max=100_000)
+    pace_timeout: float = setting(
+        30.0, "--max-ahead: seconds without a tracker step before going on anyway",
+        min=0.01, max=3600.0)
 
     def __post_init__(self) -> None:
         if not self.source:
@@ -107,59 +135,6 @@ def shm_enabled(config: ServiceConfig) -> bool:
     return value.strip().lower() != "false"
 
 
-def open_frames(config: IngestConfig):
-    """The `stare.video.FrameSource` for ``--source``."""
-    from stare.video import GeneratorSource, open_source
-    from stare.video_live import CameraSource, Prefetch
-
-    spec = config.source or ""
-    if spec.startswith("synth:"):
-        from stare.synth import SceneSpec, render_frames
-
-        scene = synth_spec(spec, SceneSpec)
-        return Prefetch(GeneratorSource(lambda: render_frames(scene), fps=config.fps or
-                                        scene.fps, name=spec, loop=config.loop))
-    source = open_source(spec, loop=config.loop, fps=config.fps, timeout_s=config.timeout)
-    # decode the next frame while this one is published (cameras have their own thread)
-    return source if isinstance(source, CameraSource) else Prefetch(source)
-
-
-def synth_spec(spec: str, scene_type: type) -> Any:
-    """``synth:seed=0,seconds=20,size=1280x720`` as a ``SceneSpec`` (its own field names;
-    ``size=WxH`` sets width and height)."""
-    import dataclasses
-
-    fields = {f.name: f for f in dataclasses.fields(scene_type)}
-    values: dict[str, Any] = {}
-    for item in filter(None, spec.removeprefix("synth:").split(",")):
-        name, sep, text = item.partition("=")
-        name = name.strip().replace("-", "_")
-        if not sep:
-            raise ValueError(f"bad synth source item {item!r} in {spec!r}: expected NAME=VALUE")
-        if name == "size":
-            w, _, h = text.partition("x")
-            if not (w.strip().isdigit() and h.strip().isdigit()):
-                raise ValueError(f"synth setting size must be WIDTHxHEIGHT, got {text!r}")
-            values["width"], values["height"] = int(w), int(h)
-            continue
-        if name not in fields:
-            raise ValueError(f"unknown synth source setting {name!r} in {spec!r}; valid: "
-                             f"size, {', '.join(sorted(fields))}")
-        values[name] = _scalar(name, text.strip(), fields[name].default)
-    return scene_type(**values)
-
-
-def _scalar(name: str, text: str, default: Any) -> Any:
-    if isinstance(default, bool):
-        if text.lower() not in ("1", "0", "true", "false", "yes", "no", "on", "off"):
-            raise ValueError(f"synth setting {name} must be true or false, got {text!r}")
-        return text.lower() in ("1", "true", "yes", "on")
-    try:
-        return int(text) if isinstance(default, int) else float(text)
-    except ValueError:
-        raise ValueError(f"synth setting {name} must be a number, got {text!r}") from None
-
-
 class FramePublisher:
     """Publishes full frames on ``keys.frames``: through a shared-memory pool, or plainly."""
 
@@ -171,7 +146,13 @@ class FramePublisher:
         self.mode = config.frames
         self.pool_frames = config.shm_pool_frames
         self.provider: Any = None
-        self._publisher = svc.session.declare_publisher(self.key, **publisher_options(self.key))
+        options = publisher_options(self.key)
+        if config.max_ahead:  # paced: few frames in flight, so wait for the link, never drop
+            import zenoh
+
+            options.update(congestion_control=zenoh.CongestionControl.BLOCK,
+                           reliability=zenoh.Reliability.RELIABLE)
+        self._publisher = svc.session.declare_publisher(self.key, **options)
 
     def publish(self, msg: Image) -> None:
         payload = codec.encode(msg)
@@ -223,6 +204,12 @@ def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return image
 
 
+def previews_frame(config: IngestConfig, index: int) -> bool:
+    """Whether frame ``index`` gets a preview (``--preview-every``, counted from the first
+    frame of its step, so the tracker sees every step's first frame)."""
+    return (index % config.step_frames) % config.preview_every == 0
+
+
 def preview_image(config: IngestConfig, image: np.ndarray, index: int, t_ns: int) -> Image:
     import cv2
 
@@ -266,10 +253,38 @@ def _wait_for_peers(svc: Service, config: IngestConfig) -> None:
         svc.poll(0.1)
 
 
+class TrackerPacing:
+    """``--max-ahead``: holds back the frames of steps too far ahead of the tracker."""
+
+    def __init__(self, svc: Service, config: IngestConfig) -> None:
+        self.svc, self.ahead, self.timeout = svc, config.max_ahead or 0, config.pace_timeout
+        self.last = -1  # the tracker's last published step
+        svc.subscribe(keys.tracks(config.camera), self._on_tracks)
+
+    def _on_tracks(self, msg: StepTracks) -> None:
+        self.last = max(self.last, msg.step)
+
+    def wait(self, step: int) -> None:
+        if step <= self.last + self.ahead:
+            return
+        self.svc.count("paced_waits")
+        started = time.monotonic()
+        while step > self.last + self.ahead and not self.svc.stopping:
+            if time.monotonic() - started > self.timeout:
+                log.warning("%s: no tracker step %d within %g s: going on", NAME,
+                            step - self.ahead, self.timeout)
+                self.svc.count("pace_timeouts")
+                self.last = step - self.ahead
+                break
+            self.svc.poll(0.005)
+        self.svc.count("paced_s", time.monotonic() - started)
+
+
 def play(svc: Service, config: IngestConfig, source: Any) -> int:
     """Publish every frame of ``source`` (see the module docstring); the exit status."""
     from stare.video import Pacer, SourceTimeout
 
+    pacing = TrackerPacing(svc, config) if config.max_ahead else None
     _wait_for_peers(svc, config)
     pacer = Pacer(source.fps, config.rate)
     frames = FramePublisher(svc, config) if config.frames != "off" else None
@@ -289,6 +304,8 @@ def play(svc: Service, config: IngestConfig, source: Any) -> int:
                 break
             if frame is None:
                 break
+            if pacing is not None:
+                pacing.wait(frame.index // config.step_frames)
             wait = pacer.delay(frame.index)
             if wait > 0:
                 svc.poll(wait)
@@ -296,7 +313,9 @@ def play(svc: Service, config: IngestConfig, source: Any) -> int:
             size = frame.size_wh
             if started is None:
                 started, cpu = time.monotonic(), time.process_time()
-            svc.publish(preview_key, preview_image(config, frame.image, frame.index, t_ns))
+            if previews_frame(config, frame.index):
+                svc.publish(preview_key, preview_image(config, frame.image, frame.index, t_ns))
+                svc.count("previews")
             if frames is not None and frame.index % config.frames_every == 0:
                 frames.publish(full_image(config, frame.image, frame.index, t_ns))
             svc.progress(frame.index // config.step_frames)

@@ -3,7 +3,8 @@
 ::
 
     python -m services.parser --grammars DIR [--shard I/N] [--prune 1e-12]
-        [--max-states N] [--confusion detector|identity] [--connect ...]
+        [--max-states N] [--confusion detector|identity] [--observation soft|report]
+        [--connect ...]
     stare service parser ...
 
 Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
@@ -22,6 +23,8 @@ A ``StepTracks`` of step 0 after a finished stream starts a new stream (fresh be
 ``--confusion detector`` (default) models the simulated detector's substitutions with
 ``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does;
 ``--confusion-file`` takes a trained detector's measured matrix instead.
+``--observation report`` steps the beliefs with the confusion row of each output's top
+symbol, the update the attention's MI assumes (`stare.belief.ActivityBelief`).
 """
 
 from __future__ import annotations
@@ -63,6 +66,10 @@ class ParserConfig(ServiceConfig):
     confusion_file: str | None = setting(
         None, "a measured confusion matrix C[r, q] = P(report r | true q) as CSV, e.g. a "
               "trained model's confusion.csv (models/NAME/); overrides --confusion")
+    observation: str = setting(
+        "soft", "how detector outputs update the beliefs: soft (as likelihoods, the thesis) "
+                "or report (the top score as a report, its confusion row as the likelihood)",
+        choices=("soft", "report"))
     viterbi: bool = setting(True, "Viterbi parse of each ended track")
     step_timeout: float = setting(
         5.0, "seconds after a step's tracks to finish it without the missing observations "
@@ -110,7 +117,7 @@ class ParserShell:
         c = self.config
         return ParserHandler(self.compiled, self.alphabet, c.camera, self.shard, self.n_shards,
                              prune=c.prune, max_states=c.max_states, confusion=self.confusion,
-                             viterbi=c.viterbi)
+                             observation=c.observation, viterbi=c.viterbi)
 
     def _reset(self) -> None:
         self.tracks: dict[int, tuple[StepTracks, float]] = {}  # step -> (msg, arrival)

@@ -3,7 +3,7 @@
 ::
 
     python -m services.tracker [--tracking live|groundtruth] [--annotations PREFIX]
-        [--step-frames 15] [--lockstep | --no-lockstep] [--parser-shards 1]
+        [--step-frames 15] [--lockstep | --no-lockstep] [--parser-shards 1] [--opencv-threads 1]
         [--wait-for attention --wait-for parser] [--connect ...]
     stare service tracker ...
 
@@ -93,6 +93,9 @@ class TrackerConfig(ServiceConfig):
                             max=1000)
     max_misses: int = setting(30, "live: missed frames before a moving track ends", min=0,
                               max=100_000)
+    opencv_threads: int = setting(
+        1, "live: OpenCV worker threads (0: OpenCV's default, one per core)", min=0,
+        max=1024)
 
     def __post_init__(self) -> None:
         if self.tracking == "groundtruth" and not self.annotations:
@@ -127,8 +130,14 @@ def make_tracker(config: TrackerConfig):
         from .annotations import load_source_clip
 
         return GroundTruthTracker(load_source_clip(config.annotations or "", config.clip_index))
+    import cv2
+
     from stare.tracking import LiveTracker, LiveTrackerConfig
 
+    # The front end's processes share a few cores: OpenCV's own worker threads for MOG2 and
+    # the morphology would only compete with the ingest for them, and cost sync overhead.
+    if config.opencv_threads:
+        cv2.setNumThreads(config.opencv_threads)
     return LiveTracker(LiveTrackerConfig(min_hits=config.min_hits,
                                          max_misses=config.max_misses))
 

@@ -63,6 +63,16 @@ Mutual information (thesis eqs. 6.2 and 6.3)
     1 - end = 0 (it can only end now) has weight 0 in the joint, i.e. it is
     excluded from the mixture predictive.
 
+Observation model
+    The MI above is exact for a belief that is stepped with C[r, :] after report r.
+    ``observation="report"`` does exactly that with every detector output (its top
+    score is the report), so what MMIA expects of a look is what the look then does.
+    ``"soft"`` (the thesis) steps the parsers with the detector's scores as given,
+    which are usually far less sharp than the detector's measured confusion (the
+    simulated detector's 0.85 against 0.15 is a ratio of 5.7; its reports are right
+    80 % of the time against 3.3 % for each wrong symbol, a ratio of 24), so the
+    looks then teach less than the MI promised.
+
 Entropies are in bits, log-likelihoods are natural logs.
 """
 
@@ -79,10 +89,12 @@ from .compiled import CompiledGrammar
 from .grammar import Grammar
 from .parser import EarleyParser
 
-__all__ = ["ActivityBelief", "BeliefError", "BeliefState", "entropy_bits"]
+__all__ = ["OBSERVATION_MODELS", "ActivityBelief", "BeliefError", "BeliefState", "entropy_bits"]
 
 PRIOR_TOLERANCE = 1e-6
 CONFUSION_TOLERANCE = 1e-6
+#: How `ActivityBelief.step` reads a likelihood vector (see `ActivityBelief`).
+OBSERVATION_MODELS = ("soft", "report")
 # MI is a difference of two entropies; rounding may make it slightly negative.
 _NEGATIVE_MI_TOLERANCE = 1e-9
 
@@ -184,6 +196,14 @@ class ActivityBelief:
         (``next_symbol``, expected entropy, MI): `step` takes likelihoods over
         the *true* terminals as they are. A detector that reports a hard
         symbol r should be fed the likelihood vector ``confusion[r, :]``.
+    observation:
+        How `step` reads a likelihood vector. ``"soft"`` (default, the thesis):
+        as likelihoods over the true terminals, as given. ``"report"``: as a
+        detector report, whose top entry r (the first on ties) is the reported
+        symbol; the parsers are stepped with ``confusion[r, :]``, the calibrated
+        likelihood of that report. Then the updates are exactly the ones the
+        MI assumes (above), whatever scale the detector's scores have. Needs a
+        confusion matrix (with the identity every report would be certain).
     prune, max_states:
         Beam of every parser (see `EarleyParser`).
     """
@@ -195,10 +215,18 @@ class ActivityBelief:
         *,
         priors: Mapping[str, float] | None = None,
         confusion: np.ndarray | None = None,
+        observation: str = "soft",
         prune: float = 1e-12,
         max_states: int | None = None,
     ):
         alphabet = tuple(alphabet)
+        if observation not in OBSERVATION_MODELS:
+            raise BeliefError(f"observation must be one of {', '.join(OBSERVATION_MODELS)}, "
+                              f"got {observation!r}")
+        if observation == "report" and confusion is None:
+            raise BeliefError(
+                "observation 'report' needs the detector's confusion matrix (give confusion=, "
+                "or use observation 'soft')")
         if not grammars:
             raise BeliefError("no grammars: give at least one activity grammar")
         given_prune, given_max = prune, max_states
@@ -239,6 +267,7 @@ class ActivityBelief:
         self._log_prior, self._prior = self._check_priors(priors, names)
         self._confusion = self._check_confusion(confusion, alphabet)
         self._identity = confusion is None
+        self._observation = observation
         self._prune = prune
         self._max_states = max_states
         self._parsers = [EarleyParser(c, prune=prune, max_states=max_states) for c in compiled]
@@ -324,6 +353,11 @@ class ActivityBelief:
         return self._confusion
 
     @property
+    def observation(self) -> str:
+        """``"soft"`` or ``"report"`` (see the class docstring)."""
+        return self._observation
+
+    @property
     def parsers(self) -> tuple[EarleyParser, ...]:
         """The parsers, in grammar order (read them; stepping them directly breaks the belief)."""
         return tuple(self._parsers)
@@ -340,10 +374,19 @@ class ActivityBelief:
     def step(self, likelihoods: Sequence[float] | np.ndarray | None) -> BeliefState:
         """Step every parser with one observation (None = missing) and return the new state.
 
-        ``likelihoods[a]`` is the likelihood of true terminal ``alphabet[a]``.
+        ``likelihoods[a]`` is the likelihood of true terminal ``alphabet[a]``, or with
+        ``observation="report"`` the detector's score of ``alphabet[a]`` (only the top one
+        counts).
         """
         if likelihoods is not None:
             likelihoods = np.asarray(likelihoods, dtype=float)
+            if self._observation == "report":
+                if likelihoods.shape != (len(self._alphabet),) or not np.isfinite(
+                        likelihoods).all():
+                    raise BeliefError(
+                        f"a report needs {len(self._alphabet)} finite scores (one per terminal "
+                        f"of {', '.join(self._alphabet)}), got {likelihoods.tolist()!r}")
+                likelihoods = self._confusion[int(np.argmax(likelihoods)), :]
         for parser in self._parsers:
             parser.step(likelihoods)
         self._t += 1

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 
 from . import (
     cli_bench,
+    cli_durations,
     cli_eval,
     cli_parse,
     cli_recording,
@@ -44,6 +45,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "view": (cli_view.add_arguments, cli_view.run),
     "train-detector": (cli_train.add_arguments, cli_train.run),
     "track-eval": (cli_track.add_arguments, cli_track.run),
+    "fit-durations": (cli_durations.add_arguments, cli_durations.run),
 }
 
 

@@ -6,7 +6,7 @@
                --policies mmia,mea,all,random,round-robin --budget 1 --seeds 5 --out OUT
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
-               [--via-zenoh]
+               [--observation soft|report] [--via-zenoh]
     stare eval --recording FILE.mcap --annotations CLIP ... (the recorded tracks, the clip's
                truth: `stare.evaluate_recording`)
     stare eval --pipeline pipelines/virat-synthetic.yaml --clips DIR
@@ -15,13 +15,13 @@
                `stare.evaluate_pixels`)
 
 With ``--clips`` the pipeline file (optional) gives the defaults: the grammar
-directory, ``prune`` and ``max_states`` of its parser node, the ``model`` of its
-detector node, ``budget``/``min_mi`` of its attention node, ``step_frames`` and the
+directory, ``prune``, ``max_states`` and ``observation`` of its parser node, the ``model``
+of its detector node, ``budget``/``min_mi`` of its attention node, ``step_frames`` and the
 preview settings of its ingest node, the window settings of its eptz node and
 ``min_hits``/``max_misses`` of its tracker node; the command-line flags override them
 (``--grammars``, ``--model``, ``--budget``, ``--step-frames``, ``--min-mi``, ``--prune``,
-``--max-states``). Without a pipeline: ``--grammars`` is required and the model defaults
-to the shipped one. ``--tracks`` defaults to ``groundtruth``. The report adds per
+``--max-states``, ``--observation``). Without a pipeline: ``--grammars`` is required and
+the model defaults to the shipped one. ``--tracks`` defaults to ``groundtruth``. The report adds per
 policy ``cpu`` (detector CPU seconds; see `stare.evaluate_pixels`), printed after the
 table.
 
@@ -85,6 +85,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--confusion", choices=("detector", "identity"), default="detector",
                         help="detector model in the beliefs' predictions: the simulated "
                              "detector's substitution confusion (default) or identity")
+    parser.add_argument("--observation", choices=("soft", "report"), default=None,
+                        help="how detector outputs update the beliefs: soft (as likelihoods, "
+                             "the thesis; default) or report (the top score's confusion row, "
+                             "the update the MI assumes; with --clips: the pipeline's parser "
+                             "setting by default)")
     parser.add_argument("--substitution-rate", type=non_negative, default=None, metavar="R",
                         help="simulated detector's substitution rate (default 0.2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -181,7 +186,7 @@ def run(args: argparse.Namespace) -> int:
             args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
-            progress=not args.no_progress, **extra)
+            progress=not args.no_progress, observation=args.observation or "soft", **extra)
     except (EvaluationError, GrammarError, FileNotFoundError, NotADirectoryError,
             ValueError) as error:
         message = " ".join(str(error).split())
@@ -236,19 +241,21 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
         return fail(error)
     given = {"grammars": args.grammars, "model": args.model, "budget": args.budget,
              "step_frames": args.step_frames, "min_mi": args.min_mi, "prune": args.prune,
-             "max_states": args.max_states}
+             "max_states": args.max_states, "observation": args.observation}
     chosen = {**found, **{k: v for k, v in given.items() if v is not None}}
     if not chosen.get("grammars"):
         return fail("--grammars is required (or a --pipeline whose parser node names them)")
     pixel_fields = ("step_frames", "crop_size", "margin", "std_gain", "crop_every", "crop_quality",
-                    "preview_scale", "preview_quality", "min_hits", "max_misses")
+                    "preview_scale", "preview_quality", "preview_every", "min_hits",
+                    "max_misses")
     try:
         settings = PixelSettings(**{k: chosen[k] for k in pixel_fields if k in chosen})
         report = evaluate_pixels(
             args.clips, chosen["grammars"], policies, budget=chosen.get("budget", 1),
             seeds=args.seeds, tracks=args.tracks, model=chosen.get("model"), settings=settings,
             min_mi=chosen.get("min_mi", 0.0), prune=chosen.get("prune", 1e-12),
-            max_states=chosen.get("max_states"), progress=not args.no_progress)
+            max_states=chosen.get("max_states"), progress=not args.no_progress,
+            observation=chosen.get("observation", "soft"))
     except (EvaluationError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
             ValueError, TypeError) as error:
         return fail(error)

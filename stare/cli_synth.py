@@ -5,6 +5,8 @@
     stare synth --out DIR [--clips N] [--seconds S] [--size WxH] [--fps F] [--seed K]
                 [--people P] [--walkers M] [--warmup S] [--figure-boxes] [--no-noise]
                 [--no-progress]
+    stare synth --annotations-only --out DIR [--clips N] [--seconds S] [--fps F]
+                [--seed K] [--people P] [--walkers M]
 
 Clip ``i`` is written as ``DIR/SYNTH_{K}_{i:03d}.mp4`` plus its
 ``.viratdata.{objects,events,mapping}.txt`` files (`stare.virat.load_clip` reads
@@ -17,6 +19,11 @@ installed before activity starts, so a tracker can learn the lot's background (w
 may pass).
 Person boxes cover the visible part of each person, as in VIRAT (``--figure-boxes``:
 the whole drawn figure, legs hidden behind a car included).
+
+``--annotations-only`` writes no video, only the annotation files of the
+annotation-level generator (`stare.synthetic.make_annotation_set`, the sets
+``stare eval --annotations`` and ``stare fit-durations`` read) with ``--people`` plus
+``--walkers`` people at once, for the same names and seeds.
 """
 
 from __future__ import annotations
@@ -75,6 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-noise", action="store_true",
                         help="no sensor noise or illumination drift")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--annotations-only", action="store_true",
+                        help="no video: annotation files of the annotation-level generator "
+                             "with --people + --walkers people at once")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: --seconds must be at least 1 (every action or walk lasts at "
               f"least 1 s), got {args.seconds:g}", file=sys.stderr)
         return 2
+    if args.annotations_only:
+        return write_annotations(args)
     warmup = (max(0.0, min(DEFAULT_WARMUP_SECONDS, args.seconds / 4, args.seconds - 1))
               if args.warmup is None else args.warmup)
     specs = []
@@ -130,4 +142,23 @@ def run(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2
     bar.close()
+    return 0
+
+
+def write_annotations(args: argparse.Namespace) -> int:
+    """``--annotations-only``: `stare.synthetic.make_annotation_set` into ``--out``."""
+    from .synthetic import make_annotation_set
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        print(f"{PROG}: error: --out {out} exists and is not a directory", file=sys.stderr)
+        return 2
+    try:
+        clips = make_annotation_set(out, args.clips, people_at_once=args.people + args.walkers,
+                                    seconds=args.seconds, fps=args.fps, seed=args.seed)
+    except (OSError, ValueError) as error:
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 2
+    for clip in clips:
+        print(f"wrote {clip.prefix}.viratdata.*.txt")
     return 0

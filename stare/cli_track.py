@@ -3,13 +3,15 @@
 ::
 
     stare track-eval CLIP_PREFIX_OR_DIR [--preview-scale 0.5] [--iou 0.5]
-                     [--jpeg-quality Q] [--max-frames N] [--json]
+                     [--jpeg-quality Q] [--preview-every K] [--max-frames N] [--json]
 
 For every clip (a prefix, or each clip of a directory) the video ``PREFIX.mp4`` (or
 ``.avi``/``.mkv``/``.mov``) is decoded, each frame shrunk to the preview scale
 (``cv2.INTER_AREA``; with ``--jpeg-quality`` also JPEG-encoded and decoded, as the preview
 travels on the wire) and handed to `stare.tracking.LiveTracker`; its confirmed tracks are
 scored against the persons annotated in that exact frame (`stare.mot`, IoU >= ``--iou``).
+With ``--preview-every K`` only the frames the ingest's ``--preview-every K`` previews
+(every K-th of each ``--step-frames`` step, from its first) are tracked and scored.
 Prints a table per clip and overall (or ``--json``). Bad input exits 2 with one line.
 """
 
@@ -38,6 +40,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="IoU a track needs with a person to match it (default 0.5)")
     parser.add_argument("--jpeg-quality", type=positive_int, default=None, metavar="Q",
                         help="round-trip each preview through JPEG at quality Q (1-100)")
+    parser.add_argument("--preview-every", type=positive_int, default=1, metavar="K",
+                        help="track every K-th frame of each step, as the ingest's "
+                             "--preview-every K (default 1)")
+    parser.add_argument("--step-frames", type=positive_int, default=15, metavar="N",
+                        help="frames per step, for --preview-every (default 15)")
     parser.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
                         help="only the first N frames of each clip")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -67,7 +74,7 @@ def clip_prefixes(location: str) -> list[Path]:
 
 def track_clip(prefix: Path, *, preview_scale: float, iou: float = 0.5,
                jpeg_quality: int | None = None, max_frames: int | None = None,
-               config=None) -> dict:
+               config=None, preview_every: int = 1, step_frames: int = 15) -> dict:
     """Run the live tracker on one clip's video; its `stare.mot.MotAccumulator` and run
     figures (frames, distinct track ids, people, frames per second)."""
     import cv2
@@ -90,6 +97,9 @@ def track_clip(prefix: Path, *, preview_scale: float, iou: float = 0.5,
             ok, frame = cap.read()
             if not ok:
                 break
+            if (frames % step_frames) % preview_every:
+                frames += 1
+                continue
             preview = cv2.resize(frame, None, fx=preview_scale, fy=preview_scale,
                                  interpolation=cv2.INTER_AREA)
             if jpeg_quality is not None:
@@ -142,7 +152,8 @@ def run(args: argparse.Namespace) -> int:
         for prefix in clip_prefixes(args.clips):
             runs[prefix.name] = track_clip(
                 prefix, preview_scale=args.preview_scale, iou=args.iou,
-                jpeg_quality=args.jpeg_quality, max_frames=args.max_frames)
+                jpeg_quality=args.jpeg_quality, max_frames=args.max_frames,
+                preview_every=args.preview_every, step_frames=args.step_frames)
     except (FileNotFoundError, ValueError) as error:
         print(f"{PROG}: error: {' '.join(str(error).split())}", file=sys.stderr)
         return 2
@@ -155,7 +166,8 @@ def run(args: argparse.Namespace) -> int:
         rows[name] = row
     if args.json:
         print(json.dumps({"preview_scale": args.preview_scale, "iou": args.iou,
-                          "jpeg_quality": args.jpeg_quality, "clips": rows}, indent=1,
+                          "jpeg_quality": args.jpeg_quality,
+                          "preview_every": args.preview_every, "clips": rows}, indent=1,
                          allow_nan=False))
     else:
         print(format_table(rows))

@@ -183,6 +183,21 @@ def detector_confusion(alphabet: Sequence[str], substitution_rate: float) -> np.
     return c
 
 
+def check_observation(observation: object, confusion: object) -> str:
+    """``observation`` checked against `stare.belief.OBSERVATION_MODELS` and ``confusion``."""
+    from .belief import OBSERVATION_MODELS
+
+    if observation not in OBSERVATION_MODELS:
+        raise EvaluationError(
+            f"observation must be one of {', '.join(OBSERVATION_MODELS)}, got {observation!r}")
+    if observation == "report" and (confusion is None or (isinstance(confusion, str)
+                                                         and confusion == "identity")):
+        raise EvaluationError(
+            "observation 'report' needs a detector confusion (confusion 'detector' or a "
+            "matrix), not the identity")
+    return observation
+
+
 def _derived_seed(*entropy: int) -> int:
     return int(np.random.SeedSequence(list(entropy)).generate_state(1, dtype=np.uint32)[0])
 
@@ -211,8 +226,8 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
              detector: Mapping[str, float] | None = None, confusion: np.ndarray | None = None,
              priors: Mapping[str, float] | None = None, prune: float = 1e-12,
              max_states: int | None = None, confident: float = CONFIDENT,
-             on_step=None, steps=None,
-             phase_weight: float = 0.0) -> tuple[list[TrackResult], dict[str, int]]:
+             on_step=None, steps=None, phase_weight: float = 0.0,
+             observation: str = "soft") -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed, through the handlers; per-track results and the
     counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
     to play instead of the clip's (a recorded session, `stare.evaluate_recording`; the
@@ -232,8 +247,8 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     source = AnnotationSourceHandler(clip, camera, step_frames, clock=_zero_clock)
     det = SimDetectorHandler(sim, source.truth_symbol, camera, clock=_zero_clock)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
-                           priors=priors, confusion=confusion, viterbi=False,
-                           clock=_zero_clock)
+                           priors=priors, confusion=confusion, observation=observation,
+                           viterbi=False, clock=_zero_clock)
     attention = AttentionHandler(
         make_policy(policy, seed=_derived_seed(seed, clip_index, 1),
                     phase_weight=phase_weight if policy == "mmia" else 0.0),
@@ -380,6 +395,7 @@ def evaluate(
     confident: float = CONFIDENT,
     progress: bool = True,
     phase_weight: float = 0.0,
+    observation: str = "soft",
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -390,7 +406,10 @@ def evaluate(
     detector, or give the matrix. ``prune``/``max_states``: the parsers' beam.
     ``progress`` shows a tqdm bar on stderr. ``phase_weight``: mmia's weight of the phase
     information (`stare.attention.MmiaPolicy`; 0, the default, is the thesis's MMIA).
+    ``observation``: how the detector's outputs update the beliefs, ``"soft"`` (the
+    thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
     """
+    check_observation(observation, confusion)
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
     names = tuple(c.grammar.name for c in compiled)
@@ -435,7 +454,8 @@ def evaluate(
                         clip, k, compiled, policy, seed, budget=budget, min_mi=min_mi,
                         step_frames=step_frames, detector=settings_detector, confusion=matrix,
                         priors=priors, prune=prune, max_states=max_states, confident=confident,
-                        on_step=lambda: bar.update(1), phase_weight=phase_weight)
+                        on_step=lambda: bar.update(1), phase_weight=phase_weight,
+                        observation=observation)
                     tracks += found
                     counts.update(c)
                 scored = _score(tracks, names, counts)
@@ -451,7 +471,7 @@ def evaluate(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "phase_weight": float(phase_weight),
+            "phase_weight": float(phase_weight), "observation": observation,
             "max_states": max_states, "priors": dict(priors) if priors else None,
             "confusion": confusion_name, "detector": settings_detector,
             "grammars": list(names), "confident": float(confident),
@@ -518,7 +538,8 @@ def format_table(report: dict) -> str:
         f"{n_at_once[0]}-{n_at_once[1]}; budget {settings['budget']}, "
         f"{len(settings['seeds'])} seed(s), min_mi {settings['min_mi']:g}, "
         f"prune {settings['prune']:g}, max_states {settings['max_states']}, "
-        f"confusion {settings['confusion']}")
+        f"confusion {settings['confusion']}, "
+        f"observation {settings.get('observation', 'soft')}")
     lines.append("means over seeds; +- = std of macro AUC over seeds; steps->0.9 = mean steps "
                  "until the true activity's posterior > 0.9 (never: counts the track length)")
     return "\n".join(lines)

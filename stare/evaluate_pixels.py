@@ -65,6 +65,7 @@ from .evaluate import (
     _derived_seed,
     _score,
     _summarise,
+    check_observation,
     check_run_arguments,
     load_clips,
     load_grammars,
@@ -168,7 +169,7 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
                    policy: str, seed: int, detector, *, budget: int = 1, min_mi: float = 0.0,
                    confusion: np.ndarray | None = None, prune: float = 1e-12,
                    max_states: int | None = None, confident: float = CONFIDENT,
-                   on_step=None) -> tuple[list[TrackResult], dict]:
+                   on_step=None, observation: str = "soft") -> tuple[list[TrackResult], dict]:
     """One clip under one policy and seed (the loop of `stare.evaluate.run_clip`, with
     `PixelDetectorHandler`); per-track results and the counts."""
     from services.handlers import AttentionHandler, ParserHandler, camera_id_for
@@ -177,7 +178,8 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
     alphabet = compiled[0].alphabet
     det = PixelDetectorHandler(detector, cf, camera)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
-                           confusion=confusion, viterbi=False, clock=_zero_clock)
+                           confusion=confusion, observation=observation, viterbi=False,
+                           clock=_zero_clock)
     attention = AttentionHandler(make_policy(policy, seed=_derived_seed(seed, clip_index, 1)),
                                  budget, min_mi, camera_id=camera, clock=_zero_clock)
     results, track_steps = run_steps(cf.steps, parser, attention, det, cf.activities, cf.name,
@@ -216,9 +218,11 @@ def _node(pipeline, service: str) -> dict:
 def pipeline_settings(path: str | Path) -> dict:
     """What `evaluate_pixels` takes from a pipeline file (`services.pipeline.load_pipeline`,
     references resolved, paths absolute): the first node of each service gives
-    ``grammars``, ``prune``, ``max_states`` (parser), ``model`` (detector), ``budget``,
+    ``grammars``, ``prune``, ``max_states``, ``observation`` (parser), ``model``
+    (detector), ``budget``,
     ``min_mi`` (attention), and the `PixelSettings` fields ``step_frames``,
-    ``preview_scale``, ``preview_quality`` (ingest), ``crop_size``, ``margin``,
+    ``preview_scale``, ``preview_quality``, ``preview_every`` (ingest), ``crop_size``,
+    ``margin``,
     ``std_gain``, ``crop_every``, ``crop_quality`` (eptz; None when its ``crop_encoding``
     is ``bgr8``), ``min_hits``, ``max_misses`` (tracker). Keys absent from the file are
     absent here. `services.pipeline.PipelineError` names the file."""
@@ -226,9 +230,10 @@ def pipeline_settings(path: str | Path) -> dict:
 
     pipeline = apply_sets(load_pipeline(path), [])
     out: dict = {}
-    wanted = {"parser": ("grammars", "prune", "max_states"), "detector": ("model",),
+    wanted = {"parser": ("grammars", "prune", "max_states", "observation"),
+              "detector": ("model",),
               "attention": ("budget", "min_mi"),
-              "ingest": ("step_frames", "preview_scale", "preview_quality"),
+              "ingest": ("step_frames", "preview_scale", "preview_quality", "preview_every"),
               "eptz": ("crop_size", "margin", "std_gain", "crop_every", "crop_encoding",
                        "crop_quality"),
               "tracker": ("min_hits", "max_misses")}
@@ -262,12 +267,13 @@ def evaluate_pixels(
     seeds: int | Sequence[int] = 5, *, tracks: str = "groundtruth",
     model: str | Path | None = None, settings: PixelSettings | None = None,
     min_mi: float = 0.0, prune: float = 1e-12, max_states: int | None = None,
-    confident: float = CONFIDENT, progress: bool = True,
+    confident: float = CONFIDENT, progress: bool = True, observation: str = "soft",
 ) -> dict:
     """Evaluate ``policies`` from the videos of ``clips`` (a directory, prefixes or
     `Clip`s with files; each video is ``PREFIX.mp4`` next to the annotation files); the
     report (module docstring). ``tracks``: ``groundtruth`` or ``live``. ``model``: a
-    model directory (default `DEFAULT_MODEL`). Bad input raises `EvaluationError`,
+    model directory (default `DEFAULT_MODEL`). ``observation``: as `stare.evaluate.evaluate`
+    (``report`` needs the model's confusion.csv). Bad input raises `EvaluationError`,
     FileNotFoundError (no video) or ValueError (unreadable video, incompatible model),
     each naming the file."""
     from tqdm import tqdm
@@ -284,6 +290,7 @@ def evaluate_pixels(
     policies, budget, step_frames, seed_list, _ = check_run_arguments(
         policies, budget, settings.step_frames, seeds, min_mi, confident, None)
     detector, confusion, warning = load_model(model, compiled[0].alphabet)
+    check_observation(observation, confusion)
 
     frames_total = sum(max(1, c.n_frames) for c in clip_list)
     bar = tqdm(total=frames_total, unit="frame", desc="stare eval: crops", file=sys.stderr,
@@ -322,7 +329,8 @@ def evaluate_pixels(
                     found, c = run_pixel_clip(
                         cf, k, compiled, policy, seed, detector, budget=budget, min_mi=min_mi,
                         confusion=confusion, prune=prune, max_states=max_states,
-                        confident=confident, on_step=lambda: bar.update(1))
+                        confident=confident, on_step=lambda: bar.update(1),
+                        observation=observation)
                     results += found
                     cpu.update(c.pop("cpu"))
                     counts.update(c)
@@ -346,7 +354,7 @@ def evaluate_pixels(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "max_states": max_states, "priors": None,
+            "max_states": max_states, "priors": None, "observation": observation,
             "confusion": "model" if confusion is not None else "identity",
             "detector": {"model": str(Path(DEFAULT_MODEL if model is None else model)),
                          "kind": detector.kind, "window_steps": detector.features.window_steps},

@@ -8,7 +8,8 @@ the policies share one extraction.
 
 Tracks. ``groundtruth``: the clip's persons exactly as the annotation source plays them
 (`services.handlers.AnnotationSourceHandler`: a box per step, held through gaps).
-``live``: `stare.tracking.LiveTracker` on a preview of each frame shrunk by
+``live``: `stare.tracking.LiveTracker` on a preview of each frame (every
+``preview_every``-th of a step, from its first, as the ingest sends them) shrunk by
 ``preview_scale`` (area averaging, then a JPEG round trip at ``preview_quality`` as the
 ingest publishes it), grouped into steps by the tracker service's own
 `stare.tracking.steps.StepAssembler`. Each live track takes the activity of the annotated
@@ -64,12 +65,13 @@ class PixelSettings:
     crop_quality: int | None = 90
     preview_scale: float = 0.5
     preview_quality: int | None = 80
+    preview_every: int = 1
     min_hits: int = 3
     max_misses: int = 30
     match_iou: float = 0.25
 
     def __post_init__(self) -> None:
-        for name in ("step_frames", "crop_every", "min_hits"):
+        for name in ("step_frames", "crop_every", "min_hits", "preview_every"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
@@ -83,8 +85,8 @@ class PixelSettings:
                 "margin": self.margin, "std_gain": self.std_gain, "crop_every": self.crop_every,
                 "crop_quality": self.crop_quality,
                 "preview_scale": self.preview_scale, "preview_quality": self.preview_quality,
-                "min_hits": self.min_hits, "max_misses": self.max_misses,
-                "match_iou": self.match_iou}
+                "preview_every": self.preview_every, "min_hits": self.min_hits,
+                "max_misses": self.max_misses, "match_iou": self.match_iou}
 
 
 @dataclass
@@ -143,7 +145,7 @@ def descriptors_for(cf: ClipFeatures, track_id: int, step: int,
     if previous_observed or not cf.first_flow.get((track_id, step), False):
         return d
     d = d.copy()
-    d[0, config.hog_size:] = 0.0  # flow part and its flag
+    d[0, config.hog_size:] = 0.0  # flow parts (histograms, signed means) and their flag
     return d
 
 
@@ -335,7 +337,8 @@ def extract_clip(clip: Clip, video: str | Path, features: FeatureConfig,
                 if assembler is None:
                     finish(gt_steps[step:index // sf])
                 step = index // sf
-            if assembler is not None:
+            # Only the frames the ingest previews (--preview-every, from each step's first).
+            if assembler is not None and (index % sf) % settings.preview_every == 0:
                 small, scale = _preview(frame, settings)
                 finish(assembler.add_frame(small, index, scale))
             if index % settings.crop_every == 0:

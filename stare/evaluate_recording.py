@@ -37,6 +37,7 @@ from .evaluate import (
     _clip_summary,
     _score,
     _summarise,
+    check_observation,
     check_run_arguments,
     detector_confusion,
     load_clips,
@@ -147,6 +148,7 @@ def evaluate_recording(
     detector: Mapping[str, float] | None = None,
     confident: float = CONFIDENT,
     progress: bool = True,
+    observation: str = "soft",
 ) -> dict:
     """`stare.evaluate.evaluate`'s report for the recorded tracks of ``recording``, the
     truth from ``clips`` (exactly one clip); the report adds ``"recording"``."""
@@ -161,6 +163,7 @@ def evaluate_recording(
         policies, budget, step_frames, seeds, min_mi, confident, detector)
     if confusion not in ("detector", "identity", None):
         raise EvaluationError(f"confusion must be 'detector' or 'identity', got {confusion!r}")
+    check_observation(observation, confusion)
     matrix = (detector_confusion(compiled[0].alphabet, settings_detector["substitution_rate"])
               if confusion == "detector" else None)
     recorded = read_tracks(recording, camera)
@@ -179,7 +182,8 @@ def evaluate_recording(
                     clip, 0, compiled, policy, seed, budget=budget, min_mi=min_mi,
                     step_frames=step_frames, detector=settings_detector, confusion=matrix,
                     priors=priors, prune=prune, max_states=max_states, confident=confident,
-                    on_step=lambda: bar.update(1), steps=recorded.steps)
+                    on_step=lambda: bar.update(1), steps=recorded.steps,
+                    observation=observation)
                 found: list[TrackResult] = tracks
                 scored = _score(found, names, Counter(counts))
                 scored["seed"] = seed
@@ -194,7 +198,7 @@ def evaluate_recording(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "phase_weight": 0.0,
+            "phase_weight": 0.0, "observation": observation,
             "max_states": max_states, "priors": dict(priors) if priors else None,
             "confusion": confusion or "identity", "detector": settings_detector,
             "grammars": list(names), "confident": float(confident),

@@ -51,6 +51,7 @@ from .evaluate import (
     _score,
     _summarise,
     _zero_clock,
+    check_observation,
     check_run_arguments,
     load_clips,
     load_grammars,
@@ -134,7 +135,7 @@ def _link_clips(clip_list: Sequence[Clip], directory: Path) -> Path:
 def _pipeline(camera: str, annotations: str, clip_index: int, grammars: str, policy: str,
               seed: int, *, budget: int, min_mi: float, step_frames: int, prune: float,
               max_states: int | None, confusion: str, detector: Mapping[str, float],
-              timeout: float):
+              timeout: float, observation: str = "soft"):
     from services.pipeline import Node, Pipeline
 
     source = {"annotations": annotations, "clip_index": clip_index, "step_frames": step_frames,
@@ -146,7 +147,7 @@ def _pipeline(camera: str, annotations: str, clip_index: int, grammars: str, pol
                    "step_frames": step_frames, "seed": seed,
                    **{k: float(v) for k, v in detector.items()}}
     parser = {"grammars": grammars, "shard": "0/1", "prune": float(prune),
-              "max_states": max_states, "confusion": confusion,
+              "max_states": max_states, "confusion": confusion, "observation": observation,
               "substitution_rate": float(detector["substitution_rate"]), "viterbi": False,
               "step_timeout": timeout / 2}
     return Pipeline((Node("annotations", "annotations", source),
@@ -161,7 +162,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
                        step_frames: int = 15, detector: Mapping[str, float] | None = None,
                        confusion: str = "detector", prune: float = 1e-12,
                        max_states: int | None = None, confident: float = CONFIDENT,
-                       run_timeout: float = 300.0,
+                       run_timeout: float = 300.0, observation: str = "soft",
                        ) -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed through the service processes on ``camera``
     (clip ``clip_index`` of the directory ``annotations``); what `stare.evaluate.run_clip`
@@ -175,7 +176,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
     pipeline = _pipeline(camera, annotations, clip_index, grammars, policy, seed,
                          budget=budget, min_mi=min_mi, step_frames=step_frames, prune=prune,
                          max_states=max_states, confusion=confusion, detector=settings,
-                         timeout=run_timeout)
+                         timeout=run_timeout, observation=observation)
     out = io.StringIO()
     collector = _Collector(session, camera)
     launcher = Launcher(pipeline, connect=endpoint, max_restarts=0, out=out,
@@ -309,6 +310,7 @@ def evaluate_via_zenoh(
     connect: str | None = None,
     run_timeout: float = 300.0,
     python: str = sys.executable,
+    observation: str = "soft",
 ) -> dict:
     """`stare.evaluate.evaluate` through the service processes (see the module docstring);
     the same report. ``connect``: an existing router's endpoint instead of starting one.
@@ -322,6 +324,7 @@ def evaluate_via_zenoh(
         confusion = "identity"
     if not isinstance(confusion, str) or confusion not in ("detector", "identity"):
         raise EvaluationError("over Zenoh, confusion must be 'detector', 'identity' or None")
+    check_observation(observation, confusion)
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
     names = tuple(c.grammar.name for c in compiled)
@@ -368,7 +371,8 @@ def evaluate_via_zenoh(
                             grammar_path, names, policy, seed, budget=budget, min_mi=min_mi,
                             step_frames=step_frames, detector=settings_detector,
                             confusion=confusion, prune=prune, max_states=max_states,
-                            confident=confident, run_timeout=run_timeout)
+                            confident=confident, run_timeout=run_timeout,
+                            observation=observation)
                         tracks += found
                         counts.update(c)
                         bar.update(1)
@@ -388,7 +392,7 @@ def evaluate_via_zenoh(
         "settings": {
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "phase_weight": 0.0,
+            "phase_weight": 0.0, "observation": observation,
             "max_states": max_states, "priors": None, "confusion": confusion,
             "detector": settings_detector, "grammars": list(names),
             "confident": float(confident), "unscored_activities": unscored,

@@ -175,22 +175,54 @@ def test_the_pixel_pipeline_file_is_complete():
     assert Path(pipeline.node("detector").parameters["model"]) == MODEL
 
 
-def test_the_pixel_pipeline_runs_from_video_to_likelihoods(router, zsession):  # noqa: F811
-    """Every node its own process; the detector answers some attended windows."""
-    got = []
-    sub = zsession.declare_subscriber(
-        keys.actions_all("cam0"),
-        lambda s: got.append(codec.decode(s.payload, ActionLikelihoods)))
+def test_the_pixel_pipeline_runs_from_video_to_likelihoods_without_losing_crops(
+        router, zsession):  # noqa: F811
+    """Every node its own process, in lockstep, with the detector slowed down (the test
+    hook sleeps 80 ms before each message, 1.2 s per observed step of 15 crops, so the
+    loop lags the real-time video; without --max-ahead 8 chosen windows lose their frames
+    and are reported unobserved): the ingest paces itself on the tracker, so every chosen
+    window gets its crops (none evicted or reported missing) and is answered."""
+    lock = threading.Lock()
+    got: list[ActionLikelihoods] = []
+    chosen: set[tuple[int, int]] = set()
+    stats: dict[str, ServiceStats] = {}
+
+    def on_stats(sample):
+        msg = codec.decode(sample.payload, ServiceStats)
+        with lock:
+            stats[msg.service] = msg
+
+    def on_decision(sample):
+        msg = codec.decode(sample.payload, AttentionDecision)
+        with lock:
+            chosen.update((t, msg.step) for t in msg.chosen_track_ids)
+
+    subs = [zsession.declare_subscriber(keys.actions_all("cam0"), lambda s: got.append(
+                codec.decode(s.payload, ActionLikelihoods))),
+            zsession.declare_subscriber(keys.attention("cam0"), on_decision),
+            zsession.declare_subscriber(keys.stats_all(), on_stats)]
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "stare", "run", str(PIPELINE), "--connect", router,
-             "--set", "ingest.source=synth:seed=2,seconds=8,size=1280x720,fps=30",
-             "--set", "eptz.max_buffer_frames=90"],
-            cwd=ROOT, env=child_env(), capture_output=True, text=True, timeout=240)
+             "--set", "ingest.source=synth:seed=2,seconds=8,size=1280x720,fps=30"],
+            cwd=ROOT, env=child_env(STARE_FAULT="detector:delay_ms:80"),
+            capture_output=True, text=True, timeout=240)
+        time.sleep(0.5)  # the final stats
     finally:
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "Traceback" not in proc.stdout + proc.stderr
     observed = [a for a in got if a.observed]
     assert observed, f"no observed likelihoods among {len(got)} answers"
     assert all(a.source == "svm" and a.terminals == list(TERMINALS) for a in observed)
-    assert "Traceback" not in proc.stdout + proc.stderr
+    assert [a for a in got if not a.observed] == []
+    assert {(a.track_id, a.step) for a in observed} == chosen
+    extra = {name: stats[name].extra for name in ("ingest", "eptz", "detector")}
+    assert extra["ingest"].get("paced_waits", 0) > 0, extra["ingest"]  # the hook made it lag
+    assert extra["ingest"].get("pace_timeouts", 0) == 0
+    assert extra["eptz"]["frames_in"] == extra["ingest"]["frames"] == 240  # none dropped
+    assert extra["eptz"].get("frames_evicted", 0) == 0, extra["eptz"]
+    assert extra["eptz"].get("frames_late", 0) == 0, extra["eptz"]
+    assert extra["detector"].get("missing_crops", 0) == 0, extra["detector"]
+    assert extra["detector"]["detector_calls"] == len(chosen)

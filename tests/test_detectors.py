@@ -137,9 +137,40 @@ def edit_json(path, **changes):
 
 
 def test_other_version_is_refused_naming_the_file(saved):
-    edit_json(saved, version=VERSION + 1)
-    with pytest.raises(ModelError, match=r"model\.json: model format version 2.*retrain"):
-        load_detector(saved)
+    for version in (VERSION + 1, 0, "2"):
+        edit_json(saved, version=version)
+        with pytest.raises(ModelError, match=rf"model\.json: model format version "
+                                             rf"{version!r}.*reads versions 1 and 2.*retrain"):
+            load_detector(saved)
+
+
+def test_a_version_1_model_loads_with_the_signed_flow_off(tracks, tmp_path):
+    """Version 1 had no signed mean flow (its descriptors lacked it): such a model loads
+    with motion_cells 0 and segments 1 and predicts what it did."""
+    import dataclasses
+
+    from stare.detectors import TrackSteps
+
+    old = dataclasses.replace(FEATURES, motion_cells=0, segments=1)
+    start = FEATURES.hog_size + FEATURES.flow_size  # the version-1 descriptors: no motion
+    motion = np.arange(start, start + FEATURES.motion_size)
+    steps = [TrackSteps(t.clip, t.track_id, t.steps, t.labels,
+                        [np.delete(d, motion, axis=1) for d in t.descriptors])
+             for t in tracks]
+    assert steps[0].descriptors[0].shape[1] == old.descriptor_size
+    det = train_detector("svm", steps, TERMINALS, old, seed=0)
+    out = save_detector(det, tmp_path / "v1")
+    meta = json.loads((out / "model.json").read_text())
+    for name in ("motion_cells", "segments"):
+        del meta["features"][name]
+    edit_json(out, version=1, features=meta["features"])
+    back = load_detector(out)
+    assert back.features == old and back.features.descriptor_size == old.descriptor_size
+    d = steps[0].descriptors[:2]
+    np.testing.assert_allclose(back.likelihoods(d), det.likelihoods(d), rtol=1e-12)
+    with pytest.raises(ModelError, match="shape"):  # the same arrays called version 2
+        edit_json(out, version=2)
+        load_detector(out)
 
 
 def test_other_terminals_are_refused(saved):

@@ -60,11 +60,14 @@ def test_stare_eval_via_zenoh_writes_the_same_report(clip_dir, tmp_path):
     from stare.cli import main
 
     common = ["eval", "--annotations", str(clip_dir), "--grammars", str(GRAMMARS),
-              "--policies", "round-robin", "--seeds", "1", "--no-progress"]
+              "--policies", "round-robin", "--seeds", "1", "--no-progress",
+              "--observation", "report"]  # through the parser service's --observation
     assert main([*common, "--out", str(tmp_path / "in")]) == 0
     assert main([*common, "--out", str(tmp_path / "zenoh"), "--via-zenoh"]) == 0
     assert_same(json.loads((tmp_path / "in" / "report.json").read_text()),
                 json.loads((tmp_path / "zenoh" / "report.json").read_text()))
+    assert json.loads((tmp_path / "zenoh" / "report.json").read_text())["settings"][
+        "observation"] == "report"
 
 
 def test_what_the_services_cannot_do_is_an_evaluation_error(clip_dir):

@@ -106,6 +106,30 @@ def test_phase_weight_changes_mmia_only(tiny, tmp_path, capsys):
     assert "--phase-weight" in capsys.readouterr().err
 
 
+def test_report_observation_changes_the_beliefs_not_the_baselines_allocation(tiny):
+    soft = evaluate(tiny, GRAMMARS, policies=["round-robin", "all"], seeds=[0], progress=False)
+    report = evaluate(tiny, GRAMMARS, policies=["round-robin", "all"], seeds=[0],
+                      observation="report", progress=False)
+    assert (soft["settings"]["observation"], report["settings"]["observation"]) == (
+        "soft", "report")
+    for policy in ("round-robin", "all"):
+        a, b = (r["policies"][policy]["per_seed"][0]["tracks"] for r in (soft, report))
+        assert [t["n_observed"] for t in a] == [t["n_observed"] for t in b]
+        assert [t["final_posterior"] for t in a] != [t["final_posterior"] for t in b]
+    # A report is sharper evidence than the detector's raw scores: with every track
+    # watched, the true activity ends more probable on average.
+    def mean_true(r):
+        tracks = r["policies"]["all"]["per_seed"][0]["tracks"]
+        return sum(t["final_posterior"][t["activity"]] for t in tracks) / len(tracks)
+    assert mean_true(report) > mean_true(soft)
+    with pytest.raises(EvaluationError, match="observation 'report' needs a detector confusion"):
+        evaluate(tiny, GRAMMARS, policies=["mmia"], seeds=[0], observation="report",
+                 confusion="identity", progress=False)
+    with pytest.raises(EvaluationError, match="observation must be one of soft, report"):
+        evaluate(tiny, GRAMMARS, policies=["mmia"], seeds=[0], observation="hard",
+                 progress=False)
+
+
 @pytest.mark.skipif(not VIRAT_SAMPLE.with_name(VIRAT_SAMPLE.name + ".viratdata.objects.txt")
                     .exists(), reason="the shared VIRAT sample (../shared/data/virat/"
                     "VIRAT_S_000004.*) is not on this machine")

@@ -117,3 +117,51 @@ def test_codebook_histograms_and_sliding_window():
         Codebook.fit(train[:2], CONFIG)
     with pytest.raises(ValueError, match="shape"):
         book.counts(np.zeros((2, 5)))
+
+
+def motion_part(d, c=CONFIG):
+    start = c.hog_size + c.flow_size
+    return d[start:start + c.motion_size].reshape(c.motion_cells, c.motion_cells, 2)
+
+
+def test_signed_mean_flow_keeps_the_direction():
+    """The orientation words are magnitude-weighted bins; the signed means tell up from
+    down directly (mirror-image actions differ in the sign)."""
+    img = texture(4, 160)
+    means = {}
+    for dx, dy in ((3, 0), (-3, 0), (0, 3), (0, -3)):
+        f = CropFeatures(CONFIG)
+        f.update(img[16:144, 16:144], 0)
+        d = f.update(np.roll(np.roll(img, dx, axis=1), dy, axis=0)[16:144, 16:144], 1)
+        means[dx, dy] = motion_part(d).mean(axis=(0, 1))  # px per frame of the resized crop
+    scale = CONFIG.size / 128
+    for (dx, dy), (mx, my) in means.items():
+        assert mx == pytest.approx(dx * scale, abs=0.5) and my == pytest.approx(dy * scale,
+                                                                               abs=0.5)
+    first = CropFeatures(CONFIG).update(img[16:144, 16:144], 0)
+    assert not motion_part(first).any()
+    off = dataclasses.replace(CONFIG, motion_cells=0)
+    assert off.motion_size == 0 and off.descriptor_size == CONFIG.hog_size + CONFIG.flow_size + 1
+    with pytest.raises(ValueError, match="motion_cells must be an integer >= 0"):
+        dataclasses.replace(CONFIG, motion_cells=-1)
+    with pytest.raises(ValueError, match="multiple of motion_cells"):
+        dataclasses.replace(CONFIG, motion_cells=5)
+
+
+def test_step_vector_is_the_histogram_then_the_mean_flow_per_segment():
+    train = np.concatenate([descriptors(6, s) for s in range(4)])
+    two = dataclasses.replace(CONFIG, segments=2)
+    step = descriptors(5, 9)  # crop 0 has no flow; each later one moved 2 px right
+    for config in (CONFIG, two):
+        book = Codebook.fit(train, config, seed=0)
+        v = book.step_vector([step])
+        assert v.shape == (config.step_vector_size,)
+        np.testing.assert_allclose(v[:config.histogram_size], book.histogram([step]))
+        start = config.hog_size + config.flow_size
+        motion = step[:, start:start + config.motion_size]
+        parts = np.array_split(np.arange(5), config.segments)
+        expected = np.concatenate([motion[p][step[p, -1] > 0].mean(axis=0) for p in parts])
+        np.testing.assert_allclose(v[config.histogram_size:], expected, rtol=1e-6)
+        assert v[config.histogram_size::2].mean() > 0.5  # dx > 0: to the right
+    one_crop = Codebook.fit(train, CONFIG, seed=0).step_vector([step[:1]])
+    assert not one_crop[CONFIG.histogram_size:].any()  # no flow, no mean flow

@@ -50,9 +50,11 @@ def _start(module: str, router: str, camera: str, log: Path, *flags: str) -> sub
             cwd=ROOT, env=child_env(), stdout=out, stderr=subprocess.STDOUT)
 
 
-def _play(router, zsession, clip, tmp_path: Path, camera: str, tracking: list[str]):
+def _play(router, zsession, clip, tmp_path: Path, camera: str, tracking: list[str],
+          ingest: tuple[str, ...] = ()):
     """Run the three services on the clip, deciding one track per step (round robin);
-    (the decisions by step, every StepTracks, the inbox) once the final step is cropped."""
+    (the decisions by step, every StepTracks, the inbox) once the final step is cropped.
+    ``ingest``: more ingest flags."""
     prefix, video, _ = clip
     inbox = Inbox(zsession, camera)
     steps: list[StepTracks] = []
@@ -74,7 +76,8 @@ def _play(router, zsession, clip, tmp_path: Path, camera: str, tracking: list[st
         procs.append(_start(
             "services.ingest", router, camera, tmp_path / "ingest.log", "--source", str(video),
             "--rate", "realtime", "--frames", "shm", "--frames-every", str(FRAMES_EVERY),
-            "--step-frames", str(STEP_FRAMES), "--wait-for", "tracker", "--wait-for", "eptz"))
+            "--step-frames", str(STEP_FRAMES), "--wait-for", "tracker", "--wait-for", "eptz",
+            *ingest))
         deadline = time.monotonic() + 30
         while not (steps and steps[-1].final and len(decisions) == len(steps)):
             assert time.monotonic() < deadline, "no final StepTracks within 30 s: " + (
@@ -133,9 +136,11 @@ def test_groundtruth_tracks_through_the_front_end(router, zsession, clip, tmp_pa
 
 
 def test_live_tracks_through_the_front_end(router, zsession, clip, tmp_path):
+    # as pipelines/virat-synthetic.yaml: the tracker sees every 2nd frame of each step
     decisions, steps, inbox = _play(router, zsession, clip, tmp_path, "fe-live",
-                                    ["--tracking", "live"])
-    assert steps[-1].final
+                                    ["--tracking", "live"],
+                                    ("--preview-every", "2", "--preview-quality", "95"))
+    assert [s.step for s in steps] == list(range(len(steps))) and steps[-1].final
     crops = list(inbox.crops)
     chosen = {(t, s) for s, ids in decisions.items() for t in ids}
     assert crops and {(c.track_id, c.step) for c in crops} <= chosen

@@ -15,7 +15,15 @@ from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
 from schemas import codec, keys
 from schemas.messages import Image, ServiceStats
-from services.ingest import IngestConfig, full_image, preview_image, shm_enabled, shrink, synth_spec
+from services.ingest import (
+    IngestConfig,
+    full_image,
+    preview_image,
+    previews_frame,
+    shm_enabled,
+    shrink,
+    synth_spec,
+)
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -58,6 +66,14 @@ def test_synth_source_settings():
         synth_spec("synth:people=many", SceneSpec)
     with pytest.raises(ValueError, match="expected NAME=VALUE"):
         synth_spec("synth:people", SceneSpec)
+
+
+def test_preview_every_k_th_frame_counted_from_each_step_start():
+    config = IngestConfig(source="x", step_frames=15, preview_every=2)
+    got = [i for i in range(45) if previews_frame(config, i)]
+    assert got[:9] == [0, 2, 4, 6, 8, 10, 12, 14, 15]  # 15 starts step 1
+    assert [i for i in got if i % 15 == 0] == [0, 15, 30] and len(got) == 24
+    assert all(previews_frame(IngestConfig(source="x"), i) for i in range(40))
 
 
 def test_config_needs_a_source_and_shm_follows_the_zenoh_config(tmp_path):
@@ -114,6 +130,7 @@ def test_a_generated_scene_in_real_time_with_plain_frames(router, zsession, tmp_
     assert (first.encoding, first.width_px, first.height_px) == ("bgr8", 320, 240)
     last = max(got["stats"], key=lambda s: s.t_ns)
     assert last.extra["frames"] == 30 and last.extra["frames_plain"] == 15
+    assert last.extra["previews"] == 30
     assert last.extra["play_s"] >= 0.9  # 30 frames paced at 30 fps
 
 

@@ -68,7 +68,8 @@ def test_parameters_load_and_references_resolve(clip_dir):
     det = pipeline.node("simdetector").parameters
     assert det["annotations"] == str(clip_dir) and det["step_frames"] == 10
     grammars = Path(pipeline.node("parser").parameters["grammars"])
-    assert grammars.is_absolute() and grammars == ROOT / "pipelines" / "virat" / "grammars"
+    assert grammars.is_absolute()
+    assert grammars == ROOT / "pipelines" / "virat" / "grammars-durations"
 
 
 def test_a_missing_producer_is_reported():

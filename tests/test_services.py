@@ -118,12 +118,13 @@ def loop_run(router, zsession, clip_dir, tmp_path_factory):
         yield listener, handler, logs, {"annotations": rc}
 
 
-def _in_process_results(clip_dir: Path):
+def _in_process_results(clip_dir: Path, observation: str = "soft", grammars: Path = GRAMMARS):
     from stare.evaluate import detector_confusion, load_clips, load_grammars, run_clip
 
-    compiled = load_grammars(GRAMMARS)
+    compiled = load_grammars(grammars)
     results, _ = run_clip(load_clips(clip_dir)[0], 0, compiled, "mmia", 0, budget=1,
-                          confusion=detector_confusion(compiled[0].alphabet, 0.2))
+                          confusion=detector_confusion(compiled[0].alphabet, 0.2),
+                          observation=observation)
     return results
 
 

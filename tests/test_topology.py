@@ -98,7 +98,10 @@ def test_the_loop_closes_across_two_routers(two_routers, clip_dir):
             assert "end of stream after 20 steps" in proc.stdout
             assert "restarting" not in proc.stdout and "Traceback" not in proc.stdout
             assert "no BeliefsDone" not in proc.stdout  # no step waited out its timeout
-            results = _in_process_results(clip_dir)
+            parser = next(n for n in yaml.safe_load(PIPELINE.read_text())["nodes"]
+                          if n["id"] == "parser")
+            results = _in_process_results(clip_dir, parser["parameters"]["observation"],
+                                          PIPELINE.parent / parser["parameters"]["grammars"])
             wait_for(lambda: len(listener[TrackEnded]) >= len(results), 10,
                      "a TrackEnded of every track at router 1")
             _assert_same_posteriors(listener[TrackEnded], results)

@@ -222,7 +222,7 @@ def test_noise_never_gets_an_id_and_ids_have_no_gaps():
 
 
 def test_a_blob_that_never_moves_is_tracked_but_not_reported():
-    tracker = LiveTracker(LiveTrackerConfig(min_hits=3, min_travel=0.5))
+    tracker = LiveTracker(LiveTrackerConfig(min_hits=3, min_travel=0.5, slim_aspect=0.0))
     door = (600.0, 300.0, 30.0, 60.0)
     for f in range(20):  # box_at moves 3 px/frame: half its 50 px height after 9 frames
         states = tracker.update([door, box_at(f)], f)

@@ -1,7 +1,9 @@
 """One Gaussian HMM per action class over the sequence of per-crop feature vectors.
 
-Each crop descriptor (`stare.features.CropFeatures`) is reduced by PCA to
-``pca_dims`` whitened components; the crops of a track's last ``window_steps``
+Each crop descriptor (`stare.features.CropFeatures`), every value standardised and
+without its signed mean flow (which the SVM uses; see `train_hmm`), is reduced by PCA
+to ``pca_dims`` whitened components (the standardisation is folded into the stored
+components, so models of either way load alike); the crops of a track's last ``window_steps``
 observed steps form one sequence. For each class a left-to-right-free ergodic
 Gaussian HMM (hmmlearn ``GaussianHMM``, diagonal covariances, ``states`` states)
 is fitted on that class's sequences. At prediction the log-likelihood of the
@@ -113,7 +115,8 @@ def _fit_temperature(scores: np.ndarray, labels: np.ndarray) -> float:
 def train_hmm(sequences: Sequence[np.ndarray], labels: np.ndarray, terminals: Sequence[str],
               features: FeatureConfig, *, floor: float = 0.01, pca_dims: int = 12,
               states: int = 3, n_iter: int = 20, seed: int = 0,
-              max_sequences: int = 400) -> HmmDetector:
+              max_sequences: int = 400, standardise: bool = True,
+              signed_flow: bool = False) -> HmmDetector:
     """Fit on crop-descriptor sequences (one per training step window) with ``labels``
     (indices into ``terminals``). At most ``max_sequences`` per class are used for the
     Baum-Welch fit (a random subset) and the temperature."""
@@ -128,9 +131,24 @@ def train_hmm(sequences: Sequence[np.ndarray], labels: np.ndarray, terminals: Se
     rng = np.random.default_rng(seed)
     all_crops = np.concatenate(list(sequences))
     dims = min(pca_dims, all_crops.shape[1], len(all_crops) - 1)
-    pca = PCA(n_components=dims, random_state=seed).fit(all_crops)
+    # Each descriptor value standardised first, so that no part (HOG, flow words, signed
+    # flow) dominates the components by its units; folded into the stored components.
+    # The signed mean flow (`FeatureConfig.motion_cells`) is left out unless asked for:
+    # on the generated test clips it lowered the HMM's accuracy (0.77 -> 0.73) while it
+    # raises the SVM's; a zero column of the components ignores it.
+    used = np.ones(all_crops.shape[1], dtype=bool)
+    if not signed_flow:
+        start = features.hog_size + features.flow_size
+        used[start:start + features.motion_size] = False
+    unit = all_crops.std(axis=0) if standardise else np.ones(all_crops.shape[1])
+    unit[unit < 1e-6] = 1.0
+    dims = min(dims, int(used.sum()))
+    pca = PCA(n_components=dims, random_state=seed).fit(all_crops[:, used] / unit[used])
+    pca_mean = np.zeros(all_crops.shape[1])
+    components = np.zeros((dims, all_crops.shape[1]))
+    pca_mean[used], components[:, used] = pca.mean_ * unit[used], pca.components_ / unit[used]
     scale = np.sqrt(np.maximum(pca.explained_variance_, 1e-12))
-    reduce = lambda d: (d - pca.mean_) @ pca.components_.T / scale  # noqa: E731
+    reduce = lambda d: (d - pca_mean) @ components.T / scale  # noqa: E731
     params: list[list[np.ndarray]] = [[], [], [], []]
     chosen: list[int] = []
     for cls in classes:
@@ -152,8 +170,8 @@ def train_hmm(sequences: Sequence[np.ndarray], labels: np.ndarray, terminals: Se
         for store, value in zip(params, (start / start.sum(), trans / trans.sum(1)[:, None],
                                          m.means_, m._covars_), strict=True):
             store.append(np.asarray(value, dtype=float))
-    detector = HmmDetector(terminals, features, classes, floor, pca_mean=pca.mean_,
-                           pca_components=pca.components_, pca_scale=scale,
+    detector = HmmDetector(terminals, features, classes, floor, pca_mean=pca_mean,
+                           pca_components=components, pca_scale=scale,
                            startprob=np.stack(params[0]), transmat=np.stack(params[1]),
                            means=np.stack(params[2]), covars=np.stack(params[3]),
                            temperature=1.0)

@@ -10,8 +10,12 @@ A model is a directory::
                                the CSV dialect of `stare parse --confusion`
                                (`stare.observations.read_confusion`)
 
+Version 2 added the signed mean flow to the crop descriptors and the step vector
+(`stare.features.FeatureConfig` ``motion_cells``, ``segments``); a version-1 model
+(bag of words only) still loads, with those settings off, and gives what it gave.
+
 `load_detector` refuses, with a `ModelError` naming the file: a missing file, a
-``format`` other than `FORMAT`, a ``version`` other than `VERSION`, terminals
+``format`` other than `FORMAT`, a ``version`` not in `READABLE`, terminals
 other than the expected ones (the parser's alphabet, `stare.virat.TERMINALS` by
 default), an unknown detector kind, missing or misshapen arrays, and object
 arrays (which only pickle could read).
@@ -31,11 +35,14 @@ import numpy as np
 from ..features import FeatureConfig
 from .base import ActionDetector, ModelError
 
-__all__ = ["FORMAT", "MODEL_FILE", "ARRAYS_FILE", "CONFUSION_FILE", "VERSION",
+__all__ = ["FORMAT", "MODEL_FILE", "ARRAYS_FILE", "CONFUSION_FILE", "READABLE", "VERSION",
            "load_detector", "read_model_json", "save_detector"]
 
 FORMAT = "stare-action-detector"
-VERSION = 1
+VERSION = 2
+#: Versions `load_detector` reads, with the feature settings a version lacks (their
+#: values in that version).
+READABLE = {1: {"motion_cells": 0, "segments": 1}, 2: {}}
 MODEL_FILE = "model.json"
 ARRAYS_FILE = "arrays.npz"
 CONFUSION_FILE = "confusion.csv"
@@ -93,9 +100,11 @@ def read_model_json(directory: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ModelError(f"{path}: not a {FORMAT} model (format "
                          f"{meta.get('format') if isinstance(meta, dict) else None!r})")
-    if meta.get("version") != VERSION:
-        raise ModelError(f"{path}: model format version {meta.get('version')!r}, but this "
-                         f"stare reads version {VERSION}: retrain it with "
+    version = meta.get("version")
+    if isinstance(version, bool) or not isinstance(version, int) or version not in READABLE:
+        readable = " and ".join(map(str, READABLE))
+        raise ModelError(f"{path}: model format version {version!r}, but this "
+                         f"stare reads versions {readable}: retrain it with "
                          "`stare train-detector`")
     return meta
 
@@ -118,7 +127,10 @@ def load_detector(directory: str | os.PathLike,
     if kind not in kinds:
         raise ModelError(f"{path}: unknown detector {kind!r} (known: {', '.join(kinds)})")
     try:
-        features = FeatureConfig.from_json(meta.get("features"), f"{path}: features")
+        stored_features = meta.get("features")
+        if isinstance(stored_features, Mapping):
+            stored_features = {**READABLE[meta["version"]], **stored_features}
+        features = FeatureConfig.from_json(stored_features, f"{path}: features")
         classes = [stored.index(c) for c in meta["classes"]]
         listed = dict(meta["arrays"])
         floor = float(meta["floor"])

@@ -1,8 +1,10 @@
 """Multiclass linear SVM on bag-of-words step histograms, with calibrated probabilities.
 
-Input: the histogram of a track's last ``window_steps`` observed steps
-(`stare.features.Codebook.histogram`), square-rooted (the Hellinger map, which
-suits a linear kernel on histograms) and standardised. A one-vs-rest linear SVM
+Input: the step vector of a track's last ``window_steps`` observed steps
+(`stare.features.Codebook.step_vector`: the bag-of-words histogram, then the signed
+mean flow per cell and temporal segment), mapped by a signed square root (on the
+histogram, the Hellinger map, which suits a linear kernel on histograms; on the
+signed flow, a compression that keeps the direction) and standardised. A one-vs-rest linear SVM
 (scikit-learn ``LinearSVC``, balanced class weights) gives one decision value per
 class; a multinomial logistic regression on those values, fitted on decision
 values the SVM produced for training samples it did not see (3-fold cross
@@ -40,7 +42,7 @@ class SvmDetector(ActionDetector):
                  mean: np.ndarray, scale: np.ndarray, coef: np.ndarray, intercept: np.ndarray,
                  calib_coef: np.ndarray, calib_intercept: np.ndarray) -> None:
         super().__init__(terminals, features, classes, floor)
-        k, h = len(self.classes), features.histogram_size
+        k, h = len(self.classes), features.step_vector_size
         self.codebook = codebook
         shapes = {"mean": (mean, (h,)), "scale": (scale, (h,)), "coef": (coef, (k, h)),
                   "intercept": (intercept, (k,)), "calib_coef": (calib_coef, (k, k)),
@@ -53,13 +55,13 @@ class SvmDetector(ActionDetector):
         if (self.scale <= 0).any():
             raise ValueError("array scale must be positive")
 
-    def decision(self, histogram: np.ndarray) -> np.ndarray:
-        """The SVM's decision values (one per class) for one step histogram."""
-        x = (np.sqrt(histogram) - self.mean) / self.scale
+    def decision(self, vector: np.ndarray) -> np.ndarray:
+        """The SVM's decision values (one per class) for one step vector."""
+        x = (_signed_sqrt(vector) - self.mean) / self.scale
         return self.coef @ x + self.intercept
 
     def class_probabilities(self, steps: Sequence[np.ndarray]) -> np.ndarray:
-        d = self.decision(self.codebook.histogram(steps))
+        d = self.decision(self.codebook.step_vector(steps))
         return softmax(self.calib_coef @ d + self.calib_intercept)
 
     def parameters(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
@@ -78,10 +80,15 @@ class SvmDetector(ActionDetector):
                                                       "calib_coef", "calib_intercept")})
 
 
+def _signed_sqrt(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    return np.sign(x) * np.sqrt(np.abs(x))
+
+
 def train_svm(histograms: np.ndarray, labels: np.ndarray, terminals: Sequence[str],
               features: FeatureConfig, codebook: Codebook, *, floor: float = 0.01,
               c: float = 0.5, seed: int = 0) -> SvmDetector:
-    """Fit on step histograms ``(n, histogram_size)`` with ``labels`` (indices into
+    """Fit on step vectors ``(n, step_vector_size)`` with ``labels`` (indices into
     ``terminals``); at least two classes are needed."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.model_selection import StratifiedKFold, cross_val_predict
@@ -92,7 +99,7 @@ def train_svm(histograms: np.ndarray, labels: np.ndarray, terminals: Sequence[st
     if len(classes) < 2:
         raise ValueError(f"training needs at least two action classes; got only "
                          f"{[terminals[i] for i in classes]}")
-    x = np.sqrt(np.asarray(histograms, dtype=float))
+    x = _signed_sqrt(histograms)
     mean = x.mean(axis=0)
     scale = x.std(axis=0)
     scale[scale < 1e-6] = 1.0

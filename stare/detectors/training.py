@@ -29,7 +29,7 @@ def train_detector(kind: str, tracks: Sequence[TrackSteps], terminals: Sequence[
 
         crops = np.concatenate([d for ts in tracks for d in ts.descriptors])
         codebook = Codebook.fit(crops, features, seed=seed)
-        histograms = np.stack([codebook.histogram(w) for w in windows])
+        histograms = np.stack([codebook.step_vector(w) for w in windows])
         return train_svm(histograms, labels, terminals, features, codebook, floor=floor,
                          seed=seed)
     if kind == "hmm":

@@ -1,6 +1,7 @@
 """Moving blobs from a static camera: MOG2 background subtraction and connected components.
 
-Start-up (`BlobConfig.bootstrap_frames`): the first frames are only buffered; their
+Start-up (`BlobConfig.bootstrap_frames`, in video frames: fed every k-th frame, the
+detector buffers a k-th as many): the first frames are only buffered; their
 per-pixel median, in which people walking through do not appear, becomes MOG2's initial
 background (learning rate 1). Starting from the first frame instead would put everyone
 visible in it into the background and leave a "ghost" blob where each of them stood.
@@ -20,6 +21,12 @@ Then per frame (`BlobDetector.detect`):
    frame, or flatter than ``min_aspect`` (height / width; 0 by default: a person merged
    with an open door or trunk lid makes a wide blob, and the tracker's mask fit finds the
    person in it) are dropped.
+4. ``still`` (with ``still_frames``): the foreground pixels whose value has stayed within
+   ``still_diff`` (every channel) of the previous frame's for ``still_frames`` frames
+   or more. An open door, a trunk lid, a box set down are such; a person, even one
+   standing at a car, keeps changing somewhere (limbs, gait) and sensor noise flickers
+   over the rest. The tracker's mask fit ignores them (`LiveTrackerConfig.still_weight`).
+   Dropping them from the blobs instead cut people standing still out of them.
 
 Sizes are in pixels of the frame handed in (the low-resolution preview); the tracker
 scales them back to full resolution.
@@ -48,7 +55,7 @@ class BlobConfig:
     changed and stayed joins the background once its new component's weight
     ``1 - (1 - rate)^n`` exceeds ``1 - background_ratio``; at rate 0.002 and ratio 0.7
     that takes ~180 frames (6 s at 30 fps), so a person standing at a trunk stays
-    foreground that long.
+    foreground that long. ``still_frames`` (0 = off) and ``still_diff``: step 4.
     """
 
     history: int = 300
@@ -64,8 +71,12 @@ class BlobConfig:
     min_area_px: float = 200.0
     max_area_fraction: float = 0.25
     min_aspect: float = 0.0
+    still_frames: int = 30
+    still_diff: int = 12
 
     def __post_init__(self) -> None:
+        _positive_int("still_frames", self.still_frames, zero=True)
+        _positive_int("still_diff", self.still_diff)
         _positive_int("history", self.history)
         _positive_int("open_px", self.open_px, zero=True)
         _positive_int("close_px", self.close_px, zero=True)
@@ -117,15 +128,23 @@ class BlobDetector:
         self._shape: tuple[int, ...] | None = None
         self._buffer: list[np.ndarray] | None = [] if c.bootstrap_frames else None
         self.frames_seen = 0
+        self._video_frames = 0  # frames_seen counting the frames skipped between calls
         self.mask: np.ndarray | None = None
+        self.still: np.ndarray | None = None
+        self._age: np.ndarray | None = None
+        self._previous: np.ndarray | None = None
 
     @property
     def ready(self) -> bool:
         """True once the background model exists (after the bootstrap frames)."""
         return self._buffer is None
 
-    def detect(self, frame: np.ndarray, protect=()) -> np.ndarray:
+    def detect(self, frame: np.ndarray, protect=(), *, frames: int = 1) -> np.ndarray:
         """Update the background model with ``frame`` and return its blobs' boxes.
+
+        ``frames``: video frames since the previous call (a tracker fed every k-th frame
+        passes k): the model learns ``1 - (1 - learning_rate) ** frames`` from this frame,
+        so it forgets at the same pace per second whatever the frame stride.
 
         ``frame``: uint8, ``(H, W, 3)`` BGR or ``(H, W)`` grey, the same size every call.
         ``protect``: ``(x, y, w, h)`` boxes (frame px) whose pixels the model does not
@@ -145,11 +164,16 @@ class BlobDetector:
             raise ValueError(f"frame shape {frame.shape} differs from the first frame's "
                              f"{self._shape}: one BlobDetector per view and size")
         c = self.config
+        if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+            raise ValueError(f"frames must be a positive integer, got {frames!r}")
+        rate = c.learning_rate if c.learning_rate in (-1, 0) \
+            else 1.0 - (1.0 - c.learning_rate) ** int(frames)
         self.frames_seen += 1
+        self._video_frames += 1 if self.frames_seen == 1 else int(frames)
         if self._buffer is not None:
             if (self.frames_seen - 1) % c.bootstrap_stride == 0:
                 self._buffer.append(frame.copy())
-            if self.frames_seen < c.bootstrap_frames:
+            if self._video_frames < c.bootstrap_frames:
                 self.mask = np.zeros(frame.shape[:2], np.uint8)
                 return np.zeros((0, 4))
             background = np.median(np.stack(self._buffer), axis=0).astype(np.uint8)
@@ -165,15 +189,17 @@ class BlobDetector:
                 x1, y1 = min(W, int(np.ceil(x + w))), min(H, int(np.ceil(y + h)))
                 if x1 > x0 and y1 > y0:
                     learn[y0:y1, x0:x1] = background[y0:y1, x0:x1]
-            self._mog.apply(learn, learningRate=c.learning_rate)
+            self._mog.apply(learn, learningRate=rate)
         else:
-            fg = self._mog.apply(frame, learningRate=c.learning_rate)
+            fg = self._mog.apply(frame, learningRate=rate)
         mask = np.where(fg == 255, np.uint8(255), np.uint8(0))
         if self._open is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
         self.mask = mask
+        if c.still_frames:
+            self._still(frame, mask, int(frames))
         _n, _labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         stats = stats[1:]  # label 0 is the background
         area = stats[:, cv2.CC_STAT_AREA].astype(float)
@@ -185,10 +211,34 @@ class BlobDetector:
                                 cv2.CC_STAT_HEIGHT]]
         return boxes.astype(float).reshape(-1, 4)
 
+    def _still(self, frame: np.ndarray, mask: np.ndarray, frames: int) -> None:
+        """Step 4: ``still`` (uint8, 255 = still), the foreground pixels unchanged (every
+        channel within ``still_diff`` of the previous frame) for ``still_frames`` frames."""
+        if self._age is None or self._previous is None:
+            self._age = np.zeros(mask.shape, np.uint16)
+        else:
+            d = self.config.still_diff - 1
+            same = cv2.inRange(cv2.absdiff(frame, self._previous), (0, 0, 0) if
+                               frame.ndim == 3 else 0, (d, d, d) if frame.ndim == 3 else d)
+            same = cv2.bitwise_and(same, mask)
+            age = cv2.add(self._age, np.full(mask.shape, min(frames, 60_000), np.uint16))
+            self._age = cv2.bitwise_and(age, age, mask=same)  # saturating, 0 where moved
+        self._previous = frame.copy()
+        self.still = cv2.compare(self._age, self.config.still_frames, cv2.CMP_GE)
 
-def mask_integral(mask: np.ndarray) -> np.ndarray:
-    """The integral image of a 0/255 mask, counting foreground pixels (for `fit_box`)."""
-    return cv2.integral((mask > 0).astype(np.uint8))
+
+def mask_integral(mask: np.ndarray, still: np.ndarray | None = None,
+                  still_weight: float = 1.0) -> np.ndarray:
+    """The integral image of a 0/255 mask, counting foreground pixels (for `fit_box`);
+    with ``still`` (nonzero = still), the pixels it marks count ``still_weight`` each."""
+    if still is None or still_weight == 1:
+        return cv2.integral((mask > 0).astype(np.uint8))
+    if still_weight == 0:
+        return cv2.integral((cv2.bitwise_and(mask, cv2.bitwise_not(still)) > 0)
+                            .astype(np.uint8))
+    weights = np.where(mask > 0, np.where(still > 0, np.float32(still_weight),
+                                          np.float32(1)), np.float32(0))
+    return cv2.integral(weights, sdepth=cv2.CV_64F)
 
 
 def fit_box(integral: np.ndarray, box_xywh, *, search: float = 0.3,

@@ -23,14 +23,18 @@ pixels). Per frame:
    more than ``fit_ratio`` times the area of its last blob (it merged with an open door,
    a trunk lid, a carried box) or that has no blob (``fit_unmatched``: partly hidden or
    fading into the background) is measured instead by sliding a box of its last blob's
-   size around its prediction to cover the most foreground (`blobs.fit_box`); unmatched
+   size around its prediction to cover the most foreground (`blobs.fit_box`; foreground
+   that has stayed unchanged, `BlobDetector.still`, counts ``still_weight``: a track
+   whose person walked away from an open door or lid does not stay on it); unmatched
    tracks without such a fit count a miss per frame elapsed;
 6. birth: an unmatched detection lying mostly outside every track's box starts a
    tentative track; it is confirmed after ``min_hits`` consecutive hits;
 7. reporting: a confirmed track is reported (and given the next id, 1, 2, ...) once its
    centre has moved ``min_travel`` box heights from where it was born. Car doors, trunk
    lids and "ghosts" (where a person stood when the background was learnt) make blobs
-   that never go anywhere; people walk before and after they stand at a car. Ids have
+   that never go anywhere; people walk before and after they stand at a car. A track
+   as slim as a standing person (``slim_aspect``, after ``slim_hits`` hits) is reported
+   without travelling: someone who got out of a car and stays at it. Ids have
    no gaps from such blobs or from noise. A track flatter than ``report_min_aspect``
    (height / width) is not reported (nor given an id) while it is: people stand
    upright. A reported track that missed this frame is still returned (at its
@@ -46,107 +50,15 @@ pixels). Per frame:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
 from .assignment import as_boxes, associate
-from .blobs import BlobConfig, BlobDetector, fit_box, mask_integral
+from .blobs import BlobDetector, fit_box, mask_integral
+from .config import LiveTrackerConfig, TrackState, _check_scale
 from .kalman import BoxKalman, KalmanNoise
 
-
-@dataclass(frozen=True)
-class TrackState:
-    """One track after a frame.
-
-    ``bbox_xywh_px``: box in full-resolution pixels (top-left x, y, width, height), the
-    filtered estimate (the prediction while coasting). ``position_std_px``: RMS standard
-    deviation of the centre from the Kalman covariance. ``misses``: frames since the last
-    detection (0 = detected in this frame). ``hits``: detections so far.
-    """
-
-    track_id: int
-    bbox_xywh_px: tuple[float, float, float, float]
-    position_std_px: float
-    frame_index: int
-    velocity_px_per_frame: tuple[float, float] = (0.0, 0.0)
-    hits: int = 0
-    misses: int = 0
-    confirmed: bool = True
-
-
-@dataclass(frozen=True)
-class LiveTrackerConfig:
-    """Settings of `LiveTracker`.
-
-    ``preview_scale``: preview pixels per full-resolution pixel when `LiveTracker.update`
-    gets no ``scale`` (0.5 = half-size preview). ``min_iou``/``max_distance``: the
-    association gate (`assignment`). ``min_hits``: consecutive hits to confirm a track.
-    ``max_misses``/``tentative_max_misses``: missed frames tolerated before a confirmed /
-    tentative track dies. ``merge_overlap``: see the module docstring, step 3.
-    ``birth_max_overlap``: a detection with more than this fraction of its area inside a
-    live track's box starts no track (a split blob of a tracked person).
-    ``min_travel``, ``still_speed_px`` (px/frame; 0 = no standing rule),
-    ``coast_report_frames``, ``max_misses_still``: reporting and death, module docstring
-    steps 7 and 8. ``fit_ratio`` (1 = never fit), ``fit_unmatched``, ``fit_search``,
-    ``fit_min_fill``: the mask fit of step 5 (see `blobs.fit_box`). ``protect_tracks``:
-    step 1 (off: on the synthetic scene wrong tracks then keep their blobs alive).
-    ``report_min_aspect``: a track whose box is flatter than this (height / width) is not
-    reported (step 7): a person stands upright, an open trunk lid or door alone does not.
-
-    The defaults are the best found on the default ``stare synth`` scene (README.md,
-    "Tracking"); the standing rule made it worse there, so it is off.
-    """
-
-    preview_scale: float = 1.0
-    blobs: BlobConfig = field(default_factory=BlobConfig)
-    noise: KalmanNoise = field(default_factory=KalmanNoise)
-    min_iou: float = 0.1
-    max_distance: float = 0.5
-    min_hits: int = 3
-    max_misses: int = 30
-    tentative_max_misses: int = 1
-    max_misses_still: int = 150
-    still_speed_px: float = 0.0
-    coast_report_frames: int = 2
-    min_travel: float = 0.5
-    merge_overlap: float = 0.5
-    birth_max_overlap: float = 0.3
-    fit_ratio: float = 1.8
-    fit_unmatched: bool = True
-    fit_search: float = 0.3
-    fit_min_fill: float = 0.25
-    protect_tracks: bool = False
-    report_min_aspect: float = 1.3
-
-    def __post_init__(self) -> None:
-        _check_scale(self.preview_scale)
-        for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
-                     "coast_report_frames"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
-                    or (name == "min_hits" and value < 1):
-                raise ValueError(f"{name} must be an integer >= {int(name == 'min_hits')}, "
-                                 f"got {value!r}")
-        if not (math.isfinite(self.fit_ratio) and self.fit_ratio >= 1):
-            raise ValueError(f"fit_ratio must be >= 1 (1: never fit), got {self.fit_ratio!r}")
-        for name in ("min_iou", "merge_overlap", "birth_max_overlap", "fit_min_fill"):
-            value = getattr(self, name)
-            if not 0 <= value <= 1:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        for name in ("max_distance", "still_speed_px", "min_travel", "fit_search",
-                     "report_min_aspect"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be >= 0, got {value!r}")
-
-
-def _check_scale(scale) -> float:
-    if isinstance(scale, bool) or not isinstance(scale, (int, float)) \
-            or not math.isfinite(scale) or not 0 < scale <= 16:
-        raise ValueError(f"the preview scale (preview px per full-res px) must be in (0, 16], "
-                         f"got {scale!r}")
-    return float(scale)
+__all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
 
 
 class _Track:
@@ -228,9 +140,10 @@ class LiveTracker:
             frame = frame_or_detections
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
-            boxes = self.blobs.detect(frame, protect=protect) / s
+            boxes = self.blobs.detect(frame, protect=protect, frames=dt) / s
             fits = self.config.fit_ratio > 1 and self.blobs.mask is not None
-            self._fit = (mask_integral(self.blobs.mask), s) if fits else None
+            self._fit = (mask_integral(self.blobs.mask, self.blobs.still, self.config.still_weight),
+                         s) if fits else None
             if self.frame_size_wh is None:
                 self.frame_size_wh = (round(frame.shape[1] / s), round(frame.shape[0] / s))
         else:
@@ -309,8 +222,10 @@ class LiveTracker:
         x = t.kf.x
         t.travelled = max(t.travelled, math.hypot(x[0] - t.origin[0], x[1] - t.origin[1])
                           / max(1.0, float(x[3])))
+        slim = c.slim_aspect > 0 and t.hits >= c.slim_hits \
+            and float(x[3]) >= c.slim_aspect * float(x[2])
         if t.confirmed and t.track_id is None and t.misses == 0 \
-                and t.travelled >= c.min_travel and self._upright(t):
+                and (t.travelled >= c.min_travel or slim) and self._upright(t):
             t.track_id = self._next_id
             self._next_id += 1
 

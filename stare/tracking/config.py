@@ -1,0 +1,115 @@
+"""`LiveTracker`'s settings (`LiveTrackerConfig`) and its output (`TrackState`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .blobs import BlobConfig
+from .kalman import KalmanNoise
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """One track after a frame.
+
+    ``bbox_xywh_px``: box in full-resolution pixels (top-left x, y, width, height), the
+    filtered estimate (the prediction while coasting). ``position_std_px``: RMS standard
+    deviation of the centre from the Kalman covariance. ``misses``: frames since the last
+    detection (0 = detected in this frame). ``hits``: detections so far.
+    """
+
+    track_id: int
+    bbox_xywh_px: tuple[float, float, float, float]
+    position_std_px: float
+    frame_index: int
+    velocity_px_per_frame: tuple[float, float] = (0.0, 0.0)
+    hits: int = 0
+    misses: int = 0
+    confirmed: bool = True
+
+
+@dataclass(frozen=True)
+class LiveTrackerConfig:
+    """Settings of `LiveTracker`.
+
+    ``preview_scale``: preview pixels per full-resolution pixel when `LiveTracker.update`
+    gets no ``scale`` (0.5 = half-size preview). ``min_iou``/``max_distance``: the
+    association gate (`assignment`). ``min_hits``: consecutive hits to confirm a track.
+    ``max_misses``/``tentative_max_misses``: missed frames tolerated before a confirmed /
+    tentative track dies. ``merge_overlap``: see the module docstring, step 3.
+    ``birth_max_overlap``: a detection with more than this fraction of its area inside a
+    live track's box starts no track (a split blob of a tracked person).
+    ``min_travel``, ``still_speed_px`` (px/frame; 0 = no standing rule),
+    ``coast_report_frames``, ``max_misses_still``: reporting and death, module docstring
+    steps 7 and 8. ``fit_ratio`` (1 = never fit), ``fit_unmatched``, ``fit_search``,
+    ``fit_min_fill``: the mask fit of step 5 (see `blobs.fit_box`). ``protect_tracks``:
+    step 1 (off: on the synthetic scene wrong tracks then keep their blobs alive).
+    ``report_min_aspect``: a track whose box is flatter than this (height / width) is not
+    reported (step 7): a person stands upright, an open trunk lid or door alone does not.
+    ``slim_aspect`` (0 = off) and ``slim_hits``: a confirmed track at least this slim
+    (height / width) with at least ``slim_hits`` hits is reported without having
+    travelled (step 7): a person who got out of a car and stands at it is that slim,
+    doors, lids and a person merged with them are not. ``still_weight``: how much a
+    pixel of `BlobDetector.still` (foreground that has not changed for
+    ``BlobConfig.still_frames`` frames: an open door or lid, a parked box) counts in the
+    mask fit (step 5); at 0 a track whose person left a door or lid cannot stay on it
+    by fitting: it misses and dies.
+
+    The defaults are the best found on the default ``stare synth`` scene (README.md,
+    "Tracking"); the standing rule made it worse there, so it is off.
+    """
+
+    preview_scale: float = 1.0
+    blobs: BlobConfig = field(default_factory=BlobConfig)
+    noise: KalmanNoise = field(default_factory=KalmanNoise)
+    min_iou: float = 0.1
+    max_distance: float = 0.5
+    min_hits: int = 3
+    max_misses: int = 30
+    tentative_max_misses: int = 1
+    max_misses_still: int = 150
+    still_speed_px: float = 0.0
+    coast_report_frames: int = 2
+    min_travel: float = 0.5
+    merge_overlap: float = 0.5
+    birth_max_overlap: float = 0.3
+    fit_ratio: float = 2.5
+    fit_unmatched: bool = True
+    fit_search: float = 0.3
+    fit_min_fill: float = 0.25
+    protect_tracks: bool = False
+    report_min_aspect: float = 1.3
+    slim_aspect: float = 2.2
+    slim_hits: int = 5
+    still_weight: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_scale(self.preview_scale)
+        for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
+                     "coast_report_frames", "slim_hits"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
+                    or (name == "min_hits" and value < 1):
+                raise ValueError(f"{name} must be an integer >= {int(name == 'min_hits')}, "
+                                 f"got {value!r}")
+        if not (math.isfinite(self.fit_ratio) and self.fit_ratio >= 1):
+            raise ValueError(f"fit_ratio must be >= 1 (1: never fit), got {self.fit_ratio!r}")
+        for name in ("min_iou", "merge_overlap", "birth_max_overlap", "fit_min_fill",
+                     "still_weight"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        for name in ("max_distance", "still_speed_px", "min_travel", "fit_search",
+                     "report_min_aspect", "slim_aspect"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+def _check_scale(scale) -> float:
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) \
+            or not math.isfinite(scale) or not 0 < scale <= 16:
+        raise ValueError(f"the preview scale (preview px per full-res px) must be in (0, 16], "
+                         f"got {scale!r}")
+    return float(scale)
