@@ -116,18 +116,21 @@ def _live_count(svc: Service, service: str, camera: str) -> int:
     return count
 
 
-def _wait_for_peers(svc: Service, config: AnnotationsConfig) -> None:
-    wanted = {name: (config.parser_shards if name == "parser" else 1)
-              for name in config.wait_for if name}
+def _wait_for_peers(svc: Service, config) -> None:
+    """Wait up to ``config.start_timeout`` s until every ``config.wait_for`` service is live
+    for ``config.camera`` (``config.parser_shards`` parsers, if the config has them): the
+    sources (annotations, ingest, tracker, replay) use it before their first step."""
+    shards = getattr(config, "parser_shards", 1)
+    wanted = {name: (shards if name == "parser" else 1) for name in config.wait_for if name}
     deadline = time.monotonic() + config.start_timeout
     while wanted and not svc.stopping:
         missing = {n: k for n, k in wanted.items()
                    if _live_count(svc, n, config.camera) < k}
         if not missing:
-            log.info("%s: every service is live: %s", NAME, ", ".join(wanted))
+            log.info("%s: every service is live: %s", svc.name, ", ".join(wanted))
             return
         if time.monotonic() > deadline:
-            log.warning("%s: still not live after %g s: %s; starting anyway", NAME,
+            log.warning("%s: still not live after %g s: %s; starting anyway", svc.name,
                         config.start_timeout, ", ".join(missing))
             return
         svc.poll(0.1)

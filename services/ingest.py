@@ -236,23 +236,6 @@ def full_image(config: IngestConfig, image: np.ndarray, index: int, t_ns: int) -
                  zoom=1.0)
 
 
-def _wait_for_peers(svc: Service, config: IngestConfig) -> None:
-    from .annotations import _live_count
-
-    wanted = [name for name in config.wait_for if name]
-    deadline = time.monotonic() + config.start_timeout
-    while wanted and not svc.stopping:
-        missing = [n for n in wanted if _live_count(svc, n, config.camera) < 1]
-        if not missing:
-            log.info("%s: every service is live: %s", NAME, ", ".join(wanted))
-            return
-        if time.monotonic() > deadline:
-            log.warning("%s: still not live after %g s: %s; starting anyway", NAME,
-                        config.start_timeout, ", ".join(missing))
-            return
-        svc.poll(0.1)
-
-
 class TrackerPacing:
     """``--max-ahead``: holds back the frames of steps too far ahead of the tracker."""
 
@@ -283,6 +266,8 @@ class TrackerPacing:
 def play(svc: Service, config: IngestConfig, source: Any) -> int:
     """Publish every frame of ``source`` (see the module docstring); the exit status."""
     from stare.video import Pacer, SourceTimeout
+
+    from .annotations import _wait_for_peers
 
     pacing = TrackerPacing(svc, config) if config.max_ahead else None
     _wait_for_peers(svc, config)
