@@ -178,15 +178,13 @@ def with_durations(grammar: Grammar, models: Mapping[str, DurationModel]) -> tup
         replaced[name] = _chain(name, mix, model)
         taken.update(new)
     rules: list[Rule] = []
-    for rule in grammar.rules:
-        if rule.lhs in replaced:
-            if replaced[rule.lhs] is not None:
-                rules += replaced[rule.lhs]
-                replaced[rule.lhs] = None  # type: ignore[assignment]
-            continue
-        rules.append(Rule(rule.lhs, rule.rhs, rule.prob))
+    for rule in grammar.rules:  # a chain takes the place of its block's first rule
+        if rule.lhs not in replaced:
+            rules.append(Rule(rule.lhs, rule.rhs, rule.prob))
+        elif not any(r.lhs == rule.lhs for r in rules):
+            rules += replaced[rule.lhs]
     return (Grammar(grammar.name, tuple(rules), grammar.source, grammar.start),
-            sorted(k for k in blocks if k in replaced))
+            sorted(replaced))
 
 
 def grammar_text(grammar: Grammar, header: Sequence[str] = ()) -> str:
