@@ -195,18 +195,22 @@ def run(args: argparse.Namespace) -> int:
     except failures as error:  # a run over Zenoh failed
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 1
-    elapsed = time.perf_counter() - started
-    out = Path(args.out)
+    write_report(report, Path(args.out), time.perf_counter() - started, format_table(report))
+    return 0
+
+
+def write_report(report: dict, out: Path, elapsed: float, *tables: str) -> None:
+    """``OUT/report.json`` and ``OUT/roc.png``; print ``tables``, the calls saved, where."""
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(
         json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
     plot_roc(report, out / "roc.png")
-    print(format_table(report))
+    for table in tables:
+        print(table)
     saved = calls_saved(report)
     if saved:
         print(saved)
     print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
-    return 0
 
 
 def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
@@ -259,18 +263,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
     except (EvaluationError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
             ValueError, TypeError) as error:
         return fail(error)
-    elapsed = time.perf_counter() - started
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(
-        json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
-    plot_roc(report, out / "roc.png")
-    print(format_table(report))
-    print(format_cpu(report))
-    saved = calls_saved(report)
-    if saved:
-        print(saved)
-    print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
+    write_report(report, Path(args.out), time.perf_counter() - started,
+                 format_table(report), format_cpu(report))
     return 0
 
 
