@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo demo-parse grammars test lint bench bench-loop bench-soak fuzz clean
+.PHONY: demo demo-parse grammars person-model test lint bench bench-loop bench-soak fuzz clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -55,6 +55,19 @@ grammars: $(STAMP)
 		--seed 5
 	$(BIN)/stare fit-durations --annotations $(DURATIONS_TRAIN) \
 		--grammars pipelines/virat/grammars --out pipelines/virat/grammars-durations
+
+# The tracker's person-window model (models/person-windows): trained on four generated
+# 30 s scenes (seeds 20-23), scored on the default scene's seeds 0 and 1. ~3 minutes.
+PERSON_TRAIN := out/person-train
+
+person-model: $(STAMP)
+	rm -rf $(PERSON_TRAIN)
+	for s in 20 21 22 23 0 1; do \
+		$(BIN)/stare synth --out $(PERSON_TRAIN)/seed$$s --clips 1 --seconds 30 --seed $$s \
+			--no-progress || exit 1; done
+	$(BIN)/stare train-persons --data $(PERSON_TRAIN)/seed20 --data $(PERSON_TRAIN)/seed21 \
+		--data $(PERSON_TRAIN)/seed22 --data $(PERSON_TRAIN)/seed23 \
+		--test $(PERSON_TRAIN)/seed0 --test $(PERSON_TRAIN)/seed1 --out models/person-windows
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -37,7 +37,9 @@ services:
   tracker:
     <<: *service
     restart: "no"  # the source ends with the stream
-    command: ["python", "-m", "services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--step-frames", "15", "--lockstep", "--parser-shards", "2", "--camera", "cam0"]
+    volumes:
+      - ./models:/app/models:ro
+    command: ["python", "-m", "services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--person-model", "/app/models/person-windows", "--step-frames", "15", "--lockstep", "--parser-shards", "2", "--camera", "cam0"]
 
   attention:
     <<: *service

@@ -51,6 +51,7 @@ nodes:
     service: tracker
     parameters:
       tracking: live
+      person_model: ../models/person-windows  # `make person-model` (README.md, "Tracking")
       step_frames: ${ingest.step_frames}
       lockstep: true
       parser_shards: 2

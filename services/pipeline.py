@@ -52,7 +52,7 @@ SERVICES: dict[str, tuple[str, str]] = {
 #: Parameters that name files or directories.
 PATH_PARAMETERS = frozenset({"annotations", "grammars", "zenoh_config", "password_file",
                              "tls_root_ca", "tls_certificate", "tls_private_key",
-                             "model", "confusion_file"})
+                             "model", "confusion_file", "person_model"})
 
 _ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 

@@ -15,7 +15,9 @@ Writes: ``keys.tracks(camera)`` (`StepTracks`, one per step, boxes in full-resol
         with ``position_std_px``, ``ended_track_ids``, ``final=True`` on the last).
 
 ``--tracking live``: each preview is decoded (``cv2.imdecode``) and handed to
-`stare.tracking.LiveTracker` with scale ``width_px / region width``. ``--tracking
+`stare.tracking.LiveTracker` with scale ``width_px / region width``; its detections are
+the people the ``--person-model`` finds in the foreground blobs (default: the model
+shipped in ``models/person-windows``; ``none``: the blobs' boxes). ``--tracking
 groundtruth``: the persons of ``--annotations`` (`stare.tracking.GroundTruthTracker`) at
 each preview's frame index, so a replay or evaluation gets the truth aligned to the
 ingest's frames; the pixels are not decoded.
@@ -91,8 +93,11 @@ class TrackerConfig(ServiceConfig):
                                  max=100_000)
     min_hits: int = setting(3, "live: consecutive detections to confirm a track", min=1,
                             max=1000)
-    max_misses: int = setting(30, "live: missed frames before a moving track ends", min=0,
+    max_misses: int = setting(60, "live: missed frames before a track ends", min=0,
                               max=100_000)
+    person_model: str = setting(
+        "", "live: person-window model directory ('': models/person-windows of the source "
+            "tree; 'none': the foreground blobs' boxes are the detections)")
     opencv_threads: int = setting(
         1, "live: OpenCV worker threads (0: OpenCV's default, one per core)", min=0,
         max=1024)
@@ -138,8 +143,9 @@ def make_tracker(config: TrackerConfig):
     # the morphology would only compete with the ingest for them, and cost sync overhead.
     if config.opencv_threads:
         cv2.setNumThreads(config.opencv_threads)
-    return LiveTracker(LiveTrackerConfig(min_hits=config.min_hits,
-                                         max_misses=config.max_misses))
+    # a missing or bad model: ValueError naming the file (exit status 2)
+    return LiveTracker(LiveTrackerConfig.with_person_model(
+        config.person_model, min_hits=config.min_hits, max_misses=config.max_misses))
 
 
 def run(svc: Service, config: TrackerConfig) -> int:

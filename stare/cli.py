@@ -19,6 +19,7 @@ from . import (
     cli_durations,
     cli_eval,
     cli_parse,
+    cli_persons,
     cli_recording,
     cli_replay,
     cli_run,
@@ -44,6 +45,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "replay": (cli_replay.add_arguments, cli_replay.run),
     "view": (cli_view.add_arguments, cli_view.run),
     "train-detector": (cli_train.add_arguments, cli_train.run),
+    "train-persons": (cli_persons.add_arguments, cli_persons.run),
     "track-eval": (cli_track.add_arguments, cli_track.run),
     "fit-durations": (cli_durations.add_arguments, cli_durations.run),
 }

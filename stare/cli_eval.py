@@ -251,7 +251,7 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
         return fail("--grammars is required (or a --pipeline whose parser node names them)")
     pixel_fields = ("step_frames", "crop_size", "margin", "std_gain", "crop_every", "crop_quality",
                     "preview_scale", "preview_quality", "preview_every", "min_hits",
-                    "max_misses")
+                    "max_misses", "person_model")
     try:
         settings = PixelSettings(**{k: chosen[k] for k in pixel_fields if k in chosen})
         report = evaluate_pixels(

@@ -3,13 +3,16 @@
 ::
 
     stare track-eval CLIP_PREFIX_OR_DIR [--preview-scale 0.5] [--iou 0.5]
-                     [--jpeg-quality Q] [--preview-every K] [--max-frames N] [--json]
+                     [--jpeg-quality Q] [--preview-every K] [--max-frames N]
+                     [--person-model DIR|none] [--json]
 
 For every clip (a prefix, or each clip of a directory) the video ``PREFIX.mp4`` (or
 ``.avi``/``.mkv``/``.mov``) is decoded, each frame shrunk to the preview scale
 (``cv2.INTER_AREA``; with ``--jpeg-quality`` also JPEG-encoded and decoded, as the preview
 travels on the wire) and handed to `stare.tracking.LiveTracker`; its confirmed tracks are
 scored against the persons annotated in that exact frame (`stare.mot`, IoU >= ``--iou``).
+``--person-model``: the tracker's person-window model (default: the shipped
+``models/person-windows``; ``none``: the foreground blobs' boxes as detections).
 With ``--preview-every K`` only the frames the ingest's ``--preview-every K`` previews
 (every K-th of each ``--step-frames`` step, from its first) are tracked and scored.
 Prints a table per clip and overall (or ``--json``). Bad input exits 2 with one line.
@@ -47,6 +50,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frames per step, for --preview-every (default 15)")
     parser.add_argument("--max-frames", type=positive_int, default=None, metavar="N",
                         help="only the first N frames of each clip")
+    parser.add_argument("--person-model", default="", metavar="DIR|none",
+                        help="person-window model directory (default: models/person-windows;"
+                             " none: the blobs' boxes)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -140,6 +146,7 @@ def format_table(rows: dict[str, dict]) -> str:
 def run(args: argparse.Namespace) -> int:
     """Score the live tracker against a clip's annotations (MOTA, IDF1, ID switches)."""
     from .mot import summarize
+    from .tracking import LiveTrackerConfig
 
     if args.preview_scale > 1 or args.iou > 1:
         print(f"{PROG}: error: --preview-scale and --iou must be in (0, 1]", file=sys.stderr)
@@ -153,7 +160,9 @@ def run(args: argparse.Namespace) -> int:
             runs[prefix.name] = track_clip(
                 prefix, preview_scale=args.preview_scale, iou=args.iou,
                 jpeg_quality=args.jpeg_quality, max_frames=args.max_frames,
-                preview_every=args.preview_every, step_frames=args.step_frames)
+                preview_every=args.preview_every, step_frames=args.step_frames,
+                config=LiveTrackerConfig.with_person_model(args.person_model,
+                                                           preview_scale=args.preview_scale))
     except (FileNotFoundError, ValueError) as error:
         print(f"{PROG}: error: {' '.join(str(error).split())}", file=sys.stderr)
         return 2
@@ -167,7 +176,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({"preview_scale": args.preview_scale, "iou": args.iou,
                           "jpeg_quality": args.jpeg_quality,
-                          "preview_every": args.preview_every, "clips": rows}, indent=1,
+                          "preview_every": args.preview_every,
+                          "person_model": args.person_model or "default", "clips": rows},
+                         indent=1,
                          allow_nan=False))
     else:
         print(format_table(rows))

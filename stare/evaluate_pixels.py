@@ -224,8 +224,8 @@ def pipeline_settings(path: str | Path) -> dict:
     ``preview_scale``, ``preview_quality``, ``preview_every`` (ingest), ``crop_size``,
     ``margin``,
     ``std_gain``, ``crop_every``, ``crop_quality`` (eptz; None when its ``crop_encoding``
-    is ``bgr8``), ``min_hits``, ``max_misses`` (tracker). Keys absent from the file are
-    absent here. `services.pipeline.PipelineError` names the file."""
+    is ``bgr8``), ``min_hits``, ``max_misses``, ``person_model`` (tracker). Keys absent
+    from the file are absent here. `services.pipeline.PipelineError` names the file."""
     from services.pipeline import apply_sets, load_pipeline
 
     pipeline = apply_sets(load_pipeline(path), [])
@@ -236,7 +236,7 @@ def pipeline_settings(path: str | Path) -> dict:
               "ingest": ("step_frames", "preview_scale", "preview_quality", "preview_every"),
               "eptz": ("crop_size", "margin", "std_gain", "crop_every", "crop_encoding",
                        "crop_quality"),
-              "tracker": ("min_hits", "max_misses")}
+              "tracker": ("min_hits", "max_misses", "person_model")}
     for service, names in wanted.items():
         params = _node(pipeline, service)
         out.update({k: params[k] for k in names if params.get(k) is not None})

@@ -67,7 +67,8 @@ class PixelSettings:
     preview_quality: int | None = 80
     preview_every: int = 1
     min_hits: int = 3
-    max_misses: int = 30
+    max_misses: int = 60
+    person_model: str = ""
     match_iou: float = 0.25
 
     def __post_init__(self) -> None:
@@ -86,7 +87,8 @@ class PixelSettings:
                 "crop_quality": self.crop_quality,
                 "preview_scale": self.preview_scale, "preview_quality": self.preview_quality,
                 "preview_every": self.preview_every, "min_hits": self.min_hits,
-                "max_misses": self.max_misses, "match_iou": self.match_iou}
+                "max_misses": self.max_misses, "person_model": self.person_model,
+                "match_iou": self.match_iou}
 
 
 @dataclass
@@ -306,10 +308,10 @@ def extract_clip(clip: Clip, video: str | Path, features: FeatureConfig,
         from .tracking import LiveTracker, LiveTrackerConfig
         from .tracking.steps import StepAssembler
 
-        assembler = StepAssembler(LiveTracker(LiveTrackerConfig(
-            preview_scale=settings.preview_scale, min_hits=settings.min_hits,
-            max_misses=settings.max_misses)), camera_id, settings.step_frames, live=True,
-            clock=lambda: 0)
+        assembler = StepAssembler(LiveTracker(LiveTrackerConfig.with_person_model(
+            settings.person_model, preview_scale=settings.preview_scale,
+            min_hits=settings.min_hits, max_misses=settings.max_misses)), camera_id,
+            settings.step_frames, live=True, clock=lambda: 0)
     gt_steps = list(source.steps()) if assembler is None else []
     sf = settings.step_frames
     capture = cv2.VideoCapture(str(video))

@@ -68,8 +68,9 @@ def test_argument_checks():
 
 def test_track_eval_scores_the_rectangles_clip(tmp_path, capsys):
     write_rectangles_clip(tmp_path / "RECT_000", n_frames=100)
+    # rectangles, not people: the blobs' boxes are the detections
     assert main(["track-eval", str(tmp_path), "--preview-scale", "0.5", "--json",
-                 "--jpeg-quality", "90"]) == 0
+                 "--jpeg-quality", "90", "--person-model", "none"]) == 0
     report = json.loads(capsys.readouterr().out)
     clip = report["clips"]["RECT_000"]
     assert clip["frames"] == 100 and clip["people"] == 2

@@ -302,3 +302,14 @@ def test_visible_boxes_are_the_extent_of_each_persons_visible_pixels():
     person = next(p for p in plan.people if p.car_id is not None)
     assert [tuple(r.bbox) for r in objects if r.object_id == person.track_id][:3] == [
         b for b in seen[person.track_id] if b[2] > 0][:3]
+
+
+def test_nobody_jumps_between_frames():
+    # Two actions at different spots planned back to back (get out at the door, then open
+    # the trunk) used to teleport the person ~1.2 body heights in one frame.
+    for seed in range(3):
+        plan = plan_scene(SceneSpec(seed=seed, seconds=30))
+        for person in plan.people:
+            foot = np.asarray(person.foot)
+            step = np.hypot(*np.diff(foot, axis=0).T) / np.asarray(person.height)[1:]
+            assert step.size == 0 or step.max() < 0.1, (seed, person.track_id, step.max())

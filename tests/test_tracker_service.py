@@ -99,7 +99,8 @@ def test_live_tracker_service_keeps_ids_and_counts_bad_payloads(router, zsession
     frames = [f for f, _ in moving_rectangles(N_FRAMES)]
     tracks = Collector(zsession, keys.tracks(camera), StepTracks)
     stats = Collector(zsession, keys.stats("tracker", f"tracker-{camera}"), ServiceStats)
-    proc = _start(router, tmp_path / "tracker.log", camera)
+    # rectangles, not people: the blobs' boxes are the detections
+    proc = _start(router, tmp_path / "tracker.log", camera, "--person-model", "none")
     try:
         _play(zsession, camera, tracks, frames, bad=True)
         assert proc.wait(15) == 0
@@ -202,3 +203,14 @@ def test_decode_raw_previews(encoding):
     msg = Image(camera_id="c", step=0, t_ns=0, frame_index=0, region_xywh_px=(0, 0, 12, 8),
                 width_px=6, height_px=4, encoding=encoding, data=pixels.tobytes())
     np.testing.assert_array_equal(decode_preview(msg), pixels)
+
+
+def test_a_missing_person_model_is_an_error_naming_it(router, tmp_path):
+    proc = _start(router, tmp_path / "tracker.log", "trk9", "--person-model",
+                  str(tmp_path / "no-model"))
+    try:
+        assert proc.wait(30) == 2
+    finally:
+        stop_process(proc)
+    log = (tmp_path / "tracker.log").read_text()
+    assert f"{tmp_path / 'no-model' / 'model.json'}: no such file" in log, log

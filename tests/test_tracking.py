@@ -307,7 +307,8 @@ def match_ids(states, truth) -> dict[int, int]:
 def test_ids_stay_stable_through_a_crossing_in_an_mp4(tmp_path):
     video = write_rectangles_clip(tmp_path / "RECT_000", n_frames=100)
     cap = cv2.VideoCapture(str(video))
-    tracker = LiveTracker(LiveTrackerConfig(preview_scale=0.5))
+    # rectangles, not people: the blobs' boxes are the detections
+    tracker = LiveTracker(LiveTrackerConfig.blob_boxes(preview_scale=0.5))
     seen: dict[int, set[int]] = {1: set(), 2: set()}
     truths = moving_rectangles(100)
     matched_frames = 0

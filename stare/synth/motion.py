@@ -4,7 +4,9 @@ A person working at a car stands at the car's trunk (right end) for open, close,
 load and unload, and beside its driver's door for getout and getin. Between actions
 they walk at about 0.8 body heights per second, taking a detour when the next spot is
 too close for the time the plan gives them, and always around the cars' footprints (the
-ground under a car in the image), so nobody walks through a car. Action poses follow the
+ground under a car in the image), so nobody walks through a car. An action planned
+right after one at another spot (get out at the door, then open the trunk) starts by
+walking there: nobody jumps. Action poses follow the
 action's progress: reaching up to the lid, leaning into the trunk, lifting the box,
 turning and bending to put it down (or the reverse for loading).
 """
@@ -164,9 +166,19 @@ def person_motion(rng, segments, car_box, spec: SceneSpec, rects, scale: float):
         n = seg.n_frames
         if seg.symbol != WANDER:
             a = anchor(seg.symbol, car_box)
-            for k in range(n):
+            walk = 0
+            if prev is not None and math.dist(prev, a) > 1.0:
+                # The plan may put two actions at different spots back to back (get out at
+                # the door, then open the trunk): the person walks there in the action's
+                # first frames (at most half of them) instead of jumping.
+                speed = 0.8 * scale * person_height(a[1], spec.height) / fps
+                walk = min(n // 2, max(1, math.ceil(math.dist(prev, a) / speed)))
+                pts, dist = _walk(_avoid([prev, a], rects), walk + 1)
+                _append_walk(feet, poses, pts[1:], dist[1:], scale, spec)
+            m = n - walk
+            for k in range(m):
                 feet.append(a)
-                poses.append(_action_pose(seg.symbol, k / max(1, n - 1))[0])
+                poses.append(_action_pose(seg.symbol, k / max(1, m - 1))[0])
             prev = a
             continue
         nxt = segments[i + 1].symbol if i + 1 < len(segments) else None
@@ -185,14 +197,21 @@ def person_motion(rng, segments, car_box, spec: SceneSpec, rects, scale: float):
             path = _route(rng, prev, anchor(nxt, car_box), length, spec)
             path = [path[0], *(push_out(q, rects) for q in path[1:-1]), path[-1]]
         pts, dist = _walk(_avoid(path, rects), n)
-        for k in range(n):
-            p = (float(pts[k, 0]), float(pts[k, 1]))
-            step = pts[min(k + 1, n - 1), 0] - pts[max(k - 1, 0), 0]
-            facing = 1 if step >= 0 else -1
-            if poses and abs(step) < 1e-6:
-                facing = poses[-1].facing
-            h = scale * person_height(p[1], spec.height)
-            poses.append(Pose(facing, phase=2 * math.pi * dist[k] / (0.8 * h), stride=1.0))
-            feet.append(p)
+        _append_walk(feet, poses, pts, dist, scale, spec)
         prev = (float(pts[-1, 0]), float(pts[-1, 1]))
     return np.array(feet, dtype=float), poses
+
+
+def _append_walk(feet: list, poses: list, pts: np.ndarray, dist: np.ndarray, scale: float,
+                 spec: SceneSpec) -> None:
+    """Walking poses along foot points ``pts`` (``dist``: the distance walked at each)."""
+    n = len(pts)
+    for k in range(n):
+        p = (float(pts[k, 0]), float(pts[k, 1]))
+        step = pts[min(k + 1, n - 1), 0] - pts[max(k - 1, 0), 0]
+        facing = 1 if step >= 0 else -1
+        if poses and abs(step) < 1e-6:
+            facing = poses[-1].facing
+        h = scale * person_height(p[1], spec.height)
+        poses.append(Pose(facing, phase=2 * math.pi * dist[k] / (0.8 * h), stride=1.0))
+        feet.append(p)

@@ -27,6 +27,9 @@ Then per frame (`BlobDetector.detect`):
    standing at a car, keeps changing somewhere (limbs, gait) and sensor noise flickers
    over the rest. The tracker's mask fit ignores them (`LiveTrackerConfig.still_weight`).
    Dropping them from the blobs instead cut people standing still out of them.
+5. ``moved``: the pixels (foreground or not) where some channel differs from the
+   previous frame's by more than ``moved_diff``: limbs and gaits, for
+   `stare.tracking.persons`.
 
 Sizes are in pixels of the frame handed in (the low-resolution preview); the tracker
 scales them back to full resolution.
@@ -55,7 +58,8 @@ class BlobConfig:
     changed and stayed joins the background once its new component's weight
     ``1 - (1 - rate)^n`` exceeds ``1 - background_ratio``; at rate 0.002 and ratio 0.7
     that takes ~180 frames (6 s at 30 fps), so a person standing at a trunk stays
-    foreground that long. ``still_frames`` (0 = off) and ``still_diff``: step 4.
+    foreground that long. ``still_frames`` (0 = off) and ``still_diff``: step 4;
+    ``moved_diff``: step 5.
     """
 
     history: int = 300
@@ -73,10 +77,12 @@ class BlobConfig:
     min_aspect: float = 0.0
     still_frames: int = 30
     still_diff: int = 12
+    moved_diff: int = 15
 
     def __post_init__(self) -> None:
         _positive_int("still_frames", self.still_frames, zero=True)
         _positive_int("still_diff", self.still_diff)
+        _positive_int("moved_diff", self.moved_diff)
         _positive_int("history", self.history)
         _positive_int("open_px", self.open_px, zero=True)
         _positive_int("close_px", self.close_px, zero=True)
@@ -131,6 +137,7 @@ class BlobDetector:
         self._video_frames = 0  # frames_seen counting the frames skipped between calls
         self.mask: np.ndarray | None = None
         self.still: np.ndarray | None = None
+        self.moved: np.ndarray | None = None
         self._age: np.ndarray | None = None
         self._previous: np.ndarray | None = None
 
@@ -198,8 +205,11 @@ class BlobDetector:
         if self._close is not None:
             mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, self._close)
         self.mask = mask
+        diff = None if self._previous is None else cv2.absdiff(frame, self._previous)
+        self._previous = frame.copy()
+        self.moved = _above(diff, c.moved_diff, mask.shape)
         if c.still_frames:
-            self._still(frame, mask, int(frames))
+            self._still(diff, mask, int(frames))
         _n, _labels, stats, _centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
         stats = stats[1:]  # label 0 is the background
         area = stats[:, cv2.CC_STAT_AREA].astype(float)
@@ -211,20 +221,25 @@ class BlobDetector:
                                 cv2.CC_STAT_HEIGHT]]
         return boxes.astype(float).reshape(-1, 4)
 
-    def _still(self, frame: np.ndarray, mask: np.ndarray, frames: int) -> None:
+    def _still(self, diff: np.ndarray | None, mask: np.ndarray, frames: int) -> None:
         """Step 4: ``still`` (uint8, 255 = still), the foreground pixels unchanged (every
         channel within ``still_diff`` of the previous frame) for ``still_frames`` frames."""
-        if self._age is None or self._previous is None:
+        if self._age is None or diff is None:
             self._age = np.zeros(mask.shape, np.uint16)
         else:
-            d = self.config.still_diff - 1
-            same = cv2.inRange(cv2.absdiff(frame, self._previous), (0, 0, 0) if
-                               frame.ndim == 3 else 0, (d, d, d) if frame.ndim == 3 else d)
-            same = cv2.bitwise_and(same, mask)
+            same = cv2.bitwise_and(cv2.bitwise_not(
+                _above(diff, self.config.still_diff - 1, mask.shape)), mask)
             age = cv2.add(self._age, np.full(mask.shape, min(frames, 60_000), np.uint16))
             self._age = cv2.bitwise_and(age, age, mask=same)  # saturating, 0 where moved
-        self._previous = frame.copy()
         self.still = cv2.compare(self._age, self.config.still_frames, cv2.CMP_GE)
+
+
+def _above(diff: np.ndarray | None, level: int, shape) -> np.ndarray:
+    """255 where some channel of ``diff`` exceeds ``level`` (all 0 without a diff)."""
+    if diff is None:
+        return np.zeros(shape, np.uint8)
+    low, high = ((0, 0, 0), (level, level, level)) if diff.ndim == 3 else (0, level)
+    return cv2.bitwise_not(cv2.inRange(diff, low, high))
 
 
 def mask_integral(mask: np.ndarray, still: np.ndarray | None = None,

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 from .blobs import BlobConfig
 from .kalman import KalmanNoise
+from .persons import default_model_dir
 
 
 @dataclass(frozen=True)
@@ -56,8 +57,22 @@ class LiveTrackerConfig:
     mask fit (step 5); at 0 a track whose person left a door or lid cannot stay on it
     by fitting: it misses and dies.
 
+    ``person_model``: directory of a `persons.PersonWindowModel` (default: the one
+    shipped in ``models/person-windows``): the detections are the person windows found
+    in the blobs (`persons.PersonWindows`, windows scoring at least ``person_threshold``,
+    overlapping by at most ``person_overlap`` IoU); None: the blobs' boxes themselves.
+    ``hold_size_on_miss``: a track that misses stops changing size while it coasts
+    (`kalman.BoxKalman.hold_size`), so a person hidden behind a car for a second keeps
+    a box the gate can match again. ``appearance_gate`` (`appearance.distance`, 1 =
+    off) and ``appearance_frames``: a confirmed track whose detections look like
+    someone else for that many frames in a row ends there, and the detection starts a
+    new track (module docstring, step 4).
+
     The defaults are the best found on the default ``stare synth`` scene (README.md,
-    "Tracking"); the standing rule made it worse there, so it is off.
+    "Tracking"): with person windows, doors, lids and merged blobs no longer come out as
+    detections, so the rules that guarded against them (travel before reporting, the
+    mask fit) cost more than they save and are off. `blob_boxes` gives the settings
+    that were best with the blobs' boxes as detections.
     """
 
     preview_scale: float = 1.0
@@ -66,26 +81,65 @@ class LiveTrackerConfig:
     min_iou: float = 0.1
     max_distance: float = 0.5
     min_hits: int = 3
-    max_misses: int = 30
+    max_misses: int = 60
     tentative_max_misses: int = 1
     max_misses_still: int = 150
     still_speed_px: float = 0.0
     coast_report_frames: int = 2
-    min_travel: float = 0.5
+    min_travel: float = 0.0
     merge_overlap: float = 0.5
     birth_max_overlap: float = 0.3
-    fit_ratio: float = 2.5
-    fit_unmatched: bool = True
+    fit_ratio: float = 1.0
+    fit_unmatched: bool = False
     fit_search: float = 0.3
     fit_min_fill: float = 0.25
     protect_tracks: bool = False
-    report_min_aspect: float = 1.3
+    report_min_aspect: float = 1.0
     slim_aspect: float = 2.2
     slim_hits: int = 5
     still_weight: float = 0.0
+    person_model: str | None = field(default_factory=lambda: str(default_model_dir()))
+    person_threshold: float = 0.85
+    person_overlap: float = 0.3
+    hold_size_on_miss: bool = True
+    appearance_gate: float = 0.66
+    appearance_frames: int = 3
+
+    @classmethod
+    def with_person_model(cls, person_model: str, **changes) -> LiveTrackerConfig:
+        """The settings for a ``person_model`` as services and pipelines name it: a model
+        directory, ``''`` for the shipped one, ``'none'`` for `blob_boxes`."""
+        if person_model == "none":
+            return cls.blob_boxes(**changes)
+        return cls(person_model=person_model or str(default_model_dir()), **changes)
+
+    @classmethod
+    def blob_boxes(cls, **changes) -> LiveTrackerConfig:
+        """The settings that were best with the blobs' boxes as the detections (no
+        person-window model), with ``changes`` applied."""
+        settings = {"person_model": None, "max_misses": 30, "min_travel": 0.5,
+                    "fit_ratio": 2.5, "fit_unmatched": True, "report_min_aspect": 1.3,
+                    "hold_size_on_miss": False, "appearance_gate": 1.0}
+        return cls(**{**settings, **changes})
 
     def __post_init__(self) -> None:
         _check_scale(self.preview_scale)
+        if self.person_model is not None and (not isinstance(self.person_model, str)
+                                              or not self.person_model):
+            raise ValueError(f"person_model must be a model directory or None, "
+                             f"got {self.person_model!r}")
+        if not 0 < self.person_threshold < 1:
+            raise ValueError(f"person_threshold must be in (0, 1), "
+                             f"got {self.person_threshold!r}")
+        if not 0 < self.appearance_gate <= 1:
+            raise ValueError(f"appearance_gate must be in (0, 1] (1: off), "
+                             f"got {self.appearance_gate!r}")
+        if isinstance(self.appearance_frames, bool) \
+                or not isinstance(self.appearance_frames, int) or self.appearance_frames < 1:
+            raise ValueError(f"appearance_frames must be an integer >= 1, "
+                             f"got {self.appearance_frames!r}")
+        if not 0 <= self.person_overlap < 1:
+            raise ValueError(f"person_overlap must be in [0, 1), got {self.person_overlap!r}")
         for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
                      "coast_report_frames", "slim_hits"):
             value = getattr(self, name)

@@ -117,6 +117,11 @@ class BoxKalman:
                 self.x[i] = 1.0
                 self.x[_DIM + i] = max(0.0, self.x[_DIM + i])
 
+    def hold_size(self) -> None:
+        """Stop the size's change (velocity 0): a box nobody measured keeps its size
+        rather than shrinking or growing on its last trend while it coasts."""
+        self.x[_DIM + 2:] = 0.0
+
     def update(self, box_xywh) -> None:
         """Correct the state with a measured box ``(x, y, w, h)``."""
         z = xywh_to_z(_check_box(box_xywh))

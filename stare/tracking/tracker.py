@@ -1,4 +1,4 @@
-"""The live tracker: blobs on the low-resolution view, one Kalman filter per person.
+"""The live tracker: people in the blobs of the low-resolution view, a Kalman filter each.
 
 `LiveTracker.update(frame_or_detections, frame_index)` handles one frame, like norfair's
 ``Tracker.update``, and returns the confirmed tracks as `TrackState` (full-resolution
@@ -10,15 +10,22 @@ pixels). Per frame:
    the background model's learning (`BlobDetector.detect`'s ``protect``), so a person
    standing at a trunk does not fade into the background while an open door, a trunk
    lid or a ghost does;
-2. detections: `BlobDetector` boxes of the preview frame divided by the preview scale, or
-   boxes handed in directly (already in full-resolution pixels);
+2. detections: the person windows (`persons.PersonWindows`, with ``person_model``) found
+   in the `BlobDetector` blobs of the preview frame, or without a model the blobs' boxes,
+   divided by the preview scale; or boxes handed in directly (already in
+   full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
    two or more confirmed tracks is people passing each other; those tracks coast on their
    prediction (no miss counted) and the merged blob updates nobody and starts nothing,
    so identities survive a crossing;
 4. association (`assignment.associate`, Hungarian with IoU/distance gating), confirmed
    tracks first, then tentative tracks on the detections left, so a new spurious track
-   cannot take a confirmed track's detection;
+   cannot take a confirmed track's detection. With a preview frame, each confirmed
+   track keeps a running mean of its person's colours (`appearance`); when its matched
+   detection has looked like someone else (``appearance_gate``) for
+   ``appearance_frames`` frames in a row, the track ends and that detection is free to
+   start a new one: a person got into a car and another got out of the same door, with
+   no frame between them in which the door was empty;
 5. matched tracks are updated; with a preview frame, a confirmed track whose blob has
    more than ``fit_ratio`` times the area of its last blob (it merged with an open door,
    a trunk lid, a carried box) or that has no blob (``fit_unmatched``: partly hidden or
@@ -26,7 +33,8 @@ pixels). Per frame:
    size around its prediction to cover the most foreground (`blobs.fit_box`; foreground
    that has stayed unchanged, `BlobDetector.still`, counts ``still_weight``: a track
    whose person walked away from an open door or lid does not stay on it); unmatched
-   tracks without such a fit count a miss per frame elapsed;
+   tracks without such a fit count a miss per frame elapsed (and, with
+   ``hold_size_on_miss``, stop changing size);
 6. birth: an unmatched detection lying mostly outside every track's box starts a
    tentative track; it is confirmed after ``min_hits`` consecutive hits;
 7. reporting: a confirmed track is reported (and given the next id, 1, 2, ...) once its
@@ -53,17 +61,22 @@ import math
 
 import numpy as np
 
+from .appearance import appearance, distance
 from .assignment import as_boxes, associate
 from .blobs import BlobDetector, fit_box, mask_integral
 from .config import LiveTrackerConfig, TrackState, _check_scale
 from .kalman import BoxKalman, KalmanNoise
+from .persons import PersonWindowModel, PersonWindows
 
 __all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
+
+#: Weight of each new look in a track's running mean appearance.
+LOOK_RATE = 0.1
 
 
 class _Track:
     __slots__ = ("kf", "track_id", "confirmed", "hits", "streak", "misses", "origin",
-                 "travelled", "size")
+                 "travelled", "size", "look", "strange")
 
     def __init__(self, box, noise: KalmanNoise) -> None:
         self.kf = BoxKalman(box, noise)
@@ -75,6 +88,8 @@ class _Track:
         self.origin = (float(self.kf.x[0]), float(self.kf.x[1]))
         self.travelled = 0.0  # farthest distance from the origin, in box heights
         self.size = np.asarray(box, dtype=float)[2:].copy()  # of the last blob measured
+        self.look: np.ndarray | None = None  # running mean of `appearance.appearance`
+        self.strange = 0  # frames in a row its detection looked like someone else
 
     def state(self, frame_index: int) -> TrackState:
         return TrackState(
@@ -98,6 +113,10 @@ class LiveTracker:
                  frame_size_wh: tuple[int, int] | None = None) -> None:
         self.config = config or LiveTrackerConfig()
         self.blobs = BlobDetector(self.config.blobs)
+        c = self.config
+        self.persons = None if not c.person_model else PersonWindows(
+            PersonWindowModel.load(c.person_model), threshold=c.person_threshold,
+            overlap=c.person_overlap)
         self.frame_size_wh = frame_size_wh
         self._tracks: list[_Track] = []
         self._next_id = 1
@@ -105,6 +124,7 @@ class LiveTracker:
         self.ended_track_ids: tuple[int, ...] = ()
         self.last_detections = np.zeros((0, 4))
         self._fit: tuple[np.ndarray, float] | None = None
+        self._frame = None  # (preview, mask, scale) for the appearance gate
 
     @property
     def last_frame_index(self) -> int | None:
@@ -140,7 +160,13 @@ class LiveTracker:
             frame = frame_or_detections
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
-            boxes = self.blobs.detect(frame, protect=protect, frames=dt) / s
+            boxes = self.blobs.detect(frame, protect=protect, frames=dt)
+            if self.persons is not None and len(boxes):
+                boxes = self.persons.find(boxes, self.blobs.mask, self.blobs.still,
+                                          self.blobs.moved)
+            boxes = boxes / s
+            self._frame = (frame, self.blobs.mask, s) if self.config.appearance_gate < 1 \
+                and self.blobs.mask is not None else None
             fits = self.config.fit_ratio > 1 and self.blobs.mask is not None
             self._fit = (mask_integral(self.blobs.mask, self.blobs.still, self.config.still_weight),
                          s) if fits else None
@@ -149,6 +175,7 @@ class LiveTracker:
         else:
             boxes = detections
             self._fit = None
+            self._frame = None
         self._last_frame = frame_index
         self.last_detections = boxes
         self._step(boxes, dt)
@@ -174,14 +201,20 @@ class LiveTracker:
         merged_tracks, merged_dets = self._merges(predicted, confirmed, boxes)
         free = [j for j in range(len(boxes)) if j not in merged_dets]
         matched: dict[int, int] = {}
+        replaced: set[int] = set()  # tracks whose person someone else took the place of
         for group in ([i for i in confirmed if i not in merged_tracks], tentative):
             if not group or not free:
                 continue
             result = associate(predicted[group], boxes[free], min_iou=c.min_iou,
                                max_distance=c.max_distance)
+            strangers = []
             for ti, dj in result.matches:
-                matched[group[ti]] = free[dj]
-            free = [free[j] for j in result.unmatched_detections]
+                if self._stranger(self._tracks[group[ti]], boxes[free[dj]]):
+                    strangers.append(free[dj])
+                    replaced.add(group[ti])
+                else:
+                    matched[group[ti]] = free[dj]
+            free = [free[j] for j in result.unmatched_detections] + strangers
         for i, t in enumerate(self._tracks):
             measured = boxes[matched[i]] if i in matched else None
             if t.confirmed and i not in merged_tracks and self._fit is not None and (
@@ -191,6 +224,8 @@ class LiveTracker:
             elif measured is not None:
                 t.size = measured[2:].copy()
             if measured is not None:
+                if not t.strange:
+                    self._remember_look(t, measured)
                 t.kf.update(measured)
                 t.hits += 1
                 t.streak += 1
@@ -198,8 +233,12 @@ class LiveTracker:
             elif i not in merged_tracks:
                 t.misses += dt
                 t.streak = 0
+                if c.hold_size_on_miss:
+                    t.kf.hold_size()
             self._promote(t)
-        self._births(boxes[free])
+        for i in replaced:  # its person is gone: it dies now, and frees its place
+            self._tracks[i].misses = max(self._tracks[i].misses, c.max_misses + 1)
+        self._births(boxes[free], skip=replaced)
         self._deaths()
 
     def _fitted(self, t: _Track):
@@ -248,11 +287,36 @@ class LiveTracker:
                 dets.add(j)
         return tracks, dets
 
-    def _births(self, boxes: np.ndarray) -> None:
+    def _look(self, box: np.ndarray) -> np.ndarray | None:
+        if self._frame is None:
+            return None
+        frame, mask, s = self._frame
+        return appearance(frame, mask, np.asarray(box, dtype=float) * s)
+
+    def _remember_look(self, t: _Track, box: np.ndarray) -> None:
+        look = self._look(box)
+        if look is not None:
+            t.look = look if t.look is None else (1 - LOOK_RATE) * t.look + LOOK_RATE * look
+
+    def _stranger(self, t: _Track, box: np.ndarray) -> bool:
+        """Whether a confirmed track's detection has looked like someone else for
+        ``appearance_frames`` frames in a row (a person got into a car and another got
+        out of it where they vanished); a single odd look (a door in front) is not."""
+        if not t.confirmed or t.look is None:
+            return False
+        look = self._look(box)
+        if look is None or distance(look, t.look) <= self.config.appearance_gate:
+            t.strange = 0
+            return False
+        t.strange += 1
+        return t.strange >= self.config.appearance_frames
+
+    def _births(self, boxes: np.ndarray, skip: set[int] = frozenset()) -> None:
         if not len(boxes):
             return
-        if self._tracks:
-            current = np.array([t.kf.box_xywh for t in self._tracks])
+        others = [t for i, t in enumerate(self._tracks) if i not in skip]
+        if others:
+            current = np.array([t.kf.box_xywh for t in others])
             inside = _inside_fraction(boxes, current).max(axis=1)  # of each detection
         else:
             inside = np.zeros(len(boxes))
