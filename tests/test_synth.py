@@ -306,10 +306,15 @@ def test_visible_boxes_are_the_extent_of_each_persons_visible_pixels():
 
 def test_nobody_jumps_between_frames():
     # Two actions at different spots planned back to back (get out at the door, then open
-    # the trunk) used to teleport the person ~1.2 body heights in one frame.
+    # the trunk) used to teleport the person ~1.2 body heights in one frame; now the door
+    # action carries the walk, and the trunk actions none.
     for seed in range(3):
         plan = plan_scene(SceneSpec(seed=seed, seconds=30))
         for person in plan.people:
             foot = np.asarray(person.foot)
             step = np.hypot(*np.diff(foot, axis=0).T) / np.asarray(person.height)[1:]
             assert step.size == 0 or step.max() < 0.1, (seed, person.track_id, step.max())
+            for seg in person.segments:
+                if seg.symbol in ("open", "close", "load", "unload"):
+                    a, b = seg.start_frame - person.first_frame, seg.end_frame - person.first_frame
+                    assert np.ptp(foot[a:b], axis=0).max() < 1e-6, (seed, seg)

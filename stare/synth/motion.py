@@ -4,11 +4,12 @@ A person working at a car stands at the car's trunk (right end) for open, close,
 load and unload, and beside its driver's door for getout and getin. Between actions
 they walk at about 0.8 body heights per second, taking a detour when the next spot is
 too close for the time the plan gives them, and always around the cars' footprints (the
-ground under a car in the image), so nobody walks through a car. An action planned
-right after one at another spot (get out at the door, then open the trunk) starts by
-walking there: nobody jumps. Action poses follow the
-action's progress: reaching up to the lid, leaning into the trunk, lifting the box,
-turning and bending to put it down (or the reverse for loading).
+ground under a car in the image), so nobody walks through a car. Two actions planned
+back to back at different spots (get out at the door, then open the trunk) are joined
+by a walk inside the door action: getting out ends by walking away from the door,
+getting in starts by walking to it; nobody jumps, and the trunk actions stay pure.
+Action poses follow the action's progress: reaching up to the lid, leaning into the
+trunk, lifting the box, turning and bending to put it down (or the reverse for loading).
 """
 
 from __future__ import annotations
@@ -169,12 +170,22 @@ def person_motion(rng, segments, car_box, spec: SceneSpec, rects, scale: float):
             walk = 0
             if prev is not None and math.dist(prev, a) > 1.0:
                 # The plan may put two actions at different spots back to back (get out at
-                # the door, then open the trunk): the person walks there in the action's
-                # first frames (at most half of them) instead of jumping.
+                # the door, then open the trunk): the person walks there instead of
+                # jumping, within the door action (getting out ends by walking away from
+                # the door, getting in starts by walking to it; at most half of its
+                # frames), so that the trunk actions stay what they are.
                 speed = 0.8 * scale * person_height(a[1], spec.height) / fps
-                walk = min(n // 2, max(1, math.ceil(math.dist(prev, a) / speed)))
-                pts, dist = _walk(_avoid([prev, a], rects), walk + 1)
-                _append_walk(feet, poses, pts[1:], dist[1:], scale, spec)
+                need = max(1, math.ceil(math.dist(prev, a) / speed))
+                previous = segments[i - 1]
+                if previous.symbol == "getout" and previous.n_frames >= 2:
+                    back = min(previous.n_frames // 2, need)
+                    pts, dist = _walk(_avoid([prev, a], rects), back + 1)
+                    del feet[-back:], poses[-back:]
+                    _append_walk(feet, poses, pts[1:], dist[1:], scale, spec)
+                else:
+                    walk = min(n // 2, need)
+                    pts, dist = _walk(_avoid([prev, a], rects), walk + 1)
+                    _append_walk(feet, poses, pts[1:], dist[1:], scale, spec)
             m = n - walk
             for k in range(m):
                 feet.append(a)
