@@ -450,3 +450,13 @@ def describe(config: SessionConfig) -> str:
     """One line of every setting, for the start-up log."""
     return " ".join(f"{f.name}={getattr(config, f.name)!r}"
                     for f in dataclasses.fields(config))
+
+
+def limit_blas_threads() -> None:
+    """One BLAS thread for this process: the tracker's person-window perceptron does small
+    matrix products (2,000 x 55 by 55 x 32 per frame) that gain nothing from OpenBLAS's
+    worker threads, whose spinning cost 60 % more CPU than the products (`stare
+    track-eval`: 18.2 against 11.2 s) and competes with the other front-end processes."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")

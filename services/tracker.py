@@ -139,10 +139,13 @@ def make_tracker(config: TrackerConfig):
 
     from stare.tracking import LiveTracker, LiveTrackerConfig
 
+    from .runtime_config import limit_blas_threads
+
     # The front end's processes share a few cores: OpenCV's own worker threads for MOG2 and
     # the morphology would only compete with the ingest for them, and cost sync overhead.
     if config.opencv_threads:
         cv2.setNumThreads(config.opencv_threads)
+    limit_blas_threads()
     # a missing or bad model: ValueError naming the file (exit status 2)
     return LiveTracker(LiveTrackerConfig.with_person_model(
         config.person_model, min_hits=config.min_hits, max_misses=config.max_misses))

@@ -145,8 +145,14 @@ def format_table(rows: dict[str, dict]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Score the live tracker against a clip's annotations (MOTA, IDF1, ID switches)."""
+    from threadpoolctl import threadpool_limits
+
     from .mot import summarize
     from .tracking import LiveTrackerConfig
+
+    # as the tracker service: BLAS worker threads only add spinning to the perceptron's
+    # small products (services.runtime_config.limit_blas_threads)
+    threadpool_limits(limits=1, user_api="blas")
 
     if args.preview_scale > 1 or args.iou > 1:
         print(f"{PROG}: error: --preview-scale and --iou must be in (0, 1]", file=sys.stderr)
