@@ -24,19 +24,9 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_args import positive_int
+from .cli_args import fraction, positive_int
 
 PROG = "stare train-persons"
-
-
-def _probability(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"must be strictly between 0 and 1, got {text}")
-    return value
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -45,7 +35,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--test", action="append", default=[], metavar="DIR",
                         help="held-out clips for the detection scores. Repeatable")
     parser.add_argument("--out", required=True, metavar="DIR", help="model directory to write")
-    parser.add_argument("--preview-scale", type=_probability, default=0.5, metavar="S",
+    parser.add_argument("--preview-scale", type=fraction, default=0.5, metavar="S",
                         help="preview size / full size (default 0.5, as the ingest)")
     parser.add_argument("--preview-every", type=positive_int, default=2, metavar="K",
                         help="preview every K-th frame of a step (default 2, as the ingest)")
@@ -57,7 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     quality.add_argument("--raw", action="store_true", help="no JPEG round trip")
     parser.add_argument("--hidden", type=positive_int, default=32, metavar="N",
                         help="hidden units of the perceptron (default 32)")
-    parser.add_argument("--threshold", type=_probability, default=0.85, metavar="P",
+    parser.add_argument("--threshold", type=fraction, default=0.85, metavar="P",
                         help="window score kept, for the test scores (default 0.85, the "
                              "tracker's)")
     parser.add_argument("--seed", type=int, default=0, help="sampling and training seed")

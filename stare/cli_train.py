@@ -31,19 +31,9 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_args import non_negative, positive_float, positive_int
+from .cli_args import fraction, non_negative, positive_float, positive_int
 
 PROG = "stare train-detector"
-
-
-def _fraction(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"must be strictly between 0 and 1, got {text}")
-    return value
 
 
 #: `stare.detectors.KINDS`, repeated so that ``stare --help`` does not import OpenCV.
@@ -74,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="codebook size of each of the appearance and motion codebooks")
     parser.add_argument("--floor", type=positive_float, default=0.01, metavar="X",
                         help="smallest likelihood reported (default 0.01)")
-    parser.add_argument("--held-out", type=_fraction, default=0.25, metavar="F",
+    parser.add_argument("--held-out", type=fraction, default=0.25, metavar="F",
                         help="without --test: fraction of persons held out (default 0.25)")
     parser.add_argument("--seed", type=int, default=0, metavar="K", help="random seed")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")

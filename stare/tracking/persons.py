@@ -289,17 +289,13 @@ class PersonWindows:
         self.model = model
         self.threshold = float(threshold)
         self.overlap = float(overlap)
-        self.last_windows = np.zeros((0, 4))  # every candidate of the last frame
-        self.last_scores = np.zeros(0)
 
     def find(self, blobs, mask: np.ndarray, still: np.ndarray | None,
              moved: np.ndarray | None) -> np.ndarray:
         blobs = np.asarray(blobs, dtype=float).reshape(-1, 4)
         windows, owners = blob_candidates(blobs, (mask.shape[1], mask.shape[0]))
-        self.last_windows, self.last_scores = windows, np.zeros(len(windows))
         if len(windows) == 0:
             return np.zeros((0, 4))
         features = window_features(map_integral(mask, still, moved), windows, owners)
-        self.last_scores = self.model.score(features)
-        keep = suppress(windows, self.last_scores, self.threshold, self.overlap)
+        keep = suppress(windows, self.model.score(features), self.threshold, self.overlap)
         return windows[keep]
