@@ -64,6 +64,7 @@ import numpy as np
 
 from schemas import codec, keys
 from schemas.messages import Image, StepTracks
+from stare.previews import preview_size, previewed, shrink
 
 from .ingest_source import open_frames, synth_spec
 from .runtime import (
@@ -78,7 +79,7 @@ from .runtime_config import setting
 log = logging.getLogger("services.ingest")
 
 NAME = "ingest"
-__all__ = ["IngestConfig", "main", "open_frames", "synth_spec"]
+__all__ = ["IngestConfig", "main", "open_frames", "shrink", "synth_spec"]
 FRAME_MODES = ("shm", "plain", "off")
 
 
@@ -190,32 +191,17 @@ class FramePublisher:
         self._publisher.undeclare()
 
 
-def shrink(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """``image`` area-averaged down to ``size``: halved while it is at least twice as large
-    (OpenCV's 2x area path is several times faster than one large area step), then the
-    remainder in one step."""
-    import cv2
-
-    while image.shape[1] >= 2 * size[0] and image.shape[0] >= 2 * size[1]:
-        image = cv2.resize(image, (image.shape[1] // 2, image.shape[0] // 2),
-                           interpolation=cv2.INTER_AREA)
-    if (image.shape[1], image.shape[0]) != size:
-        image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-    return image
-
-
 def previews_frame(config: IngestConfig, index: int) -> bool:
     """Whether frame ``index`` gets a preview (``--preview-every``, counted from the first
     frame of its step, so the tracker sees every step's first frame)."""
-    return (index % config.step_frames) % config.preview_every == 0
+    return previewed(index, config.step_frames, config.preview_every)
 
 
 def preview_image(config: IngestConfig, image: np.ndarray, index: int, t_ns: int) -> Image:
     import cv2
 
     height, width = image.shape[:2]
-    size = (max(1, round(width * config.preview_scale)),
-            max(1, round(height * config.preview_scale)))
+    size = preview_size(width, height, config.preview_scale)
     small = shrink(image, size)
     ok, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, config.preview_quality])
     if not ok:

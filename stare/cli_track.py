@@ -7,10 +7,11 @@
                      [--person-model DIR|none] [--json]
 
 For every clip (a prefix, or each clip of a directory) the video ``PREFIX.mp4`` (or
-``.avi``/``.mkv``/``.mov``) is decoded, each frame shrunk to the preview scale
-(``cv2.INTER_AREA``; with ``--jpeg-quality`` also JPEG-encoded and decoded, as the preview
-travels on the wire) and handed to `stare.tracking.LiveTracker`; its confirmed tracks are
-scored against the persons annotated in that exact frame (`stare.mot`, IoU >= ``--iou``).
+``.avi``/``.mkv``/``.mov``) is decoded, each frame shrunk to the preview scale as the
+ingest shrinks it (`stare.previews`; with ``--jpeg-quality`` also JPEG-encoded
+and decoded, as the preview travels on the wire) and handed to
+`stare.tracking.LiveTracker`; its confirmed tracks are scored against the persons
+annotated in that exact frame (`stare.mot`, IoU >= ``--iou``).
 ``--person-model``: the tracker's person-window model (default: the shipped
 ``models/person-windows``; ``none``: the foreground blobs' boxes as detections).
 With ``--preview-every K`` only the frames the ingest's ``--preview-every K`` previews
@@ -83,40 +84,24 @@ def track_clip(prefix: Path, *, preview_scale: float, iou: float = 0.5,
                config=None, preview_every: int = 1, step_frames: int = 15) -> dict:
     """Run the live tracker on one clip's video; its `stare.mot.MotAccumulator` and run
     figures (frames, distinct track ids, people, frames per second)."""
-    import cv2
-
     from .mot import MotAccumulator
+    from .previews import PreviewSettings, previews
     from .tracking import GroundTruthTracker, LiveTracker, LiveTrackerConfig
 
     video = find_video(prefix)
     truth = GroundTruthTracker(prefix)
     tracker = LiveTracker(config or LiveTrackerConfig(preview_scale=preview_scale))
     acc = MotAccumulator(iou)
-    cap = cv2.VideoCapture(str(video))
-    if not cap.isOpened():
-        raise ValueError(f"{video}: OpenCV cannot open this video")
+    settings = PreviewSettings(scale=preview_scale, every=preview_every,
+                               step_frames=step_frames, jpeg_quality=jpeg_quality)
     ids: set[int] = set()
     started = time.perf_counter()
     frames = 0
-    try:
-        while max_frames is None or frames < max_frames:
-            ok, frame = cap.read()
-            if not ok:
-                break
-            if (frames % step_frames) % preview_every:
-                frames += 1
-                continue
-            preview = cv2.resize(frame, None, fx=preview_scale, fy=preview_scale,
-                                 interpolation=cv2.INTER_AREA)
-            if jpeg_quality is not None:
-                ok, data = cv2.imencode(".jpg", preview, [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality])
-                preview = cv2.imdecode(data, cv2.IMREAD_COLOR)
-            states = tracker.update(preview, frames, scale=preview_scale)
-            ids.update(s.track_id for s in states)
-            acc.update(frames, truth.boxes_at(frames), states)
-            frames += 1
-    finally:
-        cap.release()
+    for index, preview, scale in previews(video, settings, max_frames=max_frames):
+        states = tracker.update(preview, index, scale=scale)
+        ids.update(s.track_id for s in states)
+        acc.update(index, truth.boxes_at(index), states)
+        frames = index + 1
     elapsed = time.perf_counter() - started
     if frames == 0:
         raise ValueError(f"{video}: no frame could be decoded")

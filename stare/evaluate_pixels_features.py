@@ -161,24 +161,6 @@ def _jpeg(image: np.ndarray, quality: int) -> np.ndarray:
     return cv2.imdecode(data, cv2.IMREAD_COLOR) if ok else image
 
 
-def _preview(frame: np.ndarray, settings: PixelSettings) -> tuple[np.ndarray, float]:
-    """The preview the ingest publishes (shrunk, JPEG round trip) and its scale."""
-    import cv2
-
-    height, width = frame.shape[:2]
-    size = (max(1, round(width * settings.preview_scale)),
-            max(1, round(height * settings.preview_scale)))
-    small = frame
-    while small.shape[1] >= 2 * size[0] and small.shape[0] >= 2 * size[1]:
-        small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2),
-                           interpolation=cv2.INTER_AREA)
-    if (small.shape[1], small.shape[0]) != size:
-        small = cv2.resize(small, size, interpolation=cv2.INTER_AREA)
-    if settings.preview_quality is not None:
-        small = _jpeg(small, settings.preview_quality)
-    return small, size[0] / width
-
-
 # --------------------------------------------------------------------------- cropping
 
 
@@ -298,6 +280,8 @@ def extract_clip(clip: Clip, video: str | Path, features: FeatureConfig,
 
     from services.handlers import AnnotationSourceHandler
 
+    from .previews import preview_of, previewed
+
     if tracks not in TRACKS:
         raise ValueError(f"tracks must be one of {', '.join(TRACKS)}, got {tracks!r}")
     source = AnnotationSourceHandler(clip, camera_id, settings.step_frames, clock=lambda: 0)
@@ -340,8 +324,9 @@ def extract_clip(clip: Clip, video: str | Path, features: FeatureConfig,
                     finish(gt_steps[step:index // sf])
                 step = index // sf
             # Only the frames the ingest previews (--preview-every, from each step's first).
-            if assembler is not None and (index % sf) % settings.preview_every == 0:
-                small, scale = _preview(frame, settings)
+            if assembler is not None and previewed(index, sf, settings.preview_every):
+                small, scale = preview_of(frame, settings.preview_scale,
+                                          settings.preview_quality)
                 finish(assembler.add_frame(small, index, scale))
             if index % settings.crop_every == 0:
                 buffered[index] = frame

@@ -1,29 +1,30 @@
 """Learning `persons.PersonWindowModel` from generated clips with exact person boxes.
 
-`collect` replays a clip's video as the pipeline's ingest and tracker see it (preview
-scale, every k-th frame of a step, a JPEG round trip), runs `BlobDetector` on each
-preview and labels every candidate window (`persons.candidate_windows`) by its best IoU
-with an annotated person's visible box: positive at ``positive_iou`` or more, negative
-below ``negative_iou``, left out between (a window half on a person is neither). All
-positives are kept and at most ``negatives_per_blob`` negatives per blob, drawn at
-random. `fit` trains a one-hidden-layer perceptron (scikit-learn's ``MLPClassifier``,
-ReLU, early stopping) on the standardised features and exports its weights, so the
-tracker needs numpy only. `detection_scores` counts, on held-out clips, how many
-annotated boxes the blob boxes and the person windows each find (IoU >= 0.5, one to
-one) and how many of their boxes are right.
+`collect` replays a clip's video as the pipeline's ingest and tracker see it
+(`stare.previews.previews`: preview scale, every k-th frame of a step, a JPEG round trip),
+runs `BlobDetector` on each preview and labels every candidate window
+(`persons.candidate_windows`) by its best IoU with an annotated person's visible box:
+positive at ``positive_iou`` or more, negative below ``negative_iou``, left out between
+(a window half on a person is neither). All positives are kept and at most
+``negatives_per_blob`` negatives per blob, drawn at random. `fit` trains a
+one-hidden-layer perceptron (scikit-learn's ``MLPClassifier``, ReLU, early stopping) on
+the standardised features and exports its weights, so the tracker needs numpy only.
+`detection_scores` counts, on held-out clips, how many annotated boxes the blob boxes
+and the person windows each find (IoU >= 0.5, one to one) and how many of their boxes
+are right.
 """
 
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ..previews import PreviewSettings, previews
 from .assignment import iou_matrix
 from .blobs import BlobConfig, BlobDetector
 from .groundtruth import GroundTruthTracker
@@ -35,17 +36,7 @@ from .persons import (
     window_features,
 )
 
-__all__ = ["PreviewSettings", "Samples", "collect", "detection_scores", "fit", "previews"]
-
-
-@dataclass(frozen=True)
-class PreviewSettings:
-    """How the previews are made, as the ingest makes them (``jpeg_quality`` None: raw)."""
-
-    scale: float = 0.5
-    every: int = 2
-    step_frames: int = 15
-    jpeg_quality: int | None = 95
+__all__ = ["PreviewSettings", "Samples", "collect", "detection_scores", "fit"]
 
 
 @dataclass
@@ -59,43 +50,19 @@ class Samples:
         return np.concatenate(self.features), np.concatenate(self.labels)
 
 
-def previews(video: Path, settings: PreviewSettings) -> Iterator[tuple[int, np.ndarray]]:
-    """``(frame index, preview)`` of the frames the ingest would preview."""
-    cap = cv2.VideoCapture(str(video))
-    if not cap.isOpened():
-        raise ValueError(f"{video}: OpenCV cannot open this video")
-    index = 0
-    try:
-        while True:
-            ok, frame = cap.read()
-            if not ok:
-                return
-            if (index % settings.step_frames) % settings.every == 0:
-                p = cv2.resize(frame, None, fx=settings.scale, fy=settings.scale,
-                               interpolation=cv2.INTER_AREA)
-                if settings.jpeg_quality is not None:
-                    _ok, data = cv2.imencode(".jpg", p, [cv2.IMWRITE_JPEG_QUALITY,
-                                                         settings.jpeg_quality])
-                    p = cv2.imdecode(data, cv2.IMREAD_COLOR)
-                yield index, p
-            index += 1
-    finally:
-        cap.release()
-
-
 def _frames(prefix: Path, video: Path, settings: PreviewSettings, blobs: BlobConfig):
     """Per preview after the background bootstrap: (frame, detector, blob boxes, truth
     boxes in preview px)."""
     truth = GroundTruthTracker(prefix)
     detector = BlobDetector(blobs)
     last = None
-    for index, preview in previews(video, settings):
+    for index, preview, scale in previews(video, settings):
         boxes = detector.detect(preview, frames=1 if last is None else index - last)
         last = index
         if not detector.ready:
             continue
         gt = np.array([b for _tid, b in truth.boxes_at(index)], dtype=float).reshape(-1, 4)
-        yield index, detector, boxes, gt * settings.scale
+        yield index, detector, boxes, gt * scale
 
 
 def collect(prefix: Path, video: Path, samples: Samples, *, settings: PreviewSettings,
