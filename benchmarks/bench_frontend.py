@@ -15,7 +15,13 @@ a temporary directory. Then, ``--repeat`` times (default 3, ``--quick`` 1), inte
   (the ingest's default), one per frame at JPEG quality 80 (the ingest's defaults);
   ``frontend/2`` is the pipeline's setting (pipelines/virat-synthetic.yaml): a preview
   for every 2nd frame of each step (``--preview-every 2``, so the tracker runs on every
-  2nd frame) at JPEG quality 95; ``frontend/3`` every 3rd.
+  2nd frame) at JPEG quality 95; ``frontend/3`` every 3rd. These run free: the ingest
+  publishes as fast as it decodes and a tracker that falls behind drops previews;
+* ``paced/1``, ``paced/2``: the same with the ingest paced by the tracker (``--max-ahead
+  2``, the pipeline's lockstep pacing: a step's frames go out only once the tracker has
+  finished the step before the previous one) and the cropper's frame queue holding
+  those steps' frames, so nothing is dropped: their rate is what the whole front end
+  sustains.
 
 The ingest's rate is its frames / the wall time from its first frame read to its last
 frame published (its final ``ServiceStats``: ``fps``), start-up excluded. For the front
@@ -25,6 +31,10 @@ drops the oldest queued previews when it falls behind): best-effort data is drop
 rather than let it slow the camera down, so a rate is only good if those stay close to
 the number sent. Figures are
 medians over the runs; ``ratio`` = front-end fps / decode-only fps (the target: >= 0.8).
+For the paced cases ``CPUs for 0.8`` is the CPU time one frame costs all processes
+together times 0.8 x the decode-only rate: how many fully used CPUs the front end needs
+to keep 80 % of the decode-only rate (a lower bound: it assumes perfect overlap and
+counts no router).
 
 ``CPU ms/frame``: user + system CPU time per frame of the decode loop (its process time),
 of the ingest from its first frame on (``play_cpu_s`` in its stats) and of the downstream
@@ -48,8 +58,14 @@ CAMERA = "bench-frontend"
 SIZE = (1280, 720)
 FPS = 30
 STEP_FRAMES = 15
-#: The front-end cases: ingest flags (preview every k-th frame, JPEG quality).
-FRONTENDS = {"frontend": ("1", "80"), "frontend/2": ("2", "95"), "frontend/3": ("3", "95")}
+#: The front-end cases: preview every k-th frame, JPEG quality, paced by the tracker.
+FRONTENDS = {"frontend": ("1", "80", False), "frontend/2": ("2", "95", False),
+             "frontend/3": ("3", "95", False), "paced/1": ("1", "80", True),
+             "paced/2": ("2", "95", True)}
+#: ``--max-ahead`` of the paced cases, and the cropper's frame queue that holds their
+#: frames in flight (N + 2 steps of every 3rd frame, the ingest's ``--frames-every``).
+MAX_AHEAD = 2
+PACED_FRAME_QUEUE = (MAX_AHEAD + 2) * STEP_FRAMES // 3 + 4
 CASES = ("decode", "ingest", *FRONTENDS)
 
 
@@ -120,7 +136,7 @@ def _wait_live(session, services: list[str], timeout: float = 30.0) -> None:
 
 
 def run_pipeline(video: Path, work: Path, full: bool, preview_every: str = "1",
-                 preview_quality: str = "80") -> dict:
+                 preview_quality: str = "80", paced: bool = False) -> dict:
     """One ingest run (with the tracker, attention and eptz if ``full``); its figures."""
     from services.runtime_config import SessionConfig
     from services.runtime_session import open_session
@@ -139,7 +155,9 @@ def run_pipeline(video: Path, work: Path, full: bool, preview_every: str = "1",
                     procs.append(_service("services.attention", endpoint,
                                           work / "attention.log", "--policy", "round-robin",
                                           "--budget", "1", "--belief-wait", "0"))
-                    procs.append(_service("services.eptz", endpoint, work / "eptz.log"))
+                    procs.append(_service("services.eptz", endpoint, work / "eptz.log",
+                                          *(("--frame-queue", str(PACED_FRAME_QUEUE))
+                                            if paced else ())))
                     wait = ["tracker", "attention", "eptz"]
                     _wait_live(session, wait)
                 ingest = _service(
@@ -147,6 +165,7 @@ def run_pipeline(video: Path, work: Path, full: bool, preview_every: str = "1",
                     "--rate", "max", "--frames", "shm" if full else "off", "--step-frames",
                     str(STEP_FRAMES), "--preview-every", preview_every,
                     "--preview-quality", preview_quality,
+                    *(("--max-ahead", str(MAX_AHEAD)) if paced else ()),
                     *(f for s in wait for f in ("--wait-for", s)))
                 procs.append(ingest)
                 cpu0 = {p.pid: cpu_seconds(p.pid) for p in procs[:-1]}
@@ -252,5 +271,8 @@ def format_table(report: dict) -> str:
             if m.get("bytes_vs_all_tracks") is not None:
                 note += (f"; crop bytes = {m['bytes_vs_all_tracks']:.2f} x every track's, "
                          f"{m['bytes_vs_full_frame']:.4f} x the full frames'")
+        if case.startswith("paced") and cpu and med["decode"].get("fps"):
+            note += (f"; CPUs for 0.8: "
+                     f"{sum(cpu.values()) * 0.8 * med['decode']['fps'] / 1000:.2f}")
         lines.append(f"{case:<13} {m['fps']:>8.1f} {ratio:>7} {total:>13}  {note}")
     return "\n".join(lines)

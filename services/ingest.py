@@ -3,9 +3,9 @@
 ::
 
     python -m services.ingest --source FILE|DIR|CAMERA_INDEX|URL|synth:K=V,...
-        [--rate realtime|max] [--loop] [--step-frames 15] [--preview-scale 0.25]
-        [--preview-every 1] [--preview-quality 80]
-        [--frames shm|plain|off] [--frames-every 1] [--wait-for tracker ...] [--connect ...]
+        [--rate realtime|max] [--loop] [--step-frames 15] [--preview-scale 0.5]
+        [--preview-every 1] [--preview-quality 80] [--decode-threads 1]
+        [--frames shm|plain|off] [--frames-every 3] [--wait-for tracker ...] [--connect ...]
         [--max-ahead 2]
     stare service ingest ...
 
@@ -92,6 +92,9 @@ class IngestConfig(ServiceConfig):
     fps: float | None = setting(None, "frame rate (default: the source's; directories 30)",
                                 min=0.001, max=10_000.0)
     max_frames: int | None = setting(None, "stop after this many frames", min=1)
+    decode_threads: int = setting(
+        1, "FFmpeg threads decoding a video file (0: one per CPU; one leaves the other "
+           "CPUs to the tracker for nearly the same rate)", min=0, max=256)
     step_frames: int = setting(15, "video frames per step", min=1, max=100_000)
     preview_scale: float = setting(0.5, "preview px per full-res px", min=0.01, max=1.0)
     preview_quality: int = setting(80, "preview JPEG quality", min=1, max=100)

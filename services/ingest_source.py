@@ -22,7 +22,8 @@ def open_frames(config: IngestConfig):
         scene = synth_spec(spec, SceneSpec)
         return Prefetch(GeneratorSource(lambda: render_frames(scene), fps=config.fps or
                                         scene.fps, name=spec, loop=config.loop))
-    source = open_source(spec, loop=config.loop, fps=config.fps, timeout_s=config.timeout)
+    source = open_source(spec, loop=config.loop, fps=config.fps, timeout_s=config.timeout,
+                         decode_threads=config.decode_threads)
     # decode the next frame while this one is published (cameras have their own thread)
     return source if isinstance(source, CameraSource) else Prefetch(source)
 

@@ -160,14 +160,24 @@ def _skip(name: str, position: int, why: str) -> Any:
 
 class VideoFileSource(FrameSource):
     """A video file decoded by OpenCV. A read that fails before the file's frame count is a
-    corrupt frame (skipped); after it, or after many failures in a row, the end."""
+    corrupt frame (skipped); after it, or after many failures in a row, the end.
 
-    def __init__(self, path: str | Path, *, loop: bool = False, fps: float | None = None):
+    ``threads``: FFmpeg's decoding threads (None or 0: OpenCV's default, one per CPU). On
+    the generated 1280x720 clips one thread decodes nearly as fast for a sixth less CPU
+    time, which a front end sharing a small machine with its tracker needs more.
+    """
+
+    def __init__(self, path: str | Path, *, loop: bool = False, fps: float | None = None,
+                 threads: int | None = None):
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"video file {str(path)!r} does not exist")
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int)
+                                    or threads < 0):
+            raise ValueError(f"threads must be None or an integer >= 0, got {threads!r}")
         self.path = path
-        self._cap = cv2.VideoCapture(str(path))
+        self._threads = threads
+        self._cap = self._open()
         if not self._cap.isOpened():
             self._cap.release()
             raise SourceError(f"cannot open video file {str(path)!r}: OpenCV cannot decode it")
@@ -190,9 +200,15 @@ class VideoFileSource(FrameSource):
             if failures == 1:
                 return _skip(self.name, position, "cannot be decoded")
 
+    def _open(self) -> cv2.VideoCapture:
+        if self._threads is None:
+            return cv2.VideoCapture(str(self.path))
+        return cv2.VideoCapture(str(self.path), cv2.CAP_ANY,
+                                [cv2.CAP_PROP_N_THREADS, self._threads])
+
     def _rewind(self) -> bool:
         self._cap.release()
-        self._cap = cv2.VideoCapture(str(self.path))
+        self._cap = self._open()
         self._position = 0
         return self._cap.isOpened()
 
@@ -266,9 +282,10 @@ class GeneratorSource(FrameSource):
 
 
 def open_source(spec: str | int | Path, *, loop: bool = False, fps: float | None = None,
-                timeout_s: float = 5.0) -> FrameSource:
+                timeout_s: float = 5.0, decode_threads: int | None = None) -> FrameSource:
     """The source named by ``spec`` (see the module docstring); ``fps`` overrides the
-    source's own rate (the default for directories is 30)."""
+    source's own rate (the default for directories is 30); ``decode_threads``: video
+    files' `VideoFileSource` ``threads``."""
     if isinstance(spec, bool):
         raise TypeError(f"not a video source: {spec!r}")
     from .video_live import CameraSource
@@ -286,7 +303,7 @@ def open_source(spec: str | int | Path, *, loop: bool = False, fps: float | None
     if path.is_dir():
         return DirectorySource(path, fps=fps or 30.0, loop=loop)
     if path.exists():
-        return VideoFileSource(path, loop=loop, fps=fps)
+        return VideoFileSource(path, loop=loop, fps=fps, threads=decode_threads)
     raise FileNotFoundError(f"video source {text!r} does not exist (expected a video file, "
                             "a frame directory, a camera index or an rtsp/http URL)")
 

@@ -76,6 +76,21 @@ def test_mp4_file(tmp_path):
         source.close()  # idempotent
 
 
+def test_decoding_threads_give_the_same_frames_and_survive_a_rewind(tmp_path):
+    path = _write_video(tmp_path / "clip.mp4", 6, "mp4v")
+    with VideoFileSource(path) as default:
+        expected = [f.image for f in default]
+    for threads in (1, 2, 0):
+        with open_source(path, loop=True, decode_threads=threads) as source:
+            got = [source.read() for _ in range(12)]
+        assert [f.index for f in got] == list(range(12))
+        for f in got:
+            assert np.array_equal(f.image, expected[f.index % 6])
+    for bad in (-1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="threads must be None or an integer"):
+            VideoFileSource(path, threads=bad)
+
+
 def test_corrupt_frame_in_a_video_is_skipped_and_keeps_its_index(tmp_path, caplog):
     path = _write_video(tmp_path / "clip.avi", 8)
     _corrupt_jpeg_frame(path, 3)
