@@ -102,7 +102,11 @@ class Inbox:
 
 
 def _put(session, key: str, payload: bytes) -> None:
-    publisher = session.declare_publisher(key)
+    from services.runtime_session import publisher_options
+
+    # the key's own QoS: tracks and decisions are reliable and never dropped, as the
+    # services send them (a default publisher drops under congestion)
+    publisher = session.declare_publisher(key, **publisher_options(key))
     try:
         publisher.put(payload)
     finally:

@@ -5,9 +5,10 @@ foreground pixels in its top half (shirt, head) and in its bottom half (trousers
 `distance` is the mean Bhattacharyya distance of the two halves (0 = the same colours,
 1 = none in common). On the default ``stare synth`` scene, the same person 20 frames
 apart scores below 0.64-0.67 in 99 % of cases (doors, lids and carried boxes in the box
-make the tail), two different people above 0.67-0.69 in 99 %: the tracker
-(`LiveTrackerConfig.appearance_gate`) uses it where one person can take another's place
-unseen, when a track that has just lost its person meets a detection again.
+make the tail), two different people above 0.67-0.69 in 99 %. The tracker uses it
+three ways: to end a track whose detections have become someone else
+(`LiveTrackerConfig.appearance_gate`), as part of the association cost (``look_weight``),
+and to give a person seen again after a gap their track back (``reid_distance``).
 """
 
 from __future__ import annotations

@@ -81,14 +81,18 @@ def cost_matrix(tracks, detections, *, min_iou: float = 0.1,
 
 
 def associate(tracks, detections, *, min_iou: float = 0.1,
-              max_distance: float = 0.5) -> Assignment:
+              max_distance: float = 0.5, extra: np.ndarray | None = None) -> Assignment:
     """Match predicted track boxes to detected boxes (see the module docstring).
 
     ``tracks`` and ``detections`` are ``(n, 4)`` / ``(m, 4)`` ``(x, y, w, h)`` arrays in
     the same pixel frame; ``min_iou`` and ``max_distance`` (in track-box diagonals) set the
-    gate. Every index appears exactly once in the result.
+    gate. ``extra``: an ``(n, m)`` cost added to the pairs inside the gate (the tracker's
+    appearance term); it never lets a pair outside the gate in. Every index appears
+    exactly once in the result.
     """
     cost = cost_matrix(tracks, detections, min_iou=min_iou, max_distance=max_distance)
+    if extra is not None:
+        cost = np.where(cost < GATED, cost + extra, GATED)
     n, m = cost.shape
     matches: list[tuple[int, int]] = []
     if n and m:

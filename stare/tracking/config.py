@@ -66,7 +66,13 @@ class LiveTrackerConfig:
     a box the gate can match again. ``appearance_gate`` (`appearance.distance`, 1 =
     off) and ``appearance_frames``: a confirmed track whose detections look like
     someone else for that many frames in a row ends there, and the detection starts a
-    new track (module docstring, step 4).
+    new track (module docstring, step 4). ``look_weight``: how much the appearance
+    distance adds to a confirmed track's association cost (0: position only), so two
+    people who pass close to each other keep their own tracks. ``reid_distance`` (in
+    track diagonals, 0 = off) and ``reid_size``: the wide gate of the re-identification
+    (step 4): a confirmed track left unmatched takes a free detection that looks like
+    its person (within ``appearance_gate``) that far from its prediction and with a
+    height within that factor of its own, instead of that person starting a new track.
 
     The defaults are the best found on the default ``stare synth`` scene (README.md,
     "Tracking"): with person windows, doors, lids and merged blobs no longer come out as
@@ -104,6 +110,9 @@ class LiveTrackerConfig:
     hold_size_on_miss: bool = True
     appearance_gate: float = 0.66
     appearance_frames: int = 3
+    look_weight: float = 1.5
+    reid_distance: float = 2.0
+    reid_size: float = 1.5
 
     @classmethod
     def with_person_model(cls, person_model: str, **changes) -> LiveTrackerConfig:
@@ -119,7 +128,8 @@ class LiveTrackerConfig:
         person-window model), with ``changes`` applied."""
         settings = {"person_model": None, "max_misses": 30, "min_travel": 0.5,
                     "fit_ratio": 2.5, "fit_unmatched": True, "report_min_aspect": 1.3,
-                    "hold_size_on_miss": False, "appearance_gate": 1.0}
+                    "hold_size_on_miss": False, "appearance_gate": 1.0, "look_weight": 0.0,
+                    "reid_distance": 0.0}
         return cls(**{**settings, **changes})
 
     def __post_init__(self) -> None:
@@ -154,8 +164,11 @@ class LiveTrackerConfig:
             value = getattr(self, name)
             if not 0 <= value <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if not (math.isfinite(self.reid_size) and self.reid_size >= 1):
+            raise ValueError(f"reid_size must be >= 1 (a factor between heights), "
+                             f"got {self.reid_size!r}")
         for name in ("max_distance", "still_speed_px", "min_travel", "fit_search",
-                     "report_min_aspect", "slim_aspect"):
+                     "report_min_aspect", "slim_aspect", "look_weight", "reid_distance"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be >= 0, got {value!r}")

@@ -25,7 +25,14 @@ pixels). Per frame:
    detection has looked like someone else (``appearance_gate``) for
    ``appearance_frames`` frames in a row, the track ends and that detection is free to
    start a new one: a person got into a car and another got out of the same door, with
-   no frame between them in which the door was empty;
+   no frame between them in which the door was empty. The appearance distance also
+   weighs in the confirmed tracks' association cost (``look_weight``: people passing
+   close keep their tracks). Then re-identification: the confirmed tracks still
+   unmatched take the free detections that look like their person (within
+   ``appearance_gate``) inside a much wider gate (``reid_distance`` diagonals, height
+   within ``reid_size``): a person seen again after being hidden or missed for a while
+   is rarely where the constant-velocity prediction has drifted to, and would
+   otherwise start a new track;
 5. matched tracks are updated; with a preview frame, a confirmed track whose blob has
    more than ``fit_ratio`` times the area of its last blob (it merged with an open door,
    a trunk lid, a carried box) or that has no blob (``fit_unmatched``: partly hidden or
@@ -60,9 +67,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from .appearance import appearance, distance
-from .assignment import as_boxes, associate
+from .assignment import GATED, as_boxes, associate, centre_distance
 from .blobs import BlobDetector, fit_box, mask_integral
 from .config import LiveTrackerConfig, TrackState, _check_scale
 from .kalman import BoxKalman, KalmanNoise
@@ -125,6 +133,7 @@ class LiveTracker:
         self.last_detections = np.zeros((0, 4))
         self._fit: tuple[np.ndarray, float] | None = None
         self._frame = None  # (preview, mask, scale) for the appearance gate
+        self._looks: dict[int, np.ndarray | None] = {}  # of this frame's detections
 
     @property
     def last_frame_index(self) -> int | None:
@@ -200,32 +209,41 @@ class LiveTracker:
         predicted = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4)
         merged_tracks, merged_dets = self._merges(predicted, confirmed, boxes)
         free = [j for j in range(len(boxes)) if j not in merged_dets]
+        self._looks = {}
         matched: dict[int, int] = {}
         replaced: set[int] = set()  # tracks whose person someone else took the place of
         for group in ([i for i in confirmed if i not in merged_tracks], tentative):
             if not group or not free:
                 continue
+            extra = self._look_costs(group, free, boxes) \
+                if group is not tentative and c.look_weight > 0 else None
             result = associate(predicted[group], boxes[free], min_iou=c.min_iou,
-                               max_distance=c.max_distance)
+                               max_distance=c.max_distance, extra=extra)
             strangers = []
             for ti, dj in result.matches:
-                if self._stranger(self._tracks[group[ti]], boxes[free[dj]]):
+                if self._stranger(self._tracks[group[ti]], free[dj], boxes):
                     strangers.append(free[dj])
                     replaced.add(group[ti])
                 else:
                     matched[group[ti]] = free[dj]
             free = [free[j] for j in result.unmatched_detections] + strangers
+            if group is not tentative and c.reid_distance > 0:
+                lost = [i for i in group if i not in matched and i not in replaced]
+                for i, j in self._reidentify(lost, free, predicted, boxes):
+                    matched[i] = j
+                    free.remove(j)
         for i, t in enumerate(self._tracks):
             measured = boxes[matched[i]] if i in matched else None
+            detection = matched.get(i)
             if t.confirmed and i not in merged_tracks and self._fit is not None and (
                     (measured is None and c.fit_unmatched)
                     or (measured is not None and _larger(measured, t.size, c.fit_ratio))):
-                measured = self._fitted(t)
+                measured, detection = self._fitted(t), None
             elif measured is not None:
                 t.size = measured[2:].copy()
             if measured is not None:
                 if not t.strange:
-                    self._remember_look(t, measured)
+                    self._remember_look(t, measured, detection, boxes)
                 t.kf.update(measured)
                 t.hits += 1
                 t.streak += 1
@@ -240,6 +258,52 @@ class LiveTracker:
             self._tracks[i].misses = max(self._tracks[i].misses, c.max_misses + 1)
         self._births(boxes[free], skip=replaced)
         self._deaths()
+
+    def _look_costs(self, tracks: list[int], free: list[int],
+                    boxes: np.ndarray) -> np.ndarray | None:
+        if self._frame is None:
+            return None
+        looks = [self._detection_look(j, boxes) for j in free]
+        out = np.zeros((len(tracks), len(free)))
+        for a, i in enumerate(tracks):
+            mine = self._tracks[i].look
+            if mine is None:
+                continue
+            for b, look in enumerate(looks):
+                if look is not None:
+                    out[a, b] = self.config.look_weight * distance(look, mine)
+        return out
+
+    def _reidentify(self, lost: list[int], free: list[int], predicted: np.ndarray,
+                    boxes: np.ndarray) -> list[tuple[int, int]]:
+        """Step 4's re-identification: confirmed tracks left unmatched and the detections
+        left free, paired by look (`appearance.distance` within ``appearance_gate``)
+        inside a wide gate: centres within ``reid_distance`` track diagonals, heights
+        within a factor ``reid_size``. A person who reappears after being hidden or missed
+        for a while is rarely where the constant-velocity prediction has drifted to."""
+        c = self.config
+        if not lost or not free or self._frame is None:
+            return []
+        tracks = [i for i in lost if self._tracks[i].look is not None]
+        if not tracks:
+            return []
+        looks = [self._detection_look(j, boxes) for j in free]
+        t_boxes, d_boxes = predicted[tracks], boxes[free]
+        scale = np.hypot(t_boxes[:, 2], t_boxes[:, 3])[:, None]
+        near = centre_distance(t_boxes, d_boxes) / scale
+        size = np.abs(np.log(d_boxes[None, :, 3] / t_boxes[:, None, 3]))
+        cost = np.full(near.shape, GATED)
+        for a, i in enumerate(tracks):
+            for b, look in enumerate(looks):
+                if look is None or near[a, b] > c.reid_distance \
+                        or size[a, b] > math.log(c.reid_size):
+                    continue
+                d = distance(look, self._tracks[i].look)
+                if d <= c.appearance_gate:
+                    cost[a, b] = d + 0.1 * near[a, b]
+        rows, cols = linear_sum_assignment(cost)
+        return [(tracks[r], free[k]) for r, k in zip(rows, cols, strict=True)
+                if cost[r, k] < GATED]
 
     def _fitted(self, t: _Track):
         """`blobs.fit_box` around the track's predicted centre with the size of its last
@@ -293,18 +357,25 @@ class LiveTracker:
         frame, mask, s = self._frame
         return appearance(frame, mask, np.asarray(box, dtype=float) * s)
 
-    def _remember_look(self, t: _Track, box: np.ndarray) -> None:
-        look = self._look(box)
+    def _detection_look(self, j: int, boxes: np.ndarray) -> np.ndarray | None:
+        """`_look` of detection ``j`` of this frame, computed once."""
+        if j not in self._looks:
+            self._looks[j] = self._look(boxes[j])
+        return self._looks[j]
+
+    def _remember_look(self, t: _Track, box: np.ndarray, detection: int | None,
+                       boxes: np.ndarray) -> None:
+        look = self._look(box) if detection is None else self._detection_look(detection, boxes)
         if look is not None:
             t.look = look if t.look is None else (1 - LOOK_RATE) * t.look + LOOK_RATE * look
 
-    def _stranger(self, t: _Track, box: np.ndarray) -> bool:
+    def _stranger(self, t: _Track, detection: int, boxes: np.ndarray) -> bool:
         """Whether a confirmed track's detection has looked like someone else for
         ``appearance_frames`` frames in a row (a person got into a car and another got
         out of it where they vanished); a single odd look (a door in front) is not."""
         if not t.confirmed or t.look is None:
             return False
-        look = self._look(box)
+        look = self._detection_look(detection, boxes)
         if look is None or distance(look, t.look) <= self.config.appearance_gate:
             t.strange = 0
             return False
