@@ -48,6 +48,10 @@ import numpy as np
 class BlobConfig:
     """Settings of `BlobDetector` (pixels of the frame it is given).
 
+    ``mixtures``: MOG2's Gaussians per pixel (3; OpenCV's default is 5): the parking lot's
+    pixels need few, and with more, someone standing at a trunk becomes one of the
+    background's modes sooner (tracking on the generated scenes: IDF1 +0.01-0.05 with 3,
+    a fifth less work per frame).
     ``history``/``var_threshold``: MOG2's model length (frames) and squared Mahalanobis
     threshold (8, below MOG2's 16: trousers nearly as grey as the asphalt still count as
     foreground; the sensor noise stays below it). ``bootstrap_frames``: frames whose
@@ -63,6 +67,7 @@ class BlobConfig:
     """
 
     history: int = 300
+    mixtures: int = 3
     var_threshold: float = 8.0
     detect_shadows: bool = True
     shadow_threshold: float = 0.8
@@ -84,6 +89,7 @@ class BlobConfig:
         _positive_int("still_diff", self.still_diff)
         _positive_int("moved_diff", self.moved_diff)
         _positive_int("history", self.history)
+        _positive_int("mixtures", self.mixtures)
         _positive_int("open_px", self.open_px, zero=True)
         _positive_int("close_px", self.close_px, zero=True)
         _positive_int("bootstrap_frames", self.bootstrap_frames, zero=True)
@@ -125,6 +131,7 @@ class BlobDetector:
         c = self.config
         self._mog = cv2.createBackgroundSubtractorMOG2(
             history=c.history, varThreshold=c.var_threshold, detectShadows=c.detect_shadows)
+        self._mog.setNMixtures(c.mixtures)
         self._mog.setBackgroundRatio(c.background_ratio)
         self._mog.setShadowThreshold(c.shadow_threshold)
         self._open = (cv2.getStructuringElement(cv2.MORPH_RECT, (c.open_px, c.open_px))
