@@ -8,10 +8,29 @@ import numpy as np
 import pytest
 
 from stare.tracking import LiveTracker, LiveTrackerConfig, associate
+from stare.tracking.appearance import appearance, distance, distances
 from stare.tracking.blobs import BlobConfig
 
 RED_BLUE = ((200, 40, 40), (40, 40, 200))
 GREEN_YELLOW = ((40, 200, 40), (200, 200, 40))
+
+
+def test_distances_are_opencvs_bhattacharyya_for_every_pair():
+    rng = np.random.default_rng(3)
+    frames = [cv2.GaussianBlur(rng.integers(0, 256, (60, 40, 3), dtype=np.uint8), (9, 9), 0)
+              for _ in range(7)]
+    mask = np.full((60, 40), 255, np.uint8)
+    looks = [appearance(f, mask, (0, 0, 40, 60)) for f in frames]
+    d = distances(looks[:3], looks[3:])
+    assert d.shape == (3, 4)
+    for a in range(3):
+        for b in range(4):
+            expected = np.mean([cv2.compareHist(looks[a][k], looks[3 + b][k],
+                                                cv2.HISTCMP_BHATTACHARYYA) for k in range(2)])
+            assert d[a, b] == pytest.approx(expected, abs=1e-6)
+            assert distance(looks[a], looks[3 + b]) == pytest.approx(d[a, b], abs=1e-12)
+    assert 0.05 < d.min() and d.max() < 1
+    assert distances(looks[:2], looks[:2]).diagonal() == pytest.approx([0, 0], abs=1e-6)
 
 
 def test_an_extra_cost_decides_between_near_ties_and_never_opens_the_gate():

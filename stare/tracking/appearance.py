@@ -16,7 +16,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["BINS", "MIN_PIXELS", "appearance", "distance"]
+__all__ = ["BINS", "MIN_PIXELS", "appearance", "distance", "distances"]
 
 BINS = 8
 #: Fewer foreground pixels than this in either half: no appearance (too little to say).
@@ -47,6 +47,19 @@ def appearance(frame: np.ndarray, mask: np.ndarray, box) -> np.ndarray | None:
 
 
 def distance(a: np.ndarray, b: np.ndarray) -> float:
-    """Mean Bhattacharyya distance of the two halves' histograms."""
-    return float(np.mean([cv2.compareHist(a[k], b[k], cv2.HISTCMP_BHATTACHARYYA)
-                          for k in range(2)]))
+    """Mean Bhattacharyya distance of the two halves' histograms (OpenCV's
+    ``HISTCMP_BHATTACHARYYA``: ``sqrt(1 - sum(sqrt(a * b)) / sqrt(sum(a) sum(b)))``)."""
+    return float(distances([a], [b])[0, 0])
+
+
+def distances(a, b) -> np.ndarray:
+    """``(len(a), len(b))``: `distance` between every look of ``a`` and every look of
+    ``b`` (sequences of `appearance` results), in two matrix products."""
+    A = np.asarray(a, dtype=np.float64).reshape(-1, 2, BINS ** 3)
+    B = np.asarray(b, dtype=np.float64).reshape(-1, 2, BINS ** 3)
+    out = np.zeros((len(A), len(B)))
+    for k in range(2):
+        overlap = np.sqrt(A[:, k]) @ np.sqrt(B[:, k]).T
+        norm = np.sqrt(A[:, k].sum(axis=1)[:, None] * B[:, k].sum(axis=1)[None, :])
+        out += np.sqrt(np.clip(1.0 - overlap / np.maximum(norm, 1e-300), 0.0, None))
+    return out / 2

@@ -69,7 +69,7 @@ import math
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .appearance import appearance, distance
+from .appearance import appearance, distance, distances
 from .assignment import GATED, as_boxes, associate, centre_distance
 from .blobs import BlobDetector, fit_box, mask_integral
 from .config import LiveTrackerConfig, TrackState, _check_scale
@@ -261,18 +261,26 @@ class LiveTracker:
 
     def _look_costs(self, tracks: list[int], free: list[int],
                     boxes: np.ndarray) -> np.ndarray | None:
+        """``look_weight`` x the appearance distance of each (track, free detection) pair;
+        0 where either has no look."""
         if self._frame is None:
             return None
-        looks = [self._detection_look(j, boxes) for j in free]
         out = np.zeros((len(tracks), len(free)))
-        for a, i in enumerate(tracks):
-            mine = self._tracks[i].look
-            if mine is None:
-                continue
-            for b, look in enumerate(looks):
-                if look is not None:
-                    out[a, b] = self.config.look_weight * distance(look, mine)
+        rows, cols, d = self._look_distances(tracks, free, boxes)
+        if len(rows) and len(cols):
+            out[np.ix_(rows, cols)] = self.config.look_weight * d
         return out
+
+    def _look_distances(self, tracks: list[int], free: list[int], boxes: np.ndarray):
+        """(positions in ``tracks`` with a look, positions in ``free`` with a look, their
+        distance matrix)."""
+        looks = [self._detection_look(j, boxes) for j in free]
+        rows = [a for a, i in enumerate(tracks) if self._tracks[i].look is not None]
+        cols = [b for b, look in enumerate(looks) if look is not None]
+        if not rows or not cols:
+            return rows, cols, np.zeros((len(rows), len(cols)))
+        return rows, cols, distances([self._tracks[tracks[a]].look for a in rows],
+                                     [looks[b] for b in cols])
 
     def _reidentify(self, lost: list[int], free: list[int], predicted: np.ndarray,
                     boxes: np.ndarray) -> list[tuple[int, int]]:
@@ -284,26 +292,22 @@ class LiveTracker:
         c = self.config
         if not lost or not free or self._frame is None:
             return []
-        tracks = [i for i in lost if self._tracks[i].look is not None]
-        if not tracks:
+        rows, cols, d = self._look_distances(lost, free, boxes)
+        if not rows or not cols:
             return []
-        looks = [self._detection_look(j, boxes) for j in free]
-        t_boxes, d_boxes = predicted[tracks], boxes[free]
+        t_boxes = predicted[[lost[a] for a in rows]]
+        d_boxes = boxes[[free[b] for b in cols]]
         scale = np.hypot(t_boxes[:, 2], t_boxes[:, 3])[:, None]
         near = centre_distance(t_boxes, d_boxes) / scale
         size = np.abs(np.log(d_boxes[None, :, 3] / t_boxes[:, None, 3]))
-        cost = np.full(near.shape, GATED)
-        for a, i in enumerate(tracks):
-            for b, look in enumerate(looks):
-                if look is None or near[a, b] > c.reid_distance \
-                        or size[a, b] > math.log(c.reid_size):
-                    continue
-                d = distance(look, self._tracks[i].look)
-                if d <= c.appearance_gate:
-                    cost[a, b] = d + 0.1 * near[a, b]
-        rows, cols = linear_sum_assignment(cost)
-        return [(tracks[r], free[k]) for r, k in zip(rows, cols, strict=True)
-                if cost[r, k] < GATED]
+        allowed = (near <= c.reid_distance) & (size <= math.log(c.reid_size)) \
+            & (d <= c.appearance_gate)
+        if not allowed.any():
+            return []
+        cost = np.where(allowed, d + 0.1 * near, GATED)
+        r, k = linear_sum_assignment(cost)
+        return [(lost[rows[a]], free[cols[b]]) for a, b in zip(r, k, strict=True)
+                if cost[a, b] < GATED]
 
     def _fitted(self, t: _Track):
         """`blobs.fit_box` around the track's predicted centre with the size of its last
