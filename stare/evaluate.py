@@ -44,21 +44,35 @@ defined), plus per-track results for the ROC plot.
 from __future__ import annotations
 
 import math
-import operator
 import sys
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
+# Input checks and scoring live in sibling modules; this module stays the entry point and
+# re-exports what the other evaluators import from it.
 from .attention import POLICIES, make_policy
 from .compiled import CompiledGrammar
+from .evaluate_inputs import (
+    DEFAULT_DETECTOR,
+    EvaluationError,
+    _derived_seed,
+    check_observation,
+    check_run_arguments,
+    detector_confusion,
+    load_clips,
+    load_grammars,
+)
+from .evaluate_inputs import _check_count as _check_count
+from .evaluate_scores import METRICS as METRICS
+from .evaluate_scores import TrackResult, _score, _summarise, format_table
+from .evaluate_scores import _cell as _cell
+from .evaluate_scores import _mean_std as _mean_std
 from .grammar import Grammar
-from .metrics import macro_auc, one_vs_rest_auc
 from .simdetector import SimulatedDetector
-from .virat import TERMINALS, Clip, list_clips, load_clip
+from .virat import Clip
 
 __all__ = [
     "CONFIDENT",
@@ -74,145 +88,6 @@ __all__ = [
 ]
 
 CONFIDENT = 0.9
-#: The simulated detector's settings unless told otherwise (those of SimulatedDetector).
-DEFAULT_DETECTOR: dict[str, float] = {
-    "correct_mean": 0.85,
-    "other_mean": 0.15,
-    "sigma": 0.1,
-    "floor": 0.01,
-    "substitution_rate": 0.2,
-}
-METRICS = ("macro", "accuracy", "observed_fraction", "mean_steps_to_confident",
-           "n_tracks", "detector_calls", "track_steps", "never_confident")
-
-
-class EvaluationError(ValueError):
-    """Bad evaluation input: no clips, no grammars, an unknown policy, bad settings."""
-
-
-@dataclass(frozen=True)
-class TrackResult:
-    """One track's outcome in one run."""
-
-    clip: str
-    track_id: int
-    activity: str
-    final_posterior: dict[str, float]
-    best: str
-    n_steps: int
-    n_observed: int
-    steps_to_confident: int
-    confident: bool
-
-    def as_dict(self) -> dict:
-        return {"clip": self.clip, "track_id": self.track_id, "activity": self.activity,
-                "final_posterior": dict(self.final_posterior), "best": self.best,
-                "n_steps": self.n_steps, "n_observed": self.n_observed,
-                "steps_to_confident": self.steps_to_confident, "confident": self.confident}
-
-
-# --------------------------------------------------------------------------- inputs
-
-
-def load_grammars(source: str | Path | Sequence[str | Path | Grammar | CompiledGrammar],
-                  alphabet: Sequence[str] = TERMINALS) -> tuple[CompiledGrammar, ...]:
-    """Grammars compiled for ``alphabet`` from a directory of ``.scfg`` files (sorted), a
-    list of files, or `Grammar`/`CompiledGrammar` objects. Each is named after its file
-    stem, which must be an activity label to be scored."""
-    from .scfg import load_grammar
-
-    if isinstance(source, str | Path):
-        path = Path(source)
-        if path.is_dir():
-            items: list = sorted(path.glob("*.scfg"))
-            if not items:
-                raise EvaluationError(f"no .scfg grammar files in {path}")
-        else:
-            items = [path]
-    else:
-        items = list(source)
-    if not items:
-        raise EvaluationError("no grammars given")
-    out = []
-    alphabet = tuple(alphabet)
-    for item in items:
-        if isinstance(item, CompiledGrammar):
-            if item.alphabet != alphabet:
-                raise EvaluationError(
-                    f"grammar {item.grammar.name!r} is compiled for another alphabet")
-            out.append(item)
-        elif isinstance(item, Grammar):
-            out.append(CompiledGrammar(item, alphabet))
-        else:
-            out.append(CompiledGrammar(load_grammar(item), alphabet))
-    names = [c.grammar.name for c in out]
-    if len(set(names)) != len(names):
-        raise EvaluationError(f"grammar names must be unique, got {names}")
-    return tuple(out)
-
-
-def load_clips(source: str | Path | Iterable[str | Path | Clip]) -> tuple[Clip, ...]:
-    """Clips from a directory (every clip in it), a prefix, or a list of those or `Clip`s."""
-    items = [source] if isinstance(source, str | Path | Clip) else list(source)
-    out: list[Clip] = []
-    for item in items:
-        if isinstance(item, Clip):
-            out.append(item)
-            continue
-        path = Path(item)
-        if path.is_dir():
-            prefixes = list_clips(path)
-            if not prefixes:
-                raise EvaluationError(f"no VIRAT clips (*.viratdata.objects.txt) in {path}")
-            out += [load_clip(p) for p in prefixes]
-        else:
-            out.append(load_clip(path))
-    if not out:
-        raise EvaluationError("no clips given")
-    return tuple(out)
-
-
-def detector_confusion(alphabet: Sequence[str], substitution_rate: float) -> np.ndarray:
-    """C[r, q] = P(the detector's peak is r | true q) of `SimulatedDetector`: 1 - rate on
-    the diagonal, the rate spread evenly over the other symbols."""
-    n = len(alphabet)
-    if n == 1:
-        return np.ones((1, 1))
-    c = np.full((n, n), substitution_rate / (n - 1))
-    np.fill_diagonal(c, 1.0 - substitution_rate)
-    return c
-
-
-def check_observation(observation: object, confusion: object) -> str:
-    """``observation`` checked against `stare.belief.OBSERVATION_MODELS` and ``confusion``."""
-    from .belief import OBSERVATION_MODELS
-
-    if observation not in OBSERVATION_MODELS:
-        raise EvaluationError(
-            f"observation must be one of {', '.join(OBSERVATION_MODELS)}, got {observation!r}")
-    if observation == "report" and (confusion is None or (isinstance(confusion, str)
-                                                         and confusion == "identity")):
-        raise EvaluationError(
-            "observation 'report' needs a detector confusion (confusion 'detector' or a "
-            "matrix), not the identity")
-    return observation
-
-
-def _derived_seed(*entropy: int) -> int:
-    return int(np.random.SeedSequence(list(entropy)).generate_state(1, dtype=np.uint32)[0])
-
-
-def _check_count(name: str, value: object, minimum: int) -> int:
-    if isinstance(value, bool):
-        raise EvaluationError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise EvaluationError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
-    if number < minimum:
-        raise EvaluationError(f"{name} must be an integer >= {minimum}, got {number}")
-    return number
-
 
 # --------------------------------------------------------------------------- one run
 
@@ -305,77 +180,7 @@ def run_steps(steps, parser, attention, detector, activities: Mapping[int, str],
     return results, track_steps
 
 
-# --------------------------------------------------------------------------- metrics
-
-
-def _score(tracks: list[TrackResult], names: Sequence[str], counts: Mapping[str, int]) -> dict:
-    truth = [t.activity for t in tracks]
-    probabilities = {g: [t.final_posterior[g] for t in tracks] for g in names}
-    auc = one_vs_rest_auc(probabilities, truth) if tracks else {g: None for g in names}
-    n = len(tracks)
-    calls, steps = counts["detector_calls"], counts["track_steps"]
-    return {
-        "auc": auc,
-        "macro": macro_auc(auc),
-        "accuracy": (sum(t.best == t.activity for t in tracks) / n) if n else None,
-        "observed_fraction": calls / steps if steps else None,
-        "mean_steps_to_confident": (float(np.mean([t.steps_to_confident for t in tracks]))
-                                    if n else None),
-        "never_confident": sum(not t.confident for t in tracks),
-        "n_tracks": n,
-        "detector_calls": calls,
-        "track_steps": steps,
-    }
-
-
-def _mean_std(values: list) -> tuple[float | None, float | None]:
-    present = [float(v) for v in values if v is not None]
-    if not present:
-        return None, None
-    return float(np.mean(present)), float(np.std(present))
-
-
-def _summarise(per_seed: list[dict], names: Sequence[str]) -> tuple[dict, dict]:
-    mean: dict = {"auc": {}}
-    std: dict = {"auc": {}}
-    for g in names:
-        mean["auc"][g], std["auc"][g] = _mean_std([s["auc"][g] for s in per_seed])
-    for key in METRICS:
-        mean[key], std[key] = _mean_std([s[key] for s in per_seed])
-    return mean, std
-
-
 # --------------------------------------------------------------------------- evaluate
-
-
-def check_run_arguments(policies, budget, step_frames, seeds, min_mi, confident, detector):
-    """The checked (policies, budget, step_frames, seed list, detector settings) of a run."""
-    policies = list(policies)
-    if not policies:
-        raise EvaluationError("no policies given")
-    for p in policies:
-        if p not in POLICIES:
-            raise EvaluationError(f"unknown policy {p!r}; choose from {', '.join(POLICIES)}")
-    if len(set(policies)) != len(policies):
-        raise EvaluationError(f"a policy is listed twice: {policies}")
-    budget = _check_count("budget", budget, 1)
-    step_frames = _check_count("step_frames", step_frames, 1)
-    if isinstance(seeds, Sequence):
-        seed_list = [_check_count("seed", s, 0) for s in seeds]
-        if not seed_list or len(set(seed_list)) != len(seed_list):
-            raise EvaluationError(f"seeds must be distinct and at least one, got {seeds!r}")
-    else:
-        seed_list = list(range(_check_count("seeds", seeds, 1)))
-    if not (isinstance(min_mi, int | float) and math.isfinite(min_mi) and min_mi >= 0):
-        raise EvaluationError(f"min_mi must be a number >= 0, got {min_mi!r}")
-    if not 0.0 < float(confident) < 1.0:
-        raise EvaluationError(f"confident must be in (0, 1), got {confident!r}")
-    settings_detector = {**DEFAULT_DETECTOR, **(detector or {})}
-    unknown = sorted(set(settings_detector) - set(DEFAULT_DETECTOR))
-    if unknown:
-        raise EvaluationError(f"unknown detector setting {unknown[0]!r}; known: "
-                              f"{', '.join(DEFAULT_DETECTOR)}")
-    return policies, budget, step_frames, seed_list, settings_detector
 
 
 def evaluate(
@@ -498,48 +303,3 @@ def _clip_summary(clip: Clip, step_frames: int) -> dict:
         "people_at_once_min": min(busy, default=0),
         "activities": dict(sorted(Counter(source.activities.values()).items())),
     }
-
-
-# --------------------------------------------------------------------------- table
-
-
-def _cell(value, digits: int = 3) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, int):
-        return str(value)
-    return f"{value:.{digits}f}"
-
-
-def format_table(report: dict) -> str:
-    """The report's means (± std over seeds) as a fixed-width text table."""
-    names = report["settings"]["grammars"]
-    head = (["policy"] + [f"auc:{g}" for g in names]
-            + ["macro", "+-", "acc", "observed", "steps->0.9", "never", "tracks", "calls"])
-    rows = [head]
-    for policy, entry in report["policies"].items():
-        m, s = entry["mean"], entry["std"]
-        rows.append([policy] + [_cell(m["auc"][g]) for g in names] + [
-            _cell(m["macro"]), _cell(s["macro"]), _cell(m["accuracy"]),
-            _cell(m["observed_fraction"]), _cell(m["mean_steps_to_confident"], 1),
-            _cell(m["never_confident"], 1), _cell(m["n_tracks"], 0),
-            _cell(m["detector_calls"], 0)])
-    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
-    lines = ["  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in
-                       enumerate(zip(r, widths, strict=True))) for r in rows]
-    settings = report["settings"]
-    clips = report["clips"]
-    n_at_once = (min(c["people_at_once_min"] for c in clips),
-                 max(c["people_at_once_max"] for c in clips))
-    lines.insert(1, "-" * len(lines[0]))
-    lines.append(
-        f"{len(clips)} clip(s), {sum(c['n_tracks'] for c in clips)} tracks, "
-        f"{sum(c['track_steps'] for c in clips)} track-steps, people at once "
-        f"{n_at_once[0]}-{n_at_once[1]}; budget {settings['budget']}, "
-        f"{len(settings['seeds'])} seed(s), min_mi {settings['min_mi']:g}, "
-        f"prune {settings['prune']:g}, max_states {settings['max_states']}, "
-        f"confusion {settings['confusion']}, "
-        f"observation {settings.get('observation', 'soft')}")
-    lines.append("means over seeds; +- = std of macro AUC over seeds; steps->0.9 = mean steps "
-                 "until the true activity's posterior > 0.9 (never: counts the track length)")
-    return "\n".join(lines)
