@@ -52,6 +52,7 @@ import numpy as np
 
 from schemas import keys
 from schemas.messages import BeliefsDone, Image, StepTracks
+from stare.tracking.config import MAX_MISSES, MIN_HITS
 from stare.tracking.steps import StepAssembler
 
 from .runtime import (
@@ -91,9 +92,9 @@ class TrackerConfig(ServiceConfig):
                                  "'' for none)")
     preview_queue: int = setting(64, "previews queued while busy (oldest dropped)", min=1,
                                  max=100_000)
-    min_hits: int = setting(3, "live: consecutive detections to confirm a track", min=1,
+    min_hits: int = setting(MIN_HITS, "live: consecutive detections to confirm a track", min=1,
                             max=1000)
-    max_misses: int = setting(60, "live: missed frames before a track ends", min=0,
+    max_misses: int = setting(MAX_MISSES, "live: missed frames before a track ends", min=0,
                               max=100_000)
     person_model: str = setting(
         "", "live: person-window model directory ('': models/person-windows of the source "

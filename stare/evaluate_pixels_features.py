@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from .features import CropFeatures, FeatureConfig
+from .tracking.config import MAX_MISSES, MIN_HITS
 from .virat import Clip
 
 __all__ = ["ClipFeatures", "PixelSettings", "TRACKS", "descriptors_for", "extract_clip"]
@@ -66,8 +67,8 @@ class PixelSettings:
     preview_scale: float = 0.5
     preview_quality: int | None = 80
     preview_every: int = 1
-    min_hits: int = 3
-    max_misses: int = 60
+    min_hits: int = MIN_HITS
+    max_misses: int = MAX_MISSES
     person_model: str = ""
     match_iou: float = 0.25
 

@@ -9,6 +9,13 @@ from .blobs import BlobConfig
 from .kalman import KalmanNoise
 from .persons import default_model_dir
 
+#: Hits (tracked previews in a row) that confirm a track, and missed video frames that end
+#: one: the defaults of the tracker service and of the evaluation from pixels too. Five
+#: hits rather than three drop most of the short spurious tracks (a door swinging, a
+#: half-hidden person's flicker) for a third of a second's delay at every 2nd frame.
+MIN_HITS = 5
+MAX_MISSES = 60
+
 
 @dataclass(frozen=True)
 class TrackState:
@@ -86,8 +93,8 @@ class LiveTrackerConfig:
     noise: KalmanNoise = field(default_factory=KalmanNoise)
     min_iou: float = 0.1
     max_distance: float = 0.5
-    min_hits: int = 3
-    max_misses: int = 60
+    min_hits: int = MIN_HITS
+    max_misses: int = MAX_MISSES
     tentative_max_misses: int = 1
     max_misses_still: int = 150
     still_speed_px: float = 0.0
@@ -126,7 +133,7 @@ class LiveTrackerConfig:
     def blob_boxes(cls, **changes) -> LiveTrackerConfig:
         """The settings that were best with the blobs' boxes as the detections (no
         person-window model), with ``changes`` applied."""
-        settings = {"person_model": None, "max_misses": 30, "min_travel": 0.5,
+        settings = {"person_model": None, "min_hits": 3, "max_misses": 30, "min_travel": 0.5,
                     "fit_ratio": 2.5, "fit_unmatched": True, "report_min_aspect": 1.3,
                     "hold_size_on_miss": False, "appearance_gate": 1.0, "look_weight": 0.0,
                     "reid_distance": 0.0}
