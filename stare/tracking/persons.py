@@ -120,7 +120,8 @@ def map_integral(mask: np.ndarray, still: np.ndarray | None,
     zeros = np.zeros_like(fg)
     st = fg & (still > 0) if still is not None else zeros
     mv = (moved > 0) if moved is not None else zeros
-    return cv2.integral(np.dstack([fg, st, mv]).astype(np.uint8))
+    # booleans viewed as 0/1 bytes and merged: half the time of stacking and casting
+    return cv2.integral(cv2.merge([fg.view(np.uint8), st.view(np.uint8), mv.view(np.uint8)]))
 
 
 def window_features(integral: np.ndarray, windows: np.ndarray,
@@ -131,10 +132,11 @@ def window_features(integral: np.ndarray, windows: np.ndarray,
     flat = integral.reshape(-1, integral.shape[2])
     n = len(windows)
 
-    def at(yy, xx):  # integral values at (row, column) index arrays: np.take on the
-        # flattened image is several times faster than 2-D fancy indexing
-        return np.take(flat, (yy * (W + 1) + xx).ravel(), axis=0).reshape(
-            *np.broadcast(yy, xx).shape, flat.shape[1]).astype(np.float64)
+    def at(yy, xx, maps=flat):  # integral values at (row, column) index arrays: np.take on
+        # the flattened image is several times faster than 2-D fancy indexing; the
+        # differences stay integers (exact) until the division
+        out = np.take(maps, (yy * (W + 1) + xx).ravel(), axis=0)
+        return out.reshape(*np.broadcast(yy, xx).shape, *maps.shape[1:])
 
     x, y, w, h = windows.T
     xe = np.clip(np.rint(x[:, None] + w[:, None] * np.arange(GRID_X + 1) / GRID_X),
@@ -155,7 +157,8 @@ def window_features(integral: np.ndarray, windows: np.ndarray,
     a1 = np.clip(np.stack([X0, X1 + dw, X1, X1], axis=1), 0, W)
     b0 = np.clip(np.stack([Y0, Y0, Y0 - dh, Y1], axis=1), 0, H)
     b1 = np.clip(np.stack([Y1, Y1, Y0, Y1 + dh], axis=1), 0, H)
-    fg = (at(b1, a1) - at(b0, a1) - at(b1, a0) + at(b0, a0))[..., 0]
+    fg_map = np.ascontiguousarray(flat[:, 0])
+    fg = at(b1, a1, fg_map) - at(b0, a1, fg_map) - at(b1, a0, fg_map) + at(b0, a0, fg_map)
     strips = fg / np.maximum(1, (a1 - a0) * (b1 - b0))
     bottom = (y + h) / H
     geometry = np.stack([np.log(h), w / h, bottom, h / blobs[:, 3], w / blobs[:, 2],
