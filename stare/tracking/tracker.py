@@ -32,7 +32,7 @@ pixels). Per frame:
    ``appearance_gate``) inside a much wider gate (``reid_distance`` diagonals, height
    within ``reid_size``): a person seen again after being hidden or missed for a while
    is rarely where the constant-velocity prediction has drifted to, and would
-   otherwise start a new track;
+   otherwise start a new track (the looks: `looks.FrameLooks`);
 5. matched tracks are updated; with a preview frame, a confirmed track whose blob has
    more than ``fit_ratio`` times the area of its last blob (it merged with an open door,
    a trunk lid, a carried box) or that has no blob (``fit_unmatched``: partly hidden or
@@ -67,19 +67,15 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from .appearance import appearance, distance, distances
-from .assignment import GATED, as_boxes, associate, centre_distance
+from .assignment import as_boxes, associate
 from .blobs import BlobDetector, fit_box, mask_integral
 from .config import LiveTrackerConfig, TrackState, _check_scale
 from .kalman import BoxKalman, KalmanNoise
+from .looks import FrameLooks
 from .persons import PersonWindowModel, PersonWindows
 
 __all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
-
-#: Weight of each new look in a track's running mean appearance.
-LOOK_RATE = 0.1
 
 
 class _Track:
@@ -133,7 +129,6 @@ class LiveTracker:
         self.last_detections = np.zeros((0, 4))
         self._fit: tuple[np.ndarray, float] | None = None
         self._frame = None  # (preview, mask, scale) for the appearance gate
-        self._looks: dict[int, np.ndarray | None] = {}  # of this frame's detections
 
     @property
     def last_frame_index(self) -> int | None:
@@ -209,19 +204,19 @@ class LiveTracker:
         predicted = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4)
         merged_tracks, merged_dets = self._merges(predicted, confirmed, boxes)
         free = [j for j in range(len(boxes)) if j not in merged_dets]
-        self._looks = {}
+        looks = FrameLooks(c, self._frame, boxes)
         matched: dict[int, int] = {}
         replaced: set[int] = set()  # tracks whose person someone else took the place of
         for group in ([i for i in confirmed if i not in merged_tracks], tentative):
             if not group or not free:
                 continue
-            extra = self._look_costs(group, free, boxes) \
+            extra = looks.costs([self._tracks[i] for i in group], free) \
                 if group is not tentative and c.look_weight > 0 else None
             result = associate(predicted[group], boxes[free], min_iou=c.min_iou,
                                max_distance=c.max_distance, extra=extra)
             strangers = []
             for ti, dj in result.matches:
-                if self._stranger(self._tracks[group[ti]], free[dj], boxes):
+                if looks.stranger(self._tracks[group[ti]], free[dj]):
                     strangers.append(free[dj])
                     replaced.add(group[ti])
                 else:
@@ -229,8 +224,9 @@ class LiveTracker:
             free = [free[j] for j in result.unmatched_detections] + strangers
             if group is not tentative and c.reid_distance > 0:
                 lost = [i for i in group if i not in matched and i not in replaced]
-                for i, j in self._reidentify(lost, free, predicted, boxes):
-                    matched[i] = j
+                for a, j in looks.reidentify([self._tracks[i] for i in lost], free,
+                                             predicted[lost]):
+                    matched[lost[a]] = j
                     free.remove(j)
         for i, t in enumerate(self._tracks):
             measured = boxes[matched[i]] if i in matched else None
@@ -243,7 +239,7 @@ class LiveTracker:
                 t.size = measured[2:].copy()
             if measured is not None:
                 if not t.strange:
-                    self._remember_look(t, measured, detection, boxes)
+                    looks.remember(t, measured, detection)
                 t.kf.update(measured)
                 t.hits += 1
                 t.streak += 1
@@ -258,56 +254,6 @@ class LiveTracker:
             self._tracks[i].misses = max(self._tracks[i].misses, c.max_misses + 1)
         self._births(boxes[free], skip=replaced)
         self._deaths()
-
-    def _look_costs(self, tracks: list[int], free: list[int],
-                    boxes: np.ndarray) -> np.ndarray | None:
-        """``look_weight`` x the appearance distance of each (track, free detection) pair;
-        0 where either has no look."""
-        if self._frame is None:
-            return None
-        out = np.zeros((len(tracks), len(free)))
-        rows, cols, d = self._look_distances(tracks, free, boxes)
-        if len(rows) and len(cols):
-            out[np.ix_(rows, cols)] = self.config.look_weight * d
-        return out
-
-    def _look_distances(self, tracks: list[int], free: list[int], boxes: np.ndarray):
-        """(positions in ``tracks`` with a look, positions in ``free`` with a look, their
-        distance matrix)."""
-        looks = [self._detection_look(j, boxes) for j in free]
-        rows = [a for a, i in enumerate(tracks) if self._tracks[i].look is not None]
-        cols = [b for b, look in enumerate(looks) if look is not None]
-        if not rows or not cols:
-            return rows, cols, np.zeros((len(rows), len(cols)))
-        return rows, cols, distances([self._tracks[tracks[a]].look for a in rows],
-                                     [looks[b] for b in cols])
-
-    def _reidentify(self, lost: list[int], free: list[int], predicted: np.ndarray,
-                    boxes: np.ndarray) -> list[tuple[int, int]]:
-        """Step 4's re-identification: confirmed tracks left unmatched and the detections
-        left free, paired by look (`appearance.distance` within ``appearance_gate``)
-        inside a wide gate: centres within ``reid_distance`` track diagonals, heights
-        within a factor ``reid_size``. A person who reappears after being hidden or missed
-        for a while is rarely where the constant-velocity prediction has drifted to."""
-        c = self.config
-        if not lost or not free or self._frame is None:
-            return []
-        rows, cols, d = self._look_distances(lost, free, boxes)
-        if not rows or not cols:
-            return []
-        t_boxes = predicted[[lost[a] for a in rows]]
-        d_boxes = boxes[[free[b] for b in cols]]
-        scale = np.hypot(t_boxes[:, 2], t_boxes[:, 3])[:, None]
-        near = centre_distance(t_boxes, d_boxes) / scale
-        size = np.abs(np.log(d_boxes[None, :, 3] / t_boxes[:, None, 3]))
-        allowed = (near <= c.reid_distance) & (size <= math.log(c.reid_size)) \
-            & (d <= c.appearance_gate)
-        if not allowed.any():
-            return []
-        cost = np.where(allowed, d + 0.1 * near, GATED)
-        r, k = linear_sum_assignment(cost)
-        return [(lost[rows[a]], free[cols[b]]) for a, b in zip(r, k, strict=True)
-                if cost[a, b] < GATED]
 
     def _fitted(self, t: _Track):
         """`blobs.fit_box` around the track's predicted centre with the size of its last
@@ -354,37 +300,6 @@ class LiveTracker:
                 tracks.update(inside)
                 dets.add(j)
         return tracks, dets
-
-    def _look(self, box: np.ndarray) -> np.ndarray | None:
-        if self._frame is None:
-            return None
-        frame, mask, s = self._frame
-        return appearance(frame, mask, np.asarray(box, dtype=float) * s)
-
-    def _detection_look(self, j: int, boxes: np.ndarray) -> np.ndarray | None:
-        """`_look` of detection ``j`` of this frame, computed once."""
-        if j not in self._looks:
-            self._looks[j] = self._look(boxes[j])
-        return self._looks[j]
-
-    def _remember_look(self, t: _Track, box: np.ndarray, detection: int | None,
-                       boxes: np.ndarray) -> None:
-        look = self._look(box) if detection is None else self._detection_look(detection, boxes)
-        if look is not None:
-            t.look = look if t.look is None else (1 - LOOK_RATE) * t.look + LOOK_RATE * look
-
-    def _stranger(self, t: _Track, detection: int, boxes: np.ndarray) -> bool:
-        """Whether a confirmed track's detection has looked like someone else for
-        ``appearance_frames`` frames in a row (a person got into a car and another got
-        out of it where they vanished); a single odd look (a door in front) is not."""
-        if not t.confirmed or t.look is None:
-            return False
-        look = self._detection_look(detection, boxes)
-        if look is None or distance(look, t.look) <= self.config.appearance_gate:
-            t.strange = 0
-            return False
-        t.strange += 1
-        return t.strange >= self.config.appearance_frames
 
     def _births(self, boxes: np.ndarray, skip: set[int] = frozenset()) -> None:
         if not len(boxes):
