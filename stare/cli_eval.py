@@ -16,14 +16,15 @@
 
 With ``--clips`` the pipeline file (optional) gives the defaults: the grammar
 directory, ``prune``, ``max_states`` and ``observation`` of its parser node, the ``model``
-of its detector node, ``budget``/``min_mi`` of its attention node, ``step_frames`` and the
-preview settings of its ingest node, the window settings of its eptz node and
+of its detector node, ``budget``/``min_mi``/``phase_weight`` of its attention node,
+``step_frames`` and the preview settings of its ingest node, the window settings of its
+eptz node and
 ``min_hits``/``max_misses`` of its tracker node; the command-line flags override them
 (``--grammars``, ``--model``, ``--budget``, ``--step-frames``, ``--min-mi``, ``--prune``,
-``--max-states``, ``--observation``). Without a pipeline: ``--grammars`` is required and
-the model defaults to the shipped one. ``--tracks`` defaults to ``groundtruth``. The report adds per
-policy ``cpu`` (detector CPU seconds; see `stare.evaluate_pixels`), printed after the
-table.
+``--max-states``, ``--observation``, ``--phase-weight``). Without a pipeline:
+``--grammars`` is required and the model defaults to the shipped one. ``--tracks``
+defaults to ``groundtruth``. The report adds per policy ``cpu`` (detector CPU seconds;
+see `stare.evaluate_pixels`), printed after the table.
 
 Runs `stare.evaluate.evaluate` (the service handlers in one process, see
 there for the metrics), or with ``--via-zenoh`` `stare.evaluate_zenoh.evaluate_via_zenoh`
@@ -77,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default 0)")
     parser.add_argument("--phase-weight", type=non_negative, default=0.0, metavar="W",
                         help="mmia scores MI + W x H x phase information (default 0: the "
-                             "thesis's MMIA; in-process annotation evaluation only)")
+                             "thesis's MMIA; in process: --annotations or --clips)")
     parser.add_argument("--prune", type=non_negative, default=None, metavar="X",
                         help="parser beam: drop states below X times the best (default 1e-12)")
     parser.add_argument("--max-states", type=positive_int, default=None, metavar="N",
@@ -159,8 +160,9 @@ def run(args: argparse.Namespace) -> int:
     extra = {}
     if args.phase_weight:
         if args.recording or args.via_zenoh:
-            print(f"{PROG}: error: --phase-weight is an option of the in-process annotation "
-                  "evaluation (not --recording or --via-zenoh)", file=sys.stderr)
+            print(f"{PROG}: error: --phase-weight is an option of the in-process "
+                  "evaluations (--annotations, --clips; not --recording or --via-zenoh)",
+                  file=sys.stderr)
             return 2
         extra["phase_weight"] = args.phase_weight
     if args.camera and not args.recording:
@@ -230,8 +232,7 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
                     "VIRAT annotation files)")
     for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
                         ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
-                        ("--substitution-rate", args.substitution_rate),
-                        ("--phase-weight", args.phase_weight or None)):
+                        ("--substitution-rate", args.substitution_rate)):
         if value not in (None, False):
             return fail(f"{flag} is not an option of --clips (the detector is the trained "
                         "model; the truth comes from each clip's annotation files)")
@@ -245,7 +246,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
         return fail(error)
     given = {"grammars": args.grammars, "model": args.model, "budget": args.budget,
              "step_frames": args.step_frames, "min_mi": args.min_mi, "prune": args.prune,
-             "max_states": args.max_states, "observation": args.observation}
+             "max_states": args.max_states, "observation": args.observation,
+             "phase_weight": args.phase_weight or None}
     chosen = {**found, **{k: v for k, v in given.items() if v is not None}}
     if not chosen.get("grammars"):
         return fail("--grammars is required (or a --pipeline whose parser node names them)")
@@ -259,7 +261,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
             seeds=args.seeds, tracks=args.tracks, model=chosen.get("model"), settings=settings,
             min_mi=chosen.get("min_mi", 0.0), prune=chosen.get("prune", 1e-12),
             max_states=chosen.get("max_states"), progress=not args.no_progress,
-            observation=chosen.get("observation", "soft"))
+            observation=chosen.get("observation", "soft"),
+            phase_weight=chosen.get("phase_weight", 0.0))
     except (EvaluationError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
             ValueError, TypeError) as error:
         return fail(error)

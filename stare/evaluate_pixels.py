@@ -48,6 +48,7 @@ with a trained detector every other policy gives the same numbers for every seed
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 from collections import Counter, deque
@@ -169,7 +170,8 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
                    policy: str, seed: int, detector, *, budget: int = 1, min_mi: float = 0.0,
                    confusion: np.ndarray | None = None, prune: float = 1e-12,
                    max_states: int | None = None, confident: float = CONFIDENT,
-                   on_step=None, observation: str = "soft") -> tuple[list[TrackResult], dict]:
+                   on_step=None, observation: str = "soft",
+                   phase_weight: float = 0.0) -> tuple[list[TrackResult], dict]:
     """One clip under one policy and seed (the loop of `stare.evaluate.run_clip`, with
     `PixelDetectorHandler`); per-track results and the counts."""
     from services.handlers import AttentionHandler, ParserHandler, camera_id_for
@@ -180,8 +182,10 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            confusion=confusion, observation=observation, viterbi=False,
                            clock=_zero_clock)
-    attention = AttentionHandler(make_policy(policy, seed=_derived_seed(seed, clip_index, 1)),
-                                 budget, min_mi, camera_id=camera, clock=_zero_clock)
+    attention = AttentionHandler(
+        make_policy(policy, seed=_derived_seed(seed, clip_index, 1),
+                    phase_weight=phase_weight if policy == "mmia" else 0.0),
+        budget, min_mi, camera_id=camera, clock=_zero_clock)
     results, track_steps = run_steps(cf.steps, parser, attention, det, cf.activities, cf.name,
                                      confident=confident, on_step=on_step)
     counts = {"detector_calls": det.calls, "track_steps": track_steps, "steps": cf.n_steps,
@@ -220,7 +224,7 @@ def pipeline_settings(path: str | Path) -> dict:
     references resolved, paths absolute): the first node of each service gives
     ``grammars``, ``prune``, ``max_states``, ``observation`` (parser), ``model``
     (detector), ``budget``,
-    ``min_mi`` (attention), and the `PixelSettings` fields ``step_frames``,
+    ``min_mi``, ``phase_weight`` (attention), and the `PixelSettings` fields ``step_frames``,
     ``preview_scale``, ``preview_quality``, ``preview_every`` (ingest), ``crop_size``,
     ``margin``,
     ``std_gain``, ``crop_every``, ``crop_quality`` (eptz; None when its ``crop_encoding``
@@ -232,7 +236,7 @@ def pipeline_settings(path: str | Path) -> dict:
     out: dict = {}
     wanted = {"parser": ("grammars", "prune", "max_states", "observation"),
               "detector": ("model",),
-              "attention": ("budget", "min_mi"),
+              "attention": ("budget", "min_mi", "phase_weight"),
               "ingest": ("step_frames", "preview_scale", "preview_quality", "preview_every"),
               "eptz": ("crop_size", "margin", "std_gain", "crop_every", "crop_encoding",
                        "crop_quality"),
@@ -268,12 +272,14 @@ def evaluate_pixels(
     model: str | Path | None = None, settings: PixelSettings | None = None,
     min_mi: float = 0.0, prune: float = 1e-12, max_states: int | None = None,
     confident: float = CONFIDENT, progress: bool = True, observation: str = "soft",
+    phase_weight: float = 0.0,
 ) -> dict:
     """Evaluate ``policies`` from the videos of ``clips`` (a directory, prefixes or
     `Clip`s with files; each video is ``PREFIX.mp4`` next to the annotation files); the
     report (module docstring). ``tracks``: ``groundtruth`` or ``live``. ``model``: a
     model directory (default `DEFAULT_MODEL`). ``observation``: as `stare.evaluate.evaluate`
-    (``report`` needs the model's confusion.csv). Bad input raises `EvaluationError`,
+    (``report`` needs the model's confusion.csv); ``phase_weight``: mmia's, as
+    `stare.evaluate.evaluate`'s. Bad input raises `EvaluationError`,
     FileNotFoundError (no video) or ValueError (unreadable video, incompatible model),
     each naming the file."""
     from tqdm import tqdm
@@ -289,6 +295,9 @@ def evaluate_pixels(
     names = tuple(c.grammar.name for c in compiled)
     policies, budget, step_frames, seed_list, _ = check_run_arguments(
         policies, budget, settings.step_frames, seeds, min_mi, confident, None)
+    if not (isinstance(phase_weight, int | float) and math.isfinite(phase_weight)
+            and phase_weight >= 0):
+        raise EvaluationError(f"phase_weight must be a number >= 0, got {phase_weight!r}")
     detector, confusion, warning = load_model(model, compiled[0].alphabet)
     check_observation(observation, confusion)
 
@@ -330,7 +339,7 @@ def evaluate_pixels(
                         cf, k, compiled, policy, seed, detector, budget=budget, min_mi=min_mi,
                         confusion=confusion, prune=prune, max_states=max_states,
                         confident=confident, on_step=lambda: bar.update(1),
-                        observation=observation)
+                        observation=observation, phase_weight=phase_weight)
                     results += found
                     cpu.update(c.pop("cpu"))
                     counts.update(c)
@@ -355,6 +364,7 @@ def evaluate_pixels(
             "policies": policies, "budget": budget, "seeds": seed_list,
             "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
             "max_states": max_states, "priors": None, "observation": observation,
+            "phase_weight": float(phase_weight),
             "confusion": "model" if confusion is not None else "identity",
             "detector": {"model": str(Path(DEFAULT_MODEL if model is None else model)),
                          "kind": detector.kind, "window_steps": detector.features.window_steps},

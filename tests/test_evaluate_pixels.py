@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from stare.cli import main
+from stare.evaluate import EvaluationError
 from stare.evaluate_pixels import DEFAULT_MODEL, PixelDetectorHandler, evaluate_pixels
 from stare.evaluate_pixels_features import PixelSettings, extract_clip
 from stare.synth import SceneSpec, write_scene
@@ -107,6 +108,36 @@ def test_mmia_budget_one_observes_at_most_one_track_per_step(clip_dir, model, mo
                         max_states=64, progress=False)
     assert chosen and max(chosen) <= 1
     assert r["policies"]["mmia"]["mean"]["detector_calls"] == sum(chosen)
+
+
+def test_phase_weight_reaches_mmia_only(report, clip_dir, model, monkeypatch, tmp_path):
+    import stare.evaluate_pixels as module
+
+    made: list[tuple[str, float]] = []
+    original = module.make_policy
+
+    def spy(name, **kwargs):
+        made.append((name, kwargs.get("phase_weight", 0.0)))
+        return original(name, **kwargs)
+
+    monkeypatch.setattr(module, "make_policy", spy)
+    weighted = evaluate_pixels(clip_dir, GRAMMARS, ["mmia", "random"], seeds=1, model=model,
+                               max_states=64, progress=False, phase_weight=0.5)
+    assert set(made) == {("mmia", 0.5), ("random", 0.0)}
+    assert weighted["settings"]["phase_weight"] == 0.5
+    assert report["settings"]["phase_weight"] == 0.0
+    first, second = _reproducible(report), _reproducible(weighted)
+    assert second["policies"]["random"] == first["policies"]["random"]
+    with pytest.raises(EvaluationError, match="phase_weight"):
+        evaluate_pixels(clip_dir, GRAMMARS, ["mmia"], seeds=1, model=model, progress=False,
+                        phase_weight=-1.0)
+    made.clear()
+    assert main(["eval", "--clips", str(clip_dir), "--pipeline", str(PIPELINE), "--model",
+                 str(model), "--policies", "mmia", "--seeds", "1", "--phase-weight", "0.25",
+                 "--no-progress", "--out", str(tmp_path / "out")]) == 0
+    assert made == [("mmia", 0.25)] * len(made) and made
+    saved = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert saved["settings"]["phase_weight"] == 0.25
 
 
 def test_two_runs_give_the_same_numbers(report, clip_dir, model):
