@@ -1,0 +1,52 @@
+"""The parser's beam: pruning and max_states bound the exact parse from below and cap states."""
+
+import math
+
+import numpy as np
+import pytest
+from parser_helpers import GRAMMAR_DIR, NEG_INF, VIRAT_ALPHABET, feed, random_case
+
+from stare.compiled import CompiledGrammar
+from stare.parser import EarleyParser
+from stare.scfg import load_grammar
+
+
+# --------------------------------------------------------------------- invariants
+@pytest.mark.parametrize("prune, max_states", [(1e-12, None), (1e-6, None), (0.0, 3),
+                                               (1e-3, 1)])
+def test_pruning_keeps_the_distribution_normalised_and_bounds_below(prune, max_states):
+    """With a beam the next-symbol distribution still sums to one and the prefix
+    likelihood never exceeds the exact one (pruning only removes derivations)."""
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        grammar, alphabet, L = random_case(rng)
+        exact = EarleyParser(grammar, alphabet, prune=0.0)
+        beam = EarleyParser(grammar, alphabet, prune=prune, max_states=max_states)
+        for row in L:
+            ex, be = feed(exact, row), feed(beam, row)
+            assert be == NEG_INF or be <= ex + 1e-12 * max(1.0, abs(ex))
+            nxt, end = beam.next_symbol_distribution()
+            if math.isfinite(be):
+                assert math.fsum(nxt) + end == pytest.approx(1.0, abs=1e-12)
+
+
+# --------------------------------------------------------------------- the state cap
+@pytest.mark.parametrize("cap", [1, 4])
+def test_max_states_caps_origins_per_dotted_rule(cap):
+    """max_states keeps at most that many origins per dotted rule and per block, so a
+    column holds at most cap x (dotted rules + blocks) states however long the input,
+    while without a cap the column grows with the input."""
+    compiled = CompiledGrammar(load_grammar(GRAMMAR_DIR / "delivery.scfg"), VIRAT_ALPHABET)
+    capped = EarleyParser(compiled, prune=0.0, max_states=cap)
+    free = EarleyParser(compiled, prune=0.0)
+    rng = np.random.default_rng(0)
+    bound = cap * (compiled.n_dots + compiled.n_blocks)
+    most = most_free = 0
+    for row in np.clip(rng.normal(0.15, 0.1, (100, 7)), 0.01, 1.0):
+        capped.step(row)
+        free.step(row)
+        most, most_free = max(most, capped.n_states), max(most_free, free.n_states)
+        assert capped.prefix_log_likelihood <= free.prefix_log_likelihood + 1e-9
+    assert most <= bound
+    assert most_free > bound
+
