@@ -5,7 +5,9 @@ This prints figures; it is not a test and asserts nothing about speed.
 A clip is rendered once with `stare.synth` (1280x720, 30 fps, 10 s; ``--quick`` 4 s) into
 a temporary directory. Then, ``--repeat`` times (default 3, ``--quick`` 1), interleaved:
 
-* ``decode``: the clip decoded alone in this process (`stare.video.VideoFileSource`);
+* ``decode``: the clip decoded alone in this process (`stare.video.VideoFileSource`,
+  OpenCV's default decoding threads); ``decode/1`` with one FFmpeg thread, as the ingest
+  decodes (``--decode-threads 1``);
 * ``ingest``: a router and ``services.ingest --rate max --frames off`` (a preview JPEG per
   frame published, nobody to wait for);
 * ``frontend``: a router, ``services.tracker`` (live mode, no lockstep, on the previews),
@@ -35,6 +37,8 @@ For the paced cases ``CPUs for 0.8`` is the CPU time one frame costs all process
 together times 0.8 x the decode-only rate: how many fully used CPUs the front end needs
 to keep 80 % of the decode-only rate (a lower bound: it assumes perfect overlap and
 counts no router).
+
+After the table, `tracker_stages`: where the tracker's time goes, in process.
 
 ``CPU ms/frame``: user + system CPU time per frame of the decode loop (its process time),
 of the ingest from its first frame on (``play_cpu_s`` in its stats) and of the downstream
@@ -66,7 +70,7 @@ FRONTENDS = {"frontend": ("1", "80", False), "frontend/2": ("2", "95", False),
 #: frames in flight (N + 2 steps of every 3rd frame, the ingest's ``--frames-every``).
 MAX_AHEAD = 2
 PACED_FRAME_QUEUE = (MAX_AHEAD + 2) * STEP_FRAMES // 3 + 4
-CASES = ("decode", "ingest", *FRONTENDS)
+CASES = ("decode", "decode/1", "ingest", *FRONTENDS)
 
 
 def render_clip(out: Path, seconds: float) -> tuple[Path, int]:
@@ -77,13 +81,57 @@ def render_clip(out: Path, seconds: float) -> tuple[Path, int]:
     return scene.video, scene.plan.n_frames
 
 
-def decode_fps(video: Path) -> tuple[float, int]:
+def decode_fps(video: Path, threads: int | None = None) -> tuple[float, int, float]:
     from stare.video import VideoFileSource
 
-    with VideoFileSource(video) as source:
+    with VideoFileSource(video, threads=threads) as source:
         started, cpu = time.perf_counter(), time.process_time()
         n = sum(1 for _ in source)
         return n / (time.perf_counter() - started), n, 1000 * (time.process_time() - cpu) / n
+
+
+def tracker_stages(video: Path) -> dict:
+    """`LiveTracker.update` in this process on the previews the pipeline's ingest makes
+    (`stare.previews.PreviewSettings`: half size, every 2nd frame of a step, JPEG 95),
+    one OpenCV and one BLAS thread as in the tracker service: CPU ms per preview in all,
+    in the blob maps (MOG2 and the rest of `BlobDetector.detect`) and in the person
+    windows (`PersonWindows.find`); the rest is association, Kalman filters and looks."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    from stare.previews import PreviewSettings, previews
+    from stare.tracking import LiveTracker, LiveTrackerConfig
+
+    items = list(previews(video, PreviewSettings()))
+    tracker = LiveTracker(LiveTrackerConfig(preview_scale=items[0][2]))
+    spent = {"blobs": 0.0, "persons": 0.0}
+
+    def timed(name, method):
+        def call(*args, **kwargs):
+            started = time.process_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[name] += time.process_time() - started
+        return call
+
+    tracker.blobs.detect = timed("blobs", tracker.blobs.detect)
+    tracker.persons.find = timed("persons", tracker.persons.find)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(1):
+            started = time.process_time()
+            for index, image, scale in items:
+                tracker.update(image, index, scale=scale)
+            total = time.process_time() - started
+    finally:
+        cv2.setNumThreads(threads)
+    n = max(1, len(items))
+    out = {"previews": len(items), "update_ms": 1000 * total / n,
+           "blobs_ms": 1000 * spent["blobs"] / n, "persons_ms": 1000 * spent["persons"] / n}
+    out["rest_ms"] = out["update_ms"] - out["blobs_ms"] - out["persons_ms"]
+    return out
 
 
 class Stats:
@@ -226,12 +274,16 @@ def run(*, quick: bool = False, repeat: int | None = None, json_path: str | None
         for r in range(repeat):
             fps, n, cpu_ms = decode_fps(video)
             runs["decode"].append({"fps": fps, "frames": n, "decode_cpu_ms": cpu_ms})
+            fps, n, cpu_ms = decode_fps(video, threads=1)
+            runs["decode/1"].append({"fps": fps, "frames": n, "decode_cpu_ms": cpu_ms})
             runs["ingest"].append(run_pipeline(video, work, full=False))
             if full:
                 for case, flags in FRONTENDS.items():
                     runs[case].append(run_pipeline(video, work, True, *flags))
+                runs.setdefault("tracker_stages", []).append(tracker_stages(video))
             print(f"run {r + 1}/{repeat}: " + ", ".join(
-                f"{k} {v[-1]['fps']:.1f} fps" for k, v in runs.items() if v), flush=True)
+                f"{k} {v[-1]['fps']:.1f} fps" for k, v in runs.items() if v and k in CASES),
+                flush=True)
     report = {"machine": machine_facts(), "size": list(SIZE), "frames": n_frames,
               "repeat": repeat, "runs": runs,
               "median": {k: {f: _median(v, f) for f in (v[0] if v else {})}
@@ -275,4 +327,10 @@ def format_table(report: dict) -> str:
             note += (f"; CPUs for 0.8: "
                      f"{sum(cpu.values()) * 0.8 * med['decode']['fps'] / 1000:.2f}")
         lines.append(f"{case:<13} {m['fps']:>8.1f} {ratio:>7} {total:>13}  {note}")
+    stages = med.get("tracker_stages")
+    if stages and stages.get("update_ms") is not None:
+        lines.append(f"tracker in process (pipeline previews, one thread): "
+                     f"{stages['update_ms']:.1f} CPU ms per preview = blob maps "
+                     f"{stages['blobs_ms']:.1f} + person windows {stages['persons_ms']:.1f}"
+                     f" + tracks and looks {stages['rest_ms']:.1f}")
     return "\n".join(lines)

@@ -12,9 +12,12 @@ def _report() -> dict:
             "bytes_vs_full_frame": 0.001, "ingest_cpu_ms": 3.0, "tracker_cpu_ms": 8.0,
             "attention_cpu_ms": 0.5, "eptz_cpu_ms": 1.0}
     median = {"decode": {"fps": 500.0, "frames": 120, "decode_cpu_ms": 2.0},
+              "decode/1": {"fps": 450.0, "frames": 120, "decode_cpu_ms": 1.6},
               "ingest": {"fps": 400.0, "frames": 120, "ingest_cpu_ms": 3.0,
-                         "previews": 120, "frames_sent": 0}}
-    for case in CASES[2:]:
+                         "previews": 120, "frames_sent": 0},
+              "tracker_stages": {"previews": 64, "update_ms": 12.0, "blobs_ms": 5.0,
+                                 "persons_ms": 4.5, "rest_ms": 2.5}}
+    for case in CASES[3:]:
         median[case] = {**full, "fps": 100.0}
     for case in CASES[1:]:
         median[case]["ratio"] = median[case]["fps"] / 500.0
@@ -23,14 +26,18 @@ def _report() -> dict:
 
 
 def test_ratios_and_the_cpus_a_paced_front_end_needs():
-    lines = {line.split()[0]: line for line in format_table(_report()).splitlines()[2:]}
+    table = format_table(_report()).splitlines()
+    lines = {line.split()[0]: line for line in table[2:-1]}
     assert list(lines) == list(CASES)
+    assert lines["decode/1"].split()[1:4] == ["450.0", "0.90", "1.6"]
     assert lines["ingest"].split()[1:4] == ["400.0", "0.80", "3.0"]
     assert lines["paced/2"].split()[1:4] == ["100.0", "0.20", "12.5"]
     # 12.5 CPU ms per frame x 0.8 x 500 fps = 5 CPUs
     assert lines["paced/2"].endswith("CPUs for 0.8: 5.00")
     assert "CPUs for" not in lines["frontend/2"]
     assert "tracked 100%" in lines["frontend/2"]
+    assert table[-1].endswith("12.0 CPU ms per preview = blob maps 5.0 + person windows "
+                              "4.5 + tracks and looks 2.5")
 
 
 def test_the_paced_cropper_queue_holds_the_frames_in_flight():
