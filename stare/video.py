@@ -163,8 +163,9 @@ class VideoFileSource(FrameSource):
     corrupt frame (skipped); after it, or after many failures in a row, the end.
 
     ``threads``: FFmpeg's decoding threads (None or 0: OpenCV's default, one per CPU). On
-    the generated 1280x720 clips one thread decodes nearly as fast for a sixth less CPU
-    time, which a front end sharing a small machine with its tracker needs more.
+    the generated 1280x720 clips one thread decodes nearly as fast for less CPU time
+    (`stare bench frontend`, ``decode/1``), which a front end sharing a small machine
+    with its tracker needs more.
     """
 
     def __init__(self, path: str | Path, *, loop: bool = False, fps: float | None = None,
