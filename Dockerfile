@@ -6,6 +6,8 @@ COPY stare ./stare
 COPY schemas ./schemas
 COPY services ./services
 COPY pipelines ./pipelines
-RUN pip install --no-cache-dir .
+# Installed, then the sources removed: in /app they would shadow the installed stare, whose
+# stare.schemas and stare.services come from the top-level folders (package-dir).
+RUN pip install --no-cache-dir . && rm -rf stare schemas services
 # Recordings (annotation clips) are mounted at /app/recordings, not baked in.
 CMD ["stare", "--help"]

@@ -69,8 +69,10 @@ person-model: $(STAMP)
 		--data $(PERSON_TRAIN)/seed22 --data $(PERSON_TRAIN)/seed23 \
 		--test $(PERSON_TRAIN)/seed0 --test $(PERSON_TRAIN)/seed1 --out models/person-windows
 
+# Ruff, and the layering contracts (import-linter, run on the installed layout by the test).
 lint: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q -p no:cacheprovider tests/test_layers.py
 
 bench: $(STAMP)
 	$(BIN)/stare bench parser

@@ -32,45 +32,45 @@ services:
   ingest:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--start-timeout", "60.0", "--max-ahead", "2", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--start-timeout", "60.0", "--max-ahead", "2", "--camera", "cam0"]
 
   tracker:
     <<: *service
     restart: "no"  # the source ends with the stream
     volumes:
       - ./models:/app/models:ro
-    command: ["python", "-m", "services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--person-model", "/app/models/person-windows", "--step-frames", "15", "--lockstep", "--parser-shards", "2", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.tracker", "--connect", "tcp/router:7447", "--tracking", "live", "--person-model", "/app/models/person-windows", "--step-frames", "15", "--lockstep", "--parser-shards", "2", "--camera", "cam0"]
 
   attention:
     <<: *service
-    command: ["python", "-m", "services.attention", "--connect", "tcp/router:7447", "--policy", "mmia", "--budget", "1", "--min-mi", "0.0", "--seed", "0", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.attention", "--connect", "tcp/router:7447", "--policy", "mmia", "--budget", "1", "--min-mi", "0.0", "--seed", "0", "--camera", "cam0"]
 
   eptz:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--max-buffer-frames", "64", "--frame-queue", "64", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--max-buffer-frames", "64", "--frame-queue", "64", "--camera", "cam0"]
 
   detector:
     <<: *service
     volumes:
       - ./models:/app/models:ro
-    command: ["python", "-m", "services.detector", "--connect", "tcp/router:7447", "--model", "/app/models/svm-synthetic", "--step-frames", "15", "--crop-every", "1", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.detector", "--connect", "tcp/router:7447", "--model", "/app/models/svm-synthetic", "--step-frames", "15", "--crop-every", "1", "--camera", "cam0"]
 
   parser:
     <<: *service
     volumes:
       - ./models:/app/models:ro
-    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "0/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
 
   parser1:
     <<: *service
     volumes:
       - ./models:/app/models:ro
-    command: ["python", "-m", "services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "1/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "1/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
 
   viewer:  # not a pipeline node: an optional observer (profile "viewer")
     <<: *service
     profiles: [viewer]
-    command: ["python", "-m", "services.viewer", "--connect", "tcp/router:7447", "--serve",
+    command: ["python", "-m", "stare.services.viewer", "--connect", "tcp/router:7447", "--serve",
               "--web-port", "9090", "--grpc-port", "9876", "--camera", "cam0"]
     ports: ["127.0.0.1:9090:9090", "127.0.0.1:9876:9876"]

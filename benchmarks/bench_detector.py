@@ -4,10 +4,11 @@ This prints figures; it is not a test and asserts nothing about speed.
 
 A scene (default 6 s, 1280x720, 30 fps, the default `stare.synth.SceneSpec` with seed
 (2, 0)) is rendered in memory; every person is cropped every frame exactly as the ePTZ
-service does (`stare.windows`) and JPEG-encoded (quality 90, as ``services.eptz``). Then,
+service does (`stare.vision.windows`) and JPEG-encoded (quality 90, as
+``stare.services.eptz``). Then,
 for each shipped model (``models/svm-synthetic``, ``models/hmm-synthetic``), each
 person's steps of 15 crops go through what the detector service does per observed
-window and step: JPEG decode, `stare.detectors.TrackActionDetector.update` (HOG and flow
+window and step: JPEG decode, `stare.vision.detectors.TrackActionDetector.update` (HOG and flow
 per crop, then the model). Figures, per model: the median and p90 CPU milliseconds of a
 call (15 crops, decode included) over all (person, step) calls of ``--repeat`` runs
 (process time, so other jobs on the machine inflate them less than wall clock), the
@@ -34,7 +35,7 @@ def _crops(seconds: float) -> list[list[tuple[int, bytes]]]:
     import cv2
 
     from stare.synth import SceneSpec, plan_scene, render_plan
-    from stare.windows import crop_window, propose_window
+    from stare.vision.windows import crop_window, propose_window
 
     plan = plan_scene(SceneSpec(seconds=seconds, seed=(2, 0)))
     people: dict[int, list[tuple[int, bytes]]] = {}
@@ -60,8 +61,8 @@ def _steps(crops: list[tuple[int, bytes]], step_frames: int = 15):
 def _time_model(detector, people, repeat: int) -> dict:
     import cv2
 
-    from stare.detectors import TrackActionDetector
-    from stare.features import CropFeatures
+    from stare.vision.detectors import TrackActionDetector
+    from stare.vision.features import CropFeatures
 
     calls, decode, features = [], [], []
     for _ in range(repeat):
@@ -94,7 +95,7 @@ def run(*, quick: bool = False, repeat: int | None = None, json_path: str | None
     """Print the figures (and write them to ``json_path``)."""
     import cv2
 
-    from stare.detectors import load_detector
+    from stare.vision.detectors import load_detector
 
     cv2.setNumThreads(1)
     repeat = repeat or (1 if quick else 3)

@@ -5,14 +5,14 @@ This prints figures; it is not a test and asserts nothing about speed.
 A clip is rendered once with `stare.synth` (1280x720, 30 fps, 10 s; ``--quick`` 4 s) into
 a temporary directory. Then, ``--repeat`` times (default 3, ``--quick`` 1), interleaved:
 
-* ``decode``: the clip decoded alone in this process (`stare.video.VideoFileSource`,
+* ``decode``: the clip decoded alone in this process (`stare.vision.video.VideoFileSource`,
   OpenCV's default decoding threads); ``decode/1`` with one FFmpeg thread, as the ingest
   decodes (``--decode-threads 1``);
-* ``ingest``: a router and ``services.ingest --rate max --frames off`` (a preview JPEG per
+* ``ingest``: a router and ``stare.services.ingest --rate max --frames off`` (a preview JPEG per
   frame published, nobody to wait for);
-* ``frontend``: a router, ``services.tracker`` (live mode, no lockstep, on the previews),
-  ``services.attention`` (round-robin, budget 1, no belief wait, so every step has a
-  decision), ``services.eptz`` and ``services.ingest --rate max --frames shm``, each a
+* ``frontend``: a router, ``stare.services.tracker`` (live mode, no lockstep, on the previews),
+  ``stare.services.attention`` (round-robin, budget 1, no belief wait, so every step has a
+  decision), ``stare.services.eptz`` and ``stare.services.ingest --rate max --frames shm``, each a
   separate process; the ingest starts once the others are live. Previews are half size
   (the ingest's default), one per frame at JPEG quality 80 (the ingest's defaults);
   ``frontend/2`` is the pipeline's setting (pipelines/virat-synthetic.yaml): a preview
@@ -82,7 +82,7 @@ def render_clip(out: Path, seconds: float) -> tuple[Path, int]:
 
 
 def decode_fps(video: Path, threads: int | None = None) -> tuple[float, int, float]:
-    from stare.video import VideoFileSource
+    from stare.vision.video import VideoFileSource
 
     with VideoFileSource(video, threads=threads) as source:
         started, cpu = time.perf_counter(), time.process_time()
@@ -92,15 +92,15 @@ def decode_fps(video: Path, threads: int | None = None) -> tuple[float, int, flo
 
 def tracker_stages(video: Path) -> dict:
     """`LiveTracker.update` in this process on the previews the pipeline's ingest makes
-    (`stare.previews.PreviewSettings`: half size, every 2nd frame of a step, JPEG 95),
+    (`stare.vision.previews.PreviewSettings`: half size, every 2nd frame of a step, JPEG 95),
     one OpenCV and one BLAS thread as in the tracker service: CPU ms per preview in all,
     in the blob maps (MOG2 and the rest of `BlobDetector.detect`) and in the person
     windows (`PersonWindows.find`); the rest is association, Kalman filters and looks."""
     import cv2
     from threadpoolctl import threadpool_limits
 
-    from stare.previews import PreviewSettings, previews
-    from stare.tracking import LiveTracker, LiveTrackerConfig
+    from stare.vision.previews import PreviewSettings, previews
+    from stare.vision.tracking import LiveTracker, LiveTrackerConfig
 
     items = list(previews(video, PreviewSettings()))
     tracker = LiveTracker(LiveTrackerConfig(preview_scale=items[0][2]))
@@ -138,15 +138,15 @@ class Stats:
     """The newest `ServiceStats` of each service of the camera."""
 
     def __init__(self, session) -> None:
-        from schemas import keys
+        from stare.schemas import keys
 
         self.lock = threading.Lock()
         self.latest: dict[str, object] = {}
         self.sub = session.declare_subscriber(keys.stats_all(), self._on)
 
     def _on(self, sample) -> None:
-        from schemas import codec
-        from schemas.messages import ServiceStats
+        from stare.schemas import codec
+        from stare.schemas.messages import ServiceStats
 
         try:
             msg = codec.decode(sample.payload, ServiceStats)
@@ -171,7 +171,7 @@ def _service(module: str, endpoint: str, log: Path, *flags: str):
 
 
 def _wait_live(session, services: list[str], timeout: float = 30.0) -> None:
-    from schemas import keys
+    from stare.schemas import keys
 
     deadline = time.monotonic() + timeout
     missing = list(services)
@@ -186,8 +186,8 @@ def _wait_live(session, services: list[str], timeout: float = 30.0) -> None:
 def run_pipeline(video: Path, work: Path, full: bool, preview_every: str = "1",
                  preview_quality: str = "80", paced: bool = False) -> dict:
     """One ingest run (with the tracker, attention and eptz if ``full``); its figures."""
-    from services.runtime_config import SessionConfig
-    from services.runtime_session import open_session
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
 
     router, endpoint = start_router(work / "router.log")
     procs = []
@@ -197,19 +197,19 @@ def run_pipeline(video: Path, work: Path, full: bool, preview_every: str = "1",
             try:
                 wait = []
                 if full:
-                    procs.append(_service("services.tracker", endpoint, work / "tracker.log",
+                    procs.append(_service("stare.services.tracker", endpoint, work / "tracker.log",
                                           "--no-lockstep", "--wait-for", "",
                                           "--step-frames", str(STEP_FRAMES)))
-                    procs.append(_service("services.attention", endpoint,
+                    procs.append(_service("stare.services.attention", endpoint,
                                           work / "attention.log", "--policy", "round-robin",
                                           "--budget", "1", "--belief-wait", "0"))
-                    procs.append(_service("services.eptz", endpoint, work / "eptz.log",
+                    procs.append(_service("stare.services.eptz", endpoint, work / "eptz.log",
                                           *(("--frame-queue", str(PACED_FRAME_QUEUE))
                                             if paced else ())))
                     wait = ["tracker", "attention", "eptz"]
                     _wait_live(session, wait)
                 ingest = _service(
-                    "services.ingest", endpoint, work / "ingest.log", "--source", str(video),
+                    "stare.services.ingest", endpoint, work / "ingest.log", "--source", str(video),
                     "--rate", "max", "--frames", "shm" if full else "off", "--step-frames",
                     str(STEP_FRAMES), "--preview-every", preview_every,
                     "--preview-quality", preview_quality,

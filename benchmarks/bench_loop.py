@@ -3,7 +3,7 @@
 This prints figures; it is not a test and asserts nothing about speed.
 
 For each track count N (``--tracks``, default 10, 100, 500) a synthetic clip with N
-people at once is written (`stare.synthetic.make_annotation_set`, 30 fps, 15 frames per
+people at once is written (`stare.synth.annotations.make_annotation_set`, 30 fps, 15 frames per
 step, as long as ``--steps`` steps), then a router (``stare router`` on a free
 127.0.0.1 port) and the four services start as separate processes: one parser shard
 with the three VIRAT grammars, attention with policy mmia and budget 1, the simulated
@@ -50,7 +50,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-from services.launcher import free_port, port_accepts
+from stare.services.launcher import free_port, port_accepts
 
 ROOT = Path(__file__).resolve().parents[1]
 GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
@@ -131,7 +131,7 @@ class Recorder:
     """Arrival times (monotonic ns) and raw payloads of beliefs, BeliefsDone, decisions."""
 
     def __init__(self, session) -> None:
-        from schemas import keys
+        from stare.schemas import keys
 
         self.lock = threading.Lock()
         self.raw: dict[str, list[tuple[int, bytes]]] = {"belief": [], "done": [],
@@ -161,8 +161,8 @@ class Recorder:
             sub.undeclare()
 
     def decoded(self) -> dict[str, list[tuple[int, object]]]:
-        from schemas import codec
-        from schemas.messages import ActivityBelief, AttentionDecision, BeliefsDone
+        from stare.schemas import codec
+        from stare.schemas.messages import ActivityBelief, AttentionDecision, BeliefsDone
 
         types = {"belief": ActivityBelief, "done": BeliefsDone, "attention": AttentionDecision}
         with self.lock:
@@ -213,9 +213,9 @@ def summarise(got: dict[str, list[tuple[int, object]]]) -> dict:
 def run_case(tracks: int, steps: int, work: Path, budget: float,
              progress: TextIO, shards: int = 1) -> dict:
     """Generate the clip, run the loop over Zenoh for ``steps`` steps, return the figures."""
-    from services.runtime_config import SessionConfig
-    from services.runtime_session import open_session
-    from stare.synthetic import make_annotation_set
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
+    from stare.synth.annotations import make_annotation_set
 
     case_dir = work / f"tracks{tracks}-shards{shards}"
     clip_dir = case_dir / "clip"
@@ -237,16 +237,16 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
             for i, name in enumerate(parsers):
                 instance = ["--instance", f"parser-{CAMERA}-{i}"] if shards > 1 else []
                 procs[name] = _spawn(
-                    [py, "-m", "services.parser", *common, "--grammars", str(GRAMMARS),
+                    [py, "-m", "stare.services.parser", *common, "--grammars", str(GRAMMARS),
                      "--shard", f"{i}/{shards}", *instance], case_dir / f"{name}.log")
             procs["attention"] = _spawn(
-                [py, "-m", "services.attention", *common, "--policy", "mmia", "--budget", "1",
+                [py, "-m", "stare.services.attention", *common, "--policy", "mmia", "--budget", "1",
                  "--seed", "0"], case_dir / "attention.log")
             procs["simdetector"] = _spawn(
-                [py, "-m", "services.simdetector", *common, "--annotations", str(clip_dir),
+                [py, "-m", "stare.services.simdetector", *common, "--annotations", str(clip_dir),
                  "--seed", "0"], case_dir / "simdetector.log")
             procs["annotations"] = _spawn(
-                [py, "-m", "services.annotations", *common, "--annotations", str(clip_dir),
+                [py, "-m", "stare.services.annotations", *common, "--annotations", str(clip_dir),
                  "--step-frames", str(STEP_FRAMES), "--lockstep", "--parser-shards", str(shards),
                  "--start-timeout", "120", "--step-timeout", "120"],
                 case_dir / "annotations.log")

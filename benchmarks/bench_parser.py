@@ -1,4 +1,4 @@
-"""``stare bench parser``: time per step and peak memory of `stare.parser.EarleyParser`.
+"""``stare bench parser``: time per step and peak memory of `stare.parsing.earley.EarleyParser`.
 
 This prints figures; it is not a test and asserts nothing about speed.
 
@@ -82,10 +82,10 @@ from typing import TextIO
 
 import numpy as np
 
-from stare.compiled import CompiledGrammar
-from stare.grammar import Grammar
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar, parse_grammar
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.model import Grammar
+from stare.grammar.reader import load_grammar, parse_grammar
+from stare.parsing.earley import EarleyParser
 
 __all__ = ["Case", "define_cases", "run", "select_cases"]
 
@@ -452,7 +452,7 @@ def format_report(report: dict) -> str:
 
 def viterbi_timings(n: int, repeat: int) -> list[dict]:
     """Seconds for one Viterbi parse of a whole n-step noisy Delivery, per VIRAT grammar."""
-    from stare.viterbi import viterbi_parse
+    from stare.parsing.viterbi.search import viterbi_parse
 
     obs = delivery_input(n)
     rows = []

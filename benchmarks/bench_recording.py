@@ -3,11 +3,11 @@
 This prints figures; it is not a test and asserts nothing about speed.
 
 Per case and repeat a router (``stare router`` on a free 127.0.0.1 port) and a fresh
-recorder process (``python -m services.recorder``, default settings: zstd chunks,
+recorder process (``python -m stare.services.recorder``, default settings: zstd chunks,
 1 s flushes) start; a client session of this process publishes ``messages`` copies of one
 encoded message as fast as Zenoh takes them (reliable, ``CongestionControl.BLOCK``, so
 nothing is lost on the way), and the recorder's `ServiceStats` (every 0.05 s) say when
-it has written them all. Then the file is replayed with ``python -m services.replay
+it has written them all. Then the file is replayed with ``python -m stare.services.replay
 --speed max --keys <the case's key>`` through the same router while a subscriber of this
 process counts what arrives.
 
@@ -56,8 +56,8 @@ def payloads(case: str, messages: int) -> tuple[str, list[bytes]]:
     payloads would let zstd squeeze the file to nothing)."""
     import numpy as np
 
-    from schemas import codec, keys
-    from schemas.messages import Image, StepTracks, TrackBox
+    from stare.schemas import codec, keys
+    from stare.schemas.messages import Image, StepTracks, TrackBox
 
     rng = np.random.default_rng(0)
     if case == "tracks":
@@ -101,8 +101,8 @@ class _Stats:
         self.at_ns: int | None = None
 
     def __call__(self, sample) -> None:
-        from schemas import codec
-        from schemas.messages import ServiceStats
+        from stare.schemas import codec
+        from stare.schemas.messages import ServiceStats
 
         msg = codec.decode(sample.payload, ServiceStats)
         with self.lock:
@@ -122,9 +122,9 @@ def _wait(predicate, timeout: float, what: str) -> None:
 def run_once(case: str, messages: int, work: Path) -> dict:
     import zenoh
 
-    from schemas import keys
-    from services.runtime_config import SessionConfig
-    from services.runtime_session import open_session
+    from stare.schemas import keys
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
 
     key, data = payloads(case, messages)
     total = sum(map(len, data))
@@ -132,7 +132,7 @@ def run_once(case: str, messages: int, work: Path) -> dict:
     procs = [router]
     try:
         out = work / "rec"
-        recorder = _spawn([sys.executable, "-m", "services.recorder", "--connect", endpoint,
+        recorder = _spawn([sys.executable, "-m", "stare.services.recorder", "--connect", endpoint,
                            "--out", str(out), "--keys", key, "--instance", RECORDER,
                            "--camera", CAMERA,
                            "--stats-interval", str(STATS_INTERVAL)], work / "recorder.log")
@@ -162,7 +162,7 @@ def run_once(case: str, messages: int, work: Path) -> dict:
             sub = s.declare_subscriber(key, got)
             time.sleep(0.2)
             replay = subprocess.run(
-                [sys.executable, "-m", "services.replay", "--connect", endpoint,
+                [sys.executable, "-m", "stare.services.replay", "--connect", endpoint,
                  *(a for f in files for a in ("--recording", str(f))), "--speed", "max",
                  "--keys", key, "--wait-for", "", "--camera", CAMERA],
                 cwd=ROOT, env=child_env(),

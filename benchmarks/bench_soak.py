@@ -2,7 +2,7 @@
 
 This prints figures; it is not a test and asserts nothing (the verdict is printed).
 
-A synthetic clip (`stare.synthetic.make_annotation_set`, 30 fps, 15 frames per step) of
+A synthetic clip (`stare.synth.annotations.make_annotation_set`, 30 fps, 15 frames per step) of
 ``--minutes`` simulated minutes (default 20) with ``--tracks`` people at once (default
 40) is written: people come and go all the time (each one does one activity and leaves),
 so tracks appear and end continuously, about 4,000 of them over 20 minutes and ~96,000
@@ -73,8 +73,8 @@ class Arrivals:
     """Arrival times (monotonic s) of BeliefsDone (with its track count) and decisions."""
 
     def __init__(self, session) -> None:
-        from schemas import codec, keys
-        from schemas.messages import AttentionDecision, BeliefsDone
+        from stare.schemas import codec, keys
+        from stare.schemas.messages import AttentionDecision, BeliefsDone
 
         self.lock = threading.Lock()
         self.done: dict[int, tuple[float, int]] = {}
@@ -187,9 +187,9 @@ def run(*, tracks: int = 40, minutes: int = 20, max_states: int = 64, quick: boo
 
 def _run(work: Path, tracks: int, minutes: int, max_states: int, budget: float,
          out: TextIO, progress: TextIO, rows: list[dict]) -> dict:
-    from services.runtime_config import SessionConfig
-    from services.runtime_session import open_session
-    from stare.synthetic import make_annotation_set
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
+    from stare.synth.annotations import make_annotation_set
 
     started = time.monotonic()
     clip_dir = work / "clip"
@@ -209,16 +209,16 @@ def _run(work: Path, tracks: int, minutes: int, max_states: int, budget: float,
             arrivals = Arrivals(session)
             common = ["--connect", endpoint, "--camera", CAMERA]
             procs["parser"] = _spawn(
-                [py, "-m", "services.parser", *common, "--grammars", str(GRAMMARS),
+                [py, "-m", "stare.services.parser", *common, "--grammars", str(GRAMMARS),
                  "--shard", "0/1", "--max-states", str(max_states)], work / "parser.log")
             procs["attention"] = _spawn(
-                [py, "-m", "services.attention", *common, "--policy", "mmia", "--budget", "1",
+                [py, "-m", "stare.services.attention", *common, "--policy", "mmia", "--budget", "1",
                  "--seed", "0"], work / "attention.log")
             procs["simdetector"] = _spawn(
-                [py, "-m", "services.simdetector", *common, "--annotations", str(clip_dir),
+                [py, "-m", "stare.services.simdetector", *common, "--annotations", str(clip_dir),
                  "--seed", "0"], work / "simdetector.log")
             procs["annotations"] = _spawn(
-                [py, "-m", "services.annotations", *common, "--annotations", str(clip_dir),
+                [py, "-m", "stare.services.annotations", *common, "--annotations", str(clip_dir),
                  "--step-frames", str(STEP_FRAMES), "--lockstep", "--parser-shards", "1",
                  "--start-timeout", "600", "--step-timeout", "120"],
                 work / "annotations.log")

@@ -1,14 +1,15 @@
 """Wire contract of the stare services: message types, Zenoh keys, and the codec.
 
-``schemas`` does not import zenoh: keys are plain strings, messages plain Structs, so the
-library and tests use them without a session.
+The folder ``schemas/`` installs as ``stare.schemas``. It imports msgspec only (no zenoh,
+nothing else of stare): keys are plain strings, messages plain Structs, so the library's
+loop (`stare.loop`) and the tests use them without a session.
 
-    from schemas import codec, keys
-    from schemas.messages import StepTracks
+    from stare.schemas import codec, keys
+    from stare.schemas.messages import StepTracks
 """
 
-from . import codec, keys, messages
-from .codec import (
+from stare.schemas import codec, keys, messages
+from stare.schemas.codec import (
     MAX_PAYLOAD_BYTES,
     DecodeError,
     decode,
@@ -17,7 +18,7 @@ from .codec import (
     to_builtins,
     validate,
 )
-from .messages import (
+from stare.schemas.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     ActionLikelihoods,
@@ -33,7 +34,7 @@ from .messages import (
     TrackBox,
     TrackEnded,
 )
-from .types import log_from_wire, log_to_wire
+from stare.schemas.types import log_from_wire, log_to_wire
 
 __all__ = [
     "MAX_PAYLOAD_BYTES",

@@ -20,9 +20,9 @@ from typing import Any, Literal, TypeVar
 
 import msgspec
 
-from . import keys
-from .messages import SCHEMA_VERSION, Message
-from .types import FLOAT_MAX
+from stare.schemas import keys
+from stare.schemas.messages import SCHEMA_VERSION, Message
+from stare.schemas.types import FLOAT_MAX
 
 MAX_PAYLOAD_BYTES = 16 * 1024 * 1024
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Literal, NamedTuple
 
-from .messages import (
+from stare.schemas.messages import (
     ActionLikelihoods,
     ActivityBelief,
     AttentionDecision,
@@ -29,7 +29,7 @@ from .messages import (
     StepTracks,
     TrackEnded,
 )
-from .types import NAME_MAX_LENGTH, NAME_PATTERN
+from stare.schemas.types import NAME_MAX_LENGTH, NAME_PATTERN
 
 PREFIX = "stare"
 #: The wildcard chunk that the ``*_all`` builders put in place of one name or track id.

@@ -1,6 +1,6 @@
 """Every message exchanged over Zenoh, defined once.
 
-Each message is a frozen msgspec Struct sent as a msgpack map (see ``schemas.codec``).
+Each message is a frozen msgspec Struct sent as a msgpack map (see ``stare.schemas.codec``).
 Conventions:
 
 * ``t_ns`` is the publish time (UNIX epoch, ns); ``step`` the attention-loop step; every
@@ -11,7 +11,7 @@ Conventions:
 * ``schema`` is the wire-format version, the same for all types (``SCHEMA_VERSION``). A
   reader rejects a message from a newer writer: decoding raises ``DecodeError``, and the
   service counts it in ``ServiceStats.decode_errors`` and drops it.
-* Ranges are checked by msgspec on decode (see ``schemas.types``); relations between fields
+* Ranges are checked by msgspec on decode (see ``stare.schemas.types``); relations between fields
   (equal lengths, unique ids, sums to one) by ``__post_init__``, which runs both when a
   message is built and when it is decoded.
 * Entropies and mutual information are >= 0: producers clamp round-off (``max(0.0, x)``).
@@ -24,7 +24,7 @@ from typing import Annotated, ClassVar, Literal
 
 from msgspec import Meta, Struct
 
-from .types import (
+from stare.schemas.types import (
     PROBABILITY_SUM_TOLERANCE,
     BBox,
     Bits,
@@ -258,7 +258,7 @@ class Image(Message, kw_only=True):
 
     ``zoom`` is output px per full-frame px, never above 1 (nothing is upsampled): the
     preview scale, 1 for full frames, the ePTZ window's zoom for crops (the window is
-    resized with its aspect kept and padded, see `stare.windows`); ``None`` if unknown.
+    resized with its aspect kept and padded, see `stare.vision.windows`); ``None`` if unknown.
     ``final`` marks the ingest's end of stream on ``keys.preview``: no pixels (jpeg with
     empty ``data``), ``frame_index`` = the stream's frame count, ``step`` its last step.
     """

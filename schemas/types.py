@@ -3,7 +3,7 @@
 msgspec checks the ``Meta`` constraints below in C while it decodes, so a message
 that arrives with a negative count, a NaN, or a camera id with a ``/`` in it fails
 before any service sees it. Constructing a Struct in Python does *not* check them
-(msgspec validates on decode only); ``schemas.codec.validate`` does, for producers
+(msgspec validates on decode only); ``stare.schemas.codec.validate`` does, for producers
 and tests.
 
 Floats are finite everywhere: the bounds ``±FLOAT_MAX`` reject NaN and ±inf, which

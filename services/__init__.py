@@ -1,7 +1,16 @@
-"""The services of the attention loop (source, attention, detector, parser) and their runtime.
+"""The process shells of the attention loop, installed as ``stare.services``.
 
-`services.handlers` holds the services' logic as plain classes (typed schema
-messages in, messages to publish out, no Zenoh); the in-process evaluator
-(`stare.evaluate`) runs them directly and the Zenoh service shells built on
-`services.runtime` wrap them.
+One module per service process (``python -m stare.services.NAME``): annotations, ingest,
+tracker, attention, eptz, detector, simdetector, parser, recorder, viewer, and the router;
+each module's docstring lists the keys it reads and writes. A shell parses its config,
+opens the session (`stare.services.runtime.shell`), calls the library (mostly `stare.loop`)
+and publishes what it returns.
+
+Beside them: `runtime` (config, sessions, the service loop, access control), `launcher`
+and `pipeline` (``stare run``: a router and one process per node), `recording` (reading
+the recorder's MCAP files), `replay`, `view_offline`, and `evaluation` (``stare eval
+--via-zenoh``: the in-process evaluation run through these processes).
+
+May import: the library and `stare.schemas`, zenoh, rerun and mcap; only `stare.cli`
+imports this package.
 """

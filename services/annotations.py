@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.annotations --annotations DIR_OR_PREFIX [--step-frames 15]
+    python -m stare.services.annotations --annotations DIR_OR_PREFIX [--step-frames 15]
         [--lockstep | --no-lockstep --rate-hz 2] [--parser-shards 1] [--connect ...]
     stare service annotations ...
 
@@ -33,19 +33,18 @@ import sys
 import time
 from dataclasses import dataclass
 
-from schemas import keys
-from schemas.messages import BeliefsDone
-from schemas.types import NAME_MAX_LENGTH
-
-from .runtime import (
+from stare.schemas import keys
+from stare.schemas.messages import BeliefsDone
+from stare.schemas.types import NAME_MAX_LENGTH
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import (
     Service,
     ServiceConfig,
     config_or_exit,
     run_program,
 )
-from .runtime_config import setting
 
-log = logging.getLogger("services.annotations")
+log = logging.getLogger("stare.services.annotations")
 
 NAME = "annotations"
 
@@ -90,7 +89,7 @@ def with_instance(config, service: str, suffix: str = ""):
 
 def load_source_clip(annotations: str, clip_index: int = 0):
     """The clip ``clip_index`` of ``annotations`` (a directory or a clip prefix)."""
-    from stare.evaluate import load_clips
+    from stare.evaluation.annotations import load_clips
 
     clips = load_clips(annotations)
     if not 0 <= clip_index < len(clips):
@@ -138,7 +137,7 @@ def _wait_for_peers(svc: Service, config) -> None:
 
 def play(svc: Service, config: AnnotationsConfig) -> int:
     """Publish every step (see the module docstring); the exit status."""
-    from .handlers import AnnotationSourceHandler
+    from stare.loop.handlers import AnnotationSourceHandler
 
     clip = load_source_clip(config.annotations or "", config.clip_index)
     source = AnnotationSourceHandler(clip, config.camera, config.step_frames)
@@ -185,4 +184,4 @@ def main(config: AnnotationsConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(AnnotationsConfig, prog="python -m services.annotations")))
+    sys.exit(main(config_or_exit(AnnotationsConfig, prog="python -m stare.services.annotations")))

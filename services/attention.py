@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.attention [--policy mmia|mea|all|random|round-robin] [--budget 1]
+    python -m stare.services.attention [--policy mmia|mea|all|random|round-robin] [--budget 1]
         [--min-mi 0] [--seed 0] [--clip-index 0] [--connect ...]
     stare service attention ...
 
@@ -11,12 +11,12 @@ Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.belief_all(camera)``
 Writes: ``keys.attention(camera)`` (`AttentionDecision`, one per step).
 
 On ``StepTracks(t)`` it decides from the newest belief of each track
-(`services.handlers.AttentionHandler`). In lockstep every belief after ``t - 1`` is
+(`stare.loop.handlers.AttentionHandler`). In lockstep every belief after ``t - 1`` is
 published before the source emits ``StepTracks(t)``; as the beliefs and the tracks come
 from different processes, the decision waits (at most ``--belief-wait`` s, 0: never) until
 each track of step ``t`` that was also in step ``t - 1`` has its belief of ``t - 1``.
 The random policy's seed is derived from ``--seed`` and ``--clip-index`` as
-`stare.evaluate` does. A ``StepTracks`` of step 0 after others starts a new stream.
+`stare.evaluation.annotations` does. A ``StepTracks`` of step 0 after others starts a new stream.
 """
 
 from __future__ import annotations
@@ -26,17 +26,16 @@ import sys
 import time
 from dataclasses import dataclass
 
-from schemas import keys
-from schemas.messages import ActivityBelief, StepTracks
+from stare.schemas import keys
+from stare.schemas.messages import ActivityBelief, StepTracks
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit, run_service
+from stare.services.simdetector import derived_seed
 
-from .runtime import Service, ServiceConfig, config_or_exit, run_service
-from .runtime_config import setting
-from .simdetector import derived_seed
-
-log = logging.getLogger("services.attention")
+log = logging.getLogger("stare.services.attention")
 
 NAME = "attention"
-POLICIES = ("mmia", "mea", "all", "random", "round-robin")  # = stare.attention.POLICIES
+POLICIES = ("mmia", "mea", "all", "random", "round-robin")  # = stare.attention.policies.POLICIES
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,9 +67,8 @@ class AttentionShell:
         self.last_step: int | None = None
 
     def _new_handler(self):
-        from stare.attention import make_policy
-
-        from .handlers import AttentionHandler
+        from stare.attention.policies import make_policy
+        from stare.loop.handlers import AttentionHandler
 
         c = self.config
         policy = make_policy(c.policy, seed=derived_seed(c.seed, c.clip_index, 1),
@@ -122,10 +120,10 @@ def setup(svc: Service) -> None:
 
 
 def main(config: AttentionConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     return run_service(NAME, with_instance(config, NAME), setup)
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(AttentionConfig, prog="python -m services.attention")))
+    sys.exit(main(config_or_exit(AttentionConfig, prog="python -m stare.services.attention")))

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.detector --model models/NAME [--step-frames 15] [--crop-every 1]
+    python -m stare.services.detector --model models/NAME [--step-frames 15] [--crop-every 1]
         [--crop-timeout 0.5] [--missing-timeout 2.0] [--crop-queue 256] [--connect ...]
     stare service detector ...
 
@@ -12,13 +12,13 @@ Reads:  ``keys.crops_all(camera)`` (`Image` with ``track_id``: JPEG, PNG or raw
 Writes: ``keys.actions(camera, track)`` (`ActionLikelihoods`, one per observed track
         and step, ``source`` = the model's kind).
 
-The model is a directory written by ``stare train-detector`` (`stare.detectors`),
+The model is a directory written by ``stare train-detector`` (`stare.vision.detectors`),
 loaded once; its terminals must be the parser's (`stare.virat.TERMINALS`). Crops are
 grouped by (track, step); a group is complete when the last frame of the step that the
 cropper cuts (the last multiple of ``--crop-every`` below ``(step + 1) * step_frames``)
 arrived, when a crop of a later step of the same
 track arrived, or ``--crop-timeout`` s after its last crop. A complete group is one
-detector call (`stare.detectors.TrackActionDetector.update`, one state per window, so
+detector call (`stare.vision.detectors.TrackActionDetector.update`, one state per window, so
 the optical flow and the step window continue across the track's observed steps) and
 one `ActionLikelihoods`. The work is proportional to the crops received, i.e. to the
 windows observed, not to the people in view: the stats report ``detector_calls``,
@@ -43,13 +43,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas import keys
-from schemas.messages import ActionLikelihoods, AttentionDecision, Image, StepTracks
+from stare.schemas import keys
+from stare.schemas.messages import ActionLikelihoods, AttentionDecision, Image, StepTracks
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit, run_service
 
-from .runtime import Service, ServiceConfig, config_or_exit, run_service
-from .runtime_config import setting
-
-log = logging.getLogger("services.detector")
+log = logging.getLogger("stare.services.detector")
 
 NAME = "detector"
 #: Steps of decisions and answers kept (older ones are forgotten).
@@ -187,7 +186,7 @@ class DetectorShell:
     # ---- outputs
 
     def _answer(self, track: int, step: int) -> None:
-        from stare.detectors import TrackActionDetector
+        from stare.vision.detectors import TrackActionDetector
 
         group = self.groups.pop((track, step))
         crops = sorted(group.crops, key=lambda c: c[0])
@@ -231,8 +230,8 @@ class DetectorShell:
 
 
 def setup(svc: Service) -> None:
-    from stare.detectors import load_detector
     from stare.virat import TERMINALS
+    from stare.vision.detectors import load_detector
 
     config: DetectorConfig = svc.config  # type: ignore[assignment]
     detector = load_detector(config.model or "", TERMINALS)
@@ -247,7 +246,7 @@ def setup(svc: Service) -> None:
 
 
 def main(config: DetectorConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     try:
         return run_service(NAME, with_instance(config, NAME), setup)
@@ -257,4 +256,4 @@ def main(config: DetectorConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(DetectorConfig, prog="python -m services.detector")))
+    sys.exit(main(config_or_exit(DetectorConfig, prog="python -m stare.services.detector")))

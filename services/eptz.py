@@ -2,18 +2,18 @@
 
 ::
 
-    python -m services.eptz [--crop-every 1] [--crop-size 128x128] [--margin 0.15]
+    python -m stare.services.eptz [--crop-every 1] [--crop-size 128x128] [--margin 0.15]
         [--std-gain 2.0] [--crop-encoding jpeg|bgr8] [--max-buffer-frames 32] [--connect ...]
     stare service eptz ...
 
 Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
         (`AttentionDecision`), ``keys.frames(camera)`` (`Image`, full resolution, from
-        `services.ingest`; shared memory or plain).
+        `stare.services.ingest`; shared memory or plain).
 Writes: ``keys.crops(camera, track)`` (`Image` with ``track_id``, ``region_xywh_px`` =
         the window in full-res px, ``zoom`` = output px per full-res px, resized with its
         aspect kept and padded to ``--crop-size``), for the chosen tracks only.
 
-Every track of ``StepTracks(t)`` gets a window (`stare.windows.propose_window`: its box
+Every track of ``StepTracks(t)`` gets a window (`stare.vision.windows.propose_window`: its box
 plus a margin growing with the Kalman position std). The step's box is where the person
 is at its end, but the frames cut lie before that: a frame's window is centred on the box
 interpolated between the track's previous step and this one (a person walking across the
@@ -47,13 +47,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas import keys
-from schemas.messages import AttentionDecision, Image, StepTracks
+from stare.schemas import keys
+from stare.schemas.messages import AttentionDecision, Image, StepTracks
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit, run_service
 
-from .runtime import Service, ServiceConfig, config_or_exit, run_service
-from .runtime_config import setting
-
-log = logging.getLogger("services.eptz")
+log = logging.getLogger("stare.services.eptz")
 
 NAME = "eptz"
 #: Steps of tracks/decisions kept while waiting for their other half.
@@ -207,7 +206,7 @@ class Cropper:
         self.count("steps")
 
     def _window(self, step: _Step, track, size: tuple[int, int], frame_index: int | None = None):
-        from stare.windows import propose_window
+        from stare.vision.windows import propose_window
 
         key = (size, track.track_id, frame_index)
         window = step.windows.get(key)
@@ -228,7 +227,7 @@ class Cropper:
         return tuple(p + a * (c - p) for p, c in zip(before[1], box, strict=True))
 
     def _crop_frame(self, step: _Step, frame: Image, image: np.ndarray) -> None:
-        from stare.windows import crop_window
+        from stare.vision.windows import crop_window
 
         self.bytes_full += image.nbytes
         self.track_frames += step.n_tracks
@@ -277,7 +276,7 @@ class Cropper:
 
 
 def setup(svc: Service) -> None:
-    from .ingest import shm_enabled
+    from stare.services.ingest import shm_enabled
 
     config: EptzConfig = svc.config  # type: ignore[assignment]
     cropper = Cropper(config, svc.publish, svc.count)
@@ -300,10 +299,10 @@ def setup(svc: Service) -> None:
 
 
 def main(config: EptzConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     return run_service(NAME, with_instance(config, NAME), setup)
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(EptzConfig, prog="python -m services.eptz")))
+    sys.exit(main(config_or_exit(EptzConfig, prog="python -m stare.services.eptz")))

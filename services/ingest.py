@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.ingest --source FILE|DIR|CAMERA_INDEX|URL|synth:K=V,...
+    python -m stare.services.ingest --source FILE|DIR|CAMERA_INDEX|URL|synth:K=V,...
         [--rate realtime|max] [--loop] [--step-frames 15] [--preview-scale 0.5]
         [--preview-every 1] [--preview-quality 80] [--decode-threads 1]
         [--frames shm|plain|off] [--frames-every 3] [--wait-for tracker ...] [--connect ...]
@@ -19,7 +19,7 @@ Writes: ``keys.preview(camera)`` (`Image`, JPEG, the whole view scaled by
         ``--frames-every``-th frame, unless ``--frames off``: full frames exist only to be
         cropped, so this sets the crop rate, 10 per second at 30 fps by default).
 
-Sources: see `stare.video.open_source`; ``synth:seed=0,seconds=20,size=1280x720,fps=30``
+Sources: see `stare.vision.video.open_source`; ``synth:seed=0,seconds=20,size=1280x720,fps=30``
 renders a `stare.synth.SceneSpec` directly (no file in between). Every `Image` carries the
 frame index and its step (``frame_index // --step-frames``): the tracker turns the
 previews into one ``StepTracks`` per step, so the step clock is the frame index. A frame
@@ -62,24 +62,23 @@ from typing import Any
 
 import numpy as np
 
-from schemas import codec, keys
-from schemas.messages import Image, StepTracks
-from stare.previews import preview_size, previewed, shrink
-
-from .ingest_source import open_frames, synth_spec
-from .runtime import (
+from stare.schemas import codec, keys
+from stare.schemas.messages import Image, StepTracks
+from stare.services.ingest_source import open_frames
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import (
     Service,
     ServiceConfig,
     config_or_exit,
     configure_logging,
     run_program,
 )
-from .runtime_config import setting
+from stare.vision.previews import preview_size, previewed, shrink
 
-log = logging.getLogger("services.ingest")
+log = logging.getLogger("stare.services.ingest")
 
 NAME = "ingest"
-__all__ = ["IngestConfig", "main", "open_frames", "shrink", "synth_spec"]
+__all__ = ["IngestConfig", "main", "shrink"]
 FRAME_MODES = ("shm", "plain", "off")
 
 
@@ -143,7 +142,7 @@ class FramePublisher:
     """Publishes full frames on ``keys.frames``: through a shared-memory pool, or plainly."""
 
     def __init__(self, svc: Service, config: IngestConfig) -> None:
-        from .runtime_session import publisher_options
+        from stare.services.runtime.session import publisher_options
 
         self.svc = svc
         self.key = keys.frames(config.camera)
@@ -254,9 +253,8 @@ class TrackerPacing:
 
 def play(svc: Service, config: IngestConfig, source: Any) -> int:
     """Publish every frame of ``source`` (see the module docstring); the exit status."""
-    from stare.video import Pacer, SourceTimeout
-
-    from .annotations import _wait_for_peers
+    from stare.services.annotations import _wait_for_peers
+    from stare.vision.video import Pacer, SourceTimeout
 
     pacing = TrackerPacing(svc, config) if config.max_ahead else None
     _wait_for_peers(svc, config)
@@ -334,9 +332,8 @@ def _send_end(svc: Service, config: IngestConfig, n_frames: int, size: tuple[int
 
 
 def main(config: IngestConfig) -> int:
-    from stare.video import SourceError
-
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
+    from stare.vision.video import SourceError
 
     configure_logging(config.log_level)
     config = with_instance(config, NAME)
@@ -356,4 +353,4 @@ def main(config: IngestConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(IngestConfig, prog="python -m services.ingest")))
+    sys.exit(main(config_or_exit(IngestConfig, prog="python -m stare.services.ingest")))

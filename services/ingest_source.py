@@ -1,19 +1,18 @@
-"""The ingest's frame sources: ``--source`` as a `stare.video.FrameSource` (files, frame
-directories, cameras and streams through `stare.video`, or ``synth:K=V,...`` scenes
+"""The ingest's frame sources: ``--source`` as a `stare.vision.video.FrameSource` (files, frame
+directories, cameras and streams through `stare.vision.video`, or ``synth:K=V,...`` scenes
 rendered directly by `stare.synth`)."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
-if TYPE_CHECKING:
-    from .ingest import IngestConfig
+from typing import Any
 
 
-def open_frames(config: IngestConfig):
-    """The `stare.video.FrameSource` for ``--source``."""
-    from stare.video import GeneratorSource, open_source
-    from stare.video_live import CameraSource, Prefetch
+def open_frames(config: Any):
+    """The `stare.vision.video.FrameSource` for ``--source``; ``config`` is the ingest's
+    `stare.services.ingest.IngestConfig` (its source, fps, loop, timeout and decode_threads)."""
+    from stare.vision.live import CameraSource, Prefetch
+    from stare.vision.sources import open_source
+    from stare.vision.video import GeneratorSource
 
     spec = config.source or ""
     if spec.startswith("synth:"):

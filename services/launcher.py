@@ -1,8 +1,8 @@
 """Run a pipeline: a router and one OS process per node (``stare run PIPELINE.yaml``).
 
-* Starts ``python -m services.router`` on a free loopback port (unless ``connect`` names
+* Starts ``python -m stare.services.router`` on a free loopback port (unless ``connect`` names
   an existing router) and waits until it accepts connections.
-* Starts every node as ``python -m services.SERVICE --connect ROUTER <parameters as
+* Starts every node as ``python -m stare.services.SERVICE --connect ROUTER <parameters as
   flags>`` in its own process group (with the pipeline's ``security:`` section, the
   router gets ``--security PIPELINE`` and listens on ``tls/`` when it has ``tls``, and
   each node its ``--user``/``--password-file``/``--tls-*`` flags); a node whose
@@ -17,7 +17,7 @@
   themselves, so a router restart costs the outage and no more.
 * Hung nodes (``hang_timeout`` s, ``--hang-timeout``; 0: off): a node whose process is
   alive but whose `Heartbeat` (published by its loop every ``heartbeat_interval``, idle
-  or not, see `services.runtime`) has not arrived for ``hang_timeout`` s is SIGKILLed
+  or not, see `stare.services.runtime.shell`) has not arrived for ``hang_timeout`` s is SIGKILLed
   and restarted like a crashed one (logged with its last step). The watch starts at the
   node's first heartbeat (start-up, such as loading a clip, is not timed) and pauses
   while the router is down.
@@ -26,7 +26,7 @@
 * SIGINT/SIGTERM (and any other way out) stop everything: SIGTERM to every process, then
   SIGKILL to whatever is still running 4 s later, the router last; status 128 + signal.
 
-The parameters are validated before anything starts (`services.pipeline`).
+The parameters are validated before anything starts (`stare.services.pipeline`).
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
-from .pipeline import Node, Pipeline, node_argv
+from stare.services.pipeline import Node, Pipeline, node_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 4.0
@@ -178,7 +178,8 @@ class Launcher:
                 signal.signal(sig, handler)
 
     def _node_argv(self, node: Node, endpoint: str) -> list[str]:
-        security = self.pipeline.security  # credentials and certificates: services.security
+        # credentials and certificates: stare.services.runtime.security
+        security = self.pipeline.security
         # A node with its own `connect` parameter meets the others through that router
         # (several hosts: one router each, connected to each other).
         connect = [] if node.parameters.get("connect") else ["--connect", endpoint]
@@ -190,7 +191,7 @@ class Launcher:
         port = free_port()
         security = self.pipeline.security  # the router reads the file's security section
         endpoint = f"{security.scheme if security else 'tcp'}/127.0.0.1:{port}"
-        self.router = _Running("router", [self.python, "-m", "services.router",
+        self.router = _Running("router", [self.python, "-m", "stare.services.router",
                                           "--listen", endpoint,
                                           *(["--security", self.pipeline.path] if security
                                             else [])])
@@ -209,10 +210,10 @@ class Launcher:
         return endpoint
 
     def _watch(self, endpoint: str) -> None:
-        """Open the watch (`services.launcher_watch`): heartbeats for the hang checks and
+        """Open the watch (`stare.services.launcher_watch`): heartbeats for the hang checks and
         re-initialised tracks for the report; without it, neither. Opened on a thread of
         its own so that an unreachable router does not hold up the nodes' start."""
-        from .runtime_config import ConfigError, SessionConfig, load_config
+        from stare.services.runtime.config import ConfigError, SessionConfig, load_config
 
         security = self.pipeline.security
         # Under access control the watch logs in as a node that may read heartbeats.
@@ -230,8 +231,8 @@ class Launcher:
         self._watch_thread.start()
 
     def _open_watch(self, config) -> None:
-        from .launcher_watch import Progress
-        from .runtime_session import SessionError
+        from stare.services.launcher_watch import Progress
+        from stare.services.runtime.session import SessionError
 
         try:
             progress = Progress(config)

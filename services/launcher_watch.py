@@ -5,7 +5,7 @@ subscriptions:
 
 * ``keys.heartbeat_all()``: the last `Heartbeat` of each process, by pid (the launcher
   starts each node as its own process, so the pid names the node and its incarnation).
-  A service publishes its heartbeat from its loop, idle or not (`services.runtime`), so
+  A service publishes its heartbeat from its loop, idle or not (`stare.services.runtime.shell`), so
   an old heartbeat from a live process means the loop is blocked: hung;
 * ``keys.kind_all(TRACK_ENDED)``: the tracks that ended ``reinitialised`` (a parser met
   them without state: it was restarted, or missed their start), for the final report.
@@ -19,13 +19,12 @@ import logging
 import time
 from dataclasses import dataclass
 
-from schemas import codec, keys
-from schemas.messages import Heartbeat, TrackEnded
+from stare.schemas import codec, keys
+from stare.schemas.messages import Heartbeat, TrackEnded
+from stare.services.runtime.config import SessionConfig
+from stare.services.runtime.session import open_session
 
-from .runtime_config import SessionConfig
-from .runtime_session import open_session
-
-log = logging.getLogger("services.launcher")
+log = logging.getLogger("stare.services.launcher")
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
-"""The parser: one shard of the tracks' activity beliefs (`services.handlers.ParserHandler`).
+"""The parser: one shard of the tracks' activity beliefs (`stare.loop.handlers.ParserHandler`).
 
 ::
 
-    python -m services.parser --grammars DIR [--shard I/N] [--prune 1e-12]
+    python -m stare.services.parser --grammars DIR [--shard I/N] [--prune 1e-12]
         [--max-states N] [--confusion detector|identity] [--observation soft|report]
         [--connect ...]
     stare service parser ...
@@ -34,8 +34,8 @@ import sys
 import time
 from dataclasses import dataclass
 
-from schemas import keys
-from schemas.messages import (
+from stare.schemas import keys
+from stare.schemas.messages import (
     ActionLikelihoods,
     ActivityBelief,
     AttentionDecision,
@@ -43,11 +43,10 @@ from schemas.messages import (
     StepTracks,
     TrackEnded,
 )
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit, run_service
 
-from .runtime import Service, ServiceConfig, config_or_exit, run_service
-from .runtime_config import setting
-
-log = logging.getLogger("services.parser")
+log = logging.getLogger("stare.services.parser")
 
 NAME = "parser"
 
@@ -93,7 +92,7 @@ class ParserShell:
     """Decides when each step is finished (see the module docstring) and publishes."""
 
     def __init__(self, svc: Service, config: ParserConfig) -> None:
-        from stare.evaluate import detector_confusion, load_grammars
+        from stare.evaluation.annotations import detector_confusion, load_grammars
         from stare.virat import TERMINALS
 
         self.svc = svc
@@ -101,7 +100,7 @@ class ParserShell:
         self.compiled = load_grammars(config.grammars or "", TERMINALS)
         self.alphabet = self.compiled[0].alphabet
         if config.confusion_file:
-            from stare.observations import read_confusion
+            from stare.parsing.observations import read_confusion
 
             self.confusion = read_confusion(config.confusion_file, self.alphabet)
         else:
@@ -112,7 +111,7 @@ class ParserShell:
         self._reset()
 
     def _new_handler(self):
-        from .handlers import ParserHandler
+        from stare.loop.handlers import ParserHandler
 
         c = self.config
         return ParserHandler(self.compiled, self.alphabet, c.camera, self.shard, self.n_shards,
@@ -208,7 +207,7 @@ def setup(svc: Service) -> None:
 
 
 def main(config: ParserConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     try:
         return run_service(NAME, with_instance(config, NAME, str(config.shard_index[0])),
@@ -219,4 +218,4 @@ def main(config: ParserConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(ParserConfig, prog="python -m services.parser")))
+    sys.exit(main(config_or_exit(ParserConfig, prog="python -m stare.services.parser")))

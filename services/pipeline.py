@@ -33,20 +33,20 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .runtime_config import ConfigError, load_config
+from stare.services.runtime.config import ConfigError, load_config
 
 #: Service name -> (module, config class name).
 SERVICES: dict[str, tuple[str, str]] = {
-    "annotations": ("services.annotations", "AnnotationsConfig"),
-    "simdetector": ("services.simdetector", "SimDetectorConfig"),
-    "parser": ("services.parser", "ParserConfig"),
-    "attention": ("services.attention", "AttentionConfig"),
-    "recorder": ("services.recorder", "RecorderConfig"),
-    "viewer": ("services.viewer", "ViewerConfig"),
-    "ingest": ("services.ingest", "IngestConfig"),
-    "tracker": ("services.tracker", "TrackerConfig"),
-    "eptz": ("services.eptz", "EptzConfig"),
-    "detector": ("services.detector", "DetectorConfig"),
+    "annotations": ("stare.services.annotations", "AnnotationsConfig"),
+    "simdetector": ("stare.services.simdetector", "SimDetectorConfig"),
+    "parser": ("stare.services.parser", "ParserConfig"),
+    "attention": ("stare.services.attention", "AttentionConfig"),
+    "recorder": ("stare.services.recorder", "RecorderConfig"),
+    "viewer": ("stare.services.viewer", "ViewerConfig"),
+    "ingest": ("stare.services.ingest", "IngestConfig"),
+    "tracker": ("stare.services.tracker", "TrackerConfig"),
+    "eptz": ("stare.services.eptz", "EptzConfig"),
+    "detector": ("stare.services.detector", "DetectorConfig"),
 }
 
 #: Parameters that name files or directories.
@@ -80,7 +80,7 @@ class Pipeline:
     source: str
     camera: str | None = None
     path: str = "<pipeline>"
-    security: Any = None  # services.security.Security: access control (None: none)
+    security: Any = None  # stare.services.runtime.security.Security: access control (None: none)
 
     def node(self, node_id: str) -> Node:
         for n in self.nodes:
@@ -142,7 +142,7 @@ def parse_pipeline(data: Any, path: str = "<pipeline>") -> Pipeline:
         raise PipelineError(f"{path}: bad camera {camera!r}")
     security = None
     if "security" in data:
-        from .security import SecurityError, parse_security
+        from stare.services.runtime.security import SecurityError, parse_security
 
         try:
             security = parse_security(data["security"], f"{path}: security", ids)
@@ -310,4 +310,40 @@ def producers(pipeline: Pipeline) -> Mapping[str, list[str]]:
     for node in pipeline.nodes:
         for key in node.writes:
             out.setdefault(key, []).append(node.id)
+    return out
+
+
+def _node(pipeline, service: str) -> dict:
+    found = [n for n in pipeline.nodes if n.service == service]
+    return dict(found[0].parameters) if found else {}
+
+
+def pixel_settings(path: str | Path) -> dict:
+    """What `stare.evaluation.pixels.evaluate_pixels` takes from a pipeline file (references
+    resolved, paths absolute): the first node of each service gives
+    ``grammars``, ``prune``, ``max_states``, ``observation`` (parser), ``model``
+    (detector), ``budget``,
+    ``min_mi``, ``phase_weight`` (attention), and the `PixelSettings` fields ``step_frames``,
+    ``preview_scale``, ``preview_quality``, ``preview_every`` (ingest), ``crop_size``,
+    ``margin``,
+    ``std_gain``, ``crop_every``, ``crop_quality`` (eptz; None when its ``crop_encoding``
+    is ``bgr8``), ``min_hits``, ``max_misses``, ``person_model`` (tracker). Keys absent
+    from the file are absent here. `PipelineError` names the file."""
+    pipeline = apply_sets(load_pipeline(path), [])
+    out: dict = {}
+    wanted = {"parser": ("grammars", "prune", "max_states", "observation"),
+              "detector": ("model",),
+              "attention": ("budget", "min_mi", "phase_weight"),
+              "ingest": ("step_frames", "preview_scale", "preview_quality", "preview_every"),
+              "eptz": ("crop_size", "margin", "std_gain", "crop_every", "crop_encoding",
+                       "crop_quality"),
+              "tracker": ("min_hits", "max_misses", "person_model")}
+    for service, names in wanted.items():
+        params = _node(pipeline, service)
+        out.update({k: params[k] for k in names if params.get(k) is not None})
+    if out.pop("crop_encoding", "jpeg") != "jpeg":  # raw crops: no JPEG round trip
+        out["crop_quality"] = None
+    if isinstance(out.get("crop_size"), str):
+        w, _, h = out["crop_size"].lower().partition("x")
+        out["crop_size"] = (int(w), int(h))
     return out

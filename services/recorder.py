@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.recorder --out DIR [--keys KEY_EXPR ...] [--flush-interval 1.0]
+    python -m stare.services.recorder --out DIR [--keys KEY_EXPR ...] [--flush-interval 1.0]
         [--max-bytes N] [--max-seconds S] [--connect ...]
 
 Reads:  `keys.everything()` (``stare/**`` plus the ``@stats``/``@heartbeat`` keys, which
@@ -20,7 +20,7 @@ decode is still written, and counted in ``undecodable``).
 
 MCAP layout: one channel per key (topic = the key), message encoding ``msgpack``, the
 key's message type registered as the channel schema (``schemas/json/{Type}.json``,
-encoding ``jsonschema``; no schema for keys outside `schemas.keys`), zstd chunks,
+encoding ``jsonschema``; no schema for keys outside `stare.schemas.keys`), zstd chunks,
 ``log_time`` = receive time (ns since the epoch), ``publish_time`` = the message's
 ``t_ns`` (receive time when it has none).
 
@@ -45,13 +45,18 @@ import msgspec
 import zenoh
 from mcap.writer import CompressionType, Writer
 
-from schemas import keys
+from stare.schemas import keys
+from stare.services.runtime.config import setting
+from stare.services.runtime.loop import Inbox, Queue
+from stare.services.runtime.shell import (
+    Service,
+    ServiceConfig,
+    SessionError,
+    config_or_exit,
+    configure_logging,
+)
 
-from .runtime import Service, ServiceConfig, SessionError, config_or_exit, configure_logging
-from .runtime_config import setting
-from .runtime_loop import Inbox, Queue
-
-log = logging.getLogger("services.recorder")
+log = logging.getLogger("stare.services.recorder")
 
 NAME = "recorder"
 SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas" / "json"
@@ -340,4 +345,4 @@ def main(config: RecorderConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(RecorderConfig, prog="python -m services.recorder")))
+    sys.exit(main(config_or_exit(RecorderConfig, prog="python -m stare.services.recorder")))

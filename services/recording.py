@@ -4,13 +4,15 @@
 falls back to a sequential `scan` when there is none (a recorder killed mid-session).
 `scan` reads records in order with the non-seeking reader and stops at the first damaged
 or missing byte, saying where; it never raises for bad data, only for a missing file.
-`messages` iterates the messages that can be read, with their channel topic.
+`iter_messages` iterates the messages that can be read, with their channel topic;
+`read_tracks` hands them to `stare.evaluation.recording` (``stare eval --recording``).
 
 No zenoh here: these work offline, on any machine with the file.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +22,8 @@ from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
 from mcap.records import Channel, Footer, Message, Schema
 from mcap.stream_reader import StreamReader
+
+from stare.evaluation.recording import RecordedTracks, collect_tracks
 
 
 @dataclass(frozen=True)
@@ -162,3 +166,18 @@ def format_ns(t_ns: int | None) -> str:
 
     t = datetime.datetime.fromtimestamp(t_ns / 1e9, tz=datetime.UTC)
     return t.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def read_tracks(path: str | Path, camera: str | None = None) -> RecordedTracks:
+    """The recorded tracks of ``path`` (the one tracks key, or ``camera``'s) for
+    `stare.evaluation.recording.evaluate_recording`; FileNotFoundError if there is no
+    such file, `stare.evaluation.inputs.EvaluationError` if it holds no usable tracks."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no such recording: {path}")
+    rec = Recording(str(path))
+    pairs = ((topic, message.data) for topic, message in iter_messages(path, rec))
+    recorded = collect_tracks(str(path), pairs, camera)
+    if rec.whole:
+        return recorded
+    return dataclasses.replace(recorded, damaged=f"read up to byte {rec.stopped_at}: {rec.error}")

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.replay --recording FILE.mcap [--recording NEXT.mcap ...]
+    python -m stare.services.replay --recording FILE.mcap [--recording NEXT.mcap ...]
         [--keys KEY_EXPR ...] [--speed X | --speed max | --lockstep] [--parser-shards 1]
         [--connect ...] [--camera cam0]
     stare replay FILE.mcap [NEXT.mcap ...] [same flags]
@@ -24,7 +24,7 @@ Timing: ``--speed X`` replays at X times the recorded pace (the messages' receiv
 ``log_time``; default 1), ``--speed max`` as fast as the network takes them.
 ``--lockstep`` waits, before the first message of a later step, until every parser
 shard's ``BeliefsDone`` of the step just replayed is in (or ``--step-timeout`` s, logged
-and counted): the loop's own lockstep (`services.annotations`), with the recording as
+and counted): the loop's own lockstep (`stare.services.annotations`), with the recording as
 the source. In every mode the replay first waits for the ``--wait-for`` services (as the
 annotation source does) and, when a parser is among them, for the last step's
 ``BeliefsDone`` before it exits 0.
@@ -54,18 +54,17 @@ from typing import Any
 
 import zenoh
 
-from schemas import codec, keys
-from schemas.messages import BeliefsDone
-
-from .runtime import (
+from stare.schemas import codec, keys
+from stare.schemas.messages import BeliefsDone
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import (
     Service,
     ServiceConfig,
     config_or_exit,
     run_program,
 )
-from .runtime_config import setting
 
-log = logging.getLogger("services.replay")
+log = logging.getLogger("stare.services.replay")
 
 NAME = "replay"
 #: The kinds replayed by default: the loop's input, not what the live services compute.
@@ -178,7 +177,7 @@ class Selection:
 def check_recordings(config: ReplayConfig, select: Selection) -> set[str]:
     """The topics of ``config.recording`` that ``select`` replays; FileNotFoundError for a
     missing file, ValueError when lockstep cannot work (another camera's keys)."""
-    from .recording import info
+    from stare.services.recording import info
 
     topics: set[str] = set()
     for path in config.recording:
@@ -201,7 +200,7 @@ def check_recordings(config: ReplayConfig, select: Selection) -> set[str]:
 def recorded(paths: tuple[str, ...], report: Report) -> Iterator[tuple[str, Any]]:
     """(topic, mcap message) of every readable message of ``paths`` in order; damage is
     noted in ``report``."""
-    from .recording import Recording, iter_messages
+    from stare.services.recording import Recording, iter_messages
 
     for path in paths:
         rec = Recording(path)
@@ -286,7 +285,7 @@ class Replayer:
         return True
 
     def run(self) -> Report:
-        from .annotations import _wait_for_peers
+        from stare.services.annotations import _wait_for_peers
 
         config = self.config
         lockstep_key = keys.beliefs_done(config.camera)
@@ -324,7 +323,7 @@ class Replayer:
 
 
 def main(config: ReplayConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     config = with_instance(config, NAME)
 
@@ -338,4 +337,4 @@ def main(config: ReplayConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(ReplayConfig, prog="python -m services.replay")))
+    sys.exit(main(config_or_exit(ReplayConfig, prog="python -m stare.services.replay")))

@@ -4,7 +4,7 @@
 
     stare router [--listen tcp/127.0.0.1:7447 ...] [--config FILE.yaml]
                  [--security PIPELINE.yaml] [--auth-dictionary FILE] [--tls-* FILE ...]
-    python -m services.router [same flags]
+    python -m stare.services.router [same flags]
 
 Listens on ``tcp/127.0.0.1:7447`` unless told otherwise (loopback only), with multicast
 scouting and gossip off (``--scouting`` turns them on). Prints the endpoints it listens
@@ -12,7 +12,7 @@ on, one line each (``listening on ENDPOINT``), then runs until SIGINT/SIGTERM an
 the session. Exit status 0 after a signal, 1 if the router cannot start (port in use),
 2 for bad settings.
 
-Access control (`services.security`): ``--security PIPELINE.yaml`` applies the file's
+Access control (`stare.services.runtime.security`): ``--security PIPELINE.yaml`` applies the file's
 ``security:`` section (TLS listen certificates, the user/password dictionary, the ACL);
 ``--auth-dictionary`` and the ``--tls-*`` flags set those parts by hand (the router's
 ``--tls-certificate`` is both the one it listens with and the one it connects to other
@@ -31,9 +31,9 @@ import threading
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from .runtime_config import DEFAULT_ROUTER, SessionConfig, config_or_exit, setting
+from stare.services.runtime.config import DEFAULT_ROUTER, SessionConfig, config_or_exit, setting
 
-log = logging.getLogger("services.router")
+log = logging.getLogger("stare.services.router")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,13 +60,13 @@ def main(config: RouterConfig, *, out=None) -> int:
     """Run the router until SIGINT/SIGTERM; see the module docstring."""
     import zenoh
 
-    from .runtime import configure_logging
-    from .runtime_session import SessionError, open_session
+    from stare.services.runtime.session import SessionError, open_session
+    from stare.services.runtime.shell import configure_logging
 
     out = sys.stdout if out is None else out
     configure_logging(config.log_level)
     if config.security:  # a bad section is a bad setting (2), not a failed start (1)
-        from .security import SecurityError, load_security_file
+        from stare.services.runtime.security import SecurityError, load_security_file
 
         try:
             load_security_file(config.security).router_entries()
@@ -112,4 +112,4 @@ def _locators(session: Any, zenoh: Any) -> list[str]:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(RouterConfig, prog="python -m services.router")))
+    sys.exit(main(config_or_exit(RouterConfig, prog="python -m stare.services.router")))

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.simdetector --annotations DIR_OR_PREFIX [--seed 0] [--clip-index 0]
+    python -m stare.services.simdetector --annotations DIR_OR_PREFIX [--seed 0] [--clip-index 0]
         [--step-frames 15] [--substitution-rate 0.2 ...] [--connect ...]
     stare service simdetector ...
 
@@ -14,7 +14,7 @@ A decision for step ``t`` is answered once both it and ``StepTracks(t)`` are in 
 either order). The true terminal of a (track, step) comes from the same annotation files
 as the source's (``--annotations``, ``--clip-index``, ``--step-frames`` must match
 it). The detector's seed is derived from ``--seed`` and ``--clip-index`` exactly as
-`stare.evaluate` does (`derived_seed`), so a run over Zenoh makes the same detections
+`stare.evaluation.annotations` does (`derived_seed`), so a run over Zenoh makes the same detections
 as ``stare eval`` for that seed.
 """
 
@@ -26,13 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas import keys
-from schemas.messages import AttentionDecision, StepTracks
+from stare.schemas import keys
+from stare.schemas.messages import AttentionDecision, StepTracks
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit, run_service
 
-from .runtime import Service, ServiceConfig, config_or_exit, run_service
-from .runtime_config import setting
-
-log = logging.getLogger("services.simdetector")
+log = logging.getLogger("stare.services.simdetector")
 
 NAME = "simdetector"
 #: Steps kept while waiting for the other half of a (decision, tracks) pair.
@@ -40,7 +39,8 @@ _KEEP = 64
 
 
 def derived_seed(*entropy: int) -> int:
-    """The seed `stare.evaluate` derives: the first uint32 of ``SeedSequence(entropy)``."""
+    """The seed `stare.evaluation.annotations` derives: the first uint32 of
+    ``SeedSequence(entropy)``."""
     return int(np.random.SeedSequence(list(entropy)).generate_state(1, dtype=np.uint32)[0])
 
 
@@ -66,11 +66,10 @@ class SimDetectorConfig(ServiceConfig):
 
 
 def setup(svc: Service) -> None:
-    from stare.simdetector import SimulatedDetector
+    from stare.loop.handlers import AnnotationSourceHandler, SimDetectorHandler
+    from stare.loop.simdetector import SimulatedDetector
+    from stare.services.annotations import load_source_clip
     from stare.virat import TERMINALS
-
-    from .annotations import load_source_clip
-    from .handlers import AnnotationSourceHandler, SimDetectorHandler
 
     config: SimDetectorConfig = svc.config  # type: ignore[assignment]
     clip = load_source_clip(config.annotations or "", config.clip_index)
@@ -108,7 +107,7 @@ def setup(svc: Service) -> None:
 
 
 def main(config: SimDetectorConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     try:
         return run_service(NAME, with_instance(config, NAME), setup)
@@ -118,4 +117,4 @@ def main(config: SimDetectorConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(SimDetectorConfig, prog="python -m services.simdetector")))
+    sys.exit(main(config_or_exit(SimDetectorConfig, prog="python -m stare.services.simdetector")))

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.tracker [--tracking live|groundtruth] [--annotations PREFIX]
+    python -m stare.services.tracker [--tracking live|groundtruth] [--annotations PREFIX]
         [--step-frames 15] [--lockstep | --no-lockstep] [--parser-shards 1] [--opencv-threads 1]
         [--wait-for attention --wait-for parser] [--connect ...]
     stare service tracker ...
@@ -15,10 +15,10 @@ Writes: ``keys.tracks(camera)`` (`StepTracks`, one per step, boxes in full-resol
         with ``position_std_px``, ``ended_track_ids``, ``final=True`` on the last).
 
 ``--tracking live``: each preview is decoded (``cv2.imdecode``) and handed to
-`stare.tracking.LiveTracker` with scale ``width_px / region width``; its detections are
+`stare.vision.tracking.LiveTracker` with scale ``width_px / region width``; its detections are
 the people the ``--person-model`` finds in the foreground blobs (default: the model
 shipped in ``models/person-windows``; ``none``: the blobs' boxes). ``--tracking
-groundtruth``: the persons of ``--annotations`` (`stare.tracking.GroundTruthTracker`) at
+groundtruth``: the persons of ``--annotations`` (`stare.vision.tracking.GroundTruthTracker`) at
 each preview's frame index, so a replay or evaluation gets the truth aligned to the
 ingest's frames; the pixels are not decoded.
 
@@ -29,7 +29,7 @@ frame (all dropped) are still published, with the tracks as they were. A track i
 from the one where it was first reported to the one before it appears in
 ``ended_track_ids``; an id never comes back.
 
-Lockstep (default), as ``services.annotations``: step ``t + 1`` is published once every
+Lockstep (default), as ``stare.services.annotations``: step ``t + 1`` is published once every
 parser shard's ``BeliefsDone(t)`` is in, or ``--step-timeout`` s after step ``t``; frames
 keep being tracked meanwhile and finished steps wait in order. Before step 0 the tracker
 waits (up to ``--start-timeout`` s) for the ``--wait-for`` services. ``--no-lockstep``:
@@ -50,20 +50,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schemas import keys
-from schemas.messages import BeliefsDone, Image, StepTracks
-from stare.tracking.config import MAX_MISSES, MIN_HITS
-from stare.tracking.steps import StepAssembler
-
-from .runtime import (
+from stare.loop.steps import StepAssembler
+from stare.schemas import keys
+from stare.schemas.messages import BeliefsDone, Image, StepTracks
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import (
     Service,
     ServiceConfig,
     config_or_exit,
     run_program,
 )
-from .runtime_config import setting
+from stare.vision.tracking.config import MAX_MISSES, MIN_HITS
 
-log = logging.getLogger("services.tracker")
+log = logging.getLogger("stare.services.tracker")
 
 NAME = "tracker"
 _RAW = {"bgr8": 3, "rgb8": 3, "mono8": 1}
@@ -131,16 +130,14 @@ def decode_preview(msg: Image) -> np.ndarray:
 
 def make_tracker(config: TrackerConfig):
     if config.tracking == "groundtruth":
-        from stare.tracking import GroundTruthTracker
-
-        from .annotations import load_source_clip
+        from stare.services.annotations import load_source_clip
+        from stare.vision.tracking import GroundTruthTracker
 
         return GroundTruthTracker(load_source_clip(config.annotations or "", config.clip_index))
     import cv2
 
-    from stare.tracking import LiveTracker, LiveTrackerConfig
-
-    from .runtime_config import limit_blas_threads
+    from stare.services.runtime.config import limit_blas_threads
+    from stare.vision.tracking import LiveTracker, LiveTrackerConfig
 
     # The front end's processes share a few cores: OpenCV's own worker threads for MOG2 and
     # the morphology would only compete with the ingest for them, and cost sync overhead.
@@ -154,7 +151,7 @@ def make_tracker(config: TrackerConfig):
 
 def run(svc: Service, config: TrackerConfig) -> int:
     """Track until the end of the stream (see the module docstring); the exit status."""
-    from .annotations import _wait_for_peers
+    from stare.services.annotations import _wait_for_peers
 
     live = config.tracking == "live"
     assembler = StepAssembler(make_tracker(config), config.camera, config.step_frames,
@@ -230,11 +227,11 @@ def run(svc: Service, config: TrackerConfig) -> int:
 
 
 def main(config: TrackerConfig) -> int:
-    from .annotations import with_instance
+    from stare.services.annotations import with_instance
 
     config = with_instance(config, NAME)
     return run_program(NAME, config, lambda svc: run(svc, config))
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(TrackerConfig, prog="python -m services.tracker")))
+    sys.exit(main(config_or_exit(TrackerConfig, prog="python -m stare.services.tracker")))

@@ -6,8 +6,8 @@
         [--camera CAM] [--grpc-port 9876] [--web-port 9090]
 
 Reads the recorder's files in order (rotated files one after another) and hands every
-message of one camera to `services.viewer_log.ViewerLog`, exactly as the live viewer
-(`services.viewer`) does with the messages it receives: the same entity paths, the same
+message of one camera to `stare.services.viewer_log.ViewerLog`, exactly as the live viewer
+(`stare.services.viewer`) does with the messages it receives: the same entity paths, the same
 ``step`` timeline, the same default blueprint (sent with the final set of tracks).
 Tracks, decisions, beliefs, ended tracks, previews and crops are shown; full frames are
 not (the preview is the camera view). A damaged file is shown as far as it can be read.
@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from urllib.parse import quote
 
-from schemas import codec, keys
+from stare.schemas import codec, keys
 
-log = logging.getLogger("services.view_offline")
+log = logging.getLogger("stare.services.view_offline")
 
 #: Which `ViewerLog` method takes each kind (full frames are left out: the preview shows it).
 HANDLERS = {
@@ -70,7 +70,7 @@ class ViewSummary:
 
 def cameras(paths: Sequence[str | Path]) -> set[str]:
     """The cameras that the files have per-camera keys of."""
-    from .recording import info
+    from stare.services.recording import info
 
     found: set[str] = set()
     for path in paths:
@@ -101,8 +101,8 @@ def pick_camera(paths: Sequence[str | Path], camera: str | None) -> str:
 
 def log_recording(rec, paths: Sequence[str | Path], camera: str) -> ViewSummary:
     """Log every message of ``camera`` in ``paths`` on the rerun stream ``rec``."""
-    from .recording import Recording, iter_messages
-    from .viewer_log import ViewerLog, blueprint
+    from stare.services.recording import Recording, iter_messages
+    from stare.services.viewer_log import ViewerLog, blueprint
 
     viewer = ViewerLog(rec)
     summary = ViewSummary(camera)
@@ -142,8 +142,8 @@ def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: 
     (the URLs) once the data is available."""
     import rerun as rr
 
-    from .viewer import APPLICATION_ID
-    from .viewer_log import blueprint
+    from stare.services.viewer import APPLICATION_ID
+    from stare.services.viewer_log import blueprint
 
     modes = [m for m, on in (("--save", bool(save)), ("--serve", serve), ("--spawn", spawn))
              if on]

@@ -2,7 +2,7 @@
 
 ::
 
-    python -m services.viewer (--save FILE.rrd | --serve | --spawn) [--grpc-port 9876]
+    python -m stare.services.viewer (--save FILE.rrd | --serve | --spawn) [--grpc-port 9876]
         [--web-port 9090] [--connect ...] [--camera cam0]
 
 Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
@@ -12,7 +12,7 @@ Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
         when full): viewing never slows the loop down.
 Writes: nothing but its heartbeat and stats (``extra``: messages logged per kind).
 
-What is logged where is `services.viewer_log`. Modes (exactly one):
+What is logged where is `stare.services.viewer_log`. Modes (exactly one):
 
 * ``--save FILE.rrd``: stream to a file (footer written at a clean stop, SIGTERM included);
 * ``--serve``: a gRPC server on ``--grpc-port`` and the web viewer on ``--web-port``
@@ -28,13 +28,18 @@ import sys
 from dataclasses import dataclass
 from urllib.parse import quote
 
-from schemas import keys
-from schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
+from stare.schemas import keys
+from stare.schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
+from stare.services.runtime.config import setting
+from stare.services.runtime.shell import (
+    Service,
+    ServiceConfig,
+    config_or_exit,
+    configure_logging,
+    run_service,
+)
 
-from .runtime import Service, ServiceConfig, config_or_exit, configure_logging, run_service
-from .runtime_config import setting
-
-log = logging.getLogger("services.viewer")
+log = logging.getLogger("stare.services.viewer")
 
 NAME = "viewer"
 APPLICATION_ID = "stare"
@@ -64,7 +69,7 @@ def open_recording(config: ViewerConfig):
     """The explicit recording stream with its sink attached; (stream, printed URLs)."""
     import rerun as rr
 
-    from .viewer_log import blueprint
+    from stare.services.viewer_log import blueprint
 
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"stare-{config.camera}")
     urls: list[str] = []
@@ -109,8 +114,8 @@ def make_setup(config: ViewerConfig, viewer):
 
 
 def main(config: ViewerConfig) -> int:
-    from .annotations import with_instance
-    from .viewer_log import ViewerLog
+    from stare.services.annotations import with_instance
+    from stare.services.viewer_log import ViewerLog
 
     configure_logging(config.log_level)
     config = with_instance(config, NAME)
@@ -133,4 +138,4 @@ def main(config: ViewerConfig) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(config_or_exit(ViewerConfig, prog="python -m services.viewer")))
+    sys.exit(main(config_or_exit(ViewerConfig, prog="python -m stare.services.viewer")))

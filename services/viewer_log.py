@@ -29,7 +29,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
+from stare.schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
 
 TIMELINE = "step"
 CAMERA = "/camera/tracks"

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from reference import brute_inside, brute_prefix, inside, prefix, random_grammar, random_likelihoods
 
-from stare.parser import EarleyParser
-from stare.scfg import parse_grammar
+from stare.grammar.reader import parse_grammar
+from stare.parsing.earley import EarleyParser
 
 NEG_INF = float("-inf")
 GRAMMAR_DIR = Path(__file__).resolve().parent.parent / "pipelines" / "virat" / "grammars"

@@ -3,7 +3,7 @@
 Everything here is a plain dynamic programme over spans of the observation
 sequence, written for clarity rather than speed (strings up to length ~8 and
 grammars with a handful of nonterminals). None of it shares code with
-``stare.parser`` or ``stare.viterbi``, so agreement is real evidence.
+``stare.parsing.earley`` or ``stare.parsing.viterbi.search``, so agreement is real evidence.
 
 Input model (the same as the library's): ``alphabet`` is a tuple of terminal
 names containing every terminal of the grammar, and ``L`` is an
@@ -26,7 +26,7 @@ from functools import cache
 
 import numpy as np
 
-from stare.grammar import (
+from stare.grammar.model import (
     SKIP,
     Grammar,
     Rule,

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from stare.grammar import Grammar
-from stare.scfg import parse_grammar
+from stare.grammar.model import Grammar
+from stare.grammar.reader import parse_grammar
 
 
 def parse(text: str) -> Grammar:

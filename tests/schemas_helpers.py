@@ -8,8 +8,8 @@ import msgspec
 import pytest
 from hypothesis import strategies as st
 
-from schemas.codec import encode
-from schemas.messages import (
+from stare.schemas.codec import encode
+from stare.schemas.messages import (
     MESSAGE_TYPES,
     ActionLikelihoods,
     ActivityBelief,

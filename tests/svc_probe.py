@@ -12,9 +12,15 @@ from dataclasses import dataclass
 
 import msgspec
 
-from schemas import keys
-from schemas.messages import Image, StepTracks
-from services.runtime import Service, ServiceConfig, config_or_exit, run_service, setting
+from stare.schemas import keys
+from stare.schemas.messages import Image, StepTracks
+from stare.services.runtime.shell import (
+    Service,
+    ServiceConfig,
+    config_or_exit,
+    run_service,
+    setting,
+)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -20,11 +20,11 @@ import pytest
 import yaml
 from zenoh_fixtures import ROOT, child_env, free_port, port_accepts, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import AttentionDecision
-from services.runtime_config import ServiceConfig, SessionConfig
-from services.runtime_session import SessionError, open_session, zenoh_config
-from services.security import SecurityError, acl_config, parse_security
+from stare.schemas import codec, keys
+from stare.schemas.messages import AttentionDecision
+from stare.services.runtime.config import ServiceConfig, SessionConfig
+from stare.services.runtime.security import SecurityError, acl_config, parse_security
+from stare.services.runtime.session import SessionError, open_session, zenoh_config
 
 CAMERA = "acl-cam"
 PIXEL_USERS = ["eptz", "detector", "recorder"]
@@ -304,7 +304,7 @@ def test_default_endpoints_are_loopback_only():
     def listen(config):
         return zenoh_config(config).get_json("listen/endpoints")
 
-    from services.router import RouterConfig
+    from stare.services.router import RouterConfig
 
     assert listen(RouterConfig()) == '["tcp/127.0.0.1:7447"]'
     assert listen(ServiceConfig()) == '["tcp/127.0.0.1:0"]'  # a peer
@@ -326,7 +326,7 @@ def test_a_service_process_logs_in_without_its_password_in_argv_or_environ(
     log = tmp_path / "attention.log"
     with log.open("w") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "services.attention", "--connect", secure_router,
+            [sys.executable, "-m", "stare.services.attention", "--connect", secure_router,
              "--camera", CAMERA, "--user", "attention",
              "--password-file", str(secrets["attention"])],
             cwd=ROOT, env=child_env(), stdout=out, stderr=subprocess.STDOUT)

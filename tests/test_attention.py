@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stare.attention import (
+from stare.attention.policies import (
     POLICIES,
     AttentionError,
     Candidate,
@@ -204,7 +204,7 @@ def test_mmia_phase_weight_adds_the_phase_information_of_uncertain_tracks():
 
 
 def test_candidates_read_the_phase_information_of_a_belief_message():
-    from schemas.messages import ActivityBelief
+    from stare.schemas.messages import ActivityBelief
 
     msg = ActivityBelief(camera_id="c", step=0, track_id=4, t_ns=0, grammars=["g"],
                          posterior=[1.0], prefix_log_likelihood=[0.0], entropy_bits=0.0,

@@ -27,8 +27,8 @@ from test_fuzz_services import Watch
 from test_schemas import _EXAMPLES
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import AttentionDecision, BeliefsDone
+from stare.schemas import codec, keys
+from stare.schemas.messages import AttentionDecision, BeliefsDone
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -39,7 +39,7 @@ MIN_RATIO = 0.5
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=30.0, seed=0)
@@ -87,20 +87,20 @@ def _play(router: str, zsession, clip_dir: Path, work: Path, cam: str,
     try:
         if slow:
             slow_procs["viewer"] = _spawn(
-                ["services.viewer", *common, "--save", str(work / "v.rrd"),
+                ["stare.services.viewer", *common, "--save", str(work / "v.rrd"),
                  "--queue-droppable", "4", "--stats-interval", "0.2"], work / "viewer.log",
                 STARE_FAULT="viewer:delay_ms:40")
             slow_procs["recorder"] = _spawn(
-                ["services.recorder", *common, "--out", str(work / "rec"), "--keys",
+                ["stare.services.recorder", *common, "--out", str(work / "rec"), "--keys",
                  keys.camera_all(cam), "--queue-droppable", "4", "--stats-interval", "0.2",
                  "--instance", f"recorder-{cam}"],
                 work / "recorder.log", STARE_FAULT="recorder:delay_ms:10")
         for name, flags in (("parser", ["--grammars", str(GRAMMARS)]), ("attention", []),
                             ("simdetector", ["--annotations", str(clip_dir)])):
-            procs[name] = _spawn([f"services.{name}", *common, "--stats-interval", "0.2",
+            procs[name] = _spawn([f"stare.services.{name}", *common, "--stats-interval", "0.2",
                                   *flags], work / f"{name}.log")
         wait_for_slow = ["--wait-for", "viewer", "--wait-for", "recorder"] if slow else []
-        source = _spawn(["services.annotations", *common, "--annotations", str(clip_dir),
+        source = _spawn(["stare.services.annotations", *common, "--annotations", str(clip_dir),
                          "--lockstep", "--start-timeout", "60", "--wait-for", "parser",
                          "--wait-for", "attention", "--wait-for", "simdetector",
                          *wait_for_slow], work / "annotations.log")

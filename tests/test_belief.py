@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from scipy.special import logsumexp
 
 from stare.belief import ActivityBelief, BeliefError, entropy_bits
-from stare.compiled import CompiledGrammar
-from stare.grammar import Grammar, Rule
-from stare.parser import EarleyParser
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.model import Grammar, Rule
+from stare.parsing.earley import EarleyParser
 
 ALPHABET = ("a", "b", "c")
 
@@ -255,7 +255,7 @@ def test_compiled_grammars_can_be_shared():
 
 
 def test_final_uses_sentence_likelihoods():
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     priors = {"ab": 0.5, "ba": 0.3, "cyc": 0.2}
     belief = ActivityBelief(GRAMMARS, ALPHABET, priors=priors)
     for obs in OBS:

@@ -7,8 +7,8 @@ import json
 
 import pytest
 
-from stare.cli import SUBCOMMANDS, main
-from stare.cli_bench import load_suite
+from stare.cli.bench import load_suite
+from stare.cli.main import SUBCOMMANDS, main
 
 CASE_KEYS = {
     "case", "grammar", "steps", "planned_steps", "truncated", "prune", "max_states", "repeats",

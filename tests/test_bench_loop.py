@@ -12,8 +12,8 @@ import json
 
 import pytest
 
-from stare.cli import main
-from stare.cli_bench import load_suite
+from stare.cli.bench import load_suite
+from stare.cli.main import main
 
 CASE_KEYS = {
     "tracks", "shards", "planned_steps", "steps", "decisions", "beliefs", "steps_per_s",

@@ -2,7 +2,7 @@
 
 The parser treats ``X -> X X | leaves`` nonterminals as segments with a Catalan
 length distribution, and right-linear ``X -> l X | l`` ones with a shared leaf mix
-as segments with a geometric one (stare.blocks); these tests check that this
+as segments with a geometric one (stare.grammar.blocks); these tests check that this
 changes no number:
 the tables against direct sums, and whole parses against the independent
 reference DP of tests/reference.py, which knows nothing about blocks.
@@ -15,10 +15,10 @@ import pytest
 from reference import inside, prefix, random_likelihoods
 from scipy.special import comb
 
-from stare.blocks import geometric_length_tables, length_tables, log_length_pmf, total_mass
-from stare.compiled import CompiledGrammar, find_blocks, find_geometric_blocks
-from stare.parser import EarleyParser
-from stare.scfg import parse_grammar
+from stare.grammar.blocks import geometric_length_tables, length_tables, log_length_pmf, total_mass
+from stare.grammar.compiled import CompiledGrammar, find_blocks, find_geometric_blocks
+from stare.grammar.reader import parse_grammar
+from stare.parsing.earley import EarleyParser
 
 ALPHABET = ("a", "b", "c")
 
@@ -175,7 +175,7 @@ def test_viterbi_of_block_grammars_is_the_brute_force_best(name, rng):
     from reference import derivation_log_prob, viterbi_brute
     from test_viterbi import as_tuple
 
-    from stare.viterbi import viterbi_parse
+    from stare.parsing.viterbi.search import viterbi_parse
 
     g = parse_grammar(GRAMMARS[name], name)
     for _ in range(4):

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from stare.belief import ActivityBelief
-from stare.cli import SUBCOMMANDS, main
-from stare.observations import read_confusion, read_observations
-from stare.scfg import load_grammar
+from stare.cli.main import SUBCOMMANDS, main
+from stare.grammar.reader import load_grammar
+from stare.parsing.observations import read_confusion, read_observations
 
 ROOT = Path(__file__).resolve().parents[1]
 VIRAT = ROOT / "pipelines" / "virat" / "grammars"
@@ -77,7 +77,7 @@ def test_registry_and_help(capsys):
 
 
 def test_json_matches_activity_belief(capsys, files):
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     code, out, err = run(capsys, files["ab"], files["ba"], files["strict"], "--obs", files["obs"],
                          "--json", "--prior", "ab=0.5", "--prior", "ba=0.3",
                          "--prior", "strict=0.2")
@@ -128,7 +128,7 @@ def test_json_matches_activity_belief(capsys, files):
 
 
 def test_json_with_confusion_and_beam(capsys, files):
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     code, out, err = run(capsys, files["ab"], files["ba"], "--obs", files["obs"], "--json",
                          "--confusion", files["confusion"], "--prune", "0", "--max-states", "50")
     assert code == 0, err
@@ -145,7 +145,7 @@ def test_json_with_confusion_and_beam(capsys, files):
 
 
 def test_table(capsys, files):
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     code, out, err = run(capsys, files["ab"], files["ba"], files["strict"], "--obs", files["obs"])
     assert code == 0, err
     lines = out.splitlines()
@@ -166,7 +166,7 @@ def json_best(capsys, files):
 
 
 def test_grammar_warnings_go_to_stderr(capsys, files):
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     unreachable = files["write"]("extra.scfg", AB + "Z -> a [1.0]\n")
     code, out, err = run(capsys, unreachable, files["ba"], "--obs", files["obs"], "--json")
     assert code == 0
@@ -255,7 +255,7 @@ def test_usage_errors_exit_2(capsys, files):
 
 
 def test_python_dash_m(files):
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     done = subprocess.run([sys.executable, "-m", "stare", "parse", files["ab"], files["ba"],
                            "--obs", files["obs"], "--json"],
                           capture_output=True, text=True, timeout=120, check=False)
@@ -268,7 +268,7 @@ def test_shipped_example_is_a_delivery():
     paths = [VIRAT / f"{n}.scfg" for n in names]
     if not all(p.exists() for p in paths):
         pytest.skip("the VIRAT grammars are not there yet")
-    pytest.importorskip("stare.viterbi")
+    pytest.importorskip("stare.parsing.viterbi.search")
     exe = Path(sys.executable).with_name("stare")
     if not exe.exists():
         pytest.skip("the stare console script is not installed next to this Python")

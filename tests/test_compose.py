@@ -6,13 +6,14 @@ No Docker engine runs here, so the file is validated by a real Compose binary
 binary is called directly) and compared node by node with the pipeline file.
 """
 
+import importlib.util
 import subprocess
 from pathlib import Path
 
 import pytest
 import yaml
 
-from services.pipeline import apply_sets, load_pipeline, node_argv
+from stare.services.pipeline import apply_sets, load_pipeline, node_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 CONTAINER_ROOT = "/app"
@@ -99,14 +100,15 @@ def test_published_ports_bind_localhost_only():
 
 
 def _uses_shared_memory(module: str) -> bool:
-    source = (ROOT / (module.replace(".", "/") + ".py")).read_text(encoding="utf-8")
+    source = Path(importlib.util.find_spec(module).origin).read_text(encoding="utf-8")
     return "shm" in source
 
 
 def test_shared_memory_services_share_ipc_and_have_shm_size():
     """A service using Zenoh shared memory shares the IPC namespace (and /dev/shm) of a
     ``shareable`` owner with enough ``shm_size`` (Docker sizes /dev/shm on the owner)."""
-    assert _uses_shared_memory("services.ingest") and not _uses_shared_memory("services.parser")
+    assert _uses_shared_memory("stare.services.ingest")
+    assert not _uses_shared_memory("stare.services.parser")
     services = _normalised()
     for name, service in services.items():
         command = service.get("command") or []
@@ -128,7 +130,7 @@ def test_container_data_paths_are_mounted():
 
 
 def test_optional_observers_are_services_on_the_same_router():
-    from services.pipeline import SERVICES
+    from stare.services.pipeline import SERVICES
 
     compose = yaml.safe_load((ROOT / "compose.yaml").read_text(encoding="utf-8"))
     observers = {n: s for n, s in compose["services"].items() if s.get("profiles")}

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from zenoh_fixtures import ROOT, child_env, router, stop_process, wait_for, zsession  # noqa: F401
 
-from schemas import codec, keys
-from schemas.messages import ActionLikelihoods, AttentionDecision, Image, ServiceStats
+from stare.schemas import codec, keys
+from stare.schemas.messages import ActionLikelihoods, AttentionDecision, Image, ServiceStats
 from stare.virat import TERMINALS
 
 CAMERA = "dcam"
@@ -25,7 +25,7 @@ def person_crops(tmp_path_factory):
 
     from stare.synth import SceneSpec, write_scene
     from stare.virat import load_clip
-    from stare.windows import crop_window, propose_window
+    from stare.vision.windows import crop_window, propose_window
 
     out = tmp_path_factory.mktemp("clip")
     prefix = write_scene(out / "SYNTH_4_000", SceneSpec(width=640, height=360, seconds=4,
@@ -88,7 +88,8 @@ def test_crops_in_likelihoods_out(router, zsession, person_crops, tmp_path):  # 
     log = tmp_path / "detector.log"
     with log.open("w") as out:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "services.detector", "--connect", router, "--camera", CAMERA,
+            [sys.executable, "-m", "stare.services.detector", "--connect", router,
+             "--camera", CAMERA,
              "--model", str(MODEL), "--stats-interval", "0.2", "--missing-timeout", "3"],
             cwd=ROOT, env=child_env(), stdout=out, stderr=subprocess.STDOUT)
     try:
@@ -150,7 +151,7 @@ def test_crops_in_likelihoods_out(router, zsession, person_crops, tmp_path):  # 
 
 def test_a_bad_model_exits_2_naming_the_file(router, tmp_path):  # noqa: F811
     proc = subprocess.run(
-        [sys.executable, "-m", "services.detector", "--connect", router, "--camera", CAMERA,
+        [sys.executable, "-m", "stare.services.detector", "--connect", router, "--camera", CAMERA,
          "--model", str(tmp_path / "nothing")], cwd=ROOT, env=child_env(),
         capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
@@ -161,7 +162,7 @@ PIPELINE = ROOT / "pipelines" / "virat-synthetic.yaml"
 
 
 def test_the_pixel_pipeline_file_is_complete():
-    from services.pipeline import apply_sets, check_keys, check_parameters, load_pipeline
+    from stare.services.pipeline import apply_sets, check_keys, check_parameters, load_pipeline
 
     pipeline = apply_sets(load_pipeline(PIPELINE), [])
     assert check_keys(pipeline) == []

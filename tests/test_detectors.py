@@ -6,7 +6,9 @@ import shutil
 import numpy as np
 import pytest
 
-from stare.detectors import (
+from stare.parsing.observations import read_confusion
+from stare.virat import TERMINALS
+from stare.vision.detectors import (
     FORMAT,
     VERSION,
     ModelError,
@@ -17,9 +19,7 @@ from stare.detectors import (
     save_detector,
     train_detector,
 )
-from stare.features import FeatureConfig
-from stare.observations import read_confusion
-from stare.virat import TERMINALS
+from stare.vision.features import FeatureConfig
 
 FEATURES = FeatureConfig(hog_words=12, flow_words=12, window_steps=1)
 
@@ -102,7 +102,7 @@ def test_track_detector_runs_on_crops(clip, models):
     import cv2
 
     from stare.virat import load_clip
-    from stare.windows import crop_window, propose_window
+    from stare.vision.windows import crop_window, propose_window
 
     person_id, person = next(iter(load_clip(clip).person_tracks().items()))
     cap = cv2.VideoCapture(str(clip.with_name(clip.name + ".mp4")))
@@ -149,7 +149,7 @@ def test_a_version_1_model_loads_with_the_signed_flow_off(tracks, tmp_path):
     with motion_cells 0 and segments 1 and predicts what it did."""
     import dataclasses
 
-    from stare.detectors import TrackSteps
+    from stare.vision.detectors import TrackSteps
 
     old = dataclasses.replace(FEATURES, motion_cells=0, segments=1)
     start = FEATURES.hog_size + FEATURES.flow_size  # the version-1 descriptors: no motion

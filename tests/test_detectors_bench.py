@@ -2,7 +2,7 @@
 
 import json
 
-from stare.cli import main
+from stare.cli.main import main
 
 
 def test_quick_run_writes_figures_for_both_shipped_models(tmp_path, capsys):

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from stare.belief import ActivityBelief
-from stare.compiled import CompiledGrammar, find_geometric_blocks
-from stare.durations import (
+from stare.grammar.compiled import CompiledGrammar, find_geometric_blocks
+from stare.grammar.durations import (
     DurationError,
     DurationModel,
     fit_durations,
@@ -20,8 +20,8 @@ from stare.durations import (
     run_lengths,
     with_durations,
 )
-from stare.scfg import load_grammar, parse_grammar
-from stare.synthetic import make_annotation_set
+from stare.grammar.reader import load_grammar, parse_grammar
+from stare.synth.annotations import make_annotation_set
 from stare.virat import load_clip
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -137,7 +137,7 @@ def test_make_grammars_output_is_current(tmp_path):
     (["--min-runs", "100000"], "no terminal has 100000 uncensored runs"),
 ])
 def test_cli_bad_input(tmp_path, capsys, args, message):
-    from stare.cli import main
+    from stare.cli.main import main
 
     make_annotation_set(tmp_path / "a", 1, people_at_once=3, seconds=30, seed=1)
     base = {"--annotations": str(tmp_path / "a"), "--grammars": str(SHIPPED),
@@ -165,7 +165,7 @@ def test_learnt_grammars_parse_a_noisy_delivery():
 
 
 def test_synth_annotations_only_is_the_annotation_generator(tmp_path):
-    from stare.cli import main
+    from stare.cli.main import main
 
     assert main(["synth", "--annotations-only", "--out", str(tmp_path / "cli"), "--clips", "2",
                  "--seconds", "30", "--seed", "4", "--people", "3", "--walkers", "1"]) == 0

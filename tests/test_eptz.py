@@ -1,4 +1,4 @@
-"""The ePTZ cropper's state (services.eptz.Cropper), driven without Zenoh."""
+"""The ePTZ cropper's state (stare.services.eptz.Cropper), driven without Zenoh."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import cv2
 import numpy as np
 import pytest
 
-from schemas import codec, keys
-from schemas.messages import AttentionDecision, Image, StepTracks, TrackBox
-from services.eptz import Cropper, EptzConfig
+from stare.schemas import codec, keys
+from stare.schemas.messages import AttentionDecision, Image, StepTracks, TrackBox
+from stare.services.eptz import Cropper, EptzConfig
 
 CAM = "cam0"
 W, H = 640, 360

@@ -10,8 +10,8 @@ import time
 
 from zenoh_fixtures import ROOT, child_env, router, stop_process, wait_for, zsession  # noqa: F401
 
-from schemas import codec, keys
-from schemas.messages import Image, ServiceStats, StepTracks
+from stare.schemas import codec, keys
+from stare.schemas.messages import Image, ServiceStats, StepTracks
 
 CAMERA = "pcam"
 STEP = 5  # frames per step
@@ -52,7 +52,7 @@ def test_the_ingest_stays_within_max_ahead_steps_of_the_tracker(router, zsession
         return check
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "services.ingest", "--connect", router, "--camera", CAMERA,
+        [sys.executable, "-m", "stare.services.ingest", "--connect", router, "--camera", CAMERA,
          "--source", "synth:seed=1,seconds=2,size=320x180,fps=30", "--rate", "realtime",
          "--step-frames", str(STEP), "--frames", "off",
          "--max-ahead", "2", "--pace-timeout", "3", "--stats-interval", "0.2"],

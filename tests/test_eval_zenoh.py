@@ -1,4 +1,4 @@
-"""``stare eval --via-zenoh`` (stare.evaluate_zenoh): the evaluation through the service
+"""``stare eval --via-zenoh`` (stare.services.evaluation): the evaluation through the service
 processes and a router on 127.0.0.1 gives the in-process evaluator's report, number for
 number (floats within 1e-9), on a tiny synthetic clip with two policies and one seed."""
 
@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from zenoh_fixtures import ROOT
 
-from stare.evaluate import EvaluationError, evaluate
-from stare.evaluate_zenoh import evaluate_via_zenoh
+from stare.evaluation.annotations import EvaluationError, evaluate
+from stare.services.evaluation import evaluate_via_zenoh
 
 GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
 POLICIES = ["mmia", "random"]
@@ -20,7 +20,7 @@ POLICIES = ["mmia", "random"]
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -57,7 +57,7 @@ def test_the_same_report_through_the_services(clip_dir):
 
 
 def test_stare_eval_via_zenoh_writes_the_same_report(clip_dir, tmp_path):
-    from stare.cli import main
+    from stare.cli.main import main
 
     common = ["eval", "--annotations", str(clip_dir), "--grammars", str(GRAMMARS),
               "--policies", "round-robin", "--seeds", "1", "--no-progress",

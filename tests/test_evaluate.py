@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from stare.cli import SUBCOMMANDS, main
-from stare.evaluate import (
+from stare.cli.main import SUBCOMMANDS, main
+from stare.evaluation.annotations import (
     EvaluationError,
     TrackResult,
     _score,
@@ -20,7 +20,7 @@ from stare.evaluate import (
     evaluate,
     format_table,
 )
-from stare.synthetic import make_annotation_set
+from stare.synth.annotations import make_annotation_set
 
 ROOT = Path(__file__).resolve().parents[1]
 GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"

@@ -1,4 +1,4 @@
-"""Evaluation from pixels (stare.evaluate_pixels, `stare eval --clips`) on a tiny rendered clip."""
+"""Evaluation from pixels (stare.evaluation.pixels, `stare eval --clips`) on a tiny clip."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.cli import main
-from stare.evaluate import EvaluationError
-from stare.evaluate_pixels import DEFAULT_MODEL, PixelDetectorHandler, evaluate_pixels
-from stare.evaluate_pixels_features import PixelSettings, extract_clip
+from stare.cli.main import main
+from stare.evaluation.annotations import EvaluationError
+from stare.evaluation.pixel_features import PixelSettings, extract_clip
+from stare.evaluation.pixels import DEFAULT_MODEL, PixelDetectorHandler, evaluate_pixels
 from stare.synth import SceneSpec, write_scene
 from stare.virat import TERMINALS, load_clip
 
@@ -35,8 +35,8 @@ def model(clip_dir, tmp_path_factory) -> Path:
     if (DEFAULT_MODEL / "model.json").is_file():
         return DEFAULT_MODEL
     # No shipped model: a tiny one trained on the clip itself (the test checks plumbing).
-    from stare.detectors import read_clip_steps, save_detector, train_detector
-    from stare.features import FeatureConfig
+    from stare.vision.detectors import read_clip_steps, save_detector, train_detector
+    from stare.vision.features import FeatureConfig
 
     features = FeatureConfig(hog_words=8, flow_words=8, window_steps=2)
     tracks = read_clip_steps(clip_dir / "SYNTH_5_000", features, TERMINALS)
@@ -111,7 +111,7 @@ def test_mmia_budget_one_observes_at_most_one_track_per_step(clip_dir, model, mo
 
 
 def test_phase_weight_reaches_mmia_only(report, clip_dir, model, monkeypatch, tmp_path):
-    import stare.evaluate_pixels as module
+    import stare.evaluation.pixels as module
 
     made: list[tuple[str, float]] = []
     original = module.make_policy
@@ -152,9 +152,9 @@ def test_two_runs_give_the_same_numbers(report, clip_dir, model):
 def test_detector_state_follows_the_observations_as_the_services_do(clip_dir, model):
     """The cached descriptors, driven by an observation pattern, give exactly what the
     ePTZ cropper's crops fed to the detector service's per-track state give."""
-    from schemas.messages import AttentionDecision, Image
-    from services.eptz import Cropper, EptzConfig
-    from stare.detectors import TrackActionDetector, load_detector
+    from stare.schemas.messages import AttentionDecision, Image
+    from stare.services.eptz import Cropper, EptzConfig
+    from stare.vision.detectors import TrackActionDetector, load_detector
 
     detector = load_detector(model, TERMINALS)
     clip = load_clip(clip_dir / "SYNTH_5_000")

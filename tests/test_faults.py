@@ -3,7 +3,7 @@
 ``stare run pipelines/virat-annotations.yaml --connect ROUTER`` plays a tiny synthetic
 clip (32 steps, 6 tracks) live at 4 steps a second against a router of this module on
 127.0.0.1; once the parser has published the beliefs of a few steps, the test kills it
-(its pid from /proc: the launcher's child running ``services.parser`` connected to this
+(its pid from /proc: the launcher's child running ``stare.services.parser`` connected to this
 router). The launcher restarts it, the run ends with status 0, and the tracks whose
 parser state was lost carry ``reinitialised`` in their `TrackEnded`.
 """
@@ -22,8 +22,8 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import ActivityBelief, TrackEnded
+from stare.schemas import codec, keys
+from stare.schemas.messages import ActivityBelief, TrackEnded
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -35,7 +35,7 @@ KILL_AFTER_STEP = 5
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=16.0, seed=0)
@@ -60,9 +60,9 @@ def _children(parent: int) -> list[tuple[int, list[str]]]:
 
 
 def _parser_pid(launcher_pid: int, endpoint: str) -> int | None:
-    """The pid of the launcher's ``services.parser`` child connected to ``endpoint``."""
+    """The pid of the launcher's ``stare.services.parser`` child connected to ``endpoint``."""
     found = [pid for pid, argv in _children(launcher_pid)
-             if "services.parser" in argv and endpoint in argv]
+             if "stare.services.parser" in argv and endpoint in argv]
     return found[0] if len(found) == 1 else None
 
 
@@ -95,8 +95,8 @@ class _Collector:
 
 def test_a_killed_parser_is_restarted_and_its_tracks_are_marked_reinitialised(
         router, zsession, clip_dir):
-    from services.annotations import load_source_clip
-    from services.handlers import AnnotationSourceHandler
+    from stare.loop.handlers import AnnotationSourceHandler
+    from stare.services.annotations import load_source_clip
 
     source = AnnotationSourceHandler(load_source_clip(str(clip_dir)), CAMERA)
     collector = _Collector(zsession)

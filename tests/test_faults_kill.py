@@ -28,8 +28,8 @@ import yaml
 from test_faults import _children
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import BeliefsDone, TrackEnded
+from stare.schemas import codec, keys
+from stare.schemas.messages import BeliefsDone, TrackEnded
 
 CAMERA = "cam0"
 KILL_AFTER_STEP = 10
@@ -38,7 +38,7 @@ VICTIMS = ("annotations", "attention", "simdetector", "parser", "recorder", "rou
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=40.0, seed=0)
@@ -60,14 +60,14 @@ def _pipeline(tmp: Path, clip_dir: Path) -> Path:
 
 
 def _pid(launcher: int, module: str) -> int | None:
-    found = [pid for pid, argv in _children(launcher) if f"services.{module}" in argv]
+    found = [pid for pid, argv in _children(launcher) if f"stare.services.{module}" in argv]
     return found[0] if len(found) == 1 else None
 
 
 def _recorded(out: Path) -> list[tuple[int, str]]:
     """(log time ns, topic) of every readable recorded message, in time order (a killed
     recorder leaves a file without its summary: read up to its last complete record)."""
-    from services.recording import iter_messages
+    from stare.services.recording import iter_messages
 
     return sorted((m.log_time, topic) for path in sorted(out.glob("*.mcap"))
                   for topic, m in iter_messages(path))
@@ -75,8 +75,8 @@ def _recorded(out: Path) -> list[tuple[int, str]]:
 
 @pytest.mark.parametrize("victim", VICTIMS)
 def test_sigkill_during_a_run(victim, clip_dir, tmp_path):
-    from services.runtime_config import SessionConfig
-    from services.runtime_session import open_session
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
 
     lines: list[str] = []
     proc = subprocess.Popen(

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from stare.features import Codebook, CropFeatures, FeatureConfig, StepHistograms
+from stare.vision.features import Codebook, CropFeatures, FeatureConfig, StepHistograms
 
 CONFIG = FeatureConfig(hog_words=4, flow_words=3)
 

@@ -21,8 +21,8 @@ import zenoh_fixtures
 from test_ingest_eptz import Inbox
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import AttentionDecision, StepTracks
+from stare.schemas import codec, keys
+from stare.schemas.messages import AttentionDecision, StepTracks
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -67,14 +67,15 @@ def _play(router, zsession, clip, tmp_path: Path, camera: str, tracking: list[st
     sub = zsession.declare_subscriber(keys.tracks(camera), on_tracks)
     decide = zsession.declare_publisher(keys.attention(camera))
     procs = [
-        _start("services.tracker", router, camera, tmp_path / "tracker.log", *tracking,
+        _start("stare.services.tracker", router, camera, tmp_path / "tracker.log", *tracking,
                "--no-lockstep", "--wait-for", "", "--step-frames", str(STEP_FRAMES)),
-        _start("services.eptz", router, camera, tmp_path / "eptz.log"),
+        _start("stare.services.eptz", router, camera, tmp_path / "eptz.log"),
     ]
     decisions: dict[int, list[int]] = {}
     try:
         procs.append(_start(
-            "services.ingest", router, camera, tmp_path / "ingest.log", "--source", str(video),
+            "stare.services.ingest", router, camera, tmp_path / "ingest.log",
+            "--source", str(video),
             "--rate", "realtime", "--frames", "shm", "--frames-every", str(FRAMES_EVERY),
             "--step-frames", str(STEP_FRAMES), "--wait-for", "tracker", "--wait-for", "eptz",
             *ingest))

@@ -21,9 +21,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_schemas import _EXAMPLES, STRATEGIES, msgpack_values
 
-from schemas import codec, keys
-from schemas.codec import DecodeError
-from schemas.messages import SCHEMA_VERSION
+from stare.schemas import codec, keys
+from stare.schemas.codec import DecodeError
+from stare.schemas.messages import SCHEMA_VERSION
 
 #: Examples per fuzz test: a few hundred in `make test`, 10,000 in `make fuzz`.
 FUZZ_EXAMPLES = int(os.environ.get("STARE_FUZZ_EXAMPLES", "100"))

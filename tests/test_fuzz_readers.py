@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from test_fuzz_codec import fuzz_settings
 from zenoh_fixtures import ROOT
 
-from stare.grammar import Grammar, GrammarError, GrammarWarning
-from stare.observations import ObservationError, Observations, parse_observations
-from stare.scfg import parse_grammar
+from stare.grammar.model import Grammar, GrammarError, GrammarWarning
+from stare.grammar.reader import parse_grammar
+from stare.parsing.observations import ObservationError, Observations, parse_observations
 from stare.virat import Clip, parse_events, parse_mapping, parse_objects
 
 GRAMMARS = sorted((ROOT / "pipelines" / "virat" / "grammars").glob("*.scfg"))
@@ -134,7 +134,7 @@ def test_fuzzed_observations_against_an_alphabet(text, alphabet):
 
 @pytest.fixture(scope="module")
 def virat_seeds(tmp_path_factory) -> dict[str, str]:
-    from stare.synthetic import make_clip
+    from stare.synth.annotations import make_clip
 
     clip = make_clip(tmp_path_factory.mktemp("virat") / "SEED", people_at_once=2,
                      seconds=4.0, seed=1)

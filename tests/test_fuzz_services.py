@@ -23,8 +23,8 @@ import zenoh_fixtures
 from test_schemas import _EXAMPLES
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import SCHEMA_VERSION, Heartbeat, ServiceStats
+from stare.schemas import codec, keys
+from stare.schemas.messages import SCHEMA_VERSION, Heartbeat, ServiceStats
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -58,7 +58,7 @@ def _argv(service: str, cam: str, clip_dir: Path, work: Path) -> list[str]:
         "viewer": ["--save", str(work / "view.rrd")],
         "recorder": ["--out", str(work / "rec"), "--keys", keys.camera_all(cam)],
     }[service]
-    return [sys.executable, "-m", f"services.{service}", "--camera", cam, "--instance",
+    return [sys.executable, "-m", f"stare.services.{service}", "--camera", cam, "--instance",
             f"fz-{service}", "--stats-interval", "0.2", "--heartbeat-interval", "0.2",
             "--max-payload-bytes", str(LIMIT), *flags]
 
@@ -108,7 +108,7 @@ SERVICES = ("annotations", "simdetector", "parser", "attention", "viewer", "reco
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=2, seconds=4.0, seed=0)

@@ -7,16 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from schemas import codec
-from schemas.messages import (
-    ActionLikelihoods,
-    ActivityBelief,
-    AttentionDecision,
-    BeliefsDone,
-    StepTracks,
-    TrackEnded,
-)
-from services.handlers import (
+from stare.belief import ActivityBelief as Belief
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.reader import load_grammar
+from stare.loop.handlers import (
     AnnotationSourceHandler,
     AttentionHandler,
     HandlerError,
@@ -25,10 +19,16 @@ from services.handlers import (
     camera_id_for,
     shard_of,
 )
-from stare.belief import ActivityBelief as Belief
-from stare.compiled import CompiledGrammar
-from stare.scfg import load_grammar
-from stare.simdetector import SimulatedDetector
+from stare.loop.simdetector import SimulatedDetector
+from stare.schemas import codec
+from stare.schemas.messages import (
+    ActionLikelihoods,
+    ActivityBelief,
+    AttentionDecision,
+    BeliefsDone,
+    StepTracks,
+    TrackEnded,
+)
 from stare.virat import (
     TERMINALS,
     Clip,

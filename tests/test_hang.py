@@ -20,8 +20,8 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import BeliefsDone
+from stare.schemas import codec, keys
+from stare.schemas.messages import BeliefsDone
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -33,7 +33,7 @@ HANG_AFTER = 5
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -42,8 +42,8 @@ def clip_dir(tmp_path_factory) -> Path:
 
 def test_a_hung_parser_is_detected_by_its_heartbeats_and_restarted(
         router, zsession, clip_dir, tmp_path):
-    from services.annotations import load_source_clip
-    from services.handlers import AnnotationSourceHandler
+    from stare.loop.handlers import AnnotationSourceHandler
+    from stare.services.annotations import load_source_clip
 
     n_steps = AnnotationSourceHandler(load_source_clip(str(clip_dir)), CAMERA).n_steps
     done: list[int] = []

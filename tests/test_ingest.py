@@ -13,17 +13,17 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import Image, ServiceStats
-from services.ingest import (
+from stare.schemas import codec, keys
+from stare.schemas.messages import Image, ServiceStats
+from stare.services.ingest import (
     IngestConfig,
     full_image,
     preview_image,
     previews_frame,
     shm_enabled,
     shrink,
-    synth_spec,
 )
+from stare.services.ingest_source import synth_spec
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -84,7 +84,7 @@ def test_config_needs_a_source_and_shm_follows_the_zenoh_config(tmp_path):
     off.write_text('{transport: {shared_memory: {enabled: false}}}')
     assert not shm_enabled(IngestConfig(source="x", zenoh_config=str(off)))
     result = subprocess.run(
-        [sys.executable, "-m", "services.ingest", "--source", "x.mp4", "--zenoh-config",
+        [sys.executable, "-m", "stare.services.ingest", "--source", "x.mp4", "--zenoh-config",
          str(off)], cwd=ROOT, env=child_env(), capture_output=True, text=True, timeout=30)
     assert result.returncode == 2 and "use --frames plain" in result.stderr
 
@@ -108,7 +108,7 @@ def test_a_generated_scene_in_real_time_with_plain_frames(router, zsession, tmp_
     try:
         with log.open("w") as out:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "services.ingest", "--connect", router, "--camera",
+                [sys.executable, "-m", "stare.services.ingest", "--connect", router, "--camera",
                  CAMERA, "--source", "synth:size=320x240,seconds=1,people=1,seed=2",
                  "--rate", "realtime", "--frames", "plain", "--frames-every", "2",
                  "--preview-scale", "0.5"], cwd=ROOT, env=child_env(), stdout=out,
@@ -150,7 +150,7 @@ def test_a_corrupt_frame_is_skipped_but_keeps_its_index(router, zsession, tmp_pa
     sub = zsession.declare_subscriber(keys.preview("corrupt"), on_preview)
     try:
         result = subprocess.run(
-            [sys.executable, "-m", "services.ingest", "--connect", router, "--camera",
+            [sys.executable, "-m", "stare.services.ingest", "--connect", router, "--camera",
              "corrupt", "--source", str(frames_dir), "--rate", "max", "--frames", "off",
              "--step-frames", "2"], cwd=ROOT, env=child_env(), capture_output=True, text=True,
             timeout=30)
@@ -188,7 +188,7 @@ class _FakeService:
 def test_frames_go_to_shared_memory_and_fall_back_to_plain_when_the_pool_is_full():
     from zenoh.shm import ZShmMut
 
-    from services.ingest import FramePublisher
+    from stare.services.ingest import FramePublisher
 
     svc = _FakeService()
     config = IngestConfig(source="x", camera=CAMERA, frames="shm", shm_pool_frames=2)

@@ -19,8 +19,8 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import AttentionDecision, Image, ServiceStats
+from stare.schemas import codec, keys
+from stare.schemas.messages import AttentionDecision, Image, ServiceStats
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -102,7 +102,7 @@ class Inbox:
 
 
 def _put(session, key: str, payload: bytes) -> None:
-    from services.runtime_session import publisher_options
+    from stare.services.runtime.session import publisher_options
 
     # the key's own QoS: tracks and decisions are reliable and never dropped, as the
     # services send them (a default publisher drops under congestion)
@@ -115,17 +115,17 @@ def _put(session, key: str, payload: bytes) -> None:
 
 def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsession, clip,
                                                                    tmp_path):
-    from services.handlers import AnnotationSourceHandler
+    from stare.loop.handlers import AnnotationSourceHandler
 
     video, annotations, n_frames = clip
     source = AnnotationSourceHandler(annotations, CAMERA, STEP_FRAMES)
     inbox = Inbox(zsession)
-    eptz = _start("services.eptz", router, tmp_path / "eptz.log", "--frame-queue", "64")
+    eptz = _start("stare.services.eptz", router, tmp_path / "eptz.log", "--frame-queue", "64")
     ingest = None
     try:
         wait_for(lambda: inbox.extra("eptz", "frames_buffered") is not None, 20,
                  "the eptz service's first stats")
-        ingest = _start("services.ingest", router, tmp_path / "ingest.log", "--source",
+        ingest = _start("stare.services.ingest", router, tmp_path / "ingest.log", "--source",
                         str(video), "--rate", "max", "--frames", "shm", "--step-frames",
                         str(STEP_FRAMES), "--preview-scale", "0.25", "--frames-every",
                         str(CROP_EVERY), "--wait-for", "eptz")
@@ -203,7 +203,7 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
 def test_ingest_names_a_missing_source_and_exits_2(tmp_path):
     missing = tmp_path / "nowhere.mp4"
     result = subprocess.run(
-        [sys.executable, "-m", "services.ingest", "--source", str(missing)],
+        [sys.executable, "-m", "stare.services.ingest", "--source", str(missing)],
         cwd=ROOT, env=child_env(), capture_output=True, text=True, timeout=30)
     assert result.returncode == 2
     assert "nowhere.mp4" in result.stderr and "does not exist" in result.stderr

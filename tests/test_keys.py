@@ -6,9 +6,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from schemas import codec, keys
-from schemas.keys import ANY, QOS, Kind, parse
-from schemas.messages import (
+from stare.schemas import codec, keys
+from stare.schemas.keys import ANY, QOS, Kind, parse
+from stare.schemas.messages import (
     MESSAGE_TYPES,
     ActionLikelihoods,
     ActivityBelief,

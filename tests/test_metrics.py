@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from stare.metrics import (
+from stare.evaluation.metrics import (
     MetricsError,
     interpolate_tpr,
     macro_auc,

@@ -1,4 +1,4 @@
-"""stare.mot (MOT scores through motmetrics) and ``stare track-eval`` on a small clip."""
+"""stare.evaluation.mot (MOT scores through motmetrics) and ``stare track-eval`` on a small clip."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import json
 import pytest
 from test_tracking import write_rectangles_clip
 
-from stare.cli import main
-from stare.mot import MotAccumulator, summarize
-from stare.tracking import TrackState
+from stare.cli.main import main
+from stare.evaluation.mot import MotAccumulator, summarize
+from stare.vision.tracking import TrackState
 
 A = (10.0, 10.0, 20.0, 40.0)
 FAR = (300.0, 300.0, 20.0, 40.0)

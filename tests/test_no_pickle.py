@@ -100,7 +100,7 @@ def project_files() -> list[Path]:
 
 def test_no_source_loads_code_executing_formats():
     files = project_files()
-    assert len(files) > 20 and ROOT / "services" / "security.py" in files
+    assert len(files) > 20 and ROOT / "services" / "runtime" / "security.py" in files
     found = []
     for path in files:
         rel = str(path.relative_to(ROOT))

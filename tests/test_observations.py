@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stare.grammar import Grammar, Rule
-from stare.observations import (
+from stare.grammar.model import Grammar, Rule
+from stare.parsing.observations import (
     ObservationError,
     Observations,
     format_observations,

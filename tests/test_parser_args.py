@@ -14,10 +14,10 @@ from parser_helpers import (
 )
 from reference import g
 
-from stare.compiled import CompiledGrammar
-from stare.grammar import GrammarError
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.model import GrammarError
+from stare.grammar.reader import load_grammar
+from stare.parsing.earley import EarleyParser
 
 
 # --------------------------------------------------------------------- argument errors

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from parser_helpers import GRAMMAR_DIR, NEG_INF, VIRAT_ALPHABET, feed, random_case
 
-from stare.compiled import CompiledGrammar
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.reader import load_grammar
+from stare.parsing.earley import EarleyParser
 
 
 # --------------------------------------------------------------------- invariants

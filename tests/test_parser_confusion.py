@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.parser import ParserConfig, ParserShell
-from stare.evaluate import detector_confusion
-from stare.observations import read_confusion
+from stare.evaluation.annotations import detector_confusion
+from stare.parsing.observations import read_confusion
+from stare.services.parser import ParserConfig, ParserShell
 from stare.virat import TERMINALS
 
 ROOT = Path(__file__).resolve().parents[1]

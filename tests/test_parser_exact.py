@@ -16,9 +16,9 @@ from parser_helpers import (
 )
 from reference import g, prefix, random_grammar, random_likelihoods
 
-from stare.grammar import SKIP, expectation_matrix, is_nonterminal, spectral_radius
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar
+from stare.grammar.model import SKIP, expectation_matrix, is_nonterminal, spectral_radius
+from stare.grammar.reader import load_grammar
+from stare.parsing.earley import EarleyParser
 
 
 def features(grammar) -> set[str]:

@@ -16,9 +16,9 @@ from parser_helpers import (
 )
 from reference import g, one_hot
 
-from stare.compiled import CompiledGrammar
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.reader import load_grammar
+from stare.parsing.earley import EarleyParser
 
 # --------------------------------------------------------------------- forks
 FORK_GRAMMARS = {

@@ -1,4 +1,4 @@
-"""Dropping dead waiting states and columns (stare.chart.collect) changes no number.
+"""Dropping dead waiting states and columns (stare.parsing.chart.collect) changes no number.
 
 Collection only runs once 64 columns are live, so the short exact tests never
 reach it; here long inputs are parsed with and without it and every output of
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from reference import random_grammar, random_likelihoods
 
-import stare.chart as chart
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar
+import stare.parsing.chart as chart
+from stare.grammar.reader import load_grammar
+from stare.parsing.earley import EarleyParser
 
 ALPHABET = ("a", "b", "c")
 

@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stare.compiled import CompiledGrammar
-from stare.parser import EarleyParser
-from stare.scfg import load_grammar
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.reader import load_grammar
+from stare.parsing.earley import EarleyParser
 
 GRAMMAR_DIR = Path(__file__).resolve().parent.parent / "pipelines" / "virat" / "grammars"
 ALPHABET = ("getout", "open", "load", "unload", "close", "getin", "wander")

@@ -1,4 +1,4 @@
-"""Person windows in foreground blobs (`stare.tracking.persons`), their training, the
+"""Person windows in foreground blobs (`stare.vision.tracking.persons`), their training, the
 appearance gate and the tracker pieces that came with them."""
 
 from __future__ import annotations
@@ -9,14 +9,14 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.cli import main
+from stare.cli.main import main
 from stare.synth import SceneSpec, write_scene
-from stare.tracking import LiveTracker, LiveTrackerConfig
-from stare.tracking.appearance import appearance, distance
-from stare.tracking.blobs import BlobConfig, BlobDetector
-from stare.tracking.kalman import BoxKalman
-from stare.tracking.person_training import PreviewSettings, detection_scores
-from stare.tracking.persons import (
+from stare.vision.tracking import LiveTracker, LiveTrackerConfig
+from stare.vision.tracking.appearance import appearance, distance
+from stare.vision.tracking.blobs import BlobConfig, BlobDetector
+from stare.vision.tracking.kalman import BoxKalman
+from stare.vision.tracking.person_training import PreviewSettings, detection_scores
+from stare.vision.tracking.persons import (
     PersonWindowModel,
     PersonWindows,
     candidate_windows,

@@ -1,4 +1,4 @@
-"""Pipeline files (services.pipeline) and ``stare run`` (services.launcher)."""
+"""Pipeline files (stare.services.pipeline) and ``stare run`` (stare.services.launcher)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from zenoh_fixtures import ROOT, child_env, stop_process
 
-from services.launcher import Launcher
-from services.pipeline import (
+from stare.services.launcher import Launcher
+from stare.services.pipeline import (
     SERVICES,
     Node,
     Pipeline,
@@ -32,7 +32,7 @@ PIPELINE = ROOT / "pipelines" / "virat-annotations.yaml"
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -136,7 +136,7 @@ def test_stare_run_plays_the_clip_and_exits_0(clip_dir):
 
 
 def test_stare_run_bad_set_exits_2(capsys):
-    from stare.cli import main
+    from stare.cli.main import main
 
     assert main(["run", str(PIPELINE), "--set", "parser.nosuch=1"]) == 2
     err = capsys.readouterr().err
@@ -186,7 +186,7 @@ def test_a_crashing_node_is_restarted_with_backoff_then_given_up():
 
 
 def test_stare_service_offers_every_service_of_the_pipeline_files():
-    from services.pipeline import SERVICES
-    from stare.cli_run import SERVICE_NAMES
+    from stare.cli.run import SERVICE_NAMES
+    from stare.services.pipeline import SERVICES
 
     assert set(SERVICE_NAMES) == set(SERVICES)

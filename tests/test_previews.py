@@ -1,4 +1,4 @@
-"""`stare.previews`: the previews every consumer makes the way the ingest does."""
+"""`stare.vision.previews`: the previews every consumer makes the way the ingest does."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.previews import PreviewSettings, preview_of, previewed, previews
+from stare.vision.previews import PreviewSettings, preview_of, previewed, previews
 
 
 def test_every_step_starts_with_a_preview():

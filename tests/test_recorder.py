@@ -1,7 +1,7 @@
 """The recorder as a real process against a real router on loopback.
 
 A client session of the test process publishes typed messages; the recorder writes them
-to MCAP; the files are read back with `services.recording` and `stare recording`.
+to MCAP; the files are read back with `stare.services.recording` and `stare recording`.
 """
 
 from __future__ import annotations
@@ -18,11 +18,11 @@ import zenoh_fixtures
 from mcap.reader import make_reader
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import AttentionDecision, BeliefsDone, Heartbeat, StepTracks, TrackBox
-from services.recording import info, iter_messages, scan
-from services.runtime_session import publisher_options
-from stare.cli import main
+from stare.cli.main import main
+from stare.schemas import codec, keys
+from stare.schemas.messages import AttentionDecision, BeliefsDone, Heartbeat, StepTracks, TrackBox
+from stare.services.recording import info, iter_messages, scan
+from stare.services.runtime.session import publisher_options
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -34,7 +34,7 @@ def _start(router: str, out: Path, instance: str, *flags: str) -> subprocess.Pop
     log = out.parent / f"{instance}.log"
     with log.open("w") as stream:
         return subprocess.Popen(
-            [sys.executable, "-m", "services.recorder", "--connect", router, "--out",
+            [sys.executable, "-m", "stare.services.recorder", "--connect", router, "--out",
              str(out), "--instance", instance, "--stats-interval", "0.5", *flags],
             cwd=ROOT, env=child_env(), stdout=stream, stderr=subprocess.STDOUT)
 
@@ -222,13 +222,13 @@ def test_rotation_by_max_seconds(router, zsession, tmp_path):
 
 @pytest.mark.parametrize("flags", [["--flush-interval", "0"], ["--max-bytes", "-1"]])
 def test_bad_settings_exit_2(flags):
-    proc = subprocess.run([sys.executable, "-m", "services.recorder", *flags], cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "stare.services.recorder", *flags], cwd=ROOT,
                           env=child_env(), capture_output=True, text=True, timeout=20)
     assert proc.returncode == 2 and "error" in proc.stderr
 
 
 def test_file_names_and_publish_times(tmp_path):
-    from services.recorder import file_name, publish_time, schema_for
+    from stare.services.recorder import file_name, publish_time, schema_for
 
     t = 1_797_137_100_000_000_000  # 2026-12-13T04:45:00Z
     first = file_name(tmp_path, t)

@@ -1,15 +1,15 @@
-"""`services.recording` and `stare recording info/check` on MCAP files written in-process."""
+"""`stare.services.recording` and `stare recording info/check` on MCAP files written in-process."""
 
 from __future__ import annotations
 
 import pytest
 from mcap.reader import make_reader
 
-from schemas import codec, keys
-from schemas.messages import BeliefsDone, Heartbeat
-from services.recorder import McapFile, publish_time
-from services.recording import info, iter_messages, scan
-from stare.cli import main
+from stare.cli.main import main
+from stare.schemas import codec, keys
+from stare.schemas.messages import BeliefsDone, Heartbeat
+from stare.services.recorder import McapFile, publish_time
+from stare.services.recording import info, iter_messages, scan
 
 
 def _write(path, n: int, flush_every: int | None = None, finish: bool = True):

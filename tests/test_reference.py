@@ -21,7 +21,7 @@ from reference import (
     viterbi_brute_full,
 )
 
-from stare.grammar import (
+from stare.grammar.model import (
     SKIP,
     expectation_matrix,
     is_nonterminal,

@@ -26,21 +26,21 @@ import zenoh_fixtures
 from test_services import GRAMMARS, _start
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
-from services.recording import iter_messages
+from stare.schemas import codec, keys
+from stare.schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
+from stare.services.recording import iter_messages
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
 
 CAMERA = "replay-test"
-RECORDER = f"recorder-{CAMERA}"  # services.annotations.instance_for("recorder", CAMERA)
+RECORDER = f"recorder-{CAMERA}"  # stare.services.annotations.instance_for("recorder", CAMERA)
 PEERS = ("attention", "simdetector", "parser", "recorder")
 
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("replay-clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -95,13 +95,13 @@ def _replayed_run(router: str, zsession, recording: Path, clip: Path, tmp: Path,
     listener = zsession.declare_subscriber(keys.track_ended(CAMERA),
                                            lambda s: ended.append(s.payload.to_bytes()))
     procs = [
-        _start("services.parser", router, tmp / "parser.log", "--grammars", str(GRAMMARS),
+        _start("stare.services.parser", router, tmp / "parser.log", "--grammars", str(GRAMMARS),
                camera=CAMERA),
-        _start("services.attention", router, tmp / "attention.log", "--policy", policy,
+        _start("stare.services.attention", router, tmp / "attention.log", "--policy", policy,
                "--budget", "1", "--seed", "0", camera=CAMERA),
-        _start("services.simdetector", router, tmp / "det.log", "--annotations",
+        _start("stare.services.simdetector", router, tmp / "det.log", "--annotations",
                str(clip), "--seed", "0", camera=CAMERA),
-        _start("services.recorder", router, tmp / "recorder.log", "--out", str(out),
+        _start("stare.services.recorder", router, tmp / "recorder.log", "--out", str(out),
                "--instance", RECORDER, "--flush-interval", "0.2", camera=CAMERA),
     ]
     try:
@@ -198,8 +198,8 @@ def test_no_message_was_lost(runs):
 def test_eval_on_a_recording_gives_the_clip_report(runs, tmp_path):
     import json
 
-    from stare.cli import main
-    from stare.evaluate import evaluate
+    from stare.cli.main import main
+    from stare.evaluation.annotations import evaluate
 
     out = tmp_path / "eval"
     argv = ["eval", "--recording", str(runs["files"]["orig"]), "--annotations",
@@ -216,8 +216,8 @@ def test_eval_on_a_recording_gives_the_clip_report(runs, tmp_path):
 
 
 def test_eval_on_a_recording_of_other_annotations_is_refused(runs, tmp_path, capsys):
-    from stare.cli import main
-    from stare.synthetic import make_annotation_set
+    from stare.cli.main import main
+    from stare.synth.annotations import make_annotation_set
 
     other = tmp_path / "other"
     make_annotation_set(other, 1, people_at_once=2, seconds=10.0, seed=5)

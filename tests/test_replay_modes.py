@@ -14,9 +14,9 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, child_env
 
-from schemas import codec, keys
-from schemas.messages import Heartbeat, StepTracks, TrackBox
-from services.recorder import McapFile
+from stare.schemas import codec, keys
+from stare.schemas.messages import Heartbeat, StepTracks, TrackBox
+from stare.services.recorder import McapFile
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -104,13 +104,13 @@ def test_bad_settings_exit_2(router, tmp_path):
     assert run.returncode == 2 and f"pass --camera {CAMERA}" in run.stderr, run.stderr
     run = _replay(router, str(path), "--speed", "0")
     assert run.returncode == 2 and "--speed must be > 0" in run.stderr, run.stderr
-    from stare.cli import main
+    from stare.cli.main import main
 
     assert main(["replay"]) == 2
 
 
 def test_bench_recording_quick_structure(tmp_path):
-    from stare.cli_bench import load_suite
+    from stare.cli.bench import load_suite
 
     out = io.StringIO()
     report = load_suite("recording").run(quick=True, cases=["tracks"], out=out,
@@ -127,10 +127,11 @@ def test_bench_recording_quick_structure(tmp_path):
 
 
 def test_eval_on_a_recording_cut_short_scores_the_steps_it_has(tmp_path):
-    from services.handlers import AnnotationSourceHandler
-    from stare.evaluate import load_clips
-    from stare.evaluate_recording import evaluate_recording
-    from stare.synthetic import make_annotation_set
+    from stare.evaluation.annotations import load_clips
+    from stare.evaluation.recording import evaluate_recording
+    from stare.loop.handlers import AnnotationSourceHandler
+    from stare.services.recording import read_tracks
+    from stare.synth.annotations import make_annotation_set
 
     clip_dir = tmp_path / "clip"
     make_annotation_set(clip_dir, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -141,7 +142,8 @@ def test_eval_on_a_recording_cut_short_scores_the_steps_it_has(tmp_path):
         f.write(keys.tracks(CAMERA), codec.encode(source.step_message(step)), step, step)
     f.finish()
     grammars = ROOT / "pipelines" / "virat" / "grammars"
-    report = evaluate_recording(path, clip_dir, grammars, ["mmia"], seeds=1, progress=False)
+    report = evaluate_recording(read_tracks(path), clip_dir, grammars, ["mmia"], seeds=1,
+                                progress=False)
     assert report["recording"]["n_steps"] == 12 and not report["recording"]["complete"]
     [seed] = report["policies"]["mmia"]["per_seed"]
     live = {i for s in range(12) for i in source.live_at(s)}

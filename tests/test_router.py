@@ -16,9 +16,9 @@ from zenoh_fixtures import (
     wait_for,
 )
 
-from schemas import codec, keys
-from schemas.messages import StepTracks
-from services.runtime_config import SessionConfig
+from stare.schemas import codec, keys
+from stare.schemas.messages import StepTracks
+from stare.services.runtime.config import SessionConfig
 
 # The shared fixtures: a real `stare router` and a client session of this process.
 router = zenoh_fixtures.router
@@ -52,7 +52,7 @@ def test_second_router_on_the_same_port_fails_clearly(router):
 
 
 def test_python_m_services_router_and_bad_settings():
-    result = subprocess.run([sys.executable, "-m", "services.router", "--listen-port", "1"],
+    result = subprocess.run([sys.executable, "-m", "stare.services.router", "--listen-port", "1"],
                             cwd=ROOT, env=child_env(), capture_output=True, text=True,
                             timeout=20)
     assert result.returncode == 2
@@ -62,7 +62,7 @@ def test_python_m_services_router_and_bad_settings():
 
 
 def test_router_routes_between_clients(router, zsession):
-    from services.runtime_session import open_session
+    from stare.services.runtime.session import open_session
 
     got: list[StepTracks] = []
     sub = zsession.declare_subscriber(
@@ -108,9 +108,11 @@ def test_status_lists_a_token_without_heartbeat(router, zsession):
 def test_importing_stare_does_not_import_zenoh():
     # The library and the CLI's start-up stay free of the I/O stacks; every stare module
     # is imported, and none may pull in zenoh, mcap or rerun.
+    # (tests/test_layers.py checks the library's imports statically; this checks what
+    # importing actually loads, the CLI included.)
     code = ("import sys, pkgutil, importlib, stare\n"
-            "for m in pkgutil.iter_modules(stare.__path__):\n"
-            "    if m.name != '__main__': importlib.import_module('stare.' + m.name)\n"
+            "for m in pkgutil.walk_packages(stare.__path__, 'stare.'):\n"
+            "    if not m.name.endswith('__main__'): importlib.import_module(m.name)\n"
             "bad = [n for n in ('zenoh', 'mcap', 'rerun') if n in sys.modules]\n"
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=child_env(), check=True,

@@ -1,4 +1,4 @@
-"""services.runtime: typed config, session config, the bounded inbox, and real services.
+"""stare.services.runtime: typed config, session config, the bounded inbox, and real services.
 
 The service tests run `tests/svc_probe.py` as a subprocess connected to a real
 ``stare router`` on a loopback port, and talk to it from a client session of the test
@@ -21,10 +21,10 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, TESTS, child_env, free_port, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import Image, ServiceStats, StepTracks
-from services.router import RouterConfig
-from services.runtime_config import (
+from stare.schemas import codec, keys
+from stare.schemas.messages import Image, ServiceStats, StepTracks
+from stare.services.router import RouterConfig
+from stare.services.runtime.config import (
     ENV_CONFIG,
     ConfigError,
     ServiceConfig,
@@ -33,7 +33,7 @@ from services.runtime_config import (
     load_config,
     setting,
 )
-from services.runtime_loop import Inbox, LatencyWindow, RateLimitedLog
+from stare.services.runtime.loop import Inbox, LatencyWindow, RateLimitedLog
 
 # The shared fixtures: a real `stare router` and a client session of this process.
 router = zenoh_fixtures.router
@@ -126,7 +126,7 @@ def test_unknown_keys_are_errors_naming_the_key_and_the_valid_ones(tmp_path, cap
     with pytest.raises(ConfigError, match=r"unknown argument '--wnidow'.*--window"):
         load(["--wnidow", "3"])
     # Environment variables are shared between services: unknown ones are only logged.
-    with caplog.at_level(logging.WARNING, logger="services.runtime"):
+    with caplog.at_level(logging.WARNING, logger="stare.services.runtime"):
         assert load(env={"STARE_WNIDOW": "3"}) == DemoConfig()
     assert "STARE_WNIDOW" in caplog.text and "STARE_WINDOW" in caplog.text
 
@@ -191,7 +191,7 @@ def _json(conf, key):
 
 
 def test_zenoh_config_defaults_are_loopback_and_no_discovery():
-    from services.runtime_session import zenoh_config
+    from stare.services.runtime.session import zenoh_config
 
     conf = zenoh_config(ServiceConfig())
     assert _json(conf, "mode") == "peer"
@@ -216,7 +216,7 @@ def test_zenoh_config_defaults_are_loopback_and_no_discovery():
 
 
 def test_zenoh_config_file_is_overridden_by_flags(tmp_path):
-    from services.runtime_session import zenoh_config
+    from stare.services.runtime.session import zenoh_config
 
     path = tmp_path / "zenoh.json5"
     path.write_text('{ mode: "router", transport: { unicast: { max_links: 2 } } }')
@@ -228,7 +228,7 @@ def test_zenoh_config_file_is_overridden_by_flags(tmp_path):
 def test_publisher_qos_follows_the_table():
     import zenoh
 
-    from services.runtime_session import publisher_options
+    from stare.services.runtime.session import publisher_options
 
     frames = publisher_options(keys.frames("cam0"))
     assert frames["congestion_control"] == zenoh.CongestionControl.DROP
@@ -242,7 +242,7 @@ def test_publisher_qos_follows_the_table():
 
 
 def test_open_session_without_router_is_a_clear_error():
-    from services.runtime_session import SessionError, open_session
+    from stare.services.runtime.session import SessionError, open_session
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with pytest.raises(SessionError, match=f"no Zenoh router reachable at {endpoint}"):
@@ -470,7 +470,7 @@ def test_sigterm_exits_promptly_even_mid_handler(probe_factory):
 
 
 def test_service_in_process_handler_errors_and_publish_checks(zsession, router):
-    from services.runtime import Service
+    from stare.services.runtime.shell import Service
 
     config = ServiceConfig(connect=(router,), instance="inproc", stats_interval=60.0)
     seen = []
@@ -511,7 +511,7 @@ def test_service_in_process_handler_errors_and_publish_checks(zsession, router):
 
 def test_the_fault_hook_variable_is_not_taken_for_an_unknown_setting():
     # runtime_config names the variable itself (it does not import runtime_loop): keep in step.
-    from services.runtime_config import _NOT_SETTINGS
-    from services.runtime_loop import FAULT_ENV
+    from stare.services.runtime.config import _NOT_SETTINGS
+    from stare.services.runtime.loop import FAULT_ENV
 
     assert FAULT_ENV in _NOT_SETTINGS

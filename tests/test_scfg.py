@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from scfg_helpers import parse
 
-from stare.grammar import (
+from stare.grammar.model import (
     GrammarError,
     GrammarWarning,
     expectation_matrix,

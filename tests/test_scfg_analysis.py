@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stare.grammar import Grammar, Rule, spectral_radius, termination_probabilities
+from stare.grammar.model import Grammar, Rule, spectral_radius, termination_probabilities
 
 # --------------------------------------------------------- analysis helpers
 

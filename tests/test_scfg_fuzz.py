@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scfg_helpers import parse
 
-from stare.grammar import Grammar, GrammarError, GrammarWarning
+from stare.grammar.model import Grammar, GrammarError, GrammarWarning
 
 # ------------------------------------------------------------ robustness
 

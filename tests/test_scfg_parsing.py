@@ -1,12 +1,12 @@
-"""Reading .scfg text and files into rules with locations (stare.scfg)."""
+"""Reading .scfg text and files into rules with locations (stare.grammar.reader)."""
 
 from __future__ import annotations
 
 import pytest
 from scfg_helpers import parse
 
-from stare.grammar import SKIP, Grammar, GrammarError
-from stare.scfg import load_grammar
+from stare.grammar.model import SKIP, Grammar, GrammarError
+from stare.grammar.reader import load_grammar
 
 EXAMPLE = """\
 # Collection activity

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stare.grammar import SKIP, expectation_matrix, spectral_radius, termination_probabilities
-from stare.scfg import load_grammar
+from stare.grammar.model import SKIP, expectation_matrix, spectral_radius, termination_probabilities
+from stare.grammar.reader import load_grammar
 
 GRAMMARS = Path(__file__).resolve().parents[1] / "pipelines" / "virat" / "grammars"
 THESIS_GRAMMARS = GRAMMARS.parent / "grammars-thesis"

@@ -11,9 +11,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from schemas_helpers import _EXAMPLES, STRATEGIES, TYPES, msgpack_values, pack, raw
 
-from schemas import codec
-from schemas.codec import MAX_PAYLOAD_BYTES, DecodeError, decode, encode
-from schemas.messages import (
+from stare.schemas import codec
+from stare.schemas.codec import MAX_PAYLOAD_BYTES, DecodeError, decode, encode
+from stare.schemas.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     BeliefsDone,
@@ -21,7 +21,7 @@ from schemas.messages import (
     Image,
     StepTracks,
 )
-from schemas.types import log_from_wire, log_to_wire
+from stare.schemas.types import log_from_wire, log_to_wire
 
 
 def test_every_type_has_a_strategy_and_an_example():

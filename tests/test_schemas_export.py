@@ -8,15 +8,15 @@ import sys
 
 from schemas_helpers import TYPES
 
-from schemas import export
-from schemas.messages import MESSAGE_TYPES, StepTracks
+from stare.schemas import export
+from stare.schemas.messages import MESSAGE_TYPES, StepTracks
 
 # --- exported JSON schemas and the import boundary --------------------------------------
 
 
 def test_checked_in_json_schemas_are_current():
     stale = export.stale_files()
-    assert not stale, f"stale JSON schemas {stale}: run `python -m schemas.export`"
+    assert not stale, f"stale JSON schemas {stale}: run `python -m stare.schemas.export`"
 
 
 @TYPES
@@ -41,6 +41,6 @@ def test_export_check_and_write(tmp_path, capsys):
 
 
 def test_schemas_does_not_import_zenoh():
-    code = "import sys, schemas, schemas.export; sys.exit('zenoh' in sys.modules)"
+    code = "import sys, stare.schemas, stare.schemas.export; sys.exit('zenoh' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 

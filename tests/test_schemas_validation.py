@@ -8,9 +8,9 @@ import msgspec
 import pytest
 from schemas_helpers import _EXAMPLES, pack, raw
 
-from schemas import codec
-from schemas.codec import DecodeError, decode, encode
-from schemas.messages import (
+from stare.schemas import codec
+from stare.schemas.codec import DecodeError, decode, encode
+from stare.schemas.messages import (
     ActionLikelihoods,
     ActivityBelief,
     AttentionDecision,

@@ -3,7 +3,7 @@
 A tiny synthetic clip (3 people at once, 20 steps, 5 tracks) is played in lockstep with
 policy mmia and budget 1; a client session of the test process listens to the decisions,
 beliefs and ended tracks, and the final posteriors are compared with the in-process
-evaluator's (`stare.evaluate.run_clip`) for the same seed.
+evaluator's (`stare.evaluation.annotations.run_clip`) for the same seed.
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import pytest
 import zenoh_fixtures
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import ActivityBelief, AttentionDecision, BeliefsDone, TrackEnded
+from stare.schemas import codec, keys
+from stare.schemas.messages import ActivityBelief, AttentionDecision, BeliefsDone, TrackEnded
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -30,7 +30,7 @@ CAMERA = "svc-test"
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -76,21 +76,21 @@ class Listener:
 def _run_loop(router, zsession, clip_dir: Path, logs: Path, camera: str, shards: int = 1):
     """Play the clip through the four services (``shards`` parser processes); a generator
     yielding (listener, source handler, source exit status) once every track ended."""
-    from services.annotations import load_source_clip
-    from services.handlers import AnnotationSourceHandler
+    from stare.loop.handlers import AnnotationSourceHandler
+    from stare.services.annotations import load_source_clip
 
     listener = Listener(zsession, camera)
     procs = []
     try:
         for i in range(shards):
-            procs.append(_start("services.parser", router, logs / f"parser{i}.log",
+            procs.append(_start("stare.services.parser", router, logs / f"parser{i}.log",
                                 "--grammars", str(GRAMMARS), "--shard", f"{i}/{shards}",
                                 camera=camera))
-        procs.append(_start("services.attention", router, logs / "attention.log",
+        procs.append(_start("stare.services.attention", router, logs / "attention.log",
                             "--policy", "mmia", "--budget", "1", "--seed", "0", camera=camera))
-        procs.append(_start("services.simdetector", router, logs / "det.log",
+        procs.append(_start("stare.services.simdetector", router, logs / "det.log",
                             "--annotations", str(clip_dir), "--seed", "0", camera=camera))
-        source = _start("services.annotations", router, logs / "annotations.log",
+        source = _start("stare.services.annotations", router, logs / "annotations.log",
                         "--annotations", str(clip_dir), "--lockstep", "--parser-shards",
                         str(shards), "--start-timeout", "20", "--step-timeout", "5",
                         camera=camera)
@@ -119,7 +119,7 @@ def loop_run(router, zsession, clip_dir, tmp_path_factory):
 
 
 def _in_process_results(clip_dir: Path, observation: str = "soft", grammars: Path = GRAMMARS):
-    from stare.evaluate import detector_confusion, load_clips, load_grammars, run_clip
+    from stare.evaluation.annotations import detector_confusion, load_clips, load_grammars, run_clip
 
     compiled = load_grammars(grammars)
     results, _ = run_clip(load_clips(clip_dir)[0], 0, compiled, "mmia", 0, budget=1,
@@ -189,7 +189,7 @@ def test_no_errors_in_the_service_logs(loop_run):
 
 
 def test_bad_settings_exit_2(capsys):
-    from stare.cli import main
+    from stare.cli.main import main
 
     assert main(["service", "parser", "--grammars", str(GRAMMARS), "--shard", "2/2"]) == 2
     assert "I must be below N" in capsys.readouterr().err
@@ -212,7 +212,7 @@ def test_two_parser_shards_give_the_same_numbers(router, zsession, clip_dir, tmp
 
 def test_the_source_times_out_on_a_dead_parser_and_carries_on(router, clip_dir, tmp_path):
     log = tmp_path / "annotations.log"
-    source = _start("services.annotations", router, log, "--annotations", str(clip_dir),
+    source = _start("stare.services.annotations", router, log, "--annotations", str(clip_dir),
                     "--wait-for", "", "--step-timeout", "0.05", camera="svc-dead")
     try:
         assert source.wait(30) == 0, log.read_text()
@@ -242,7 +242,7 @@ class _FakeService:
 
 
 def _shell(step_timeout: float = 10.0):
-    from services.parser import ParserConfig, ParserShell
+    from stare.services.parser import ParserConfig, ParserShell
 
     svc = _FakeService()
     config = ParserConfig(grammars=str(GRAMMARS), camera="c", step_timeout=step_timeout)
@@ -250,7 +250,7 @@ def _shell(step_timeout: float = 10.0):
 
 
 def _tracks(step: int, ids, final: bool = False):
-    from schemas.messages import StepTracks, TrackBox
+    from stare.schemas.messages import StepTracks, TrackBox
 
     return StepTracks(camera_id="c", step=step, t_ns=0, frame_start=0, frame_end=1,
                       tracks=[TrackBox(track_id=i, bbox_xywh_px=(0.0, 0.0, 1.0, 1.0))
@@ -263,7 +263,7 @@ def _decision(step: int, chosen):
 
 
 def _actions(step: int, track: int):
-    from schemas.messages import ActionLikelihoods
+    from stare.schemas.messages import ActionLikelihoods
     from stare.virat import TERMINALS
 
     return ActionLikelihoods(camera_id="c", step=step, track_id=track, t_ns=0,

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from stare.simdetector import SimulatedDetector
+from stare.loop.simdetector import SimulatedDetector
 
 ROOT = Path(__file__).resolve().parents[1]
 ALPHABET = ("load", "unload", "open", "close", "getin", "getout", "wander")
@@ -124,7 +124,7 @@ def test_same_numbers_in_another_process():
     here = det.observe_for(12, 345, "getout")
     code = (
         "import json;"
-        "from stare.simdetector import SimulatedDetector as D;"
+        "from stare.loop.simdetector import SimulatedDetector as D;"
         f"print(json.dumps(D({list(ALPHABET)!r}, seed=42).observe_for(12, 345, 'getout').tolist()))"
     )
     out = subprocess.run(

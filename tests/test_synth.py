@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.cli import main
+from stare.cli.main import main
 from stare.synth import (
     SceneSpec,
     annotation_records,
@@ -205,7 +205,7 @@ def test_cli_unwritable_out(tmp_path, capsys):
 
 
 def test_bench_synth_prints_figures(tmp_path, capsys):
-    from stare.cli_bench import load_suite
+    from stare.cli.bench import load_suite
 
     out = tmp_path / "bench.json"
     results = load_suite("synth").run(seconds=1.0, size=(320, 180), json_path=str(out),

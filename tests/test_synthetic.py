@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from stare.belief import ActivityBelief
-from stare.scfg import load_grammar
-from stare.synthetic import make_annotation_set, make_clip, sample_actions
+from stare.grammar.reader import load_grammar
+from stare.synth.annotations import make_annotation_set, make_clip, sample_actions
 from stare.virat import ACTIVITIES, EVENT_SYMBOLS, TERMINALS, WANDER, ObjectType, load_clip
 
 GRAMMARS = Path(__file__).resolve().parents[1] / "pipelines" / "virat" / "grammars"

@@ -18,9 +18,9 @@ import yaml
 from test_access import start_secure_router, write_secrets
 from zenoh_fixtures import ROOT, child_env, free_port, stop_process, wait_for
 
-from schemas import keys
-from services.runtime_config import SessionConfig
-from services.runtime_session import SessionError, open_session
+from stare.schemas import keys
+from stare.services.runtime.config import SessionConfig
+from stare.services.runtime.session import SessionError, open_session
 
 PIPELINE = ROOT / "pipelines" / "virat-annotations.yaml"
 EXAMPLE = ROOT / "pipelines" / "secure-example.yaml"
@@ -165,7 +165,7 @@ def test_plain_tcp_to_a_tls_router_is_refused(tls_router):
 def test_stare_run_secures_the_router_and_every_service(certs, tmp_path):
     """pipelines/secure-example.yaml as it is (mTLS + user/password + the ACL), with its
     ../secrets made here: the router and every service are secured and the loop closes."""
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     clip = tmp_path / "clip"
     make_annotation_set(clip, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -197,8 +197,8 @@ def test_stare_run_secures_the_router_and_every_service(certs, tmp_path):
 
 
 def test_the_example_validates_and_names_its_missing_secrets(tmp_path):
-    from services.pipeline import apply_sets, check_keys, check_parameters, load_pipeline
-    from services.security import SecurityError
+    from stare.services.pipeline import apply_sets, check_keys, check_parameters, load_pipeline
+    from stare.services.runtime.security import SecurityError
 
     pipeline = apply_sets(load_pipeline(EXAMPLE), [])
     check_parameters(pipeline)

@@ -22,9 +22,9 @@ from test_access import start_secure_router, write_secrets
 from test_services import Listener, _assert_same_posteriors, _in_process_results
 from zenoh_fixtures import ROOT, child_env, free_port, port_accepts, stop_process, wait_for
 
-from schemas.messages import TrackEnded
-from services.runtime_config import SessionConfig
-from services.runtime_session import open_session
+from stare.schemas.messages import TrackEnded
+from stare.services.runtime.config import SessionConfig
+from stare.services.runtime.session import open_session
 
 PIPELINE = ROOT / "pipelines" / "virat-annotations.yaml"
 CAMERA = "cam0"  # the pipeline file's
@@ -60,7 +60,7 @@ def two_routers():
 
 @pytest.fixture(scope="module")
 def clip_dir(tmp_path_factory):
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=10.0, seed=0)
@@ -68,7 +68,7 @@ def clip_dir(tmp_path_factory):
 
 
 def test_a_sample_crosses_the_router_link(two_routers):
-    from schemas import keys
+    from stare.schemas import keys
 
     r1, r2 = two_routers
     with (open_session(SessionConfig(connect=(r1,))) as one,
@@ -116,7 +116,7 @@ def test_two_secured_routers_enforce_the_acl_across_the_link(tmp_path):
 
     from test_tls import make_ca, make_cert
 
-    from schemas import keys
+    from stare.schemas import keys
 
     if shutil.which("openssl") is None:
         pytest.skip("the openssl CLI is needed to make test certificates")

@@ -1,4 +1,4 @@
-"""services.tracker: preview Images of a moving-rectangle video through a real router to
+"""stare.services.tracker: preview Images of a moving-rectangle video through a real router to
 the tracker process; StepTracks come back with stable ids; bad payloads are counted."""
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import zenoh_fixtures
 from test_tracking import RECTANGLES, moving_rectangles, write_rectangles_clip
 from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import BeliefsDone, Image, ServiceStats, StepTracks
+from stare.schemas import codec, keys
+from stare.schemas.messages import BeliefsDone, Image, ServiceStats, StepTracks
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -65,7 +65,7 @@ def _start(router: str, log: Path, camera: str, *flags: str,
            lockstep: str = "--no-lockstep") -> subprocess.Popen:
     with log.open("w") as out:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(
-            [sys.executable, "-m", "services.tracker", "--connect", router, "--camera",
+            [sys.executable, "-m", "stare.services.tracker", "--connect", router, "--camera",
              camera, "--step-frames", str(STEP), lockstep, "--wait-for", "",
              "--stats-interval", "0.2", *flags],
             cwd=ROOT, env=child_env(), stdout=out, stderr=subprocess.STDOUT)
@@ -187,7 +187,7 @@ def test_lockstep_waits_for_beliefs_done_before_the_next_step(router, zsession, 
 
 def test_bad_settings_exit_2(tmp_path):
     result = subprocess.run(
-        [sys.executable, "-m", "services.tracker", "--tracking", "groundtruth"], cwd=ROOT,
+        [sys.executable, "-m", "stare.services.tracker", "--tracking", "groundtruth"], cwd=ROOT,
         env=child_env(), capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     assert "--annotations" in result.stderr
@@ -195,7 +195,7 @@ def test_bad_settings_exit_2(tmp_path):
 
 @pytest.mark.parametrize("encoding", ["bgr8", "mono8"])
 def test_decode_raw_previews(encoding):
-    from services.tracker import decode_preview
+    from stare.services.tracker import decode_preview
 
     channels = 3 if encoding == "bgr8" else 1
     pixels = np.arange(4 * 6 * channels, dtype=np.uint8).reshape(

@@ -1,4 +1,4 @@
-"""stare.tracking: the Kalman filter, gated Hungarian association, birth/death, and a
+"""stare.vision.tracking: the Kalman filter, gated Hungarian association, birth/death, and a
 moving-rectangle video whose two crossing rectangles keep their ids."""
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.tracking import (
+from stare.virat import ObjectRecord, ObjectType, write_clip
+from stare.vision.tracking import (
     BoxKalman,
     GroundTruthTracker,
     KalmanNoise,
@@ -21,8 +22,7 @@ from stare.tracking import (
     cost_matrix,
     iou_matrix,
 )
-from stare.tracking.assignment import GATED
-from stare.virat import ObjectRecord, ObjectType, write_clip
+from stare.vision.tracking.assignment import GATED
 
 # --- a synthetic video shared with the MOT and service tests ------------------------------
 
@@ -234,7 +234,7 @@ def test_a_blob_that_never_moves_is_tracked_but_not_reported():
 
 
 def test_fit_box_slides_to_the_foreground():
-    from stare.tracking.blobs import fit_box, mask_integral
+    from stare.vision.tracking.blobs import fit_box, mask_integral
 
     mask = np.zeros((100, 200), np.uint8)
     mask[20:60, 50:70] = 255
@@ -247,7 +247,7 @@ def test_fit_box_slides_to_the_foreground():
 
 
 def test_protected_boxes_are_not_learnt_into_the_background():
-    from stare.tracking import BlobConfig, BlobDetector
+    from stare.vision.tracking import BlobConfig, BlobDetector
 
     def run(protect):
         blobs = BlobDetector(BlobConfig(bootstrap_frames=1, learning_rate=0.2, min_area_px=1,

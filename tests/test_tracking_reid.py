@@ -7,9 +7,9 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.tracking import LiveTracker, LiveTrackerConfig, associate
-from stare.tracking.appearance import appearance, distance, distances
-from stare.tracking.blobs import BlobConfig
+from stare.vision.tracking import LiveTracker, LiveTrackerConfig, associate
+from stare.vision.tracking.appearance import appearance, distance, distances
+from stare.vision.tracking.blobs import BlobConfig
 
 RED_BLUE = ((200, 40, 40), (40, 40, 200))
 GREEN_YELLOW = ((40, 200, 40), (200, 200, 40))

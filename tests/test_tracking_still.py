@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stare.tracking import BlobConfig, BlobDetector, LiveTracker, LiveTrackerConfig
-from stare.tracking.blobs import fit_box, mask_integral
+from stare.vision.tracking import BlobConfig, BlobDetector, LiveTracker, LiveTrackerConfig
+from stare.vision.tracking.blobs import fit_box, mask_integral
 
 
 def test_a_slim_standing_person_is_reported_without_travelling():
@@ -58,7 +58,7 @@ def test_background_learning_keeps_its_pace_per_frame_whatever_the_stride():
 def test_track_eval_scores_only_the_frames_the_ingest_previews(tmp_path):
     from test_tracking import write_rectangles_clip
 
-    from stare.cli_track import track_clip
+    from stare.cli.track import track_clip
 
     write_rectangles_clip(tmp_path / "rect", n_frames=60)
     every = track_clip(tmp_path / "rect", preview_scale=0.5)

@@ -4,12 +4,12 @@ import json
 
 import pytest
 
-from stare.cli import main
-from stare.cli_train import KINDS
-from stare.detectors import KINDS as DETECTOR_KINDS
-from stare.detectors import load_detector
-from stare.observations import read_confusion
+from stare.cli.main import main
+from stare.cli.train import KINDS
+from stare.parsing.observations import read_confusion
 from stare.virat import TERMINALS
+from stare.vision.detectors import KINDS as DETECTOR_KINDS
+from stare.vision.detectors import load_detector
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""Frame sources (stare.video, stare.video_live): files, directories, generators, cameras,
+"""Frame sources (stare.vision.video, stare.vision.live): files, directories, generators, cameras,
 read-ahead, pacing."""
 
 from __future__ import annotations
@@ -13,17 +13,17 @@ import cv2
 import numpy as np
 import pytest
 
-from stare.video import (
+from stare.vision.live import CameraSource, Prefetch
+from stare.vision.sources import open_source
+from stare.vision.video import (
     DirectorySource,
     GeneratorSource,
     Pacer,
     SourceError,
     SourceTimeout,
     VideoFileSource,
-    open_source,
     step_of,
 )
-from stare.video_live import CameraSource, Prefetch
 
 W, H = 64, 48
 
@@ -94,7 +94,7 @@ def test_decoding_threads_give_the_same_frames_and_survive_a_rewind(tmp_path):
 def test_corrupt_frame_in_a_video_is_skipped_and_keeps_its_index(tmp_path, caplog):
     path = _write_video(tmp_path / "clip.avi", 8)
     _corrupt_jpeg_frame(path, 3)
-    with caplog.at_level(logging.WARNING, "stare.video"), open_source(path) as source:
+    with caplog.at_level(logging.WARNING, "stare.vision.video"), open_source(path) as source:
         frames = list(source)
     assert [f.index for f in frames] == [0, 1, 2, 4, 5, 6, 7]
     assert abs(_brightness(frames[3].image) - 80) <= 3  # frame 4's content at index 4
@@ -109,7 +109,7 @@ def test_directory_sorted_with_a_corrupt_and_a_mismatched_frame_skipped(tmp_path
     cv2.imwrite(str(tmp_path / "f005.jpg"), np.zeros((10, 10, 3), np.uint8))
     cv2.imwrite(str(tmp_path / "f006.jpg"), _frame(6))
     (tmp_path / "notes.txt").write_text("ignored")
-    with caplog.at_level(logging.WARNING, "stare.video"):
+    with caplog.at_level(logging.WARNING, "stare.vision.video"):
         source = open_source(tmp_path, fps=12.5)
         assert isinstance(source, DirectorySource) and source.fps == 12.5
         frames = list(source)

@@ -18,18 +18,18 @@ from rerun.chunk import RrdReader
 from test_replay import recorded_run
 from test_viewer import read_series
 
-from schemas import codec, keys
-from schemas.messages import ActivityBelief, Image, StepTracks, TrackBox
-from services.recorder import McapFile
-from services.recording import iter_messages
-from stare.cli import main
+from stare.cli.main import main
+from stare.schemas import codec, keys
+from stare.schemas.messages import ActivityBelief, Image, StepTracks, TrackBox
+from stare.services.recorder import McapFile
+from stare.services.recording import iter_messages
 
 CAMERA = "view-test"
 
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     clip = tmp_path_factory.mktemp("view-clip")
     make_annotation_set(clip, 1, people_at_once=3, seconds=5.0, seed=0)
@@ -63,7 +63,7 @@ def test_the_view_has_an_entropy_and_mi_point_per_step_for_every_track(recording
 
 
 def test_the_default_blueprint_lays_out_camera_crops_and_two_series_views():
-    from services.viewer_log import blueprint
+    from stare.services.viewer_log import blueprint
 
     root = blueprint([1, 2]).root_container
     left, right = root.contents

@@ -1,7 +1,7 @@
 """The rerun live viewer: messages -> rerun calls (no Zenoh), then the real loop.
 
 Both read the saved ``.rrd`` back with `rerun.chunk.RrdReader`. No viewer is ever
-spawned: the end-to-end test runs ``services.viewer --save``.
+spawned: the end-to-end test runs ``stare.services.viewer --save``.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from rerun.chunk import RrdReader
 from test_services import _run_loop, _start
 from zenoh_fixtures import stop_process, wait_for
 
-from schemas import codec, keys
-from schemas.messages import (
+from stare.schemas import codec, keys
+from stare.schemas.messages import (
     ActivityBelief,
     AttentionDecision,
     CandidateScore,
@@ -27,7 +27,7 @@ from schemas.messages import (
     TrackBox,
     TrackEnded,
 )
-from services.viewer_log import ViewerLog, blueprint
+from stare.services.viewer_log import ViewerLog, blueprint
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession
@@ -98,8 +98,8 @@ def test_viewer_log_writes_one_point_per_step_and_track(tmp_path):
 
 
 def test_exactly_one_mode_is_required():
-    from services.runtime_config import ConfigError, load_config
-    from services.viewer import ViewerConfig
+    from stare.services.runtime.config import ConfigError, load_config
+    from stare.services.viewer import ViewerConfig
 
     for argv in ([], ["--serve", "--spawn"]):
         with pytest.raises(ConfigError, match="exactly one of"):
@@ -109,7 +109,7 @@ def test_exactly_one_mode_is_required():
 
 @pytest.fixture(scope="module")
 def small_clip(tmp_path_factory) -> Path:
-    from stare.synthetic import make_annotation_set
+    from stare.synth.annotations import make_annotation_set
 
     out = tmp_path_factory.mktemp("viewer-clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=5.0, seed=0)
@@ -138,7 +138,7 @@ def test_end_to_end_the_saved_recording_has_every_track(router, zsession, small_
     out = tmp_path / "out.rrd"
     log = tmp_path / "viewer.log"
     stats = _Stats(zsession)
-    viewer = _start("services.viewer", router, log, "--save", str(out),
+    viewer = _start("stare.services.viewer", router, log, "--save", str(out),
                     "--stats-interval", "0.1", camera=CAMERA)
     try:
         wait_for(lambda: stats.last is not None or viewer.poll() is not None, 15,
@@ -172,7 +172,7 @@ def test_end_to_end_the_saved_recording_has_every_track(router, zsession, small_
 
 
 def test_attended_boxes_are_coloured_whatever_arrives_first(tmp_path):
-    from services.viewer_log import ATTENDED, CAMERA, UNATTENDED
+    from stare.services.viewer_log import ATTENDED, CAMERA, UNATTENDED
 
     path = tmp_path / "colours.rrd"
     rec = rr.RecordingStream("stare", recording_id="colours")

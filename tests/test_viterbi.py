@@ -17,8 +17,8 @@ from reference import (
     viterbi_brute,
 )
 
-from stare.grammar import SKIP, GrammarError
-from stare.viterbi import ParseTree, ViterbiResult, viterbi_parse
+from stare.grammar.model import SKIP, GrammarError
+from stare.parsing.viterbi.search import ParseTree, ViterbiResult, viterbi_parse
 
 NEG_INF = float("-inf")
 ROOM = g(

@@ -1,11 +1,11 @@
-"""ePTZ window proposal and cropping (stare.windows)."""
+"""ePTZ window proposal and cropping (stare.vision.windows)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from stare.windows import Window, crop_window, propose_window
+from stare.vision.windows import Window, crop_window, propose_window
 
 FRAME = (1280, 720)
 

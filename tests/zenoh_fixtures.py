@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from services.launcher import free_port, port_accepts  # noqa: F401 - tests import them from here
+from stare.services.launcher import free_port, port_accepts  # noqa: F401 - tests import them from here
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
@@ -93,8 +93,8 @@ def router() -> Iterator[str]:
 @pytest.fixture(scope="module")
 def zsession(router: str):
     """A client session of the test process connected to `router` (closed afterwards)."""
-    from services.runtime_config import SessionConfig
-    from services.runtime_session import open_session
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
 
     with open_session(SessionConfig(connect=(router,), connect_timeout=5.0)) as session:
         yield session

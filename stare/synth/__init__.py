@@ -10,9 +10,10 @@
 OpenCV is used only in this package.
 """
 
-from .render import render_frames, render_plan
-from .scene import CarPlan, PersonPlan, ScenePlan, SceneSpec, check_scene, plan_scene
-from .write import WrittenScene, annotation_records, scene_clip, write_scene
+from stare.synth.render import render_frames, render_plan
+from stare.synth.scene import CarPlan, PersonPlan, ScenePlan, check_scene, plan_scene
+from stare.synth.spec import SceneSpec
+from stare.synth.write import WrittenScene, annotation_records, scene_clip, write_scene
 
 __all__ = [
     "CarPlan",

@@ -15,15 +15,12 @@ trunk, lifting the box, turning and bending to put it down (or the reverse for l
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..virat import WANDER
-from .figures import Pose
-
-if TYPE_CHECKING:
-    from .scene import SceneSpec
+from stare.synth.figures import Pose
+from stare.synth.spec import SceneSpec
+from stare.virat import WANDER
 
 __all__ = ["anchor", "footprint", "person_height", "person_motion", "push_out"]
 

@@ -18,9 +18,10 @@ from collections.abc import Iterator
 import cv2
 import numpy as np
 
-from ..synthetic import clip_rng
-from .figures import draw_box, draw_car, draw_person, person_shape
-from .scene import ScenePlan, SceneSpec, plan_scene
+from stare.synth.annotations import clip_rng
+from stare.synth.figures import draw_box, draw_car, draw_person, person_shape
+from stare.synth.scene import ScenePlan, plan_scene
+from stare.synth.spec import SceneSpec
 
 __all__ = ["background", "render_frames", "render_plan"]
 

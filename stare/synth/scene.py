@@ -4,7 +4,7 @@
 rows of cars parked end to end (facing left, trunk at the right end), scaled to
 the frame with a simple perspective (things lower in the frame are nearer and
 larger); ``spec.people`` people at cars, scheduled by
-`stare.synthetic.schedule_slots` (the same grammar-based sampling as the
+`stare.synth.annotations.schedule_slots` (the same grammar-based sampling as the
 annotation-only clips: delivery and collection with get out, open trunk,
 unload/load, close trunk, get in, wandering between) so that one person is
 always busy at each used car; and ``spec.walkers`` walker lanes where people
@@ -20,67 +20,24 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
-from ..synthetic import (
+from stare.synth.annotations import (
     PlanOptions,
     Segment,
     clip_rng,
     plan_options,
     schedule_slots,
 )
-from ..virat import OTHER, WANDER
-from .figures import Look, Pose, drawn_extent, person_shape
-from .motion import anchor, footprint, person_height, person_motion
+from stare.synth.figures import Look, Pose, drawn_extent, person_shape
+from stare.synth.motion import anchor, footprint, person_height, person_motion
+from stare.synth.spec import SceneSpec
+from stare.virat import OTHER, WANDER
 
-__all__ = ["CarPlan", "PersonPlan", "ScenePlan", "SceneSpec", "check_scene", "plan_scene"]
-
-
-@dataclass(frozen=True)
-class SceneSpec:
-    """What to render: frame size, rate, length, seed, people at cars and walker lanes.
-
-    ``seed`` is an int or a sequence of ints (SeedSequence entropy); `stare synth` uses
-    ``(seed, clip index)``. ``noise`` adds sensor noise and illumination drift.
-    ``warmup_seconds``: the empty-lot warm-up, like a camera installed before activity
-    starts: for that long at the start nobody is at a car (only walkers pass), so a
-    background model can be learnt from the empty lot; the people at cars' schedules fill
-    the rest of the clip (at least 1 s must remain). ``visible_boxes``: annotate each
-    person's visible part (as VIRAT does: legs behind a car are not in the box; a person
-    wholly hidden has no box in that frame) instead of the whole drawn figure
-    (`PersonPlan.boxes`); see `stare.synth.visible`.
-    """
-
-    width: int = 1280
-    height: int = 720
-    fps: int = 30
-    seconds: float = 20.0
-    seed: int | tuple[int, ...] = 0
-    people: int = 4
-    walkers: int = 2
-    noise: bool = True
-    activity_weights: dict | None = field(default=None, hash=False)
-    warmup_seconds: float = 0.0
-    visible_boxes: bool = False
-
-    def __post_init__(self) -> None:
-        w = self.warmup_seconds
-        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) \
-                or w < 0 or (w > 0 and self.seconds - w < 1):
-            raise ValueError(f"warmup_seconds must be >= 0 and leave at least 1 s of the "
-                             f"{self.seconds:g} s clip, got {w!r}")
-        for name in ("width", "height"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 160:
-                raise ValueError(f"{name} must be an integer >= 160 pixels, got {value!r}")
-        if isinstance(self.people, bool) or not isinstance(self.people, int) or self.people < 1:
-            raise ValueError(f"people must be a positive integer, got {self.people!r}")
-        if isinstance(self.walkers, bool) or not isinstance(self.walkers, int) or \
-                self.walkers < 0:
-            raise ValueError(f"walkers must be an integer >= 0, got {self.walkers!r}")
+__all__ = ["CarPlan", "PersonPlan", "ScenePlan", "check_scene", "plan_scene"]
 
 
 @dataclass

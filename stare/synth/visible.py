@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures import Look, car_extent, draw_box, draw_car, draw_person, person_shape
-from .render import frame_items
-from .scene import ScenePlan
+from stare.synth.figures import Look, car_extent, draw_box, draw_car, draw_person, person_shape
+from stare.synth.render import frame_items
+from stare.synth.scene import ScenePlan
 
 __all__ = ["visible_boxes"]
 

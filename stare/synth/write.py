@@ -5,7 +5,7 @@ lid and door), then persons in order of appearance, with one box per frame in
 which any of the figure is inside the frame (the figure's drawn extent clipped
 to the frame; with ``SceneSpec.visible_boxes`` the extent of its visible pixels,
 and no box in frames where none is, `stare.synth.visible`). Every action is one
-event (as in `stare.synthetic`): per frame the union of the person's and the car's
+event (as in `stare.synth.annotations`): per frame the union of the person's and the car's
 boxes, the mapping flagging both.
 Walking between actions is not annotated.
 """
@@ -18,8 +18,13 @@ from pathlib import Path
 
 import cv2
 
-from ..synthetic import event_records
-from ..virat import (
+from stare.synth.annotations import event_records
+from stare.synth.figures import car_extent
+from stare.synth.render import render_plan
+from stare.synth.scene import ScenePlan, plan_scene
+from stare.synth.spec import SceneSpec
+from stare.synth.visible import visible_boxes
+from stare.virat import (
     Clip,
     ClipFiles,
     EventRecord,
@@ -28,10 +33,6 @@ from ..virat import (
     ObjectType,
     write_clip,
 )
-from .figures import car_extent
-from .render import render_plan
-from .scene import ScenePlan, SceneSpec, plan_scene
-from .visible import visible_boxes
 
 __all__ = ["WrittenScene", "annotation_records", "scene_clip", "write_scene"]
 

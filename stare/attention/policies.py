@@ -1,0 +1,489 @@
+"""Attention policies: whose window the ePTZ camera observes at the next step.
+
+At every step the controller knows, for each live track with a belief, three
+numbers from `stare.belief.BeliefState` (all in bits):
+
+``entropy_bits``
+    H(E | o), the uncertainty about the person's activity now;
+``expected_entropy_bits``
+    E[H'], the entropy expected after observing the person once more (eq. 6.3);
+``mutual_information_bits``
+    MI = H(E | o, cont) - E[H'], what that observation is expected to teach (eq. 6.2).
+
+A policy picks at most ``budget`` of them (`Choice.chosen_ids`):
+
+``mmia``
+    the ``budget`` tracks with the largest MI (thesis eq. 6.12). With several
+    windows this is still exact: an unobserved track receives a missing
+    observation, after which its entropy is H(E | o, cont), so the expected
+    total entropy after observing a set A of tracks is
+    ``sum_k H(E_k | o, cont) - sum_{k in A} MI_k``; the MI adds up over the
+    independent tracks and the top-``budget`` set minimises it (eq. 6.11).
+``mea``
+    the ``budget`` tracks with the smallest expected entropy (eq. 6.8): it
+    follows whoever is about to be best understood.
+``all``
+    every track; ``budget`` is ignored (the effective budget is the number of
+    tracks, see `Choice.budget`). The reference that MMIA is measured against.
+``random``
+    ``budget`` tracks drawn uniformly without replacement, from a generator
+    seeded by ``(seed, step)``: the same seed and step always give the same
+    draw, whatever was drawn before.
+``round-robin``
+    cycles through the tracks in order of appearance (the order they were
+    first offered, ties by track id): each step continues after the track it
+    chose last, skipping tracks that are gone. It keeps that cursor between
+    calls, so use one `RoundRobinPolicy` per camera.
+
+Rules shared by all policies:
+
+* **New tracks first.** A track with no belief yet (``new_track_ids``) has
+  nothing to score; it is observed first, in track-id order, within the
+  budget (reason ``new-track``). The remaining budget goes to the policy.
+  ``all`` observes every new track as well.
+* **When to look** (``min_mi``, mmia and mea only). A track whose MI is below
+  ``min_mi`` bits is not observed even if budget is left, so a policy may
+  choose fewer than ``budget`` tracks, even none (reason ``below-min-mi``).
+  The baselines (``all``, ``random``, ``round-robin``) ignore it: they stand
+  for controllers that do not look at the beliefs.
+* **Determinism.** Ties are broken by track id (the smaller wins), candidates
+  may be given in any order, and `Choice` lists them sorted.
+
+`Choice.scores` rates every scored candidate, higher = preferred: MI for
+mmia, minus the expected entropy for mea, the random key for random, and for
+round-robin minus the position in the cycle; ``all`` rates everyone 1. New
+tracks are not scored. `Choice.reason` is a comma-separated list of tags in a
+fixed order, from ``new-track``, the policy's own tag (``max-mi``,
+``min-expected-entropy``, ``all``, ``random``, ``round-robin``),
+``below-min-mi`` and ``no-candidates``.
+
+Use `make_policy(name, seed=...)` to get a policy object whose
+``select(...)`` is called once per step, or the one-shot `choose(...)`.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "POLICIES",
+    "AllPolicy",
+    "AttentionError",
+    "Candidate",
+    "Choice",
+    "MeaPolicy",
+    "MmiaPolicy",
+    "Policy",
+    "RandomPolicy",
+    "RoundRobinPolicy",
+    "Score",
+    "choose",
+    "make_policy",
+]
+
+#: The policy names, in the order reports list them.
+POLICIES: tuple[str, ...] = ("mmia", "mea", "all", "random", "round-robin")
+
+NEW_TRACK = "new-track"
+BELOW_MIN_MI = "below-min-mi"
+NO_CANDIDATES = "no-candidates"
+
+
+class AttentionError(ValueError):
+    """A bad argument to a policy (unknown name, bad budget, bad candidate)."""
+
+
+def _track_id(value: object, what: str = "track id") -> int:
+    if isinstance(value, bool):
+        raise AttentionError(f"{what} must be a non-negative integer, got {value!r}")
+    try:
+        number = operator.index(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise AttentionError(f"{what} must be a non-negative integer, got {value!r}") from None
+    if number < 0:
+        raise AttentionError(f"{what} must be a non-negative integer, got {number}")
+    return number
+
+
+def _bits(value: object, what: str) -> float:
+    if isinstance(value, bool):
+        raise AttentionError(f"{what} must be a number of bits, got {value!r}")
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise AttentionError(f"{what} must be a number of bits, got {value!r}") from None
+    if not math.isfinite(number) or number < 0.0:
+        raise AttentionError(f"{what} must be a finite number >= 0, got {value!r}")
+    return number
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A live track with a belief, as the policies see it (bits, all >= 0)."""
+
+    track_id: int
+    entropy_bits: float
+    expected_entropy_bits: float
+    mutual_information_bits: float
+    phase_information_bits: float = 0.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "track_id", _track_id(self.track_id))
+        for name in ("entropy_bits", "expected_entropy_bits", "mutual_information_bits",
+                     "phase_information_bits"):
+            value = _bits(getattr(self, name), f"{name} of track {self.track_id}")
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def of(cls, track_id: int, value: object) -> Candidate:
+        """A candidate from a `Candidate`, a ``(H, E[H'], MI)`` triple, or anything with
+        ``entropy_bits``, ``expected_entropy_bits`` and ``mutual_information_bits``
+        (a `stare.belief.BeliefState`, a ``stare.schemas.messages.ActivityBelief``)."""
+        if isinstance(value, Candidate):
+            if value.track_id != track_id:
+                raise AttentionError(
+                    f"candidate for track {value.track_id} given under track id {track_id}")
+            return value
+        names = ("entropy_bits", "expected_entropy_bits", "mutual_information_bits")
+        if all(hasattr(value, a) for a in names):
+            return cls(track_id, *(getattr(value, a) for a in names),
+                       phase_information_bits=getattr(value, "phase_information_bits", 0.0))
+        try:
+            h, eh, mi = value  # type: ignore[misc]
+        except (TypeError, ValueError):
+            raise AttentionError(
+                f"candidate of track {track_id} must be (entropy, expected entropy, MI) in "
+                f"bits, got {value!r}") from None
+        return cls(track_id, h, eh, mi)
+
+
+@dataclass(frozen=True)
+class Score:
+    """How a policy rated one candidate (higher = preferred) and the numbers behind it."""
+
+    track_id: int
+    score: float
+    mutual_information_bits: float
+    expected_entropy_bits: float
+    entropy_bits: float
+
+
+@dataclass(frozen=True)
+class Choice:
+    """What a policy decided for one step.
+
+    ``chosen_ids``: the tracks to observe, new tracks first (in id order), then the
+    policy's picks best first. ``scores``: one `Score` per scored candidate, by track
+    id. ``reason``: comma-separated tags (see the module docstring). ``skipped_ids``:
+    candidates left out because their MI was below ``min_mi``. ``budget``: the
+    effective budget (the given one; for ``all`` the number of tracks offered).
+    """
+
+    chosen_ids: tuple[int, ...]
+    scores: tuple[Score, ...] = ()
+    reason: str = ""
+    skipped_ids: tuple[int, ...] = ()
+    budget: int = 0
+
+
+def _check_budget(budget: object) -> int:
+    if isinstance(budget, bool):
+        raise AttentionError(f"budget must be a non-negative integer, got {budget!r}")
+    try:
+        number = operator.index(budget)  # type: ignore[arg-type]
+    except TypeError:
+        raise AttentionError(f"budget must be a non-negative integer, got {budget!r}") from None
+    if number < 0:
+        raise AttentionError(f"budget must be a non-negative integer, got {number}")
+    return number
+
+
+def _check_candidates(candidates) -> list[Candidate]:
+    """Candidates sorted by track id, from a mapping id -> value or an iterable of them."""
+    if isinstance(candidates, Mapping):
+        items = [Candidate.of(_track_id(k), v) for k, v in candidates.items()]
+    else:
+        items = []
+        for c in candidates:
+            if not isinstance(c, Candidate):
+                raise AttentionError(
+                    "candidates must be a mapping track id -> (H, E[H'], MI) or an iterable of "
+                    f"Candidate, got an element {c!r}")
+            items.append(c)
+    items.sort(key=lambda c: c.track_id)
+    for a, b in zip(items, items[1:], strict=False):
+        if a.track_id == b.track_id:
+            raise AttentionError(f"track {a.track_id} is a candidate twice")
+    return items
+
+
+def _check_new(new_track_ids: Iterable[int], candidates: list[Candidate]) -> list[int]:
+    if isinstance(new_track_ids, str | bytes):
+        raise AttentionError(f"new_track_ids must be track ids, got {new_track_ids!r}")
+    new = sorted(_track_id(i, "new track id") for i in new_track_ids)
+    for a, b in zip(new, new[1:], strict=False):
+        if a == b:
+            raise AttentionError(f"track {a} is listed twice in new_track_ids")
+    both = sorted(set(new) & {c.track_id for c in candidates})
+    if both:
+        raise AttentionError(
+            f"track {both[0]} is both a candidate (it has a belief) and a new track (it has "
+            "none); list it in one of them")
+    return new
+
+
+def _check_min_mi(min_mi: object) -> float:
+    return _bits(min_mi, "min_mi")
+
+
+def _check_step(step: object) -> int:
+    return _track_id(step, "step")
+
+
+def _tags(*tags: str | None) -> str:
+    return ",".join(t for t in tags if t)
+
+
+class Policy:
+    """Base of the policies: argument checks and the new-track-first rule.
+
+    Subclasses set ``name``, ``tag`` and ``uses_min_mi`` and implement `_pick`.
+    """
+
+    name: str = ""
+    tag: str = ""
+    uses_min_mi: bool = False
+    ignores_budget: bool = False
+
+    def select(
+        self,
+        candidates: Mapping[int, object] | Iterable[Candidate],
+        budget: int,
+        *,
+        min_mi: float = 0.0,
+        step: int = 0,
+        new_track_ids: Iterable[int] = (),
+    ) -> Choice:
+        """Choose the tracks to observe at ``step``.
+
+        ``candidates``: the live tracks with a belief, as a mapping track id ->
+        ``(entropy, expected entropy, MI)`` (or a `stare.belief.BeliefState` or an
+        ``ActivityBelief`` message), or an iterable of `Candidate`.
+        ``new_track_ids``: live tracks without a belief yet (observed first).
+        """
+        budget = _check_budget(budget)
+        min_mi = _check_min_mi(min_mi)
+        step = _check_step(step)
+        items = _check_candidates(candidates)
+        new = _check_new(new_track_ids, items)
+        self._seen(new, items)
+        if self.ignores_budget:
+            budget = len(new) + len(items)
+        first = new[:budget]
+        left = budget - len(first)
+        eligible, skipped = items, []
+        if self.uses_min_mi:
+            eligible = [c for c in items if c.mutual_information_bits >= min_mi]
+            skipped = [c.track_id for c in items if c.mutual_information_bits < min_mi]
+        scores, picked = self._pick(eligible, left, step)
+        # Candidates that were skipped still get a score row (they were rated).
+        if skipped:
+            rated = {s.track_id for s in scores}
+            extra = [self._rate(c, step) for c in items if c.track_id not in rated]
+            scores = sorted([*scores, *extra], key=lambda s: s.track_id)
+        # below-min-mi: min_mi left budget unused (not merely: some track was below it).
+        tags = _tags(
+            NEW_TRACK if first else None,
+            self.tag if picked else None,
+            BELOW_MIN_MI if skipped and len(picked) < left else None,
+            NO_CANDIDATES if not new and not items else None,
+        )
+        return Choice(tuple(first) + tuple(picked), tuple(scores), tags, tuple(skipped), budget)
+
+    # ---------------------------------------------------------------- hooks
+    def _seen(self, new: list[int], items: list[Candidate]) -> None:
+        """Called with every step's tracks before choosing (round-robin keeps order)."""
+
+    def _rate(self, c: Candidate, step: int) -> Score:
+        return Score(c.track_id, 0.0, c.mutual_information_bits, c.expected_entropy_bits,
+                     c.entropy_bits)
+
+    def _pick(self, eligible: list[Candidate], left: int, step: int):
+        raise NotImplementedError
+
+    def _top(self, eligible: list[Candidate], left: int, step: int):
+        """The ``left`` best by score, ties by track id; scores by track id."""
+        scores = [self._rate(c, step) for c in eligible]
+        ranked = sorted(scores, key=lambda s: (-s.score, s.track_id))
+        return scores, [s.track_id for s in ranked[:left]]
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
+
+
+class MmiaPolicy(Policy):
+    """Maximum mutual information attention (thesis eq. 6.12), top-``budget`` by MI.
+
+    ``phase_weight`` w > 0 scores ``MI + w * H(E | o) * I(Q; r)`` instead: a look also
+    tells where the person is in their activity (the phase information of
+    `stare.belief`), which makes later looks at them count while their activity is
+    still uncertain. The default 0 is the thesis's policy.
+    """
+
+    name, tag, uses_min_mi = "mmia", "max-mi", True
+
+    def __init__(self, phase_weight: float = 0.0) -> None:
+        self.phase_weight = _bits(phase_weight, "phase_weight")
+
+    def _rate(self, c, step):
+        score = c.mutual_information_bits
+        if self.phase_weight:
+            score += self.phase_weight * c.entropy_bits * c.phase_information_bits
+        return Score(c.track_id, score, c.mutual_information_bits,
+                     c.expected_entropy_bits, c.entropy_bits)
+
+    def __repr__(self) -> str:
+        return f"MmiaPolicy(phase_weight={self.phase_weight!r})"
+
+    _pick = Policy._top
+
+
+class MeaPolicy(Policy):
+    """Minimum expected entropy attention (thesis eq. 6.8), top-``budget`` by -E[H']."""
+
+    name, tag, uses_min_mi = "mea", "min-expected-entropy", True
+
+    def _rate(self, c, step):
+        return Score(c.track_id, -c.expected_entropy_bits, c.mutual_information_bits,
+                     c.expected_entropy_bits, c.entropy_bits)
+
+    _pick = Policy._top
+
+
+class AllPolicy(Policy):
+    """Observe every track (the budget is ignored)."""
+
+    name, tag, ignores_budget = "all", "all", True
+
+    def _rate(self, c, step):
+        return Score(c.track_id, 1.0, c.mutual_information_bits, c.expected_entropy_bits,
+                     c.entropy_bits)
+
+    _pick = Policy._top
+
+
+class RandomPolicy(Policy):
+    """``budget`` candidates uniformly at random; deterministic for ``(seed, step)``."""
+
+    name, tag = "random", "random"
+
+    def __init__(self, seed: int = 0):
+        self.seed = _track_id(seed, "seed")
+
+    def _pick(self, eligible, left, step):
+        rng = np.random.default_rng(np.random.SeedSequence([self.seed, step]))
+        keys = rng.random(len(eligible))
+        scores = [Score(c.track_id, float(k), c.mutual_information_bits,
+                        c.expected_entropy_bits, c.entropy_bits)
+                  for c, k in zip(eligible, keys, strict=True)]
+        ranked = sorted(scores, key=lambda s: (-s.score, s.track_id))
+        return scores, [s.track_id for s in ranked[:left]]
+
+    def __repr__(self) -> str:
+        return f"RandomPolicy(seed={self.seed})"
+
+
+class RoundRobinPolicy(Policy):
+    """Cycle through the tracks in order of appearance; keeps its cursor between steps.
+
+    ``order`` lists every track id ever offered, in order of appearance (ties by id);
+    ``cursor`` is the position in it of the track chosen last (-1 before any).
+    """
+
+    name, tag = "round-robin", "round-robin"
+
+    def __init__(self) -> None:
+        self.order: list[int] = []
+        self.cursor = -1
+
+    def _seen(self, new, items):
+        known = set(self.order)
+        fresh = sorted({*new, *(c.track_id for c in items)} - known)
+        self.order.extend(fresh)
+
+    def _pick(self, eligible, left, step):
+        position = {t: i for i, t in enumerate(self.order)}
+        n = len(self.order)
+        # Distance after the cursor, going round: 1 for the next track in the cycle.
+        distance = {c.track_id: (position[c.track_id] - self.cursor - 1) % n + 1
+                    for c in eligible}
+        scores = [Score(c.track_id, -float(distance[c.track_id]), c.mutual_information_bits,
+                        c.expected_entropy_bits, c.entropy_bits) for c in eligible]
+        ranked = sorted(scores, key=lambda s: (-s.score, s.track_id))
+        picked = [s.track_id for s in ranked[:left]]
+        if picked:
+            self.cursor = position[picked[-1]]
+        return scores, picked
+
+    def __repr__(self) -> str:
+        return f"RoundRobinPolicy(order={self.order!r}, cursor={self.cursor})"
+
+
+_CLASSES: dict[str, type[Policy]] = {
+    "mmia": MmiaPolicy,
+    "mea": MeaPolicy,
+    "all": AllPolicy,
+    "random": RandomPolicy,
+    "round-robin": RoundRobinPolicy,
+}
+
+
+def make_policy(name: str, *, seed: int = 0, phase_weight: float = 0.0) -> Policy:
+    """A fresh policy by name (one of `POLICIES`); ``seed`` is used by ``random`` only,
+    ``phase_weight`` by ``mmia`` only (see `MmiaPolicy`)."""
+    cls = _CLASSES.get(name) if isinstance(name, str) else None
+    if cls is None:
+        raise AttentionError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
+    if cls is RandomPolicy:
+        return RandomPolicy(seed)
+    _track_id(seed, "seed")
+    if cls is MmiaPolicy:
+        return MmiaPolicy(phase_weight)
+    return cls()
+
+
+def choose(
+    policy: str | Policy,
+    candidates: Mapping[int, object] | Sequence[Candidate],
+    budget: int,
+    *,
+    min_mi: float = 0.0,
+    rng: int | None = None,
+    step: int = 0,
+    new_track_ids: Iterable[int] = (),
+) -> Choice:
+    """One decision. ``policy`` is a `Policy` or a name; ``rng`` is the seed of ``random``.
+
+    ``round-robin`` keeps state between steps, so it must be given as a
+    `RoundRobinPolicy` object (by name it would restart at every call).
+    """
+    if isinstance(policy, Policy):
+        if rng is not None:
+            raise AttentionError("rng is only for a policy given by name (seed the "
+                                 "RandomPolicy object instead)")
+        chosen = policy
+    else:
+        if policy == "round-robin":
+            raise AttentionError(
+                "round-robin keeps a cursor between steps: create it once with "
+                "make_policy('round-robin') and call its select() every step")
+        if rng is not None and policy != "random":
+            raise AttentionError(f"rng is only used by the random policy, not {policy!r}")
+        chosen = make_policy(policy, seed=0 if rng is None else rng)
+    return chosen.select(candidates, budget, min_mi=min_mi, step=step,
+                         new_track_ids=new_track_ids)

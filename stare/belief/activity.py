@@ -1,0 +1,364 @@
+"""`ActivityBelief`: one person's parsers, its argument checks and the closed-form state.
+
+The class alone fills this module; "the module docstring" below means `stare.belief`'s, which
+derives the posterior, prediction and mutual information computed here.
+"""
+
+from __future__ import annotations
+
+import math
+import operator
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from stare.belief.state import BeliefState, _frozen, _normalise_log, entropy_bits
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.model import Grammar
+from stare.parsing.earley import EarleyParser
+
+PRIOR_TOLERANCE = 1e-6
+CONFUSION_TOLERANCE = 1e-6
+#: How `ActivityBelief.step` reads a likelihood vector (see `ActivityBelief`).
+OBSERVATION_MODELS = ("soft", "report")
+# MI is a difference of two entropies; rounding may make it slightly negative.
+_NEGATIVE_MI_TOLERANCE = 1e-9
+
+
+class BeliefError(ValueError):
+    """Bad configuration of an `ActivityBelief` (grammar names, priors, confusion, beam)."""
+
+
+class ActivityBelief:
+    """Posterior over activity grammars for one person, updated step by step.
+
+    Parameters
+    ----------
+    grammars:
+        One grammar per activity, as `Grammar` or `CompiledGrammar` (pass
+        compiled grammars to share the compilation between many tracks).
+        Names must be unique.
+    alphabet:
+        The detector's terminal names, in the order of the likelihood vectors.
+    priors:
+        P(E) by grammar name; positive, summing to 1 (within 1e-6). Uniform by default.
+    confusion:
+        C[r, q] = P(detector reports r | true symbol q), shape
+        (|alphabet|, |alphabet|), every column summing to 1 (within 1e-6).
+        Identity by default. It only shapes the prediction of the next report
+        (``next_symbol``, expected entropy, MI): `step` takes likelihoods over
+        the *true* terminals as they are. A detector that reports a hard
+        symbol r should be fed the likelihood vector ``confusion[r, :]``.
+    observation:
+        How `step` reads a likelihood vector. ``"soft"`` (default, the thesis):
+        as likelihoods over the true terminals, as given. ``"report"``: as a
+        detector report, whose top entry r (the first on ties) is the reported
+        symbol; the parsers are stepped with ``confusion[r, :]``, the calibrated
+        likelihood of that report. Then the updates are exactly the ones the
+        MI assumes (above), whatever scale the detector's scores have. Needs a
+        confusion matrix (with the identity every report would be certain).
+    prune, max_states:
+        Beam of every parser (see `EarleyParser`).
+    """
+
+    def __init__(
+        self,
+        grammars: Sequence[Grammar | CompiledGrammar],
+        alphabet: Sequence[str],
+        *,
+        priors: Mapping[str, float] | None = None,
+        confusion: np.ndarray | None = None,
+        observation: str = "soft",
+        prune: float = 1e-12,
+        max_states: int | None = None,
+    ):
+        alphabet = tuple(alphabet)
+        if observation not in OBSERVATION_MODELS:
+            raise BeliefError(f"observation must be one of {', '.join(OBSERVATION_MODELS)}, "
+                              f"got {observation!r}")
+        if observation == "report" and confusion is None:
+            raise BeliefError(
+                "observation 'report' needs the detector's confusion matrix (give confusion=, "
+                "or use observation 'soft')")
+        if not grammars:
+            raise BeliefError("no grammars: give at least one activity grammar")
+        given_prune, given_max = prune, max_states
+        try:
+            prune = float(prune)
+        except (TypeError, ValueError):
+            prune = math.nan
+        if not 0.0 <= prune < 1.0:
+            raise BeliefError(f"prune must be a number in [0, 1), got {given_prune!r}")
+        if max_states is not None:
+            try:
+                max_states = operator.index(max_states)
+            except TypeError:
+                max_states = 0
+            if max_states < 1:
+                raise BeliefError(f"max_states must be a positive integer, got {given_max!r}")
+        compiled = []
+        for g in grammars:
+            if isinstance(g, CompiledGrammar):
+                if g.alphabet != alphabet:
+                    raise BeliefError(
+                        f"grammar {g.grammar.name!r} was compiled for the alphabet "
+                        f"({', '.join(g.alphabet)}), not ({', '.join(alphabet)}); compile it "
+                        "for this alphabet")
+                compiled.append(g)
+            else:
+                compiled.append(CompiledGrammar(g, alphabet))
+        names = tuple(c.grammar.name for c in compiled)
+        seen: set[str] = set()
+        for name in names:
+            if name in seen:
+                raise BeliefError(
+                    f"two grammars are named {name!r}: grammar names must be unique (rename "
+                    "one of the grammar files)")
+            seen.add(name)
+        self._names = names
+        self._alphabet = alphabet
+        self._log_prior, self._prior = self._check_priors(priors, names)
+        self._confusion = self._check_confusion(confusion, alphabet)
+        self._identity = confusion is None
+        self._observation = observation
+        self._prune = prune
+        self._max_states = max_states
+        self._parsers = [EarleyParser(c, prune=prune, max_states=max_states) for c in compiled]
+        self._t = 0
+        self._observed = False
+        self._state: BeliefState | None = None
+
+    # ---------------------------------------------------------- validation
+    @staticmethod
+    def _check_priors(priors, names):
+        if priors is None:
+            prior = np.full(len(names), 1.0 / len(names))
+            return np.log(prior), prior
+        for name in priors:
+            if name not in names:
+                raise BeliefError(
+                    f"prior given for unknown grammar {name!r}; the grammars are "
+                    f"{', '.join(names)}")
+        missing = [n for n in names if n not in priors]
+        if missing:
+            raise BeliefError(
+                f"no prior for grammar {missing[0]!r}: give a prior for every grammar "
+                f"({', '.join(names)}) or none for a uniform prior")
+        values = []
+        for name in names:
+            p = priors[name]
+            try:
+                p = float(p)
+            except (TypeError, ValueError):
+                raise BeliefError(f"prior of {name!r} is not a number: {p!r}") from None
+            if not (math.isfinite(p) and p > 0.0):
+                raise BeliefError(
+                    f"prior of {name!r} must be a positive probability, got {p!r} (a grammar "
+                    "with prior 0 can never win: leave it out instead)")
+            values.append(p)
+        prior = np.array(values)
+        total = float(prior.sum())
+        if abs(total - 1.0) > PRIOR_TOLERANCE:
+            raise BeliefError(
+                f"the priors sum to {total:.9g}, not 1: "
+                + ", ".join(f"{n}={p:g}" for n, p in zip(names, values, strict=True)))
+        prior = prior / total
+        return np.log(prior), prior
+
+    @staticmethod
+    def _check_confusion(confusion, alphabet):
+        n = len(alphabet)
+        if confusion is None:
+            return np.eye(n)
+        c = np.array(confusion, dtype=float)
+        if c.shape != (n, n):
+            raise BeliefError(
+                f"the confusion matrix must be {n}x{n} (reported x true symbol over "
+                f"{', '.join(alphabet)}), got shape {c.shape}")
+        if not np.all(np.isfinite(c)) or (c < 0).any():
+            raise BeliefError("the confusion matrix must hold finite non-negative probabilities")
+        sums = c.sum(axis=0)
+        for q, s in enumerate(sums):
+            if abs(s - 1.0) > CONFUSION_TOLERANCE:
+                raise BeliefError(
+                    f"column {alphabet[q]!r} of the confusion matrix sums to {s:.9g}, not 1: "
+                    f"C[r, q] = P(report r | true {alphabet[q]}) must sum to 1 over r")
+        c.setflags(write=False)
+        return c
+
+    # ----------------------------------------------------------------- API
+    @property
+    def grammar_names(self) -> tuple[str, ...]:
+        return self._names
+
+    @property
+    def alphabet(self) -> tuple[str, ...]:
+        return self._alphabet
+
+    @property
+    def prior(self) -> np.ndarray:
+        p = self._prior.copy()
+        p.setflags(write=False)
+        return p
+
+    @property
+    def confusion(self) -> np.ndarray:
+        return self._confusion
+
+    @property
+    def observation(self) -> str:
+        """``"soft"`` or ``"report"`` (see the class docstring)."""
+        return self._observation
+
+    @property
+    def parsers(self) -> tuple[EarleyParser, ...]:
+        """The parsers, in grammar order (read them; stepping them directly breaks the belief)."""
+        return tuple(self._parsers)
+
+    @property
+    def compiled(self) -> tuple[CompiledGrammar, ...]:
+        """The compiled grammars, to share with other beliefs over the same alphabet."""
+        return tuple(p.compiled for p in self._parsers)
+
+    @property
+    def t(self) -> int:
+        return self._t
+
+    def step(self, likelihoods: Sequence[float] | np.ndarray | None) -> BeliefState:
+        """Step every parser with one observation (None = missing) and return the new state.
+
+        ``likelihoods[a]`` is the likelihood of true terminal ``alphabet[a]``, or with
+        ``observation="report"`` the detector's score of ``alphabet[a]`` (only the top one
+        counts).
+        """
+        if likelihoods is not None:
+            likelihoods = np.asarray(likelihoods, dtype=float)
+            if self._observation == "report":
+                if likelihoods.shape != (len(self._alphabet),) or not np.isfinite(
+                        likelihoods).all():
+                    raise BeliefError(
+                        f"a report needs {len(self._alphabet)} finite scores (one per terminal "
+                        f"of {', '.join(self._alphabet)}), got {likelihoods.tolist()!r}")
+                likelihoods = self._confusion[int(np.argmax(likelihoods)), :]
+        for parser in self._parsers:
+            parser.step(likelihoods)
+        self._t += 1
+        self._observed = likelihoods is not None
+        self._state = None
+        return self.state()
+
+    def state(self) -> BeliefState:
+        """The current state without stepping (at t = 0: the prior and first-symbol predictions)."""
+        if self._state is None:
+            self._state = self._compute_state()
+        return self._state
+
+    def fork(self) -> ActivityBelief:
+        """An independent copy (parsers are forked in O(1)) for what-if stepping."""
+        other = object.__new__(ActivityBelief)
+        other.__dict__.update(self.__dict__)
+        other._parsers = [p.fork() for p in self._parsers]
+        return other
+
+    def final(self, *, viterbi: bool = True) -> dict:
+        """Treat the observations so far as the person's whole string.
+
+        Returns a dict with ``sentence_log_likelihood`` (name -> natural log of
+        P(o is a whole sentence | E), -inf if impossible), ``posterior``
+        (name -> P(E) P(o | E) normalised; the prior if all are impossible),
+        ``all_impossible``, ``best`` (the name with the largest posterior, the
+        first on ties) and, if ``viterbi``, ``viterbi`` (name -> dict with
+        ``log_probability`` and ``symbols``, the best derivation's terminal per
+        step; ``()`` when there is none).
+        """
+        sentence = np.array([p.sentence_log_likelihood() for p in self._parsers])
+        possible = np.isfinite(sentence)
+        if possible.any():
+            post = _normalise_log(self._log_prior + sentence)
+        else:
+            post = self._prior.copy()
+        out = {
+            "sentence_log_likelihood": dict(zip(self._names, map(float, sentence), strict=True)),
+            "posterior": dict(zip(self._names, map(float, post), strict=True)),
+            "all_impossible": not bool(possible.any()),
+            "best": self._names[int(np.argmax(post))],
+        }
+        if viterbi:
+            out["viterbi"] = {}
+            for name, parser in zip(self._names, self._parsers, strict=True):
+                result = parser.viterbi()
+                out["viterbi"][name] = {"log_probability": float(result.log_probability),
+                                        "symbols": tuple(result.symbols)}
+        return out
+
+    # ------------------------------------------------------------ internals
+    def _compute_state(self) -> BeliefState:
+        names, n_e = self._names, len(self._names)
+        logl = np.array([p.prefix_log_likelihood for p in self._parsers])
+        nxt = np.zeros((n_e, len(self._alphabet)))
+        end = np.zeros(n_e)
+        for i, parser in enumerate(self._parsers):
+            nxt[i], end[i] = parser.next_symbol_distribution()
+        possible = np.isfinite(logl)
+        all_impossible = not bool(possible.any())
+        if all_impossible:
+            post = self._prior.copy()
+        else:
+            post = _normalise_log(self._log_prior + logl)
+        h = entropy_bits(post)
+
+        # Joint of (E, report r) given that the string continues, unnormalised:
+        # P(E | o) * sum_q C[r, q] next_E(q). Impossible grammars have post 0
+        # and next 0; a grammar that must end now has next 0: both drop out.
+        reports = nxt if self._identity else nxt @ self._confusion.T
+        joint = post[:, None] * reports
+        joint[~possible] = 0.0
+        z = float(joint.sum())
+        phase = 0.0
+        if all_impossible or not z > 0.0:
+            h_cont, expected, mi = h, h, 0.0
+            predictive = np.zeros(len(self._alphabet))
+        else:
+            joint /= z
+            predictive = joint.sum(axis=0)
+            h_cont = entropy_bits(joint.sum(axis=1))
+            # E[H'] = -sum_{E,r} P(E, r) log2 P(E | r), with P(E | r) = P(E, r) / P(r).
+            rows, cols = np.nonzero(joint > 0.0)
+            cell = joint[rows, cols]
+            expected = max(0.0, float(-(cell * np.log2(cell / predictive[cols])).sum()))
+            mi = h_cont - expected
+            if mi < -_NEGATIVE_MI_TOLERANCE:
+                raise AssertionError(
+                    f"mutual information came out negative ({mi!r} bits): this is a bug")
+            mi = max(mi, 0.0)
+            phase = self._phase_information(post, nxt, possible, predictive)
+
+        return BeliefState(
+            t=self._t,
+            observed=self._observed,
+            grammars=names,
+            alphabet=self._alphabet,
+            prefix_log_likelihood=dict(zip(names, map(float, logl), strict=True)),
+            posterior=_frozen(post),
+            posterior_by_name=dict(zip(names, map(float, post), strict=True)),
+            entropy_bits=h,
+            continuing_entropy_bits=h_cont,
+            expected_entropy_bits=expected,
+            mutual_information_bits=mi,
+            next_symbol=_frozen(predictive),
+            end_probability=dict(zip(names, map(float, end), strict=True)),
+            all_impossible=all_impossible,
+            phase_information_bits=phase,
+        )
+
+    def _phase_information(self, post, nxt, possible, predictive) -> float:
+        """I(Q; r | o, cont) in bits (see the module docstring), >= 0."""
+        true_next = post[:, None] * nxt
+        true_next[~possible] = 0.0
+        true_next = true_next.sum(axis=0)
+        true_next /= true_next.sum()
+        if self._identity:
+            return entropy_bits(true_next)
+        noise = sum(float(pq) * entropy_bits(self._confusion[:, q])
+                    for q, pq in enumerate(true_next) if pq > 0.0)
+        return max(0.0, entropy_bits(predictive) - noise)

@@ -1,0 +1,336 @@
+"""``stare eval``: compare attention policies on annotated clips with a simulated detector.
+
+::
+
+    stare eval --annotations DIR [--annotations DIR ...] --grammars pipelines/virat/grammars
+               --policies mmia,mea,all,random,round-robin --budget 1 --seeds 5 --out OUT
+               [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
+               [--confusion detector|identity] [--substitution-rate R] [--no-progress]
+               [--observation soft|report] [--via-zenoh]
+    stare eval --recording FILE.mcap --annotations CLIP ... (the recorded tracks, the clip's
+               truth: `stare.evaluation.recording`)
+    stare eval --pipeline pipelines/virat-synthetic.yaml --clips DIR
+               [--tracks groundtruth|live] [--model DIR] --policies ... --out OUT
+               (from pixels: the clips' videos, ePTZ crops and the trained detector,
+               `stare.evaluation.pixels`)
+
+With ``--clips`` the pipeline file (optional) gives the defaults: the grammar
+directory, ``prune``, ``max_states`` and ``observation`` of its parser node, the ``model``
+of its detector node, ``budget``/``min_mi``/``phase_weight`` of its attention node,
+``step_frames`` and the preview settings of its ingest node, the window settings of its
+eptz node and
+``min_hits``/``max_misses`` of its tracker node; the command-line flags override them
+(``--grammars``, ``--model``, ``--budget``, ``--step-frames``, ``--min-mi``, ``--prune``,
+``--max-states``, ``--observation``, ``--phase-weight``). Without a pipeline:
+``--grammars`` is required and the model defaults to the shipped one. ``--tracks``
+defaults to ``groundtruth``. The report adds per policy ``cpu`` (detector CPU seconds;
+see `stare.evaluation.pixels`), printed after the table.
+
+Runs `stare.evaluation.annotations.evaluate` (the service handlers in one process, see
+there for the metrics), or with ``--via-zenoh`` `stare.services.evaluation.evaluate_via_zenoh`
+(the same runs through the service processes and a router on loopback: the same report,
+much slower), and writes
+
+``OUT/report.json``
+    the report (sorted keys, the settings included, per-seed and per-track
+    results; no timings, so the same arguments give the same file);
+``OUT/roc.png``
+    ROC curves, one per policy: one panel per grammar (one-vs-rest) and the
+    macro average, pooled over seeds.
+
+It prints the table of means and the run time, with a tqdm progress bar on
+stderr. Bad input prints one ``stare eval: error: ...`` line and exits with
+status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from stare.cli.args import non_negative, positive_int
+
+PROG = "stare eval"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--annotations", action="append", default=None, metavar="DIR",
+                        help="a directory of VIRAT annotation files (every clip in it) or one "
+                             "clip's prefix. Repeatable")
+    parser.add_argument("--grammars", default=None, metavar="DIR",
+                        help="directory of activity grammars (*.scfg); each is named after its "
+                             "file stem, which is the activity label it scores")
+    parser.add_argument("--policies", default="mmia,mea,all,random,round-robin",
+                        metavar="P,P,...", help="comma-separated policies (default: all five)")
+    parser.add_argument("--budget", type=positive_int, default=None, metavar="B",
+                        help="tracks observed per step (default 1; 'all' ignores it)")
+    parser.add_argument("--seeds", type=positive_int, default=5, metavar="N",
+                        help="seeds 0 .. N-1 (default 5)")
+    parser.add_argument("--out", required=True, metavar="OUT",
+                        help="output directory for report.json and roc.png (created)")
+    parser.add_argument("--step-frames", type=positive_int, default=None, metavar="F",
+                        help="video frames per step (default 15)")
+    parser.add_argument("--min-mi", type=non_negative, default=None, metavar="X",
+                        help="mmia/mea do not observe a track whose MI is below X bits "
+                             "(default 0)")
+    parser.add_argument("--phase-weight", type=non_negative, default=0.0, metavar="W",
+                        help="mmia scores MI + W x H x phase information (default 0: the "
+                             "thesis's MMIA; in process: --annotations or --clips)")
+    parser.add_argument("--prune", type=non_negative, default=None, metavar="X",
+                        help="parser beam: drop states below X times the best (default 1e-12)")
+    parser.add_argument("--max-states", type=positive_int, default=None, metavar="N",
+                        help="parser cap on origins per dotted rule and column (default none)")
+    parser.add_argument("--confusion", choices=("detector", "identity"), default="detector",
+                        help="detector model in the beliefs' predictions: the simulated "
+                             "detector's substitution confusion (default) or identity")
+    parser.add_argument("--observation", choices=("soft", "report"), default=None,
+                        help="how detector outputs update the beliefs: soft (as likelihoods, "
+                             "the thesis; default) or report (the top score's confusion row, "
+                             "the update the MI assumes; with --clips: the pipeline's parser "
+                             "setting by default)")
+    parser.add_argument("--substitution-rate", type=non_negative, default=None, metavar="R",
+                        help="simulated detector's substitution rate (default 0.2)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--via-zenoh", action="store_true",
+                        help="run every clip, policy and seed through the service processes "
+                             "over a Zenoh router on 127.0.0.1 (same report, slower)")
+    parser.add_argument("--recording", metavar="FILE.mcap", default=None,
+                        help="evaluate on the tracks of a recorded session (stare replay's "
+                             "input) instead of the clip's; --annotations is then the one clip "
+                             "it was recorded from, the truth (see stare.evaluation.recording)")
+    parser.add_argument("--camera", default=None, metavar="CAM",
+                        help="--recording: whose tracks, when it holds several cameras'")
+    parser.add_argument("--clips", action="append", default=None, metavar="DIR",
+                        help="evaluate from pixels: a directory of clips (PREFIX.mp4 next to "
+                             "its VIRAT annotation files, as `stare synth` writes) or one "
+                             "clip's prefix. Repeatable")
+    parser.add_argument("--pipeline", default=None, metavar="FILE",
+                        help="--clips: the pipeline file giving the defaults (grammars, "
+                             "model, step frames, budget, parser beam, window settings)")
+    parser.add_argument("--tracks", choices=("groundtruth", "live"), default="groundtruth",
+                        help="--clips: the annotated persons (default) or the live tracker's "
+                             "tracks on the preview")
+    parser.add_argument("--model", default=None, metavar="DIR",
+                        help="--clips: the detector model directory (default: the pipeline's "
+                             "detector model, else models/svm-synthetic)")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate attention policies on annotated clips; write report.json and roc.png."""
+    from stare.attention.policies import POLICIES
+    from stare.evaluation.annotations import EvaluationError, evaluate, format_table
+    from stare.grammar.model import GrammarError
+
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    unknown = [p for p in policies if p not in POLICIES]
+    if unknown or not policies:
+        what = f"unknown policy {unknown[0]!r}" if unknown else "no policies"
+        print(f"{PROG}: error: {what}; choose from {', '.join(POLICIES)}", file=sys.stderr)
+        return 2
+    if args.clips or args.pipeline:
+        return run_pixels(args, policies)
+    if args.model or args.tracks != "groundtruth":
+        print(f"{PROG}: error: --model and --tracks are options of --clips (evaluation from "
+              "pixels)", file=sys.stderr)
+        return 2
+    missing = [f for f, v in (("--annotations", args.annotations), ("--grammars", args.grammars))
+               if not v]
+    if missing:
+        print(f"{PROG}: error: {' and '.join(missing)} required (or --clips to evaluate "
+              "from pixels)", file=sys.stderr)
+        return 2
+    for name, default in (("budget", 1), ("step_frames", 15), ("min_mi", 0.0),
+                          ("prune", 1e-12)):
+        if getattr(args, name) is None:
+            setattr(args, name, default)
+    detector = {}
+    if args.substitution_rate is not None:
+        if args.substitution_rate > 1:
+            print(f"{PROG}: error: --substitution-rate must be in [0, 1]", file=sys.stderr)
+            return 2
+        detector["substitution_rate"] = args.substitution_rate
+    if args.prune >= 1:
+        print(f"{PROG}: error: --prune must be in [0, 1)", file=sys.stderr)
+        return 2
+    started = time.perf_counter()
+    run_evaluation, failures = evaluate, ()
+    extra = {}
+    if args.phase_weight:
+        if args.recording or args.via_zenoh:
+            print(f"{PROG}: error: --phase-weight is an option of the in-process "
+                  "evaluations (--annotations, --clips; not --recording or --via-zenoh)",
+                  file=sys.stderr)
+            return 2
+        extra["phase_weight"] = args.phase_weight
+    if args.camera and not args.recording:
+        print(f"{PROG}: error: --camera is an option of --recording", file=sys.stderr)
+        return 2
+    if args.recording:  # the recorded tracks, the annotations' truth
+        if args.via_zenoh:
+            print(f"{PROG}: error: --recording runs in process: not with --via-zenoh",
+                  file=sys.stderr)
+            return 2
+        import functools
+
+        from stare.evaluation.recording import evaluate_recording
+        from stare.services.recording import read_tracks
+
+        run_evaluation = functools.partial(
+            evaluate_recording, functools.partial(read_tracks, args.recording, args.camera))
+    elif args.via_zenoh:  # the same arguments, the same report
+        from stare.services.evaluation import ZenohRunError, evaluate_via_zenoh
+
+        run_evaluation, failures = evaluate_via_zenoh, (ZenohRunError,)
+    try:
+        report = run_evaluation(
+            args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
+            step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
+            max_states=args.max_states, confusion=args.confusion, detector=detector,
+            progress=not args.no_progress, observation=args.observation or "soft", **extra)
+    except (EvaluationError, GrammarError, FileNotFoundError, NotADirectoryError,
+            ValueError) as error:
+        message = " ".join(str(error).split())
+        print(f"{PROG}: error: {message}", file=sys.stderr)
+        return 2
+    except failures as error:  # a run over Zenoh failed
+        print(f"{PROG}: error: {error}", file=sys.stderr)
+        return 1
+    write_report(report, Path(args.out), time.perf_counter() - started, format_table(report))
+    return 0
+
+
+def write_report(report: dict, out: Path, elapsed: float, *tables: str) -> None:
+    """``OUT/report.json`` and ``OUT/roc.png``; print ``tables``, the calls saved, where."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(
+        json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
+    plot_roc(report, out / "roc.png")
+    for table in tables:
+        print(table)
+    saved = calls_saved(report)
+    if saved:
+        print(saved)
+    print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
+
+
+def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
+    """``stare eval --clips DIR [--pipeline FILE]``: `stare.evaluation.pixels.evaluate_pixels`."""
+    from stare.evaluation.annotations import EvaluationError, format_table
+    from stare.evaluation.pixel_features import PixelSettings
+    from stare.evaluation.pixels import evaluate_pixels, format_cpu
+    from stare.grammar.model import GrammarError
+    from stare.services.pipeline import pixel_settings
+    from stare.vision.detectors import ModelError
+
+    def fail(message: str) -> int:
+        print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
+        return 2
+
+    if not args.clips:
+        return fail("--pipeline evaluates from pixels: give --clips DIR (videos with their "
+                    "VIRAT annotation files)")
+    for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
+                        ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
+                        ("--substitution-rate", args.substitution_rate)):
+        if value not in (None, False):
+            return fail(f"{flag} is not an option of --clips (the detector is the trained "
+                        "model; the truth comes from each clip's annotation files)")
+    if args.confusion != "detector":
+        return fail("--confusion is not an option of --clips (the model's confusion.csv is "
+                    "used)")
+    started = time.perf_counter()
+    try:
+        found = pixel_settings(args.pipeline) if args.pipeline else {}
+    except ValueError as error:  # PipelineError
+        return fail(error)
+    given = {"grammars": args.grammars, "model": args.model, "budget": args.budget,
+             "step_frames": args.step_frames, "min_mi": args.min_mi, "prune": args.prune,
+             "max_states": args.max_states, "observation": args.observation,
+             "phase_weight": args.phase_weight or None}
+    chosen = {**found, **{k: v for k, v in given.items() if v is not None}}
+    if not chosen.get("grammars"):
+        return fail("--grammars is required (or a --pipeline whose parser node names them)")
+    pixel_fields = ("step_frames", "crop_size", "margin", "std_gain", "crop_every", "crop_quality",
+                    "preview_scale", "preview_quality", "preview_every", "min_hits",
+                    "max_misses", "person_model")
+    try:
+        settings = PixelSettings(**{k: chosen[k] for k in pixel_fields if k in chosen})
+        report = evaluate_pixels(
+            args.clips, chosen["grammars"], policies, budget=chosen.get("budget", 1),
+            seeds=args.seeds, tracks=args.tracks, model=chosen.get("model"), settings=settings,
+            min_mi=chosen.get("min_mi", 0.0), prune=chosen.get("prune", 1e-12),
+            max_states=chosen.get("max_states"), progress=not args.no_progress,
+            observation=chosen.get("observation", "soft"),
+            phase_weight=chosen.get("phase_weight", 0.0))
+    except (EvaluationError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
+            ValueError, TypeError) as error:
+        return fail(error)
+    write_report(report, Path(args.out), time.perf_counter() - started,
+                 format_table(report), format_cpu(report))
+    return 0
+
+
+def calls_saved(report: dict) -> str | None:
+    """One line: each policy's detector calls saved against ``all`` (None without it)."""
+    policies = report["policies"]
+    if "all" not in policies or not policies["all"]["mean"]["detector_calls"]:
+        return None
+    every = policies["all"]["mean"]["detector_calls"]
+    parts = [f"{p} {1 - e['mean']['detector_calls'] / every:.1%}"
+             for p, e in policies.items() if p != "all"]
+    return (f"detector calls saved against `all` ({every:.0f} calls): "
+            + (", ".join(parts) or "-"))
+
+
+def plot_roc(report: dict, path: str | Path) -> None:
+    """ROC curves pooled over seeds: a panel per grammar and the macro average, a curve per
+    policy (the legend gives the mean AUC over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from stare.evaluation.metrics import macro_roc, roc_curve
+
+    names = report["settings"]["grammars"]
+    panels = [*names, "macro"]
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.8), squeeze=False)
+    for policy, entry in report["policies"].items():
+        tracks = [t for seed in entry["per_seed"] for t in seed["tracks"]]
+        truth = [t["activity"] for t in tracks]
+        probs = {g: [t["final_posterior"][g] for t in tracks] for g in names}
+        for ax, panel in zip(axes[0], panels, strict=True):
+            if panel == "macro":
+                curve = macro_roc(probs, truth) if tracks else None
+                auc = entry["mean"]["macro"]
+            else:
+                labels = [a == panel for a in truth]
+                curve = None
+                if any(labels) and not all(labels):
+                    fpr, tpr, _ = roc_curve(probs[panel], labels)
+                    curve = (fpr, tpr)
+                auc = entry["mean"]["auc"][panel]
+            if curve is None:
+                continue
+            label = f"{policy} ({auc:.3f})" if auc is not None else policy
+            ax.plot(curve[0], curve[1], label=label, linewidth=1.4)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        ax.plot([0, 1], [0, 1], color="0.8", linewidth=0.8, linestyle="--")
+        ax.set_title(panel if panel == "macro" else f"{panel} vs rest")
+        ax.set_xlabel("false positive rate")
+        ax.set_xlim(0, 1)
+        ax.set_ylim(0, 1.01)
+        if ax.lines[:-1]:
+            ax.legend(fontsize=7, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "one class only:\nno ROC", ha="center", va="center")
+    axes[0][0].set_ylabel("true positive rate")
+    s = report["settings"]
+    fig.suptitle(f"budget {s['budget']}, {len(s['seeds'])} seed(s), "
+                 f"{sum(c['n_tracks'] for c in report['clips'])} tracks", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,302 @@
+"""In-process evaluation of attention policies on annotated clips.
+
+`evaluate` plays every clip through the service handlers of
+`stare.loop.handlers` in one process, in the loop order documented there
+(source -> attention -> simulated detector -> parser, lockstep), once per
+policy and seed, and scores the tracks' final activity posteriors.
+
+Randomness. Seed ``s`` on clip number ``k`` gives the simulated detector the
+seed derived from ``SeedSequence([s, k])`` and the random policy the one from
+``SeedSequence([s, k, 1])``. The detector's draw for a (track, step) does not
+depend on what else was observed, so for one seed every policy sees the same
+detection whenever it looks at the same person at the same step (common random
+numbers: policy differences are not detector luck). Publish times come from a
+clock fixed at 0, so the same arguments give the same report, number for number.
+
+Metrics, per policy and seed, over the tracks of all clips:
+
+``auc``
+    per grammar g, the one-vs-rest ROC AUC (Mann-Whitney, ties = 1/2) of
+    score = the track's final posterior of g against label = the track's
+    activity is g (grammar names are the activity labels: delivery,
+    collection, other). A grammar with only one class present among the
+    tracks gets ``None`` and is left out of ``macro``, the mean of the rest.
+``accuracy``
+    fraction of tracks whose final posterior's argmax (ties: the first
+    grammar) is their activity.
+``observed_fraction``
+    observations made / track-steps (a track-step is one track in one step).
+``mean_steps_to_confident``
+    mean over tracks of the number of steps from the track's start until the
+    running posterior (``ActivityBelief.posterior``, after each step) of the
+    true activity first exceeds ``confident`` (0.9); a track that never gets
+    there counts as its length in steps (``never_confident`` counts them).
+``n_tracks``, ``detector_calls``, ``track_steps``
+    the counts behind the fractions.
+
+The final posterior is P(E | the observations are a whole sentence), from the
+sentence likelihoods (`stare.belief.ActivityBelief.final`), not the Viterbi
+parse. The report lists each metric per seed and its mean and standard
+deviation over seeds (for ``auc`` per grammar over the seeds where it is
+defined), plus per-track results for the ROC plot.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections import Counter
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+# Input checks and scoring live in sibling modules; this module stays the entry point and
+# re-exports what the other evaluators import from it.
+from stare.attention.policies import POLICIES, make_policy
+from stare.evaluation.inputs import (
+    DEFAULT_DETECTOR,
+    EvaluationError,
+    _derived_seed,
+    check_observation,
+    check_run_arguments,
+    detector_confusion,
+    load_clips,
+    load_grammars,
+)
+from stare.evaluation.scores import METRICS as METRICS
+from stare.evaluation.scores import TrackResult, _score, _summarise, format_table
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.model import Grammar
+from stare.loop.simdetector import SimulatedDetector
+from stare.virat import Clip
+
+__all__ = [
+    "CONFIDENT",
+    "DEFAULT_DETECTOR",
+    "EvaluationError",
+    "TrackResult",
+    "detector_confusion",
+    "evaluate",
+    "format_table",
+    "load_clips",
+    "load_grammars",
+    "run_clip",
+]
+
+CONFIDENT = 0.9
+
+# --------------------------------------------------------------------------- one run
+
+
+def _zero_clock() -> int:
+    return 0
+
+
+def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], policy: str,
+             seed: int, *, budget: int = 1, min_mi: float = 0.0, step_frames: int = 15,
+             detector: Mapping[str, float] | None = None, confusion: np.ndarray | None = None,
+             priors: Mapping[str, float] | None = None, prune: float = 1e-12,
+             max_states: int | None = None, confident: float = CONFIDENT,
+             on_step=None, steps=None, phase_weight: float = 0.0,
+             observation: str = "soft") -> tuple[list[TrackResult], dict[str, int]]:
+    """One clip under one policy and seed, through the handlers; per-track results and the
+    counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
+    to play instead of the clip's (a recorded session, `stare.evaluation.recording`; the
+    clip is still the truth)."""
+    from stare.loop.handlers import (
+        AnnotationSourceHandler,
+        AttentionHandler,
+        ParserHandler,
+        SimDetectorHandler,
+        camera_id_for,
+    )
+
+    camera = camera_id_for(clip.name or f"clip{clip_index}")
+    alphabet = compiled[0].alphabet
+    settings = dict(DEFAULT_DETECTOR if detector is None else detector)
+    sim = SimulatedDetector(alphabet, seed=_derived_seed(seed, clip_index), **settings)
+    source = AnnotationSourceHandler(clip, camera, step_frames, clock=_zero_clock)
+    det = SimDetectorHandler(sim, source.truth_symbol, camera, clock=_zero_clock)
+    parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
+                           priors=priors, confusion=confusion, observation=observation,
+                           viterbi=False, clock=_zero_clock)
+    attention = AttentionHandler(
+        make_policy(policy, seed=_derived_seed(seed, clip_index, 1),
+                    phase_weight=phase_weight if policy == "mmia" else 0.0),
+        budget, min_mi, camera_id=camera, clock=_zero_clock)
+    results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
+                                     attention, det, source.activities, clip.name,
+                                     confident=confident, on_step=on_step)
+    counts = {"detector_calls": det.calls, "track_steps": track_steps,
+              "steps": source.n_steps}
+    return results, counts
+
+
+def run_steps(steps, parser, attention, detector, activities: Mapping[int, str], clip: str, *,
+              confident: float = CONFIDENT, on_step=None) -> tuple[list[TrackResult], int]:
+    """The loop of one clip through the handlers: per step, tracks to the parser and the
+    attention (and to the detector, if it has ``on_tracks``), the decision to the
+    detector, its observations to the parser, the parser's beliefs back to the attention.
+    Returns the ended tracks' results (by track id) and the number of track-steps."""
+    from stare.schemas.messages import ActivityBelief, TrackEnded
+
+    names = parser.grammar_names
+    detector_tracks = getattr(detector, "on_tracks", None)
+    first_confident: dict[int, int] = {}
+    seen_steps: Counter[int] = Counter()
+    results: list[TrackResult] = []
+    track_steps = 0
+    for tracks in steps:
+        parser.on_tracks(tracks)
+        attention.on_tracks(tracks)
+        if detector_tracks is not None:
+            detector_tracks(tracks)
+        decision = attention.decide(tracks.step)
+        for msg in detector.on_decision(decision, tracks):
+            parser.on_actions(msg)
+        track_steps += len(tracks.tracks)
+        for msg in parser.finish_step(tracks.step):
+            if isinstance(msg, ActivityBelief):
+                attention.on_belief(msg)
+                seen_steps[msg.track_id] += 1
+                truth = activities[msg.track_id]
+                if msg.track_id not in first_confident and truth in names:
+                    if msg.posterior[names.index(truth)] > confident:
+                        first_confident[msg.track_id] = seen_steps[msg.track_id]
+            elif isinstance(msg, TrackEnded):
+                results.append(TrackResult(
+                    clip=clip, track_id=msg.track_id, activity=activities[msg.track_id],
+                    final_posterior=dict(zip(msg.grammars, msg.final_posterior, strict=True)),
+                    best=msg.best, n_steps=msg.n_steps, n_observed=msg.n_observed,
+                    steps_to_confident=first_confident.get(msg.track_id, msg.n_steps),
+                    confident=msg.track_id in first_confident))
+        if on_step is not None:
+            on_step()
+    results.sort(key=lambda r: r.track_id)
+    return results, track_steps
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+def evaluate(
+    clips: Sequence[Clip] | str | Path,
+    grammars: Sequence[CompiledGrammar | Grammar | str | Path] | str | Path,
+    policies: Sequence[str] = POLICIES,
+    budget: int = 1,
+    seeds: int | Sequence[int] = 5,
+    step_frames: int = 15,
+    *,
+    min_mi: float = 0.0,
+    prune: float = 1e-12,
+    max_states: int | None = None,
+    priors: Mapping[str, float] | None = None,
+    confusion: str | np.ndarray | None = "detector",
+    detector: Mapping[str, float] | None = None,
+    confident: float = CONFIDENT,
+    progress: bool = True,
+    phase_weight: float = 0.0,
+    observation: str = "soft",
+) -> dict:
+    """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
+
+    ``seeds``: a count n (seeds 0 .. n-1) or the seeds themselves. ``detector``:
+    settings of `SimulatedDetector` (defaults `DEFAULT_DETECTOR`). ``confusion``: the
+    beliefs' detector model: ``"detector"`` (default) derives it from the detector's
+    substitution rate (`detector_confusion`), ``None`` or ``"identity"`` trusts the
+    detector, or give the matrix. ``prune``/``max_states``: the parsers' beam.
+    ``progress`` shows a tqdm bar on stderr. ``phase_weight``: mmia's weight of the phase
+    information (`stare.attention.policies.MmiaPolicy`; 0, the default, is the thesis's MMIA).
+    ``observation``: how the detector's outputs update the beliefs, ``"soft"`` (the
+    thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
+    """
+    check_observation(observation, confusion)
+    clip_list = load_clips(clips)
+    compiled = load_grammars(grammars)
+    names = tuple(c.grammar.name for c in compiled)
+    alphabet = compiled[0].alphabet
+    policies, budget, step_frames, seed_list, settings_detector = check_run_arguments(
+        policies, budget, step_frames, seeds, min_mi, confident, detector)
+    if not (isinstance(phase_weight, int | float) and math.isfinite(phase_weight)
+            and phase_weight >= 0):
+        raise EvaluationError(f"phase_weight must be a number >= 0, got {phase_weight!r}")
+    if isinstance(confusion, str):
+        if confusion == "detector":
+            matrix = detector_confusion(alphabet, settings_detector["substitution_rate"])
+        elif confusion == "identity":
+            matrix = None
+        else:
+            raise EvaluationError(
+                f"confusion must be 'detector', 'identity', None or a matrix, got {confusion!r}")
+        confusion_name = confusion
+    elif confusion is None:
+        matrix, confusion_name = None, "identity"
+    else:
+        matrix, confusion_name = np.asarray(confusion, dtype=float), "given"
+
+    unscored = sorted({a for c in clip_list for a in c.activity_labels().values()} - set(names))
+    clips_summary = [_clip_summary(c, step_frames) for c in clip_list]
+    total_steps = sum(s["n_steps"] for s in clips_summary) * len(policies) * len(seed_list)
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=total_steps, unit="step", desc="stare eval", file=sys.stderr,
+               disable=not progress, leave=False, dynamic_ncols=True)
+    report_policies: dict[str, dict] = {}
+    try:
+        for policy in policies:
+            bar.set_postfix_str(policy)
+            per_seed = []
+            for seed in seed_list:
+                tracks: list[TrackResult] = []
+                counts = Counter()
+                for k, clip in enumerate(clip_list):
+                    found, c = run_clip(
+                        clip, k, compiled, policy, seed, budget=budget, min_mi=min_mi,
+                        step_frames=step_frames, detector=settings_detector, confusion=matrix,
+                        priors=priors, prune=prune, max_states=max_states, confident=confident,
+                        on_step=lambda: bar.update(1), phase_weight=phase_weight,
+                        observation=observation)
+                    tracks += found
+                    counts.update(c)
+                scored = _score(tracks, names, counts)
+                scored["seed"] = seed
+                scored["tracks"] = [t.as_dict() for t in tracks]
+                per_seed.append(scored)
+            mean, std = _summarise(per_seed, names)
+            report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
+    finally:
+        bar.close()
+
+    report = {
+        "settings": {
+            "policies": policies, "budget": budget, "seeds": seed_list,
+            "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
+            "phase_weight": float(phase_weight), "observation": observation,
+            "max_states": max_states, "priors": dict(priors) if priors else None,
+            "confusion": confusion_name, "detector": settings_detector,
+            "grammars": list(names), "confident": float(confident),
+            "unscored_activities": unscored,
+        },
+        "clips": clips_summary,
+        "policies": report_policies,
+    }
+    return report
+
+
+def _clip_summary(clip: Clip, step_frames: int) -> dict:
+    from stare.loop.handlers import AnnotationSourceHandler
+
+    source = AnnotationSourceHandler(clip, "summary", step_frames, clock=_zero_clock)
+    counts = [len(source.live_at(s)) for s in range(source.n_steps)]
+    busy = [c for c in counts if c]
+    return {
+        "name": clip.name,
+        "n_steps": source.n_steps,
+        "n_tracks": len(source.spans),
+        "track_steps": int(sum(counts)),
+        "people_at_once_max": max(busy, default=0),
+        "people_at_once_min": min(busy, default=0),
+        "activities": dict(sorted(Counter(source.activities.values()).items())),
+    }

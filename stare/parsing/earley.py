@@ -1,0 +1,211 @@
+"""Incremental probabilistic Earley parsing on soft detector output.
+
+This is Stolcke's (1995) probabilistic Earley parser with the soft-input
+scanning of Ivanov & Bobick (2000): every step reads a likelihood vector over
+the alphabet instead of one symbol. States carry forward (alpha) and inner
+(gamma) probabilities; left-corner and unit-production chains of any length
+are summed in closed form through R_L = (I - P_L)^-1 and R_U = (I - P_U)^-1,
+so left recursion (``X -> X X``) and unit cycles are exact.
+
+How a column is held (stare.parsing.chart). The states of one column are parallel
+arrays (origin position, dotted rule, alpha, gamma); states waiting for a
+nonterminal are also appended to a chart-wide *store*, kept for as long as
+their origin can still be completed. A step is then a handful of array
+operations: scanning is one multiply, prediction one matrix product with
+R_L, and completion one gather over the store rows of the columns that
+received complete states. Completions that end at the same step and
+complete further states (``X_k -> ... Y.`` done, so column k's states
+waiting for X advance) are pushed through in rounds over all positions at
+once; the number of rounds is the depth of such chains, not their count.
+
+Blocks (stare.grammar.blocks). A nonterminal whose rules are exactly
+``X -> X X [p]`` plus single-terminal leaves (the thesis's "an action lasts
+one or more steps, any of them noise") is parsed in closed form as a segment
+with a Catalan length distribution: one state per open segment instead of
+one per split point, with identical probabilities. Without this a run of m
+steps costs O(m) states per column and O(m^2) work per step.
+
+Numerics. Each column is divided by its scanned probability mass and the
+logs of those scales are summed, so alpha values stay near 1 however long
+the input is; all probabilities leave the parser as natural logs.
+
+Pruning. A state (or open block) whose forward probability is below
+``prune`` times the largest in its column is dropped, and with
+``max_states`` at most that many origins are kept per dotted rule (and per
+block) in each column. Several origins of one dotted rule are alternative
+boundaries of the same hypothesis, so the cap thins boundaries and never
+drops a hypothesis outright. Dropping states only removes derivations, so
+the prefix likelihood becomes a lower bound; tests/test_parser_pruning.py
+measures the posterior error against exact parsing (README.md quotes it).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from stare.grammar.compiled import CompiledGrammar
+from stare.grammar.model import Grammar
+from stare.parsing.chart import advance, initial_chart
+
+
+class EarleyParser:
+    """Incremental parser of one grammar over a stream of likelihood vectors.
+
+    Parameters
+    ----------
+    grammar:
+        The grammar (start symbol ``S``, no epsilon rules).
+    alphabet:
+        The detector's terminal names, in the order of the likelihood vectors.
+        Every terminal of the grammar must be in it.
+    prune:
+        Beam: states with forward probability below ``prune`` times the
+        column's largest are dropped. 0 parses exactly. Default 1e-12.
+    max_states:
+        Optional cap: in each column keep at most this many origins (the most
+        probable) per dotted rule and per block. None keeps all.
+    keep_history:
+        Keep the observations so that :meth:`viterbi` can run at the end.
+
+    Examples
+    --------
+    >>> from stare.grammar.reader import parse_grammar
+    >>> g = parse_grammar("S -> S S [0.3] | a [0.7]", "ss")
+    >>> p = EarleyParser(g, ["a"])
+    >>> round(math.exp(p.step([1.0]) + 0), 6), round(math.exp(p.sentence_log_likelihood()), 6)
+    (1.0, 0.7)
+    """
+
+    def __init__(
+        self,
+        grammar: Grammar | CompiledGrammar,
+        alphabet: Sequence[str] | None = None,
+        *,
+        prune: float = 1e-12,
+        max_states: int | None = None,
+        keep_history: bool = True,
+    ):
+        if isinstance(grammar, CompiledGrammar):
+            if alphabet is not None and tuple(alphabet) != grammar.alphabet:
+                raise ValueError("alphabet differs from the compiled grammar's alphabet")
+            self._g = grammar
+        else:
+            if alphabet is None:
+                raise ValueError("give the alphabet (the detector's terminal names)")
+            self._g = CompiledGrammar(grammar, alphabet)
+        if not (0.0 <= prune < 1.0) or not math.isfinite(prune):
+            raise ValueError(f"prune must be in [0, 1), got {prune!r}")
+        if max_states is not None and max_states < 1:
+            raise ValueError(f"max_states must be a positive integer, got {max_states!r}")
+        self.prune = float(prune)
+        self.max_states = max_states
+        self.keep_history = keep_history
+        self._history: list[np.ndarray] = []
+        self._chart = initial_chart(self._g, self.prune, self.max_states)
+
+    # ------------------------------------------------------------------ API
+    @property
+    def grammar(self) -> Grammar:
+        return self._g.grammar
+
+    @property
+    def alphabet(self) -> tuple[str, ...]:
+        return self._g.alphabet
+
+    @property
+    def compiled(self) -> CompiledGrammar:
+        return self._g
+
+    @property
+    def n_steps(self) -> int:
+        return self._chart.steps
+
+    @property
+    def n_states(self) -> int:
+        """States in the current column (waiting for a terminal or a nonterminal)."""
+        return self._chart.n_states
+
+    @property
+    def n_live_origins(self) -> int:
+        return self._chart.n_live
+
+    @property
+    def prefix_log_likelihood(self) -> float:
+        """log P(observations so far are a prefix of a sentence); 0 before any step."""
+        return self._chart.log_total
+
+    def step(self, likelihoods: Sequence[float] | np.ndarray | None) -> float:
+        """Read one observation and return the new prefix log-likelihood.
+
+        ``likelihoods[a]`` is the likelihood of terminal ``alphabet[a]`` (any
+        non-negative scale); ``None`` is a missing observation (all ones): it
+        only says the string goes on, so the prefix log-likelihood drops by
+        -log(1 - P(end here)).
+        Once the input has become impossible (every derivation has
+        likelihood 0) the prefix log-likelihood stays ``-inf``.
+        """
+        lik = self._check(likelihoods)
+        if self.keep_history:
+            self._history.append(lik)
+        self._chart = advance(self._g, self._chart, lik, self.prune, self.max_states)
+        return self._chart.log_total
+
+    def next_symbol_distribution(self) -> tuple[np.ndarray, float]:
+        """P(next terminal = a | observations), over the alphabet, and P(the string ends here).
+
+        The two parts sum to 1. The wildcard spreads its mass evenly over the
+        alphabet. After an impossible input both are zero.
+        """
+        c = self._chart
+        total = float(c.next_mass.sum()) + c.end
+        if total <= 0.0 or not math.isfinite(c.log_scale):
+            return np.zeros(self._g.n_terminals), 0.0
+        return c.next_mass / total, c.end / total
+
+    def sentence_log_likelihood(self) -> float:
+        """log P(the observations so far are a whole sentence)."""
+        c = self._chart
+        if c.end <= 0.0 or not math.isfinite(c.log_scale):
+            return -math.inf
+        return c.log_total + math.log(c.end)
+
+    def fork(self) -> EarleyParser:
+        """A copy that can be stepped without touching this parser (O(1): charts are shared)."""
+        other = object.__new__(EarleyParser)
+        other.__dict__.update(self.__dict__)
+        other._history = list(self._history) if self.keep_history else []
+        return other
+
+    def viterbi(self):
+        """The best derivation of the observations so far as a whole sentence.
+
+        Returns a :class:`stare.parsing.viterbi.search.ViterbiResult` (log probability, parse
+        tree, corrected terminal per step). Needs ``keep_history=True``.
+        """
+        if not self.keep_history:
+            raise RuntimeError("viterbi() needs the observations: create the parser with "
+                               "keep_history=True")
+        from stare.parsing.viterbi.search import viterbi_parse
+
+        obs = (np.array(self._history) if self._history
+               else np.zeros((0, self._g.n_terminals)))
+        return viterbi_parse(self._g.grammar, self._g.alphabet, obs,
+                             prune=self.prune, max_states=self.max_states)
+
+    # ------------------------------------------------------------ internals
+    def _check(self, likelihoods) -> np.ndarray:
+        n = self._g.n_terminals
+        if likelihoods is None:
+            return np.ones(n)
+        lik = np.asarray(likelihoods, dtype=float)
+        if lik.shape != (n,):
+            raise ValueError(
+                f"expected {n} likelihoods (one per terminal: {', '.join(self._g.alphabet)}), "
+                f"got shape {lik.shape}")
+        if not np.all(np.isfinite(lik)) or (lik < 0).any():
+            raise ValueError(f"likelihoods must be finite and non-negative, got {lik.tolist()}")
+        return lik
+

@@ -1,0 +1,189 @@
+"""`LiveTracker`'s settings (`LiveTrackerConfig`) and its output (`TrackState`)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from stare.vision.tracking.blobs import BlobConfig
+from stare.vision.tracking.kalman import KalmanNoise
+from stare.vision.tracking.persons import default_model_dir
+
+#: Hits (tracked previews in a row) that confirm a track, and missed video frames that end
+#: one: the defaults of the tracker service and of the evaluation from pixels too. Five
+#: hits rather than three drop most of the short spurious tracks (a door swinging, a
+#: half-hidden person's flicker) for a third of a second's delay at every 2nd frame.
+MIN_HITS = 5
+MAX_MISSES = 60
+
+
+@dataclass(frozen=True)
+class TrackState:
+    """One track after a frame.
+
+    ``bbox_xywh_px``: box in full-resolution pixels (top-left x, y, width, height), the
+    filtered estimate (the prediction while coasting). ``position_std_px``: RMS standard
+    deviation of the centre from the Kalman covariance. ``misses``: frames since the last
+    detection (0 = detected in this frame). ``hits``: detections so far.
+    """
+
+    track_id: int
+    bbox_xywh_px: tuple[float, float, float, float]
+    position_std_px: float
+    frame_index: int
+    velocity_px_per_frame: tuple[float, float] = (0.0, 0.0)
+    hits: int = 0
+    misses: int = 0
+    confirmed: bool = True
+
+
+@dataclass(frozen=True)
+class LiveTrackerConfig:
+    """Settings of `LiveTracker`.
+
+    ``preview_scale``: preview pixels per full-resolution pixel when `LiveTracker.update`
+    gets no ``scale`` (0.5 = half-size preview). ``min_iou``/``max_distance``: the
+    association gate (`assignment`). ``min_hits``: consecutive hits to confirm a track.
+    ``max_misses``/``tentative_max_misses``: missed frames tolerated before a confirmed /
+    tentative track dies. ``merge_overlap``: see the module docstring, step 3.
+    ``birth_max_overlap``: a detection with more than this fraction of its area inside a
+    live track's box starts no track (a split blob of a tracked person).
+    ``min_travel``, ``still_speed_px`` (px/frame; 0 = no standing rule),
+    ``coast_report_frames``, ``max_misses_still``: reporting and death, module docstring
+    steps 7 and 8. ``fit_ratio`` (1 = never fit), ``fit_unmatched``, ``fit_search``,
+    ``fit_min_fill``: the mask fit of step 5 (see `blobs.fit_box`). ``protect_tracks``:
+    step 1 (off: on the synthetic scene wrong tracks then keep their blobs alive).
+    ``report_min_aspect``: a track whose box is flatter than this (height / width) is not
+    reported (step 7): a person stands upright, an open trunk lid or door alone does not.
+    ``slim_aspect`` (0 = off) and ``slim_hits``: a confirmed track at least this slim
+    (height / width) with at least ``slim_hits`` hits is reported without having
+    travelled (step 7): a person who got out of a car and stands at it is that slim,
+    doors, lids and a person merged with them are not. ``still_weight``: how much a
+    pixel of `BlobDetector.still` (foreground that has not changed for
+    ``BlobConfig.still_frames`` frames: an open door or lid, a parked box) counts in the
+    mask fit (step 5); at 0 a track whose person left a door or lid cannot stay on it
+    by fitting: it misses and dies.
+
+    ``person_model``: directory of a `persons.PersonWindowModel` (default: the one
+    shipped in ``models/person-windows``): the detections are the person windows found
+    in the blobs (`persons.PersonWindows`, windows scoring at least ``person_threshold``,
+    overlapping by at most ``person_overlap`` IoU); None: the blobs' boxes themselves.
+    ``hold_size_on_miss``: a track that misses stops changing size while it coasts
+    (`kalman.BoxKalman.hold_size`), so a person hidden behind a car for a second keeps
+    a box the gate can match again. ``appearance_gate`` (`appearance.distance`, 1 =
+    off) and ``appearance_frames``: a confirmed track whose detections look like
+    someone else for that many frames in a row ends there, and the detection starts a
+    new track (module docstring, step 4). ``look_weight``: how much the appearance
+    distance adds to a confirmed track's association cost (0: position only), so two
+    people who pass close to each other keep their own tracks. ``reid_distance`` (in
+    track diagonals, 0 = off) and ``reid_size``: the wide gate of the re-identification
+    (step 4): a confirmed track left unmatched takes a free detection that looks like
+    its person (within ``appearance_gate``) that far from its prediction and with a
+    height within that factor of its own, instead of that person starting a new track.
+
+    The defaults are the best found on the default ``stare synth`` scene (README.md,
+    "Tracking"): with person windows, doors, lids and merged blobs no longer come out as
+    detections, so the rules that guarded against them (travel before reporting, the
+    mask fit) cost more than they save and are off. `blob_boxes` gives the settings
+    that were best with the blobs' boxes as detections.
+    """
+
+    preview_scale: float = 1.0
+    blobs: BlobConfig = field(default_factory=BlobConfig)
+    noise: KalmanNoise = field(default_factory=KalmanNoise)
+    min_iou: float = 0.1
+    max_distance: float = 0.5
+    min_hits: int = MIN_HITS
+    max_misses: int = MAX_MISSES
+    tentative_max_misses: int = 1
+    max_misses_still: int = 150
+    still_speed_px: float = 0.0
+    coast_report_frames: int = 2
+    min_travel: float = 0.0
+    merge_overlap: float = 0.5
+    birth_max_overlap: float = 0.3
+    fit_ratio: float = 1.0
+    fit_unmatched: bool = False
+    fit_search: float = 0.3
+    fit_min_fill: float = 0.25
+    protect_tracks: bool = False
+    report_min_aspect: float = 1.0
+    slim_aspect: float = 2.2
+    slim_hits: int = 5
+    still_weight: float = 0.0
+    person_model: str | None = field(default_factory=lambda: str(default_model_dir()))
+    person_threshold: float = 0.85
+    person_overlap: float = 0.3
+    hold_size_on_miss: bool = True
+    appearance_gate: float = 0.66
+    appearance_frames: int = 3
+    look_weight: float = 1.5
+    reid_distance: float = 2.0
+    reid_size: float = 1.5
+
+    @classmethod
+    def with_person_model(cls, person_model: str, **changes) -> LiveTrackerConfig:
+        """The settings for a ``person_model`` as services and pipelines name it: a model
+        directory, ``''`` for the shipped one, ``'none'`` for `blob_boxes`."""
+        if person_model == "none":
+            return cls.blob_boxes(**changes)
+        return cls(person_model=person_model or str(default_model_dir()), **changes)
+
+    @classmethod
+    def blob_boxes(cls, **changes) -> LiveTrackerConfig:
+        """The settings that were best with the blobs' boxes as the detections (no
+        person-window model), with ``changes`` applied."""
+        settings = {"person_model": None, "min_hits": 3, "max_misses": 30, "min_travel": 0.5,
+                    "fit_ratio": 2.5, "fit_unmatched": True, "report_min_aspect": 1.3,
+                    "hold_size_on_miss": False, "appearance_gate": 1.0, "look_weight": 0.0,
+                    "reid_distance": 0.0}
+        return cls(**{**settings, **changes})
+
+    def __post_init__(self) -> None:
+        _check_scale(self.preview_scale)
+        if self.person_model is not None and (not isinstance(self.person_model, str)
+                                              or not self.person_model):
+            raise ValueError(f"person_model must be a model directory or None, "
+                             f"got {self.person_model!r}")
+        if not 0 < self.person_threshold < 1:
+            raise ValueError(f"person_threshold must be in (0, 1), "
+                             f"got {self.person_threshold!r}")
+        if not 0 < self.appearance_gate <= 1:
+            raise ValueError(f"appearance_gate must be in (0, 1] (1: off), "
+                             f"got {self.appearance_gate!r}")
+        if isinstance(self.appearance_frames, bool) \
+                or not isinstance(self.appearance_frames, int) or self.appearance_frames < 1:
+            raise ValueError(f"appearance_frames must be an integer >= 1, "
+                             f"got {self.appearance_frames!r}")
+        if not 0 <= self.person_overlap < 1:
+            raise ValueError(f"person_overlap must be in [0, 1), got {self.person_overlap!r}")
+        for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
+                     "coast_report_frames", "slim_hits"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
+                    or (name == "min_hits" and value < 1):
+                raise ValueError(f"{name} must be an integer >= {int(name == 'min_hits')}, "
+                                 f"got {value!r}")
+        if not (math.isfinite(self.fit_ratio) and self.fit_ratio >= 1):
+            raise ValueError(f"fit_ratio must be >= 1 (1: never fit), got {self.fit_ratio!r}")
+        for name in ("min_iou", "merge_overlap", "birth_max_overlap", "fit_min_fill",
+                     "still_weight"):
+            value = getattr(self, name)
+            if not 0 <= value <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if not (math.isfinite(self.reid_size) and self.reid_size >= 1):
+            raise ValueError(f"reid_size must be >= 1 (a factor between heights), "
+                             f"got {self.reid_size!r}")
+        for name in ("max_distance", "still_speed_px", "min_travel", "fit_search",
+                     "report_min_aspect", "slim_aspect", "look_weight", "reid_distance"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be >= 0, got {value!r}")
+
+
+def _check_scale(scale) -> float:
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) \
+            or not math.isfinite(scale) or not 0 < scale <= 16:
+        raise ValueError(f"the preview scale (preview px per full-res px) must be in (0, 16], "
+                         f"got {scale!r}")
+    return float(scale)
