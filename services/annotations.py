@@ -89,7 +89,7 @@ def with_instance(config, service: str, suffix: str = ""):
 
 def load_source_clip(annotations: str, clip_index: int = 0):
     """The clip ``clip_index`` of ``annotations`` (a directory or a clip prefix)."""
-    from stare.evaluation.annotations import load_clips
+    from stare.loop.inputs import load_clips
 
     clips = load_clips(annotations)
     if not 0 <= clip_index < len(clips):

@@ -26,11 +26,11 @@ import sys
 import time
 from dataclasses import dataclass
 
+from stare.loop.simdetector import derived_seed
 from stare.schemas import keys
 from stare.schemas.messages import ActivityBelief, StepTracks
 from stare.services.runtime.config import setting
 from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit, run_service
-from stare.services.simdetector import derived_seed
 
 log = logging.getLogger("stare.services.attention")
 

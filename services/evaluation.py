@@ -44,20 +44,15 @@ from pathlib import Path
 import numpy as np
 
 from stare.attention.policies import POLICIES
-from stare.evaluation.annotations import (
-    CONFIDENT,
+from stare.evaluation.annotations import CONFIDENT, clip_summary, zero_clock
+from stare.evaluation.inputs import (
     DEFAULT_DETECTOR,
     EvaluationError,
-    TrackResult,
-    _clip_summary,
-    _score,
-    _summarise,
-    _zero_clock,
     check_observation,
     check_run_arguments,
-    load_clips,
-    load_grammars,
 )
+from stare.evaluation.scores import TrackResult, run_settings, score_tracks, summarise_seeds
+from stare.loop.inputs import load_clips, load_grammars
 from stare.virat import EVENTS_SUFFIX, MAPPING_SUFFIX, OBJECTS_SUFFIX, Clip
 
 __all__ = ["ZenohRunError", "evaluate_via_zenoh", "run_clip_via_zenoh"]
@@ -175,7 +170,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
     from stare.services.launcher import Launcher
 
     settings = dict(DEFAULT_DETECTOR if detector is None else detector)
-    source = AnnotationSourceHandler(clip, camera, step_frames, clock=_zero_clock)
+    source = AnnotationSourceHandler(clip, camera, step_frames, clock=zero_clock)
     pipeline = _pipeline(camera, annotations, clip_index, grammars, policy, seed,
                          budget=budget, min_mi=min_mi, step_frames=step_frames, prune=prune,
                          max_states=max_states, confusion=confusion, detector=settings,
@@ -336,7 +331,7 @@ def evaluate_via_zenoh(
         policies, budget, step_frames, seeds, min_mi, confident, detector)
     grammar_path = str(Path(grammars).resolve())
     unscored = sorted({a for c in clip_list for a in c.activity_labels().values()} - set(names))
-    clips_summary = [_clip_summary(c, step_frames) for c in clip_list]
+    clips_summary = [clip_summary(c, step_frames) for c in clip_list]
 
     from tqdm import tqdm
 
@@ -380,11 +375,11 @@ def evaluate_via_zenoh(
                         tracks += found
                         counts.update(c)
                         bar.update(1)
-                    scored = _score(tracks, names, counts)
+                    scored = score_tracks(tracks, names, counts)
                     scored["seed"] = seed
                     scored["tracks"] = [t.as_dict() for t in tracks]
                     per_seed.append(scored)
-                mean, std = _summarise(per_seed, names)
+                mean, std = summarise_seeds(per_seed, names)
                 report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
     finally:
         bar.close()
@@ -393,14 +388,12 @@ def evaluate_via_zenoh(
         shutil.rmtree(links, ignore_errors=True)
 
     return {
-        "settings": {
-            "policies": policies, "budget": budget, "seeds": seed_list,
-            "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "phase_weight": 0.0, "observation": observation,
-            "max_states": max_states, "priors": None, "confusion": confusion,
-            "detector": settings_detector, "grammars": list(names),
-            "confident": float(confident), "unscored_activities": unscored,
-        },
+        "settings": run_settings(
+            policies=policies, budget=budget, seeds=seed_list, step_frames=step_frames,
+            min_mi=min_mi, prune=prune, phase_weight=0.0, observation=observation,
+            max_states=max_states, priors=None, confusion=confusion,
+            detector=settings_detector, grammars=names, confident=confident,
+            unscored=unscored),
         "clips": clips_summary,
         "policies": report_policies,
     }

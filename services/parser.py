@@ -92,7 +92,8 @@ class ParserShell:
     """Decides when each step is finished (see the module docstring) and publishes."""
 
     def __init__(self, svc: Service, config: ParserConfig) -> None:
-        from stare.evaluation.annotations import detector_confusion, load_grammars
+        from stare.loop.inputs import load_grammars
+        from stare.loop.simdetector import detector_confusion
         from stare.virat import TERMINALS
 
         self.svc = svc

@@ -77,7 +77,8 @@ class RecorderConfig(ServiceConfig):
         1.0, "seconds between chunk flushes (at most this much is lost on a crash)",
         min=0.01, max=3600.0)
     max_bytes: int = setting(
-        0, "start a new file once this many bytes are written (0: no limit)",
+        0, "start a new file before one grows past this many bytes, summary included (0: "
+           "no limit; a file may exceed it by its last message)",
         min=0, max=2**62)
     max_seconds: float = setting(
         0.0, "start a new file after this many seconds (0: no limit)", min=0.0, max=10**7)
@@ -135,6 +136,17 @@ def file_name(out: Path, start_ns: int) -> Path:
     return path
 
 
+#: Upper bounds of MCAP record sizes beyond their variable fields, for `McapFile.size`:
+#: one record (opcode, length, ids, times, a message's index entry), a chunk's own records
+#: (the chunk header, its index in the summary) and per channel in a chunk (a message
+#: index record, an offset in the chunk index), the summary's fixed part (statistics,
+#: offsets, footer, data end, magic).
+_RECORD_OVERHEAD = 64
+_CHUNK_OVERHEAD = 256
+_CHANNEL_PER_CHUNK = 32
+_SUMMARY_FIXED = 512
+
+
 class McapFile:
     """One open recording: channels and schemas registered on first use."""
 
@@ -149,6 +161,9 @@ class McapFile:
         self._schemas: dict[str, int] = {}
         self.messages = 0
         self._pending = 0  # payload bytes since the last flush
+        self._chunk_bytes = chunk_bytes
+        self._chunks = 1  # chunks started, the open one included
+        self._summary = _SUMMARY_FIXED  # what `finish` will append, over-estimated
 
     def _channel(self, key: str) -> int:
         channel = self._channels.get(key)
@@ -161,24 +176,35 @@ class McapFile:
                 if not schema_id:
                     schema_id = self._schemas[name] = self._writer.register_schema(
                         name=name, encoding=SCHEMA_ENCODING, data=data)
+                    # written into the chunk and again into the summary
+                    self._pending += len(data) + len(name) + _RECORD_OVERHEAD
+                    self._summary += len(data) + len(name) + _RECORD_OVERHEAD
             channel = self._channels[key] = self._writer.register_channel(
                 topic=key, message_encoding=MESSAGE_ENCODING, schema_id=schema_id)
+            self._pending += len(key) + _RECORD_OVERHEAD
+            self._summary += len(key) + _RECORD_OVERHEAD
         return channel
 
     def write(self, key: str, data: bytes, log_time: int, publish_time: int) -> None:
         self._writer.add_message(self._channel(key), log_time=log_time, data=data,
                                  publish_time=publish_time, sequence=self.messages)
         self.messages += 1
-        self._pending += len(data) + 64
+        self._pending += len(data) + _RECORD_OVERHEAD
+        # the writer closes a chunk by itself once it holds chunk_bytes
+        self._chunks = max(self._chunks, 1 + self._pending // self._chunk_bytes)
 
     @property
     def size(self) -> int:
-        """Bytes on disk plus (uncompressed) bytes not flushed yet: an upper estimate."""
-        return self._stream.tell() + self._pending
+        """What the file will be once finished, over-estimated: the bytes on disk, those
+        not flushed yet (uncompressed), each chunk's records and the summary section (its
+        copies of the schemas and channels, statistics, chunk indexes, footer)."""
+        per_chunk = _CHUNK_OVERHEAD + _CHANNEL_PER_CHUNK * len(self._channels)
+        return self._stream.tell() + self._pending + self._summary + self._chunks * per_chunk
 
     def flush(self) -> None:
         self._writer.flush()
         self._pending = 0
+        self._chunks += 1
 
     def finish(self) -> None:
         try:

@@ -14,7 +14,8 @@ A decision for step ``t`` is answered once both it and ``StepTracks(t)`` are in 
 either order). The true terminal of a (track, step) comes from the same annotation files
 as the source's (``--annotations``, ``--clip-index``, ``--step-frames`` must match
 it). The detector's seed is derived from ``--seed`` and ``--clip-index`` exactly as
-`stare.evaluation.annotations` does (`derived_seed`), so a run over Zenoh makes the same detections
+`stare.evaluation.annotations` does (`stare.loop.simdetector.derived_seed`), so a run over
+Zenoh makes the same detections
 as ``stare eval`` for that seed.
 """
 
@@ -23,8 +24,6 @@ from __future__ import annotations
 import logging
 import sys
 from dataclasses import dataclass
-
-import numpy as np
 
 from stare.schemas import keys
 from stare.schemas.messages import AttentionDecision, StepTracks
@@ -36,12 +35,6 @@ log = logging.getLogger("stare.services.simdetector")
 NAME = "simdetector"
 #: Steps kept while waiting for the other half of a (decision, tracks) pair.
 _KEEP = 64
-
-
-def derived_seed(*entropy: int) -> int:
-    """The seed `stare.evaluation.annotations` derives: the first uint32 of
-    ``SeedSequence(entropy)``."""
-    return int(np.random.SeedSequence(list(entropy)).generate_state(1, dtype=np.uint32)[0])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,7 +60,7 @@ class SimDetectorConfig(ServiceConfig):
 
 def setup(svc: Service) -> None:
     from stare.loop.handlers import AnnotationSourceHandler, SimDetectorHandler
-    from stare.loop.simdetector import SimulatedDetector
+    from stare.loop.simdetector import SimulatedDetector, derived_seed
     from stare.services.annotations import load_source_clip
     from stare.virat import TERMINALS
 

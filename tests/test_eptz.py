@@ -1,4 +1,4 @@
-"""The ePTZ cropper's state (stare.services.eptz.Cropper), driven without Zenoh."""
+"""The ePTZ cropper's state (stare.loop.cropper.Cropper), driven without Zenoh."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import cv2
 import numpy as np
 import pytest
 
+from stare.loop.cropper import Cropper
 from stare.schemas import codec, keys
 from stare.schemas.messages import AttentionDecision, Image, StepTracks, TrackBox
-from stare.services.eptz import Cropper, EptzConfig
+from stare.services.eptz import EptzConfig
 
 CAM = "cam0"
 W, H = 640, 360

@@ -11,7 +11,8 @@ from pathlib import Path
 import pytest
 from zenoh_fixtures import ROOT
 
-from stare.evaluation.annotations import EvaluationError, evaluate
+from stare.evaluation.annotations import evaluate
+from stare.evaluation.inputs import EvaluationError
 from stare.services.evaluation import evaluate_via_zenoh
 
 GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"

@@ -12,14 +12,11 @@ from pathlib import Path
 import pytest
 
 from stare.cli.main import SUBCOMMANDS, main
-from stare.evaluation.annotations import (
-    EvaluationError,
-    TrackResult,
-    _score,
-    detector_confusion,
-    evaluate,
-    format_table,
-)
+from stare.evaluation.annotations import evaluate
+from stare.evaluation.inputs import EvaluationError
+from stare.evaluation.scores import TrackResult, format_table, score_tracks
+from stare.loop.inputs import InputError
+from stare.loop.simdetector import detector_confusion
 from stare.synth.annotations import make_annotation_set
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -162,7 +159,7 @@ def test_scores_count_never_confident_tracks_as_their_length():
         _track("b", "a", {"a": 0.6, "b": 0.4}, 8, 8, False),  # never confident: its length
         _track("b", "b", {"a": 0.2, "b": 0.8}, 4, 4, False),
     ]
-    s = _score(tracks, ["a", "b"], {"detector_calls": 11, "track_steps": 22})
+    s = score_tracks(tracks, ["a", "b"], {"detector_calls": 11, "track_steps": 22})
     assert s["mean_steps_to_confident"] == pytest.approx(5.0)
     assert s["never_confident"] == 2
     assert s["accuracy"] == pytest.approx(2 / 3)
@@ -195,9 +192,9 @@ def test_evaluate_argument_errors(tiny, kwargs, message):
 
 
 def test_evaluate_input_errors(tmp_path, tiny):
-    with pytest.raises(EvaluationError, match="no .scfg grammar files"):
+    with pytest.raises(InputError, match="no .scfg grammar files"):
         evaluate(tiny, tmp_path, progress=False)
-    with pytest.raises(EvaluationError, match="no VIRAT clips"):
+    with pytest.raises(InputError, match="no VIRAT clips"):
         evaluate(tmp_path, GRAMMARS, progress=False)
 
 

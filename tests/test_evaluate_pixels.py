@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from stare.cli.main import main
-from stare.evaluation.annotations import EvaluationError
+from stare.evaluation.inputs import EvaluationError
 from stare.evaluation.pixel_features import PixelSettings, extract_clip
 from stare.evaluation.pixels import DEFAULT_MODEL, PixelDetectorHandler, evaluate_pixels
 from stare.synth import SceneSpec, write_scene
@@ -152,8 +152,9 @@ def test_two_runs_give_the_same_numbers(report, clip_dir, model):
 def test_detector_state_follows_the_observations_as_the_services_do(clip_dir, model):
     """The cached descriptors, driven by an observation pattern, give exactly what the
     ePTZ cropper's crops fed to the detector service's per-track state give."""
+    from stare.loop.cropper import Cropper
     from stare.schemas.messages import AttentionDecision, Image
-    from stare.services.eptz import Cropper, EptzConfig
+    from stare.services.eptz import EptzConfig
     from stare.vision.detectors import TrackActionDetector, load_detector
 
     detector = load_detector(model, TERMINALS)

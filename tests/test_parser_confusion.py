@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from stare.evaluation.annotations import detector_confusion
+from stare.loop.simdetector import detector_confusion
 from stare.parsing.observations import read_confusion
 from stare.services.parser import ParserConfig, ParserShell
 from stare.virat import TERMINALS

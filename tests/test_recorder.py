@@ -175,7 +175,7 @@ def test_sigkill_loses_at_most_the_last_second(router, zsession, tmp_path, capsy
 
 def test_rotation_by_max_bytes_keeps_every_message(router, zsession, tmp_path):
     out = tmp_path / "rec"
-    proc = _start(router, out, "rec-r", "--max-bytes", "4096", "--keys",
+    proc = _start(router, out, "rec-r", "--max-bytes", "16384", "--keys",
                   keys.camera_all(CAMERA))
     pub = Publisher(zsession)
     try:
@@ -192,7 +192,9 @@ def test_rotation_by_max_bytes_keeps_every_message(router, zsession, tmp_path):
     assert len(files) >= 3, files
     for path in files:
         assert scan(path).whole
-        assert path.stat().st_size < 4096 + 2048  # one message and a summary over
+        # The recorder over-estimates what a file will be, summary included, so a file
+        # ends at most one message past the limit however the flushes fall.
+        assert path.stat().st_size <= 16384 + 512, (path, path.stat().st_size)
     got = _recorded(files)
     assert got == [(k, m) for k, m, _ in pub.sent]  # in order, nothing lost or doubled
 

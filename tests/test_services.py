@@ -119,7 +119,9 @@ def loop_run(router, zsession, clip_dir, tmp_path_factory):
 
 
 def _in_process_results(clip_dir: Path, observation: str = "soft", grammars: Path = GRAMMARS):
-    from stare.evaluation.annotations import detector_confusion, load_clips, load_grammars, run_clip
+    from stare.evaluation.annotations import run_clip
+    from stare.loop.inputs import load_clips, load_grammars
+    from stare.loop.simdetector import detector_confusion
 
     compiled = load_grammars(grammars)
     results, _ = run_clip(load_clips(clip_dir)[0], 0, compiled, "mmia", 0, budget=1,

@@ -331,7 +331,7 @@ class MmiaPolicy(Policy):
 
     ``phase_weight`` w > 0 scores ``MI + w * H(E | o) * I(Q; r)`` instead: a look also
     tells where the person is in their activity (the phase information of
-    `stare.belief`), which makes later looks at them count while their activity is
+    `stare.belief.activity`), which makes later looks at them count while their activity is
     still uncertain. The default 0 is the thesis's policy.
     """
 

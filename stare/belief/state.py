@@ -1,7 +1,7 @@
 """`BeliefState`, the snapshot an `ActivityBelief` returns, and the entropy arithmetic behind it.
 
 Split from the belief itself so the record and its helpers read apart from the parsers; "the
-module docstring" below means `stare.belief`'s, which holds every definition.
+module docstring" below means `stare.belief.activity`'s, which holds every definition.
 """
 
 from __future__ import annotations

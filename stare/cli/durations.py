@@ -49,7 +49,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Learn action durations from annotated clips and write grammars that use them."""
-    from stare.evaluation.annotations import EvaluationError, load_clips
     from stare.grammar.durations import (
         DurationError,
         fit_durations,
@@ -59,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     )
     from stare.grammar.model import GrammarError
     from stare.grammar.reader import load_grammar, parse_grammar
+    from stare.loop.inputs import InputError, load_clips
 
     def fail(message: object) -> int:
         print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         models = fit_durations(clips, args.step_frames, max_steps=args.max_steps,
                                smoothing=args.smoothing, min_runs=args.min_runs)
         grammars = [load_grammar(f) for f in files]
-    except (EvaluationError, GrammarError, DurationError, FileNotFoundError,
+    except (InputError, GrammarError, DurationError, FileNotFoundError,
             NotADirectoryError, ValueError) as error:
         return fail(error)
     if not models:

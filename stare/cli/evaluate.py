@@ -121,8 +121,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Evaluate attention policies on annotated clips; write report.json and roc.png."""
     from stare.attention.policies import POLICIES
-    from stare.evaluation.annotations import EvaluationError, evaluate, format_table
+    from stare.evaluation.annotations import evaluate
+    from stare.evaluation.scores import format_table
     from stare.grammar.model import GrammarError
+    from stare.loop.inputs import InputError
 
     policies = [p.strip() for p in args.policies.split(",") if p.strip()]
     unknown = [p for p in policies if p not in POLICIES]
@@ -190,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
             progress=not args.no_progress, observation=args.observation or "soft", **extra)
-    except (EvaluationError, GrammarError, FileNotFoundError, NotADirectoryError,
+    except (InputError, GrammarError, FileNotFoundError, NotADirectoryError,
             ValueError) as error:
         message = " ".join(str(error).split())
         print(f"{PROG}: error: {message}", file=sys.stderr)
@@ -218,10 +220,11 @@ def write_report(report: dict, out: Path, elapsed: float, *tables: str) -> None:
 
 def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
     """``stare eval --clips DIR [--pipeline FILE]``: `stare.evaluation.pixels.evaluate_pixels`."""
-    from stare.evaluation.annotations import EvaluationError, format_table
     from stare.evaluation.pixel_features import PixelSettings
     from stare.evaluation.pixels import evaluate_pixels, format_cpu
+    from stare.evaluation.scores import format_table
     from stare.grammar.model import GrammarError
+    from stare.loop.inputs import InputError
     from stare.services.pipeline import pixel_settings
     from stare.vision.detectors import ModelError
 
@@ -265,7 +268,7 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
             max_states=chosen.get("max_states"), progress=not args.no_progress,
             observation=chosen.get("observation", "soft"),
             phase_weight=chosen.get("phase_weight", 0.0))
-    except (EvaluationError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
+    except (InputError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
             ValueError, TypeError) as error:
         return fail(error)
     write_report(report, Path(args.out), time.perf_counter() - started,

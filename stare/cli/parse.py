@@ -30,7 +30,7 @@ Log-likelihoods are natural logs, entropies in bits, ``t`` counts from 1.
 JSON has no infinity, so a log-likelihood of -inf (an impossible prefix,
 sentence or parse) is written as ``null``; a grammar with no Viterbi parse
 has ``"symbols": []``. MI = continuing_entropy_bits - expected_entropy_bits
-(see `stare.belief` for why the entropy given that the string continues is
+(see `stare.belief.activity` for why the entropy given that the string continues is
 the right baseline).
 
 Bad input (grammar files, the observation file, ``--prior``, the confusion
@@ -234,7 +234,8 @@ def _table(report: dict) -> str:
     note = " (every grammar is impossible: by prior)" if final["all_impossible"] else ""
     lines.append(f"best: {best}{note}")
     lines.append("MI = H(activity | observations, the person goes on) - E[H'], which equals "
-                 "H - E[H'] when the grammars are equally likely to end (see stare.belief)")
+                 "H - E[H'] when the grammars are equally likely to end "
+                 "(see stare.belief.activity)")
     if impossible:
         lines.append("note: at some steps no grammar can explain the observations so far")
     return "\n".join(lines)

@@ -51,45 +51,33 @@ from pathlib import Path
 
 import numpy as np
 
-# Input checks and scoring live in sibling modules; this module stays the entry point and
-# re-exports what the other evaluators import from it.
 from stare.attention.policies import POLICIES, make_policy
 from stare.evaluation.inputs import (
     DEFAULT_DETECTOR,
     EvaluationError,
-    _derived_seed,
     check_observation,
     check_run_arguments,
-    detector_confusion,
-    load_clips,
-    load_grammars,
 )
-from stare.evaluation.scores import METRICS as METRICS
-from stare.evaluation.scores import TrackResult, _score, _summarise, format_table
+from stare.evaluation.scores import (
+    TrackResult,
+    run_settings,
+    score_tracks,
+    summarise_seeds,
+)
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
-from stare.loop.simdetector import SimulatedDetector
+from stare.loop.inputs import load_clips, load_grammars
+from stare.loop.simdetector import SimulatedDetector, derived_seed, detector_confusion
 from stare.virat import Clip
 
-__all__ = [
-    "CONFIDENT",
-    "DEFAULT_DETECTOR",
-    "EvaluationError",
-    "TrackResult",
-    "detector_confusion",
-    "evaluate",
-    "format_table",
-    "load_clips",
-    "load_grammars",
-    "run_clip",
-]
+__all__ = ["CONFIDENT", "clip_summary", "evaluate", "run_clip", "run_steps", "zero_clock"]
 
 CONFIDENT = 0.9
 
 # --------------------------------------------------------------------------- one run
 
 
-def _zero_clock() -> int:
+def zero_clock() -> int:
     return 0
 
 
@@ -115,16 +103,16 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     camera = camera_id_for(clip.name or f"clip{clip_index}")
     alphabet = compiled[0].alphabet
     settings = dict(DEFAULT_DETECTOR if detector is None else detector)
-    sim = SimulatedDetector(alphabet, seed=_derived_seed(seed, clip_index), **settings)
-    source = AnnotationSourceHandler(clip, camera, step_frames, clock=_zero_clock)
-    det = SimDetectorHandler(sim, source.truth_symbol, camera, clock=_zero_clock)
+    sim = SimulatedDetector(alphabet, seed=derived_seed(seed, clip_index), **settings)
+    source = AnnotationSourceHandler(clip, camera, step_frames, clock=zero_clock)
+    det = SimDetectorHandler(sim, source.truth_symbol, camera, clock=zero_clock)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            priors=priors, confusion=confusion, observation=observation,
-                           viterbi=False, clock=_zero_clock)
+                           viterbi=False, clock=zero_clock)
     attention = AttentionHandler(
-        make_policy(policy, seed=_derived_seed(seed, clip_index, 1),
+        make_policy(policy, seed=derived_seed(seed, clip_index, 1),
                     phase_weight=phase_weight if policy == "mmia" else 0.0),
-        budget, min_mi, camera_id=camera, clock=_zero_clock)
+        budget, min_mi, camera_id=camera, clock=zero_clock)
     results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
                                      attention, det, source.activities, clip.name,
                                      confident=confident, on_step=on_step)
@@ -236,7 +224,7 @@ def evaluate(
         matrix, confusion_name = np.asarray(confusion, dtype=float), "given"
 
     unscored = sorted({a for c in clip_list for a in c.activity_labels().values()} - set(names))
-    clips_summary = [_clip_summary(c, step_frames) for c in clip_list]
+    clips_summary = [clip_summary(c, step_frames) for c in clip_list]
     total_steps = sum(s["n_steps"] for s in clips_summary) * len(policies) * len(seed_list)
 
     from tqdm import tqdm
@@ -260,35 +248,32 @@ def evaluate(
                         observation=observation)
                     tracks += found
                     counts.update(c)
-                scored = _score(tracks, names, counts)
+                scored = score_tracks(tracks, names, counts)
                 scored["seed"] = seed
                 scored["tracks"] = [t.as_dict() for t in tracks]
                 per_seed.append(scored)
-            mean, std = _summarise(per_seed, names)
+            mean, std = summarise_seeds(per_seed, names)
             report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
     finally:
         bar.close()
 
     report = {
-        "settings": {
-            "policies": policies, "budget": budget, "seeds": seed_list,
-            "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "phase_weight": float(phase_weight), "observation": observation,
-            "max_states": max_states, "priors": dict(priors) if priors else None,
-            "confusion": confusion_name, "detector": settings_detector,
-            "grammars": list(names), "confident": float(confident),
-            "unscored_activities": unscored,
-        },
+        "settings": run_settings(
+            policies=policies, budget=budget, seeds=seed_list, step_frames=step_frames,
+            min_mi=min_mi, prune=prune, phase_weight=phase_weight, observation=observation,
+            max_states=max_states, priors=priors, confusion=confusion_name,
+            detector=settings_detector, grammars=names, confident=confident,
+            unscored=unscored),
         "clips": clips_summary,
         "policies": report_policies,
     }
     return report
 
 
-def _clip_summary(clip: Clip, step_frames: int) -> dict:
+def clip_summary(clip: Clip, step_frames: int) -> dict:
     from stare.loop.handlers import AnnotationSourceHandler
 
-    source = AnnotationSourceHandler(clip, "summary", step_frames, clock=_zero_clock)
+    source = AnnotationSourceHandler(clip, "summary", step_frames, clock=zero_clock)
     counts = [len(source.live_at(s)) for s in range(source.n_steps)]
     busy = [c for c in counts if c]
     return {

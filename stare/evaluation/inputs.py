@@ -1,23 +1,18 @@
-"""The checked inputs of an evaluation: grammars, clips, detector settings, run arguments.
+"""The checked settings of an evaluation: policies, budget, seeds, detector, observation.
 
-Split from `stare.evaluation.annotations` so that the loop module holds the loop; the pixel,
-recording and
-Zenoh evaluators share these checks.
+Split from `stare.evaluation.annotations` so that module holds the runs; the pixel,
+recording and Zenoh evaluators share these checks (clips and grammars are loaded by
+`stare.loop.inputs`, as the services load them).
 """
 
 from __future__ import annotations
 
 import math
 import operator
-from collections.abc import Iterable, Sequence
-from pathlib import Path
-
-import numpy as np
+from collections.abc import Sequence
 
 from stare.attention.policies import POLICIES
-from stare.grammar.compiled import CompiledGrammar
-from stare.grammar.model import Grammar
-from stare.virat import TERMINALS, Clip, list_clips, load_clip
+from stare.loop.inputs import InputError
 
 #: The simulated detector's settings unless told otherwise (those of SimulatedDetector).
 DEFAULT_DETECTOR: dict[str, float] = {
@@ -29,77 +24,9 @@ DEFAULT_DETECTOR: dict[str, float] = {
 }
 
 
-class EvaluationError(ValueError):
-    """Bad evaluation input: no clips, no grammars, an unknown policy, bad settings."""
-
-
-def load_grammars(source: str | Path | Sequence[str | Path | Grammar | CompiledGrammar],
-                  alphabet: Sequence[str] = TERMINALS) -> tuple[CompiledGrammar, ...]:
-    """Grammars compiled for ``alphabet`` from a directory of ``.scfg`` files (sorted), a
-    list of files, or `Grammar`/`CompiledGrammar` objects. Each is named after its file
-    stem, which must be an activity label to be scored."""
-    from stare.grammar.reader import load_grammar
-
-    if isinstance(source, str | Path):
-        path = Path(source)
-        if path.is_dir():
-            items: list = sorted(path.glob("*.scfg"))
-            if not items:
-                raise EvaluationError(f"no .scfg grammar files in {path}")
-        else:
-            items = [path]
-    else:
-        items = list(source)
-    if not items:
-        raise EvaluationError("no grammars given")
-    out = []
-    alphabet = tuple(alphabet)
-    for item in items:
-        if isinstance(item, CompiledGrammar):
-            if item.alphabet != alphabet:
-                raise EvaluationError(
-                    f"grammar {item.grammar.name!r} is compiled for another alphabet")
-            out.append(item)
-        elif isinstance(item, Grammar):
-            out.append(CompiledGrammar(item, alphabet))
-        else:
-            out.append(CompiledGrammar(load_grammar(item), alphabet))
-    names = [c.grammar.name for c in out]
-    if len(set(names)) != len(names):
-        raise EvaluationError(f"grammar names must be unique, got {names}")
-    return tuple(out)
-
-
-def load_clips(source: str | Path | Iterable[str | Path | Clip]) -> tuple[Clip, ...]:
-    """Clips from a directory (every clip in it), a prefix, or a list of those or `Clip`s."""
-    items = [source] if isinstance(source, str | Path | Clip) else list(source)
-    out: list[Clip] = []
-    for item in items:
-        if isinstance(item, Clip):
-            out.append(item)
-            continue
-        path = Path(item)
-        if path.is_dir():
-            prefixes = list_clips(path)
-            if not prefixes:
-                raise EvaluationError(f"no VIRAT clips (*.viratdata.objects.txt) in {path}")
-            out += [load_clip(p) for p in prefixes]
-        else:
-            out.append(load_clip(path))
-    if not out:
-        raise EvaluationError("no clips given")
-    return tuple(out)
-
-
-def detector_confusion(alphabet: Sequence[str], substitution_rate: float) -> np.ndarray:
-    """C[r, q] = P(the detector's peak is r | true q) of `SimulatedDetector`: 1 - rate on
-    the diagonal, the rate spread evenly over the other symbols."""
-    n = len(alphabet)
-    if n == 1:
-        return np.ones((1, 1))
-    c = np.full((n, n), substitution_rate / (n - 1))
-    np.fill_diagonal(c, 1.0 - substitution_rate)
-    return c
+class EvaluationError(InputError):
+    """Bad evaluation settings: an unknown policy, a bad budget, seed or detector setting
+    (bad clips and grammars raise the `stare.loop.inputs.InputError` it derives from)."""
 
 
 def check_observation(observation: object, confusion: object) -> str:
@@ -115,10 +42,6 @@ def check_observation(observation: object, confusion: object) -> str:
             "observation 'report' needs a detector confusion (confusion 'detector' or a "
             "matrix), not the identity")
     return observation
-
-
-def _derived_seed(*entropy: int) -> int:
-    return int(np.random.SeedSequence(list(entropy)).generate_state(1, dtype=np.uint32)[0])
 
 
 def _check_count(name: str, value: object, minimum: int) -> int:

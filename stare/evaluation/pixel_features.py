@@ -19,7 +19,7 @@ is *unmatched* and labelled ``other`` (a blob on a car door is not a person doin
 activity; scoring it as ``other`` charges the policies for attending it, as it would be
 charged live).
 
-Crops, as `stare.services.eptz.Cropper` cuts them: every ``crop_every``-th frame of the step
+Crops, as `stare.loop.cropper.Cropper` cuts them: every ``crop_every``-th frame of the step
 (frame index % crop_every == 0); the window (`stare.vision.windows.propose_window` with the
 track's ``position_std_px``, ``margin``, ``std_gain``) is centred on the box interpolated
 from the track's box at the end of the previous step to this step's box (a new track:
@@ -175,7 +175,7 @@ class _Cropper:
         self.last_crop_step: dict[int, int] = {}
 
     def step(self, msg, frames: Mapping[int, np.ndarray]) -> None:
-        from stare.vision.windows import crop_window, propose_window
+        from stare.vision.windows import crop_window, interpolated_box, propose_window
 
         s = self.settings
         previous = {t.track_id: self.last_boxes[t.track_id] for t in msg.tracks
@@ -198,8 +198,8 @@ class _Cropper:
             crops = []
             for index in indices:
                 image = frames[index]
-                box = _box_at(msg.frame_end - 1, track.bbox_xywh_px,
-                              previous.get(track.track_id), index)
+                box = interpolated_box(msg.frame_end - 1, track.bbox_xywh_px,
+                                       previous.get(track.track_id), index)
                 window = propose_window(box, track.position_std_px,
                                         (image.shape[1], image.shape[0]), s.crop_size,
                                         margin=s.margin, std_gain=s.std_gain)
@@ -215,14 +215,6 @@ class _Cropper:
             self.cf.feature_cpu_s[key] = feature_cpu
             self.cf.crop_cpu_s[key] = crop_cpu
             self.last_crop_step[track.track_id] = msg.step
-
-
-def _box_at(end: int, box: tuple, before: tuple[int, tuple] | None, frame_index: int) -> tuple:
-    """`stare.services.eptz.Cropper._box_at`: the box interpolated from the previous step's."""
-    if before is None or before[0] >= end:
-        return box
-    a = min(1.0, max(0.0, (frame_index - before[0]) / (end - before[0])))
-    return tuple(p + a * (c - p) for p, c in zip(before[1], box, strict=True))
 
 
 # --------------------------------------------------------------------------- matching

@@ -59,21 +59,13 @@ from pathlib import Path
 import numpy as np
 
 from stare.attention.policies import POLICIES, make_policy
-from stare.evaluation.annotations import (
-    CONFIDENT,
-    EvaluationError,
-    TrackResult,
-    _derived_seed,
-    _score,
-    _summarise,
-    check_observation,
-    check_run_arguments,
-    load_clips,
-    load_grammars,
-    run_steps,
-)
+from stare.evaluation.annotations import CONFIDENT, run_steps
+from stare.evaluation.inputs import EvaluationError, check_observation, check_run_arguments
 from stare.evaluation.pixel_features import TRACKS, ClipFeatures, PixelSettings, descriptors_for
+from stare.evaluation.scores import TrackResult, run_settings, score_tracks, summarise_seeds
 from stare.grammar.compiled import CompiledGrammar
+from stare.loop.inputs import load_clips, load_grammars
+from stare.loop.simdetector import derived_seed
 from stare.virat import TERMINALS
 
 __all__ = ["DEFAULT_MODEL", "PixelDetectorHandler", "evaluate_pixels", "load_model",
@@ -83,7 +75,7 @@ __all__ = ["DEFAULT_MODEL", "PixelDetectorHandler", "evaluate_pixels", "load_mod
 DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "svm-synthetic"
 
 
-def _zero_clock() -> int:
+def zero_clock() -> int:
     return 0
 
 
@@ -101,7 +93,7 @@ class PixelDetectorHandler:
     """
 
     def __init__(self, detector, cf: ClipFeatures, camera_id: str, *,
-                 clock=_zero_clock) -> None:
+                 clock=zero_clock) -> None:
         self.detector = detector
         self.cf = cf
         self.camera_id = camera_id
@@ -182,11 +174,11 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
     det = PixelDetectorHandler(detector, cf, camera)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            confusion=confusion, observation=observation, viterbi=False,
-                           clock=_zero_clock)
+                           clock=zero_clock)
     attention = AttentionHandler(
-        make_policy(policy, seed=_derived_seed(seed, clip_index, 1),
+        make_policy(policy, seed=derived_seed(seed, clip_index, 1),
                     phase_weight=phase_weight if policy == "mmia" else 0.0),
-        budget, min_mi, camera_id=camera, clock=_zero_clock)
+        budget, min_mi, camera_id=camera, clock=zero_clock)
     results, track_steps = run_steps(cf.steps, parser, attention, det, cf.activities, cf.name,
                                      confident=confident, on_step=on_step)
     counts = {"detector_calls": det.calls, "track_steps": track_steps, "steps": cf.n_steps,
@@ -307,7 +299,7 @@ def evaluate_pixels(
                     results += found
                     cpu.update(c.pop("cpu"))
                     counts.update(c)
-                scored = _score(results, names, counts)
+                scored = score_tracks(results, names, counts)
                 scored["seed"] = seed
                 scored["missing_crops"] = counts["missing_crops"]
                 scored["unmatched_calls"] = counts["unmatched_calls"]
@@ -316,7 +308,7 @@ def evaluate_pixels(
                 scored["tracks"] = [t.as_dict() for t in results]
                 per_seed.append(scored)
                 cpu_runs.append(dict(cpu))
-            mean, std = _summarise(per_seed, names)
+            mean, std = summarise_seeds(per_seed, names)
             mean["detector_top1"] = _mean([s["detector_top1"] for s in per_seed])
             report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed,
                                        "cpu": _cpu_summary(cpu_runs)}
@@ -324,18 +316,15 @@ def evaluate_pixels(
         bar.close()
     unscored = sorted({a for cf in features for a in cf.activities.values()} - set(names))
     return {
-        "settings": {
-            "policies": policies, "budget": budget, "seeds": seed_list,
-            "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "max_states": max_states, "priors": None, "observation": observation,
-            "phase_weight": float(phase_weight),
-            "confusion": "model" if confusion is not None else "identity",
-            "detector": {"model": str(Path(DEFAULT_MODEL if model is None else model)),
-                         "kind": detector.kind, "window_steps": detector.features.window_steps},
-            "grammars": list(names), "confident": float(confident),
-            "unscored_activities": unscored, "tracks": tracks, "pixels": settings.as_dict(),
-            "warnings": [warning] if warning else [],
-        },
+        "settings": run_settings(
+            policies=policies, budget=budget, seeds=seed_list, step_frames=step_frames,
+            min_mi=min_mi, prune=prune, max_states=max_states, priors=None,
+            observation=observation, phase_weight=phase_weight,
+            confusion="model" if confusion is not None else "identity",
+            detector={"model": str(Path(DEFAULT_MODEL if model is None else model)),
+                      "kind": detector.kind, "window_steps": detector.features.window_steps},
+            grammars=names, confident=confident, unscored=unscored, tracks=tracks,
+            pixels=settings.as_dict(), warnings=[warning] if warning else []),
         "clips": [cf.summary() for cf in features],
         "policies": report_policies,
         "extraction": extraction,

@@ -31,20 +31,11 @@ from dataclasses import dataclass
 
 import msgspec
 
-from stare.evaluation.annotations import (
-    CONFIDENT,
-    EvaluationError,
-    TrackResult,
-    _clip_summary,
-    _score,
-    _summarise,
-    check_observation,
-    check_run_arguments,
-    detector_confusion,
-    load_clips,
-    load_grammars,
-    run_clip,
-)
+from stare.evaluation.annotations import CONFIDENT, clip_summary, run_clip
+from stare.evaluation.inputs import EvaluationError, check_observation, check_run_arguments
+from stare.evaluation.scores import TrackResult, run_settings, score_tracks, summarise_seeds
+from stare.loop.inputs import load_clips, load_grammars
+from stare.loop.simdetector import detector_confusion
 from stare.schemas import codec, keys
 
 
@@ -183,26 +174,23 @@ def evaluate_recording(
                     on_step=lambda: bar.update(1), steps=recorded.steps,
                     observation=observation)
                 found: list[TrackResult] = tracks
-                scored = _score(found, names, Counter(counts))
+                scored = score_tracks(found, names, Counter(counts))
                 scored["seed"] = seed
                 scored["tracks"] = [t.as_dict() for t in found]
                 per_seed.append(scored)
-            mean, std = _summarise(per_seed, names)
+            mean, std = summarise_seeds(per_seed, names)
             report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
     finally:
         bar.close()
     unscored = sorted(set(clip.activity_labels().values()) - set(names))
     return {
-        "settings": {
-            "policies": policies, "budget": budget, "seeds": seed_list,
-            "step_frames": step_frames, "min_mi": float(min_mi), "prune": float(prune),
-            "phase_weight": 0.0, "observation": observation,
-            "max_states": max_states, "priors": dict(priors) if priors else None,
-            "confusion": confusion or "identity", "detector": settings_detector,
-            "grammars": list(names), "confident": float(confident),
-            "unscored_activities": unscored,
-        },
-        "clips": [_clip_summary(clip, step_frames)],
+        "settings": run_settings(
+            policies=policies, budget=budget, seeds=seed_list, step_frames=step_frames,
+            min_mi=min_mi, prune=prune, phase_weight=0.0, observation=observation,
+            max_states=max_states, priors=priors, confusion=confusion or "identity",
+            detector=settings_detector, grammars=names, confident=confident,
+            unscored=unscored),
+        "clips": [clip_summary(clip, step_frames)],
         "policies": report_policies,
         "recording": {"path": recorded.path, "topic": recorded.topic,
                       "n_steps": len(recorded.steps), "complete": recorded.complete,

@@ -38,7 +38,23 @@ class TrackResult:
                 "steps_to_confident": self.steps_to_confident, "confident": self.confident}
 
 
-def _score(tracks: list[TrackResult], names: Sequence[str], counts: Mapping[str, int]) -> dict:
+def run_settings(*, policies, budget, seeds, step_frames, min_mi, prune, max_states, priors,
+                 phase_weight, observation, confusion, detector, grammars, confident,
+                 unscored, **extra) -> dict:
+    """The report's ``settings``: what every evaluation records of its run (numbers as
+    floats, so reports of the same settings compare equal), plus ``extra`` fields."""
+    return {
+        "policies": policies, "budget": budget, "seeds": seeds, "step_frames": step_frames,
+        "min_mi": float(min_mi), "prune": float(prune), "phase_weight": float(phase_weight),
+        "observation": observation, "max_states": max_states,
+        "priors": dict(priors) if priors else None, "confusion": confusion,
+        "detector": detector, "grammars": list(grammars), "confident": float(confident),
+        "unscored_activities": unscored, **extra,
+    }
+
+
+def score_tracks(tracks: list[TrackResult], names: Sequence[str],
+                 counts: Mapping[str, int]) -> dict:
     truth = [t.activity for t in tracks]
     probabilities = {g: [t.final_posterior[g] for t in tracks] for g in names}
     auc = one_vs_rest_auc(probabilities, truth) if tracks else {g: None for g in names}
@@ -65,7 +81,7 @@ def _mean_std(values: list) -> tuple[float | None, float | None]:
     return float(np.mean(present)), float(np.std(present))
 
 
-def _summarise(per_seed: list[dict], names: Sequence[str]) -> tuple[dict, dict]:
+def summarise_seeds(per_seed: list[dict], names: Sequence[str]) -> tuple[dict, dict]:
     mean: dict = {"auc": {}}
     std: dict = {"auc": {}}
     for g in names:

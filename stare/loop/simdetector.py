@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Observation", "SimulatedDetector"]
+__all__ = ["Observation", "SimulatedDetector", "derived_seed", "detector_confusion"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,3 +162,21 @@ class SimulatedDetector:
             f"other_mean={self.other_mean}, sigma={self.sigma}, floor={self.floor}, "
             f"substitution_rate={self.substitution_rate}, seed={self.seed})"
         )
+
+
+def detector_confusion(alphabet: Sequence[str], substitution_rate: float) -> np.ndarray:
+    """C[r, q] = P(the detector's peak is r | true q) of `SimulatedDetector`: 1 - rate on
+    the diagonal, the rate spread evenly over the other symbols."""
+    n = len(alphabet)
+    if n == 1:
+        return np.ones((1, 1))
+    c = np.full((n, n), substitution_rate / (n - 1))
+    np.fill_diagonal(c, 1.0 - substitution_rate)
+    return c
+
+
+def derived_seed(*entropy: int) -> int:
+    """A seed from several integers (the first uint32 of ``SeedSequence(entropy)``): the
+    evaluation and the simulated-detector service derive the detector's and the random
+    policy's seeds from (seed, clip index[, 1]) with it, so both make the same draws."""
+    return int(np.random.SeedSequence(list(entropy)).generate_state(1, dtype=np.uint32)[0])

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-__all__ = ["Window", "crop_window", "propose_window"]
+__all__ = ["Window", "crop_window", "interpolated_box", "propose_window"]
 
 
 @dataclass(frozen=True)
@@ -144,3 +144,14 @@ def crop_window(
         new_h, new_w, *frame_bgr.shape[2:]
     )
     return canvas
+
+
+def interpolated_box(end: int, box: tuple, before: tuple[int, tuple] | None,
+                     frame_index: int) -> tuple:
+    """A track's box at ``frame_index`` of a step whose last frame ``end`` has ``box``:
+    interpolated from ``before`` = (frame, box) of its previous step, so a person who walks
+    across the step stays centred in every frame's window (the step's box without one)."""
+    if before is None or before[0] >= end:
+        return box
+    a = min(1.0, max(0.0, (frame_index - before[0]) / (end - before[0])))
+    return tuple(p + a * (c - p) for p, c in zip(before[1], box, strict=True))
