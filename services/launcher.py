@@ -164,6 +164,7 @@ class Launcher:
                 self._start(run)
             status = self._supervise()
             self._report()
+            self._summary()
             return status
         finally:
             self._stop_all()
@@ -322,6 +323,21 @@ class Launcher:
             return
         for line in lost:
             self.say("launcher", f"report: {line}")
+
+    def _summary(self) -> None:
+        """What was recognised per track, and where the run's outputs are."""
+        from stare.services.launcher_watch import summary_lines
+
+        if self.progress is not None:
+            self.progress.settle()
+            for line in summary_lines(self.progress.ended.values()):
+                self.say("launcher", f"summary: {line}")
+        for node in self.pipeline.nodes:
+            if node.service == "recorder" and node.parameters.get("out"):
+                self.say("launcher", f"recording: {node.parameters['out']} (stare recording "
+                                     "info | stare replay | stare view)")
+            if node.service == "viewer" and node.parameters.get("save"):
+                self.say("launcher", f"rerun view: {node.parameters['save']} (rerun FILE)")
 
     def _supervise(self) -> int:
         source = self.pipeline.source

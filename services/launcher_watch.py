@@ -7,8 +7,9 @@ subscriptions:
   starts each node as its own process, so the pid names the node and its incarnation).
   A service publishes its heartbeat from its loop, idle or not (`stare.services.runtime.shell`), so
   an old heartbeat from a live process means the loop is blocked: hung;
-* ``keys.kind_all(TRACK_ENDED)``: the tracks that ended ``reinitialised`` (a parser met
-  them without state: it was restarted, or missed their start), for the final report.
+* ``keys.kind_all(TRACK_ENDED)``: every track's final result, for the run's summary
+  (`summary_lines`), and the tracks that ended ``reinitialised`` (a parser met them
+  without state: it was restarted, or missed their start), for the final report.
 
 The session reconnects by itself after a router restart, like the services'.
 """
@@ -17,6 +18,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import Counter
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from stare.schemas import codec, keys
@@ -45,6 +48,7 @@ class Progress:
     def __init__(self, config: SessionConfig) -> None:
         self._beats: dict[int, Beat] = {}
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
+        self.ended: dict[tuple[str, int], TrackEnded] = {}
         self._session = open_session(config)
         try:
             self._beat_sub = self._session.declare_subscriber(keys.heartbeat_all())
@@ -68,8 +72,20 @@ class Progress:
                 msg = codec.decode(sample.payload, TrackEnded)
             except codec.DecodeError:
                 continue
+            self.ended[(msg.camera_id, msg.track_id)] = msg
             if msg.reinitialised:
                 self.reinitialised.add((msg.camera_id, msg.track_id))
+
+    def settle(self, quiet_s: float = 0.2, limit_s: float = 1.0) -> None:
+        """Poll until nothing new arrived for ``quiet_s`` (at most ``limit_s``): the last
+        step's results are in flight when the source ends the run."""
+        start = last = time.monotonic()
+        count = len(self.ended)
+        while (now := time.monotonic()) - last < quiet_s and now - start < limit_s:
+            time.sleep(0.02)
+            self.poll()
+            if len(self.ended) != count:
+                count, last = len(self.ended), time.monotonic()
 
     def beat(self, pid: int) -> Beat | None:
         """The last heartbeat of process ``pid`` (as of the last `poll`); None before its
@@ -87,3 +103,25 @@ class Progress:
             except Exception:  # already gone with the session
                 pass
         self._session.close()
+
+
+def summary_lines(ended: Iterable[TrackEnded], limit: int = 20) -> list[str]:
+    """What the run recognised: a count per best activity, then one line per track
+    (its best activity and posterior, the observations it cost), the first ``limit``."""
+    results = sorted(ended, key=lambda m: (m.camera_id, m.track_id))
+    if not results:
+        return ["no track ended (no parser results reached the launcher)"]
+    counts = Counter(m.best for m in results)
+    observed = sum(m.n_observed for m in results)
+    steps = sum(m.n_steps for m in results)
+    lines = [f"{len(results)} track(s): " + ", ".join(f"{a} {n}" for a, n in
+                                                      sorted(counts.items()))
+             + f"; {observed} of {steps} track-steps observed"]
+    for m in results[:limit]:
+        p = m.final_posterior[m.grammars.index(m.best)]
+        note = " (re-initialised)" if m.reinitialised else ""
+        lines.append(f"  {m.camera_id}/{m.track_id}: {m.best} {p:.2f}, observed "
+                     f"{m.n_observed} of {m.n_steps} steps{note}")
+    if len(results) > limit:
+        lines.append(f"  ... and {len(results) - limit} more")
+    return lines

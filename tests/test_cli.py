@@ -285,3 +285,11 @@ def test_shipped_example_is_a_delivery():
     mi = np.array([s["mutual_information_bits"] for s in data["steps"]])
     assert (mi >= 0).all() and mi[:20].max() > mi[-5:].max()
     assert "unload" in data["final"]["viterbi"]["delivery"]["symbols"]
+
+
+def test_replay_help_lists_the_replay_settings_without_a_file(capsys):
+    from stare.cli.main import main as stare_main
+
+    assert stare_main(["replay", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert "--lockstep" in out and "--speed" in out and "--wait-for" in out

@@ -133,6 +133,33 @@ def test_stare_run_plays_the_clip_and_exits_0(clip_dir):
     assert "end of stream after 20 steps" in out
     assert "annotations finished: end of stream" in out
     assert "Traceback" not in out
+    from stare.loop.handlers import AnnotationSourceHandler
+    from stare.loop.inputs import load_clips
+
+    n_tracks = len(AnnotationSourceHandler(load_clips(clip_dir)[0], "cam0").spans)
+    summary = [line for line in out.splitlines() if "summary:" in line]
+    assert summary and f"summary: {n_tracks} track(s): " in summary[0], out
+
+
+def test_the_run_summary_counts_activities_and_lists_tracks():
+    from stare.schemas.messages import TrackEnded
+    from stare.services.launcher_watch import summary_lines
+
+    def ended(track, best, p, observed, reinitialised=False):
+        other = "other" if best != "other" else "delivery"
+        return TrackEnded(camera_id="cam0", step=9, track_id=track, t_ns=0,
+                          grammars=[best, other], final_posterior=[p, 1 - p],
+                          sentence_log_likelihood=[-1.0, -2.0], best=best,
+                          viterbi_symbols={}, viterbi_log_probability=[None, None],
+                          n_steps=10, n_observed=observed, reinitialised=reinitialised)
+
+    lines = summary_lines([ended(3, "other", 0.6, 1), ended(1, "delivery", 0.9, 4, True),
+                           ended(2, "delivery", 0.8, 2)], limit=2)
+    assert lines == ["3 track(s): delivery 2, other 1; 7 of 30 track-steps observed",
+                     "  cam0/1: delivery 0.90, observed 4 of 10 steps (re-initialised)",
+                     "  cam0/2: delivery 0.80, observed 2 of 10 steps",
+                     "  ... and 1 more"]
+    assert summary_lines([]) == ["no track ended (no parser results reached the launcher)"]
 
 
 def test_stare_run_bad_set_exits_2(capsys):

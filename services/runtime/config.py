@@ -104,13 +104,17 @@ class SessionConfig:
     """
 
     FIXED: ClassVar[frozenset[str]] = frozenset()
+    #: Where to connect when nothing is said about the network (no --connect, --listen
+    #: or --mode): nowhere here; services join the well-known router (`ServiceConfig`).
+    DEFAULT_CONNECT: ClassVar[tuple[str, ...]] = ()
 
     connect: tuple[str, ...] = setting(
-        (), "Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+        (), "Zenoh endpoint to connect to (repeatable); services default to the local "
+            f"`stare router`, {DEFAULT_ROUTER}, unless --listen or --mode is given")
     listen: tuple[str, ...] = setting(
         (), "Zenoh endpoint to listen on (repeatable); peers default to tcp/127.0.0.1:0")
     mode: str | None = setting(
-        None, "Zenoh session mode (default: client when --connect is given, else peer)",
+        None, "Zenoh session mode (default: client when connecting, else peer)",
         choices=MODES)
     scouting: bool = setting(
         False, "enable multicast scouting and gossip discovery (off: only the given endpoints)")
@@ -138,14 +142,28 @@ class SessionConfig:
         False, "mutual TLS: a router requires client certificates signed by --tls-root-ca")
 
     @property
+    def endpoints(self) -> tuple[str, ...]:
+        """The endpoints actually connected to: ``connect``, else ``DEFAULT_CONNECT`` when
+        neither ``listen`` nor ``mode`` is given either."""
+        if self.connect or self.listen or self.mode:
+            return self.connect
+        return self.DEFAULT_CONNECT
+
+    @property
     def session_mode(self) -> str:
         """The mode actually used: ``mode``, else client with endpoints to connect to."""
-        return self.mode or ("client" if self.connect else "peer")
+        return self.mode or ("client" if self.endpoints else "peer")
 
 
 @dataclass(frozen=True, kw_only=True)
 class ServiceConfig(SessionConfig):
-    """Settings every service has; a service's own config derives from this."""
+    """Settings every service has; a service's own config derives from this.
+
+    A service started with no network flags connects to `stare router` on its
+    well-known loopback endpoint: as a peer with scouting off it would reach nobody.
+    """
+
+    DEFAULT_CONNECT: ClassVar[tuple[str, ...]] = (DEFAULT_ROUTER,)
 
     camera: str = setting("cam0", "camera id this instance works on", pattern=_NAME)
     instance: str | None = setting(
@@ -346,6 +364,11 @@ def _read_env(env: Mapping[str, str], fields: Mapping[str, _Field]) -> dict[str,
     return out
 
 
+#: What one item of a list setting is, for --help (the default: the setting's name).
+_LIST_METAVARS = {"connect": "ENDPOINT", "listen": "ENDPOINT", "keys": "KEY_EXPR",
+                  "recording": "FILE.mcap", "wait_for": "SERVICE"}
+
+
 def add_config_arguments(parser: argparse.ArgumentParser, cls: type[SessionConfig]) -> None:
     """Add one flag per field of ``cls`` (plus ``--config FILE``) to ``parser``.
 
@@ -368,7 +391,8 @@ def add_config_arguments(parser: argparse.ArgumentParser, cls: type[SessionConfi
         if f.kind is bool:
             kwargs["action"] = argparse.BooleanOptionalAction
         else:
-            kwargs["metavar"] = f.name.upper() if f.kind is not tuple else "ENDPOINT"
+            kwargs["metavar"] = _LIST_METAVARS.get(f.name, f.name.upper()) \
+                if f.kind is tuple else f.name.upper()
             if meta.get("choices"):
                 kwargs["choices"] = list(meta["choices"])
                 kwargs["metavar"] = "|".join(meta["choices"])

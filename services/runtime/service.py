@@ -92,8 +92,9 @@ class Service:
         except BaseException:
             self.close()
             raise
-        log.info("%s/%s: session %s (%s)", self.name, self.instance, self._session.zid(),
-                 self.config.session_mode)
+        where = self.config.endpoints
+        log.info("%s/%s: session %s (%s%s)", self.name, self.instance, self._session.zid(),
+                 self.config.session_mode, f", connected to {', '.join(where)}" if where else "")
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -51,7 +51,7 @@ def zenoh_config(config: SessionConfig) -> zenoh.Config:
     conf = zenoh.Config.from_file(config.zenoh_config) if config.zenoh_config else zenoh.Config()
     mode = config.session_mode
     _insert(conf, "mode", mode)
-    _insert(conf, "connect/endpoints", list(config.connect))
+    _insert(conf, "connect/endpoints", list(config.endpoints))
     if config.listen:
         listen = list(config.listen)
     elif mode == "peer":
@@ -65,7 +65,7 @@ def zenoh_config(config: SessionConfig) -> zenoh.Config:
     _insert(conf, "scouting/gossip/enabled", config.scouting)
     if not config.scouting:
         _insert(conf, "scouting/delay", 0)
-    if config.connect:
+    if config.endpoints:
         _insert(conf, "connect/timeout_ms", int(config.connect_timeout * 1000))
     if mode == "router":  # read-only admin space: how `stare router` learns its locators
         _insert(conf, "adminspace/enabled", True)
@@ -132,12 +132,13 @@ def open_session(config: SessionConfig) -> zenoh.Session:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
         text = _first_line(exc)
-        if config.connect and "connect" in text.lower():
-            where = ", ".join(config.connect)
+        if config.endpoints and "connect" in text.lower():
+            where = ", ".join(config.endpoints)
             # A refused login or certificate looks the same: the link never opens.
             hint = ("is `stare router` running, and does it accept this --user/--password-file"
                     " and these certificates?" if config.user or config.tls_root_ca
-                    else "is `stare router` running?")
+                    else "is `stare router` running?" if config.connect
+                    else "start `stare router`, or give --connect ENDPOINT or --listen ENDPOINT")
             raise SessionError(
                 f"no Zenoh router reachable at {where} within {config.connect_timeout:g} s "
                 f"({hint}): {text}") from exc

@@ -51,6 +51,11 @@ SUBCOMMANDS: dict[str, Subcommand] = {
 }
 
 
+#: Commands whose --help is their service's, which lists every flag (argparse would show
+#: only the one positional that forwards them).
+FORWARDS_HELP = frozenset({"replay"})
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="stare",
@@ -67,8 +72,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``stare`` with ``argv`` (default: the command line) and return the exit status."""
     parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    if len(words) > 1 and words[0] in FORWARDS_HELP and {"-h", "--help"} & set(words[1:]):
+        return int(SUBCOMMANDS[words[0]][1](argparse.Namespace(args=words[1:])))
     try:
-        args = parser.parse_args(None if argv is None else list(argv))
+        args = parser.parse_args(words)
     except SystemExit as stop:  # argparse's usage errors (status 2) and --help (status 0)
         return int(stop.code or 0)
     try:

@@ -30,7 +30,10 @@ def add_service_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run_service(args: argparse.Namespace) -> int:
-    """Run one service (annotations, simdetector, parser, attention, recorder, viewer)."""
+    """Run one service process; it joins the local `stare router` unless told otherwise.
+
+    The services: annotations, ingest, tracker, eptz, detector, simdetector, parser,
+    attention, recorder, viewer (``stare service NAME --help`` lists its settings)."""
     import importlib
 
     from stare.services.pipeline import SERVICES
