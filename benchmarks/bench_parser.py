@@ -91,7 +91,7 @@ __all__ = ["Case", "define_cases", "run", "select_cases"]
 
 ROOT = Path(__file__).resolve().parents[1]
 # The thesis grammars: their X -> X X blocks are the parser's hardest case (and the
-# figures in README.md are for them; README also gives the shipped grammars' figure).
+# figures in docs/parser.md are for them; it also gives the shipped grammars' figure).
 VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-thesis"
 SHIPPED_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"  # geometric blocks
 DURATION_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-durations"

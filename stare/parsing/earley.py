@@ -36,7 +36,7 @@ block) in each column. Several origins of one dotted rule are alternative
 boundaries of the same hypothesis, so the cap thins boundaries and never
 drops a hypothesis outright. Dropping states only removes derivations, so
 the prefix likelihood becomes a lower bound; tests/test_parser_pruning.py
-measures the posterior error against exact parsing (README.md quotes it).
+measures the posterior error against exact parsing (docs/parser.md quotes it).
 """
 
 from __future__ import annotations

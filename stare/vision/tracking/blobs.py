@@ -50,7 +50,7 @@ class BlobConfig:
 
     ``mixtures``: MOG2's Gaussians per pixel (3; OpenCV's default is 5): the parking lot's
     pixels need few, and with more, someone standing at a trunk becomes one of the
-    background's modes sooner (README.md, "Tracking": higher IDF1 on the generated
+    background's modes sooner (docs/tracking.md: higher IDF1 on the generated
     scenes with 3, and less work per frame).
     ``history``/``var_threshold``: MOG2's model length (frames) and squared Mahalanobis
     threshold (8, below MOG2's 16: trousers nearly as grey as the asphalt still count as

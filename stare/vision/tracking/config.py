@@ -81,8 +81,8 @@ class LiveTrackerConfig:
     its person (within ``appearance_gate``) that far from its prediction and with a
     height within that factor of its own, instead of that person starting a new track.
 
-    The defaults are the best found on the default ``stare synth`` scene (README.md,
-    "Tracking"): with person windows, doors, lids and merged blobs no longer come out as
+    The defaults are the best found on the default ``stare synth`` scene
+    (docs/tracking.md): with person windows, doors, lids and merged blobs no longer come out as
     detections, so the rules that guarded against them (travel before reporting, the
     mask fit) cost more than they save and are off. `blob_boxes` gives the settings
     that were best with the blobs' boxes as detections.

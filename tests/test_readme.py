@@ -1,0 +1,100 @@
+"""README's journeys run as written: every ``sh`` block of its "Journeys" section, in order,
+with bash from the repository root (``text`` blocks are shown, not run: they need a
+display or run until stopped). The guide cannot rot without this test failing.
+
+The long-session journey starts `stare router` on its well-known port; where something
+else already listens there, that journey is skipped, saying so.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+from zenoh_fixtures import ROOT, child_env, port_accepts
+
+from stare.services.runtime.config import DEFAULT_ROUTER
+
+README = ROOT / "README.md"
+PORT = int(DEFAULT_ROUTER.rsplit(":", 1)[1])
+
+
+def journeys() -> list[tuple[str, str]]:
+    """(title, script) of each ``###`` journey, its ``sh`` blocks joined."""
+    text = README.read_text()
+    section = text.split("\n## Journeys\n", 1)[1].split("\n## ", 1)[0]
+    out = []
+    for part in re.split(r"(?m)^### ", section)[1:]:
+        title = part.split("\n", 1)[0]
+        blocks = re.findall(r"(?ms)^```sh\n(.*?)^```", part)
+        if blocks:
+            out.append((title, "".join(blocks)))
+    return out
+
+
+def test_the_journeys_are_found():
+    titles = [title for title, _ in journeys()]
+    assert titles == ["Compare attention policies on a recording",
+                      "A long session: the services as separate processes",
+                      "Watch it in rerun"], titles
+
+
+def _run(script: str, timeout: float) -> subprocess.CompletedProcess:
+    env = child_env()
+    env.pop("PYTHONPATH", None)  # as a user's shell: the venv's install alone
+    return subprocess.run(["bash", "-e", "-c", script], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def scripts() -> dict[str, str]:
+    if not (ROOT / ".venv" / "bin" / "activate").exists():
+        pytest.fail("the journeys use .venv (make creates it): run them through make test")
+    return dict(journeys())
+
+
+def test_compare_policies_on_a_recording(scripts):
+    shutil.rmtree(ROOT / "out" / "eval-demo", ignore_errors=True)
+    done = _run(scripts["Compare attention policies on a recording"], 600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert "summary:" in (ROOT / "out" / "demo" / "run.log").read_text()
+    assert (ROOT / "out" / "eval-demo" / "report.json").is_file()
+    assert re.search(r"^mmia\s", done.stdout, re.M), done.stdout[-2000:]
+
+
+def test_a_long_session_of_separate_services(scripts):
+    if port_accepts(PORT):
+        pytest.skip(f"something already listens on {DEFAULT_ROUTER}, where the journey "
+                    "starts `stare router`")
+    shutil.rmtree(ROOT / "out" / "session", ignore_errors=True)
+    done = _run(scripts["A long session: the services as separate processes"], 300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    status = done.stdout.split("SERVICE", 1)[1]
+    for service in ("attention", "parser", "recorder"):
+        assert re.search(rf"^{service}\s", status, re.M), done.stdout
+    assert re.search(r"^messages: \d+ on \d+ channels", done.stdout, re.M), done.stdout
+    assert not port_accepts(PORT), "the journey left its router running"
+
+
+def test_watch_it_in_rerun(scripts):
+    if not (ROOT / "out" / "demo" / "demo.mcap").exists():
+        pytest.skip("needs the demo's recording (test_compare_policies_on_a_recording)")
+    saved = Path(ROOT / "out" / "demo" / "view.rrd")
+    saved.unlink(missing_ok=True)
+    done = _run(scripts["Watch it in rerun"], 300)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert saved.stat().st_size > 0
+
+
+def test_every_relative_link_of_the_docs_resolves():
+    broken = []
+    for page in [README, *sorted((ROOT / "docs").glob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" in target:
+                continue
+            if not (page.parent / target).exists():
+                broken.append(f"{page.relative_to(ROOT)}: {target}")
+    assert not broken, broken
