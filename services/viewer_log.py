@@ -7,8 +7,10 @@
   ``/tracks/{id}/mutual_information``: `rr.Scalars` from each `ActivityBelief` (their
   `rr.SeriesLines` styling is logged once per track, static);
 * ``/tracks/{id}/posterior/{grammar}``: the activity posterior, one scalar per grammar;
-* ``/camera/tracks``: `rr.Boxes2D` of the step's tracks labelled with their ids, the
-  attended ones in `ATTENDED` colour once the step's `AttentionDecision` is known;
+* ``/camera/tracks``: `rr.Boxes2D` of the step's tracks labelled with their ids, each in
+  its track's colour (`track_color`, shared with its lines), the attended ones drawn
+  thicker and labelled "attended" once the step's `AttentionDecision` is known;
+* ``/tracks/{id}/look``: a point on the track's MI line at each step it was attended;
 * ``/log/decisions``: `rr.TextLog` of every decision and every `TrackEnded` (with its
   Viterbi symbols);
 * ``/camera/image``: the preview (`Image` on ``keys.preview``), placed by a transform over
@@ -16,9 +18,12 @@
 * ``/crops/attended``: the latest crop of an attended window (``keys.crops``).
 
 `blueprint(track_ids)` is the default layout: the camera view and the attended crop on the
-left, a TimeSeriesView of entropies and one of mutual information on the right. Entity path
-filters only take wildcards at the end, so the series views list each track's paths;
-`ViewerLog` re-sends the blueprint when a new track appears (``send_blueprints=True``).
+left, a TimeSeriesView of entropies and one of mutual information on the right, each
+showing the last `WINDOW_STEPS` steps (a long session stays readable and cheap to draw)
+without a legend (with dozens of tracks it covered the data; a line's colour is its
+box's, and hovering names it). Entity path filters only take wildcards at the end, so
+the series views list each track's paths; `ViewerLog` re-sends the blueprint when a new
+track appears (``send_blueprints=True``).
 """
 
 from __future__ import annotations
@@ -39,13 +44,26 @@ CROP = "/crops/attended"
 _MEDIA = {"jpeg": "image/jpeg", "png": "image/png"}
 _RAW = {"mono8": ("L", 1), "rgb8": ("RGB", 3), "bgr8": ("BGR", 3)}
 SERIES = ("entropy", "expected_entropy", "mutual_information")
-ATTENDED = (255, 80, 40)
-UNATTENDED = (90, 160, 255)
-_STYLE = {
-    "entropy": ((90, 160, 255), 2.0),
-    "expected_entropy": ((160, 160, 160), 1.0),
-    "mutual_information": ((255, 80, 40), 2.0),
-}
+LOOK = "look"
+#: Steps of history the series views show (relative to the time cursor).
+WINDOW_STEPS = 300
+#: Matplotlib's tab10: neighbouring track ids get colours far apart.
+PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
+#: Box outline half-widths (px): attended windows stand out without another colour.
+ATTENDED_RADIUS = 4.0
+RADIUS = 1.5
+#: Line width per series; expected entropy is drawn in a paler shade of the track's colour.
+_WIDTH = {"entropy": 2.0, "expected_entropy": 1.0, "mutual_information": 2.0}
+
+
+def track_color(track_id: int) -> tuple[int, int, int]:
+    """The colour of a track's box and lines."""
+    return PALETTE[track_id % len(PALETTE)]
+
+
+def _paler(color: tuple[int, int, int]) -> tuple[int, int, int]:
+    return tuple((c + 255) // 2 for c in color)
 
 
 def track_path(track_id: int, what: str) -> str:
@@ -55,7 +73,11 @@ def track_path(track_id: int, what: str) -> str:
 def blueprint(track_ids: Iterable[int] = ()) -> rrb.Blueprint:
     ids = sorted(set(track_ids))
     entropy = [track_path(i, s) for i in ids for s in ("entropy", "expected_entropy")]
-    mi = [track_path(i, "mutual_information") for i in ids]
+    mi = [track_path(i, s) for i in ids for s in ("mutual_information", LOOK)]
+    recent = rrb.VisibleTimeRange(TIMELINE,
+                                  start=rrb.TimeRangeBoundary.cursor_relative(seq=-WINDOW_STEPS),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+    legend = rrb.PlotLegend(visible=False)
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
@@ -65,9 +87,11 @@ def blueprint(track_ids: Iterable[int] = ()) -> rrb.Blueprint:
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(origin="/tracks", contents=entropy or [],
-                                   name="entropy (bits)"),
+                                   name="entropy (bits)", plot_legend=legend,
+                                   time_ranges=recent),
                 rrb.TimeSeriesView(origin="/tracks", contents=mi or [],
-                                   name="mutual information (bits)"),
+                                   name="mutual information (bits), points: looks",
+                                   plot_legend=legend, time_ranges=recent),
             ),
         ),
         collapse_panels=False,
@@ -107,8 +131,10 @@ class ViewerLog:
         self.rec.log(CAMERA, rr.Boxes2D(
             mins=[(b.bbox_xywh_px[0], b.bbox_xywh_px[1]) for b in boxes],
             sizes=[(b.bbox_xywh_px[2], b.bbox_xywh_px[3]) for b in boxes],
-            labels=[str(b.track_id) for b in boxes],
-            colors=[ATTENDED if b.track_id in attended else UNATTENDED for b in boxes],
+            labels=[f"{b.track_id} attended" if b.track_id in attended else str(b.track_id)
+                    for b in boxes],
+            colors=[track_color(b.track_id) for b in boxes],
+            radii=[ATTENDED_RADIUS if b.track_id in attended else RADIUS for b in boxes],
             show_labels=True,
         ))
         self.logged += 1
@@ -141,16 +167,25 @@ class ViewerLog:
         if msg.reason:
             text += f"; {msg.reason}"
         self.rec.log(DECISIONS, rr.TextLog(text, level="INFO"))
+        mi = {s.track_id: s.mutual_information_bits for s in msg.scores}
+        for track_id in msg.chosen_track_ids:  # the look, on the track's MI line
+            self._style(track_id)
+            self.rec.log(track_path(track_id, LOOK), rr.Scalars([mi.get(track_id, 0.0)]))
         self.logged += 1
 
     def _style(self, track_id: int) -> None:
         if track_id in self.styled:
             return
         self.styled.add(track_id)
+        color = track_color(track_id)
         for what in SERIES:
-            color, width = _STYLE[what]
+            shade = _paler(color) if what == "expected_entropy" else color
             self.rec.log(track_path(track_id, what), rr.SeriesLines(
-                colors=[color], widths=[width], names=[f"{track_id} {what}"]), static=True)
+                colors=[shade], widths=[_WIDTH[what]], names=[f"{track_id} {what}"]),
+                static=True)
+        self.rec.log(track_path(track_id, LOOK), rr.SeriesPoints(
+            colors=[color], markers=["circle"], marker_sizes=[5.0],
+            names=[f"{track_id} looked at"]), static=True)
         if self.send_blueprints:
             self.rec.send_blueprint(blueprint(self.styled))
 

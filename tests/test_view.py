@@ -69,9 +69,10 @@ def test_the_default_blueprint_lays_out_camera_crops_and_two_series_views():
     left, right = root.contents
     assert [v.origin for v in left.contents] == ["/camera", "/crops"]
     names = [v.name for v in right.contents]
-    assert names == ["entropy (bits)", "mutual information (bits)"]
+    assert names == ["entropy (bits)", "mutual information (bits), points: looks"]
     mi = right.contents[1]
-    assert list(mi.contents) == ["/tracks/1/mutual_information", "/tracks/2/mutual_information"]
+    assert list(mi.contents) == ["/tracks/1/mutual_information", "/tracks/1/look",
+                                 "/tracks/2/mutual_information", "/tracks/2/look"]
 
 
 def _image(step: int, track: int | None, frame_wh=(640, 360)) -> Image:

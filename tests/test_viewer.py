@@ -172,7 +172,7 @@ def test_end_to_end_the_saved_recording_has_every_track(router, zsession, small_
 
 
 def test_attended_boxes_are_coloured_whatever_arrives_first(tmp_path):
-    from stare.services.viewer_log import ATTENDED, CAMERA, UNATTENDED
+    from stare.services.viewer_log import ATTENDED_RADIUS, CAMERA, RADIUS, track_color
 
     path = tmp_path / "colours.rrd"
     rec = rr.RecordingStream("stare", recording_id="colours")
@@ -189,9 +189,37 @@ def test_attended_boxes_are_coloured_whatever_arrives_first(tmp_path):
         if chunk.entity_path == CAMERA and not chunk.is_static:
             batch = chunk.to_record_batch()
             rows += zip(batch.column("Boxes2D:labels").to_pylist(),
-                        batch.column("Boxes2D:colors").to_pylist(), strict=True)
+                        batch.column("Boxes2D:colors").to_pylist(),
+                        batch.column("Boxes2D:radii").to_pylist(), strict=True)
 
     def rgba(rgb):
         return (rgb[0] << 24) | (rgb[1] << 16) | (rgb[2] << 8) | 0xFF
 
-    assert rows == [(["1", "2"], [rgba(UNATTENDED), rgba(ATTENDED)])]
+    # each box in its track's colour (the colour of its lines), the attended one thicker
+    assert rows == [(["1", "2 attended"], [rgba(track_color(1)), rgba(track_color(2))],
+                     [RADIUS, ATTENDED_RADIUS])]
+    assert track_color(1) != track_color(2)
+
+
+def test_a_look_is_a_point_on_the_attended_tracks_mi_line(tmp_path):
+    from stare.schemas.messages import CandidateScore
+
+    path = tmp_path / "looks.rrd"
+    rec = rr.RecordingStream("stare", recording_id="looks")
+    rec.save(path)
+    viewer = ViewerLog(rec)
+    viewer.on_tracks(_tracks(3, [1, 2]))
+    viewer.on_decision(AttentionDecision(
+        camera_id="c", step=3, t_ns=0, policy="mmia", budget=1, chosen_track_ids=[2],
+        scores=[CandidateScore(track_id=1, score=0.1, mutual_information_bits=0.1),
+                CandidateScore(track_id=2, score=0.4, mutual_information_bits=0.4)]))
+    rec.flush()
+    rec.disconnect()
+    looks = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path.endswith("/look") and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            looks[chunk.entity_path] = list(zip(batch.column("step").to_pylist(),
+                                                batch.column("Scalars:scalars").to_pylist(),
+                                                strict=True))
+    assert looks == {"/tracks/2/look": [(3, [0.4])]}
