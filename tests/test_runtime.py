@@ -515,3 +515,13 @@ def test_the_fault_hook_variable_is_not_taken_for_an_unknown_setting():
     from stare.services.runtime.loop import FAULT_ENV
 
     assert FAULT_ENV in _NOT_SETTINGS
+
+
+def test_the_start_up_line_shows_only_what_differs_from_the_defaults():
+    from stare.services.attention import AttentionConfig
+    from stare.services.runtime.config import describe
+
+    config = AttentionConfig(connect=("tcp/127.0.0.1:1",), policy="random")
+    assert describe(config) == "connect=('tcp/127.0.0.1:1',) policy='random'"
+    assert describe(AttentionConfig()) == "all defaults"
+    assert "stats_interval=5.0" in describe(config, everything=True)

@@ -480,10 +480,15 @@ def config_or_exit(
         raise SystemExit(2) from None
 
 
-def describe(config: SessionConfig) -> str:
-    """One line of every setting, for the start-up log."""
-    return " ".join(f"{f.name}={getattr(config, f.name)!r}"
-                    for f in dataclasses.fields(config))
+def describe(config: SessionConfig, everything: bool = False) -> str:
+    """The settings that differ from their defaults (``everything``: all of them), for the
+    start-up log: one short line, not forty ``name=default`` pairs."""
+    shown = []
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if everything or f.default is dataclasses.MISSING or value != f.default:
+            shown.append(f"{f.name}={value!r}")
+    return " ".join(shown) or "all defaults"
 
 
 def limit_blas_threads() -> None:

@@ -357,6 +357,8 @@ class Service:
         self._timers.append(_Timer(self.config.heartbeat_interval, now, self._publish_heartbeat))
         self._timers.append(_Timer(self.config.stats_interval, now, self._publish_stats))
         log.info("%s/%s: live; %s", self.name, self.instance, describe(self.config))
+        log.debug("%s/%s: every setting: %s", self.name, self.instance,
+                  describe(self.config, everything=True))
 
     def _run_timers(self, now: float) -> None:
         for timer in self._timers:
