@@ -26,6 +26,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+from stare.loop.base import StepClock
 from stare.loop.simdetector import derived_seed
 from stare.schemas import keys
 from stare.schemas.messages import ActivityBelief, StepTracks
@@ -65,6 +66,7 @@ class AttentionShell:
         self.belief_step: dict[int, int] = {}  # track -> step of its newest belief
         self.waiting: list[tuple[StepTracks, set[int], float]] = []
         self.last_step: int | None = None
+        self.clock = StepClock()
 
     def _new_handler(self):
         from stare.attention.policies import make_policy
@@ -81,6 +83,12 @@ class AttentionShell:
             self.handler = self._new_handler()
             self.previous, self.waiting = set(), []
             self.belief_step.clear()
+            self.clock.restart()
+        if self.clock.check(msg.step) == "future":  # see stare.loop.base.StepClock
+            self.svc.count("future_tracks")
+            log.warning("%s: refused the tracks of step %d: more than %d steps past the "
+                        "newest (%d)", NAME, msg.step, self.clock.max_ahead, self.clock.newest)
+            return
         self.last_step = msg.step
         live = {t.track_id for t in msg.tracks}
         self.waiting.append((msg, live & self.previous, time.monotonic()))

@@ -19,6 +19,10 @@ chosen track this shard owns (shard ``I`` of ``N`` owns ``track_id % N == I``), 
 ``step_timeouts``: the step is finished with the missing observations missing). Steps
 are finished in order; a later step that is ready finishes the earlier ones first.
 A ``StepTracks`` of step 0 after a finished stream starts a new stream (fresh beliefs).
+A step more than 64 past the newest one is refused, counted (``future_tracks``) and
+logged (`stare.loop.base.StepClock`): one forged message must not make every later
+step look late; a step at or before the last finished one is counted in ``late_tracks``
+and logged.
 
 ``--confusion detector`` (default) models the simulated detector's substitutions with
 ``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does;
@@ -34,6 +38,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+from stare.loop.base import StepClock
 from stare.schemas import keys
 from stare.schemas.messages import (
     ActionLikelihoods,
@@ -124,6 +129,7 @@ class ParserShell:
         self.wanted: dict[int, set[int]] = {}  # step -> chosen ids owned here
         self.got: dict[int, set[int]] = {}  # step -> ids with an observation
         self.finished: int | None = None
+        self.clock = StepClock()
 
     def owns(self, track_id: int) -> bool:
         return self.handler.owns(track_id)
@@ -134,8 +140,16 @@ class ParserShell:
             self.handler = self._new_handler()
             self.tracks.clear()  # the decisions and observations that came are the new ones
             self.finished = None
+            self.clock.restart()
+        if self.clock.check(msg.step) == "future":
+            self.svc.count("future_tracks")
+            log.warning("%s: refused the tracks of step %d: more than %d steps past the "
+                        "newest (%d)", NAME, msg.step, self.clock.max_ahead, self.clock.newest)
+            return
         if self.finished is not None and msg.step <= self.finished:
             self.svc.count("late_tracks")
+            log.warning("%s: dropped the tracks of step %d: step %d is already finished",
+                        NAME, msg.step, self.finished)
             return
         self.handler.on_tracks(msg)
         self.tracks[msg.step] = (msg, time.monotonic())

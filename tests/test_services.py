@@ -304,3 +304,39 @@ def test_parser_finishes_earlier_steps_first_and_times_out():
     shell.try_finish()
     assert _done_steps(svc) == [0, 1, 2]
     assert svc.counts == {"step_timeouts": 1}
+
+
+def test_a_far_future_step_is_refused_and_the_stream_goes_on():
+    svc, shell = _shell()
+    shell.on_tracks(_tracks(0, [1]))
+    shell.on_decision(_decision(0, []))
+    shell.on_tracks(_tracks(100_000, [1]))  # forged: adopting it would make step 1 late
+    assert svc.counts.get("future_tracks") == 1
+    shell.on_tracks(_tracks(1, [1]))
+    shell.on_decision(_decision(1, []))
+    assert _done_steps(svc) == [0, 1] and "late_tracks" not in svc.counts
+
+
+def test_the_step_clock_refuses_only_what_is_far_ahead():
+    from stare.loop.base import StepClock
+
+    clock = StepClock(max_ahead=3)
+    assert [clock.check(s) for s in (10, 13, 17, 12, 16)] == ["ok", "ok", "future", "ok", "ok"]
+    assert clock.newest == 16
+    clock.restart()
+    assert clock.check(0) == "ok" and clock.newest == 0
+    with pytest.raises(ValueError, match="max_ahead"):
+        StepClock(max_ahead=0)
+
+
+def test_the_attention_refuses_a_far_future_step_too():
+    from stare.services.attention import AttentionConfig, AttentionShell
+
+    svc = _FakeService()
+    shell = AttentionShell(svc, AttentionConfig(camera="c", policy="round-robin",
+                                                belief_wait=0.0))
+    shell.on_tracks(_tracks(0, [1]))
+    shell.on_tracks(_tracks(100_000, [1]))
+    shell.on_tracks(_tracks(1, [1]))
+    assert svc.counts.get("future_tracks") == 1
+    assert [m.step for _, m in svc.published if isinstance(m, AttentionDecision)] == [0, 1]

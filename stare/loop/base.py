@@ -39,3 +39,32 @@ class _Counters:
     def as_dict(self) -> dict[str, int | None]:
         return {"received": self.received, "published": self.published,
                 "dropped": self.dropped, "last_step": self.last_step}
+
+
+class StepClock:
+    """A consumer's view of the stream's own step clock: which ``StepTracks`` steps to take.
+
+    A step more than ``max_ahead`` past the newest one taken is refused (`check` returns
+    ``"future"``): adopting it would make every later real step look late, so one forged
+    or corrupted message would stall the loop. The first step is taken whatever it is (a
+    consumer may join a running stream); a consumer that takes a step 0 as a new stream
+    calls `restart`.
+    """
+
+    def __init__(self, max_ahead: int = 64) -> None:
+        if isinstance(max_ahead, bool) or not isinstance(max_ahead, int) or max_ahead < 1:
+            raise ValueError(f"max_ahead must be a positive integer, got {max_ahead!r}")
+        self.max_ahead = max_ahead
+        self.newest: int | None = None
+
+    def check(self, step: int) -> str:
+        """``"ok"`` (taken) or ``"future"`` (refused); a step at or behind the newest is
+        ``"ok"`` here: whether it is late is the consumer's own business."""
+        if self.newest is not None and step > self.newest + self.max_ahead:
+            return "future"
+        self.newest = step if self.newest is None else max(self.newest, step)
+        return "ok"
+
+    def restart(self) -> None:
+        """The stream starts again (a step 0 after its final step): forget its clock."""
+        self.newest = None
