@@ -1,10 +1,10 @@
 # The attention loop of virat-annotations.yaml with access control: mutual TLS, a
-# user and password per node, and an ACL on the router (see README.md, "Access control").
+# user and password per node, and an ACL on the router (see docs/deployment.md).
 #
 #   stare run pipelines/secure-example.yaml --set annotations.annotations=DIR
 #
 # It expects the certificates and secrets in ../secrets/ (relative to this file; keep
-# that directory out of version control); README.md shows how to make them. `stare run`
+# that directory out of version control); docs/deployment.md shows how to make them. `stare run`
 # checks every file before it starts anything, gives the router `--security` this file
 # and each node its `--user`, `--password-file` and `--tls-*` flags. Only the password
 # *file* is ever named on a command line.

@@ -26,7 +26,7 @@
 # loop slows the video down instead of losing crops.
 #
 # The parser's detector model is the shipped model's confusion matrix measured on
-# held-out clips (models/svm-synthetic/confusion.csv; README.md, "Action detectors").
+# held-out clips (models/svm-synthetic/confusion.csv; docs/detectors.md).
 camera: cam0
 source: tracker
 nodes:
@@ -36,7 +36,7 @@ nodes:
       source: synth:seed=2,seconds=60,size=1280x720,fps=30
       rate: realtime
       step_frames: 15
-      preview_every: 2  # the tracker runs on every 2nd frame (README.md, "Pixel front end")
+      preview_every: 2  # the tracker runs on every 2nd frame (docs/frontend.md)
       preview_quality: 95
       frames: shm
       frames_every: 1
@@ -51,7 +51,7 @@ nodes:
     service: tracker
     parameters:
       tracking: live
-      person_model: ../models/person-windows  # `make person-model` (README.md, "Tracking")
+      person_model: ../models/person-windows  # `make person-model` (docs/tracking.md)
       step_frames: ${ingest.step_frames}
       lockstep: true
       parser_shards: 2

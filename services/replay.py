@@ -26,8 +26,9 @@ Timing: ``--speed X`` replays at X times the recorded pace (the messages' receiv
 shard's ``BeliefsDone`` of the step just replayed is in (or ``--step-timeout`` s, logged
 and counted): the loop's own lockstep (`stare.services.annotations`), with the recording as
 the source. In every mode the replay first waits for the ``--wait-for`` services (as the
-annotation source does) and, when a parser is among them, for the last step's
-``BeliefsDone`` before it exits 0.
+annotation source does; by default the loop services whose heartbeats the recording holds
+for the camera, so a pixel recording waits for eptz and detector, not for a simdetector)
+and, when a parser is among them, for the last step's ``BeliefsDone`` before it exits 0.
 
 No silent loss: every key is published reliably with ``CongestionControl.BLOCK``, frames
 and previews included (unlike their live publishers, which drop): a replay is paced by
@@ -44,6 +45,7 @@ damaged or truncated file is replayed as far as it can be read and said so. Exit
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import sys
 import time
@@ -93,8 +95,8 @@ class ReplayConfig(ServiceConfig):
         10.0, "seconds to wait for the --wait-for services at start-up", min=0.0,
         max=3600.0)
     wait_for: tuple[str, ...] = setting(
-        ("attention", "simdetector", "parser"),
-        "services that must be live before the first message (repeatable; '' for none)")
+        (), "services that must be live before the first message (repeatable; '' for none; "
+            "default: the loop's services that were live in the recording)")
 
     def __post_init__(self) -> None:
         if not self.recording:
@@ -197,6 +199,34 @@ def check_recordings(config: ReplayConfig, select: Selection) -> set[str]:
     return topics
 
 
+#: Services a replay stands in for or that only watch: never waited for by default.
+_NOT_AWAITED = frozenset({"annotations", "ingest", "tracker", "replay", "recorder", "viewer"})
+#: What a replay waits for when the recording names no service (the annotation loop's).
+_FALLBACK_WAIT = ("attention", "simdetector", "parser")
+
+
+def recorded_services(paths: tuple[str, ...], camera: str) -> tuple[str, ...]:
+    """The loop services that published heartbeats for ``camera`` in the recordings
+    (instances named ``SERVICE-CAMERA``, parser shards ``...-N``), sources and observers
+    left out: what a replay into the same pipeline waits for. `_FALLBACK_WAIT` when the
+    recording holds no heartbeats (recorded with ``--keys``)."""
+    from stare.services.recording import info
+
+    found: set[str] = set()
+    for path in paths:
+        for channel in info(path).channels:
+            try:
+                parsed = keys.parse(channel.topic)
+            except ValueError:
+                continue
+            service, instance = parsed.fields.get("service"), parsed.fields.get("instance")
+            if parsed.kind != keys.Kind.HEARTBEAT or not isinstance(instance, str):
+                continue
+            if instance == f"{service}-{camera}" or instance.startswith(f"{service}-{camera}-"):
+                found.add(str(service))
+    return tuple(sorted(found - _NOT_AWAITED)) or _FALLBACK_WAIT
+
+
 def recorded(paths: tuple[str, ...], report: Report) -> Iterator[tuple[str, Any]]:
     """(topic, mcap message) of every readable message of ``paths`` in order; damage is
     noted in ``report``."""
@@ -294,6 +324,9 @@ class Replayer:
         if not topics:
             log.warning("%s: nothing to replay: no recorded key is selected", NAME)
         messages = recorded(config.recording, self.report)
+        if not config.wait_for:
+            config = dataclasses.replace(
+                config, wait_for=recorded_services(config.recording, config.camera))
         _wait_for_peers(self.svc, config)
         factor = config.factor
         log.info("%s: replaying %s (%s)", NAME, ", ".join(config.recording),

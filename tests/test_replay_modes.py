@@ -149,3 +149,23 @@ def test_eval_on_a_recording_cut_short_scores_the_steps_it_has(tmp_path):
     live = {i for s in range(12) for i in source.live_at(s)}
     assert sorted(t["track_id"] for t in seed["tracks"]) == sorted(live)
     assert seed["track_steps"] == sum(len(source.live_at(s)) for s in range(12))
+
+
+def test_the_replay_waits_for_the_services_the_recording_saw(tmp_path):
+    from stare.schemas.messages import Heartbeat
+    from stare.services.replay import recorded_services
+
+    path = tmp_path / "beats.mcap"
+    f = McapFile(path, 1024 * 1024)
+    for service, instance in (("eptz", "eptz-cam0"), ("parser", "parser-cam0-1"),
+                              ("tracker", "tracker-cam0"), ("detector", "detector-other"),
+                              ("recorder", "recorder-cam0")):
+        beat = Heartbeat(service=service, instance=instance, t_ns=1, pid=1, step=0)
+        f.write(keys.heartbeat(service, instance), codec.encode(beat), 1, 1)
+    f.finish()
+    # the pixel loop's services on this camera; not the tracker (replayed), nor the
+    # recorder, nor another camera's detector
+    assert recorded_services((str(path),), "cam0") == ("eptz", "parser")
+    empty = tmp_path / "none.mcap"
+    McapFile(empty, 1024 * 1024).finish()
+    assert recorded_services((str(empty),), "cam0") == ("attention", "simdetector", "parser")
