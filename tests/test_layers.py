@@ -55,23 +55,26 @@ def test_the_contracts_hold(staged):
     assert "broken" not in result.stdout.lower().replace("0 broken", "")
 
 
-def test_a_service_import_in_the_library_breaks_the_contracts(staged, tmp_path):
+def _lint_with(staged: Path, tmp_path: Path, module: str, line: str) -> str:
+    """lint-imports' output on a copy of the tree with ``line`` added to ``module``; the
+    check must fail."""
     tree = shutil.copytree(staged, tmp_path / "tree")
-    model = tree / "stare" / "grammar" / "model.py"
-    model.write_text(model.read_text() + "\nimport stare.services.launcher  # noqa\n")
+    path = tree.joinpath(*module.split(".")).with_suffix(".py")
+    path.write_text(path.read_text() + f"\n{line}  # noqa\n")
     result = _lint(tree)
-    assert result.returncode != 0
-    assert "stare.grammar is not allowed to import stare.services" in result.stdout
-    assert "The library never imports the shells" in result.stdout
+    assert result.returncode != 0, result.stdout
+    return result.stdout
+
+
+def test_a_service_import_in_the_library_breaks_the_contracts(staged, tmp_path):
+    out = _lint_with(staged, tmp_path, "stare.grammar.model", "import stare.services.launcher")
+    assert "stare.grammar is not allowed to import stare.services" in out
+    assert "The library never imports the shells" in out
 
 
 def test_an_import_circle_breaks_the_contracts(staged, tmp_path):
-    tree = shutil.copytree(staged, tmp_path / "tree")
-    video = tree / "stare" / "vision" / "video.py"
-    video.write_text(video.read_text() + "\nimport stare.vision.sources  # noqa\n")
-    result = _lint(tree)
-    assert result.returncode != 0
-    assert "No cycles are allowed in stare.vision" in result.stdout
+    out = _lint_with(staged, tmp_path, "stare.vision.video", "import stare.vision.sources")
+    assert "No cycles are allowed in stare.vision" in out
 
 
 def test_every_package_folder_is_installed():
