@@ -10,7 +10,9 @@ Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
         ``keys.track_ended(camera)`` (`TrackEnded`), ``keys.preview(camera)`` and
         ``keys.crops_all(camera)`` (`Image`); all with droppable queues (oldest dropped
         when full): viewing never slows the loop down.
-Writes: nothing but its heartbeat and stats (``extra``: messages logged per kind).
+Writes: nothing but its heartbeat and stats (``extra``: messages logged per kind,
+        ``lag_ms_p50``/``lag_ms_p99``: how long after publishing they were logged,
+        ``previews_skipped``: previews over ``--preview-hz``).
 
 What is logged where is `stare.services.viewer_log`. Modes (exactly one):
 
@@ -56,6 +58,12 @@ class ViewerConfig(ServiceConfig):
     queue_droppable: int = setting(
         1000, "queue length per subscription (oldest dropped when full)", min=1,
         max=100_000)
+    preview_hz: float = setting(
+        5.0, "previews drawn per second at most (0: every one); they are most of the data",
+        min=0.0, max=1000.0)
+    server_memory: str = setting(
+        "512MiB", "--serve: history the gRPC server keeps for late joiners (oldest dropped; "
+                  "newest sent first)", pattern=r"[0-9]+(\.[0-9]+)?(B|KiB|MiB|GiB|%)")
 
     def __post_init__(self) -> None:
         modes = [m for m, on in (("--save", bool(self.save)), ("--serve", self.serve),
@@ -76,7 +84,8 @@ def open_recording(config: ViewerConfig):
     if config.save:
         rec.save(config.save, default_blueprint=blueprint())
     elif config.serve:
-        grpc = rec.serve_grpc(grpc_port=config.grpc_port, default_blueprint=blueprint())
+        grpc = rec.serve_grpc(grpc_port=config.grpc_port, default_blueprint=blueprint(),
+                              server_memory_limit=config.server_memory, newest_first=True)
         rr.serve_web_viewer(web_port=config.web_port, open_browser=config.open_browser,
                             connect_to=grpc)
         urls = [f"gRPC: {grpc}",
@@ -108,6 +117,18 @@ def make_setup(config: ViewerConfig, viewer):
             (keys.crops_all(cam), "crops", viewer.on_image, Image),
         ):
             svc.subscribe(key, counted(kind, fn), type_, droppable=True)
+        shown: dict[str, float] = {}
+
+        def report_lag() -> None:  # extra counters add up: send the change
+            lag = viewer.lag_ms()
+            values = {"previews_skipped": float(viewer.previews_skipped)}
+            if lag is not None:
+                values.update(lag_ms_p50=lag[0], lag_ms_p99=lag[1])
+            for name, value in values.items():
+                svc.count(name, value - shown.get(name, 0.0))
+                shown[name] = value
+
+        svc.every(1.0, report_lag)
         log.info("%s: viewing camera %s", NAME, cam)
 
     return setup
@@ -128,7 +149,7 @@ def main(config: ViewerConfig) -> int:
         print(f"{NAME}: {url}", flush=True)
     if config.save:
         print(f"{NAME}: saving to {config.save}", flush=True)
-    viewer = ViewerLog(rec, send_blueprints=True)
+    viewer = ViewerLog(rec, send_blueprints=True, preview_hz=config.preview_hz)
     try:
         return run_service(NAME, config, make_setup(config, viewer))
     finally:

@@ -17,6 +17,11 @@
   the part of the full frame it shows, so the boxes (full-frame px) fall on the people;
 * ``/crops/attended``: the latest crop of an attended window (``keys.crops``).
 
+Keeping up: previews come at the video's pace (15 per second at 30 fps, every 2nd frame)
+and are most of what a viewer draws and a late joiner downloads, so at most
+``preview_hz`` of them per second of publish time are logged (0: all). `lag_ms` gives
+how far behind the messages' publish times the logging runs (p50, p99 of the last 256).
+
 `blueprint(track_ids)` is the default layout: the camera view and the attended crop on the
 left, a TimeSeriesView of entropies and one of mutual information on the right, each
 showing the last `WINDOW_STEPS` steps (a long session stays readable and cheap to draw)
@@ -28,7 +33,9 @@ track appears (``send_blueprints=True``).
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import rerun as rr
@@ -113,9 +120,17 @@ def image_archetype(msg: Image):
 class ViewerLog:
     """Logs loop messages on ``rec``; every ``on_*`` method is one message."""
 
-    def __init__(self, rec: rr.RecordingStream, *, send_blueprints: bool = False) -> None:
+    def __init__(self, rec: rr.RecordingStream, *, send_blueprints: bool = False,
+                 preview_hz: float = 0.0, clock: Callable[[], int] = time.time_ns) -> None:
+        if not preview_hz >= 0:
+            raise ValueError(f"preview_hz must be >= 0, got {preview_hz!r}")
         self.rec = rec
         self.send_blueprints = send_blueprints
+        self.preview_gap_ns = int(1e9 / preview_hz) if preview_hz else 0
+        self.last_preview_ns: int | None = None
+        self.previews_skipped = 0
+        self._clock = clock
+        self._lags: deque[float] = deque(maxlen=256)
         self.styled: set[int] = set()
         self.posterior_styled: set[tuple[int, str]] = set()
         self.tracks: dict[int, StepTracks] = {}  # step -> its tracks (until decided)
@@ -124,6 +139,17 @@ class ViewerLog:
 
     def _at(self, step: int) -> None:
         self.rec.set_time(TIMELINE, sequence=step)
+
+    def _lag(self, t_ns: int) -> None:
+        self._lags.append(max(0.0, (self._clock() - t_ns) / 1e6))
+
+    def lag_ms(self) -> tuple[float, float] | None:
+        """(p50, p99) of how long after publishing the last messages were logged, in ms;
+        None before the first."""
+        if not self._lags:
+            return None
+        p50, p99 = np.percentile(np.fromiter(self._lags, float), [50, 99])
+        return float(p50), float(p99)
 
     def _boxes(self, msg: StepTracks, attended: set[int]) -> None:
         self._at(msg.step)
@@ -140,6 +166,7 @@ class ViewerLog:
         self.logged += 1
 
     def on_tracks(self, msg: StepTracks) -> None:
+        self._lag(msg.t_ns)
         if msg.step == 0:  # a new stream (its step-0 decision may already be here)
             self.tracks.clear()
             self.decided = {0: self.decided[0]} if 0 in self.decided else {}
@@ -151,6 +178,7 @@ class ViewerLog:
             del self.decided[old]
 
     def on_decision(self, msg: AttentionDecision) -> None:
+        self._lag(msg.t_ns)
         chosen = set(msg.chosen_track_ids)
         tracks = self.tracks.pop(msg.step, None)
         if tracks is not None:
@@ -190,6 +218,7 @@ class ViewerLog:
             self.rec.send_blueprint(blueprint(self.styled))
 
     def on_belief(self, msg: ActivityBelief) -> None:
+        self._lag(msg.t_ns)
         self._style(msg.track_id)
         self._at(msg.step)
         i = msg.track_id
@@ -209,6 +238,13 @@ class ViewerLog:
         """A preview (under the boxes) or a crop (the latest attended window)."""
         if msg.final or not msg.data:  # the ingest's end-of-stream marker has no pixels
             return
+        if msg.track_id is None and self.preview_gap_ns:
+            if self.last_preview_ns is not None and \
+                    0 <= msg.t_ns - self.last_preview_ns < self.preview_gap_ns:
+                self.previews_skipped += 1
+                return
+            self.last_preview_ns = msg.t_ns
+        self._lag(msg.t_ns)
         self._at(msg.step)
         if msg.track_id is None:
             x, y, w, _ = msg.region_xywh_px
@@ -221,6 +257,7 @@ class ViewerLog:
         self.logged += 1
 
     def on_ended(self, msg: TrackEnded) -> None:
+        self._lag(msg.t_ns)
         self._at(msg.step)
         symbols = msg.viterbi_symbols.get(msg.best, [])
         posterior = dict(zip(msg.grammars, msg.final_posterior, strict=True))

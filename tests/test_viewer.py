@@ -223,3 +223,28 @@ def test_a_look_is_a_point_on_the_attended_tracks_mi_line(tmp_path):
                                                 batch.column("Scalars:scalars").to_pylist(),
                                                 strict=True))
     assert looks == {"/tracks/2/look": [(3, [0.4])]}
+
+
+def test_previews_are_thinned_to_preview_hz_and_the_lag_is_measured(tmp_path):
+    import msgspec
+
+    from stare.schemas.messages import Image
+
+    rec = rr.RecordingStream("stare", recording_id="thin")
+    rec.save(tmp_path / "thin.rrd")
+    viewer = ViewerLog(rec, preview_hz=5.0, clock=lambda: 10**9 + 30_000_000)
+    preview = Image(camera_id="c", step=0, t_ns=0, frame_index=0,
+                    region_xywh_px=(0.0, 0.0, 4.0, 2.0), width_px=4, height_px=2,
+                    encoding="mono8", data=bytes(8))
+    # 15 previews a second for one second: a 5 Hz view keeps every third
+    for i in range(15):
+        t = i * 1_000_000_000 // 15
+        viewer.on_image(msgspec.structs.replace(preview, t_ns=t, frame_index=2 * i))
+    rec.flush()
+    rec.disconnect()
+    assert (viewer.logged, viewer.previews_skipped) == (5, 10)
+    # logged at 0, 0.2, ..., 0.8 s of publish time, all at 1.03 s: lags 1030 .. 230 ms
+    p50, p99 = viewer.lag_ms()
+    assert p50 == pytest.approx(630.0) and 830.0 < p99 <= 1030.0
+    with pytest.raises(ValueError, match="preview_hz"):
+        ViewerLog(rec, preview_hz=-1.0)
