@@ -83,8 +83,9 @@ class RecorderConfig(ServiceConfig):
     max_seconds: float = setting(
         0.0, "start a new file after this many seconds (0: no limit)", min=0.0, max=10**7)
     chunk_bytes: int = setting(
-        1024 * 1024, "uncompressed chunk size that finishes a chunk early",
-        min=1024, max=2**31 - 1)
+        1024 * 1024, "uncompressed chunk size that finishes a chunk early (at most 128 MiB: "
+        "readers refuse chunks past 256 MiB, stare.services.mcap_walk)",
+        min=1024, max=128 * 1024 * 1024)
     queue_droppable: int = setting(
         256, "queue length per droppable kind of key (oldest dropped when full)",
         min=1, max=100_000)
@@ -154,8 +155,10 @@ class McapFile:
         self.path = path
         self.started = time.monotonic()
         self._stream: IO[bytes] = path.open("xb")
+        # the data section's CRC lets `recording info` tell a changed byte (a corrupted
+        # header, say) from a whole file without decompressing every chunk
         self._writer = Writer(self._stream, chunk_size=chunk_bytes,
-                              compression=CompressionType.ZSTD)
+                              compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile=PROFILE)
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}

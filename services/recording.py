@@ -1,10 +1,13 @@
 """Reading the recorder's MCAP files: what is in one (`info`) and how much survived (`check`).
 
-`info` reads the summary section (statistics, channels, schemas) of a finished file and
-falls back to a sequential `scan` when there is none (a recorder killed mid-session).
-`scan` reads records in order with the non-seeking reader and stops at the first damaged
-or missing byte, saying where; it never raises for bad data, only for a missing file.
-`iter_messages` iterates the messages that can be read, with their channel topic;
+`info` reads the summary section (statistics, channels, schemas) of a finished file once
+its framing checks out (the leading magic and header, the data section's CRC when the
+writer stored one) and falls back to a sequential `scan` otherwise (a recorder killed
+mid-session, a damaged file). `scan` reads every record in order through
+`stare.services.mcap_walk`: within size limits (a chunk that would expand past them is
+refused before it is decompressed), past damage (reading resumes at the next good
+chunk), each damaged stretch noted; it never raises for bad data, only for a missing
+file. `iter_messages` iterates the messages that can be read, with their channel topic;
 `read_tracks` hands them to `stare.evaluation.recording` (``stare eval --recording``).
 
 No zenoh here: these work offline, on any machine with the file.
@@ -18,12 +21,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import EndOfFile
 from mcap.reader import make_reader
-from mcap.records import Channel, Footer, Message, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Header, Message, Schema
 
 from stare.evaluation.recording import RecordedTracks, collect_tracks
+from stare.services.mcap_walk import MAGIC, Damage, Limits, WalkState, walk
 
 
 @dataclass(frozen=True)
@@ -44,10 +46,27 @@ class Recording:
     messages: int = 0
     start_ns: int | None = None  # log times of the first and last message
     end_ns: int | None = None
-    whole: bool = True  # read to the footer (scan), or summary present (info)
-    error: str | None = None  # why reading stopped, when it did
-    stopped_at: int | None = None  # bytes read successfully
+    whole: bool = True  # read to the footer undamaged (scan), or summary present (info)
+    error: str | None = None  # the first damage, or "no footer"
+    stopped_at: int | None = None  # where the last good record ends
     size: int = 0
+    damage: list[Damage] = field(default_factory=list)  # every damaged stretch, in order
+    unknown_channel: int = 0  # messages whose channel record was lost with a chunk
+    footer: bool = False
+
+    def damage_lines(self) -> list[str]:
+        """What was lost, one line each (empty for a whole file)."""
+        lines = [str(d) for d in self.damage]
+        if not self.footer:
+            lines.append(f"no footer: the file ends at byte {self.size} "
+                         f"(the last good record ends at byte {self.stopped_at})")
+        if self.unknown_channel:
+            lines.append(f"{self.unknown_channel} messages left out: their channel was "
+                         "defined in a lost chunk")
+        return lines
+
+    def damaged_text(self) -> str:
+        return "; ".join(self.damage_lines())
 
     @property
     def duration_s(self) -> float:
@@ -73,13 +92,14 @@ def info(path: str | Path) -> Recording:
     size = path.stat().st_size
     try:
         with path.open("rb") as f:
-            summary = make_reader(f).get_summary()
+            summary = make_reader(f).get_summary() if _framing_ok(f, size) else None
     except Exception:  # truncated or damaged: no usable summary
         summary = None
     if summary is None or summary.statistics is None:
         return scan(path)
     stats = summary.statistics
-    rec = Recording(str(path), messages=stats.message_count, size=size, stopped_at=size)
+    rec = Recording(str(path), messages=stats.message_count, size=size, stopped_at=size,
+                    footer=True)
     if stats.message_count:
         rec.start_ns, rec.end_ns = stats.message_start_time, stats.message_end_time
     rec.channels = _channel_infos(summary.channels, summary.schemas,
@@ -87,32 +107,76 @@ def info(path: str | Path) -> Recording:
     return rec
 
 
+_CHUNK_BYTES = 1 << 20
+
+
+def _framing_ok(f, size: int) -> bool:
+    """The leading magic and header record parse, and the data section's CRC (if the
+    writer stored one) matches: a summary is trusted only then, since it alone cannot
+    tell that a byte before it changed."""
+    import struct
+    import zlib
+    from io import BytesIO
+
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import DataEnd, Footer
+
+    head = f.read(len(MAGIC) + 9)
+    if len(head) < len(MAGIC) + 9 or head[:len(MAGIC)] != MAGIC or head[len(MAGIC)] != 1:
+        return False
+    (length,) = struct.unpack_from("<Q", head, len(MAGIC) + 1)
+    if length > min(size, 1 << 20):
+        return False
+    try:
+        Header.read(ReadDataStream(BytesIO(f.read(length))))
+        f.seek(size - len(MAGIC) - 20)
+        footer = Footer.read(ReadDataStream(f))
+        if footer.summary_start == 0:
+            return True  # no summary: the caller scans anyway
+        # the data end record sits just before the summary (13 bytes: opcode, length, crc)
+        f.seek(footer.summary_start - 13)
+        if f.read(9) != bytes([0x0F]) + struct.pack("<Q", 4):
+            return False
+        data_end = DataEnd.read(ReadDataStream(f))
+    except Exception:
+        return False
+    if not data_end.data_section_crc:
+        return True
+    f.seek(0)
+    crc, left = 0, footer.summary_start - 13
+    while left > 0:
+        piece = f.read(min(left, _CHUNK_BYTES))
+        if not piece:
+            return False
+        crc, left = zlib.crc32(piece, crc), left - len(piece)
+    return crc == data_end.data_section_crc
+
+
 def _records(path: Path, rec: Recording) -> Iterator[Any]:
-    """Records in file order, stopping quietly (noted in ``rec``) at the first bad byte."""
-    rec.size = path.stat().st_size
-    with path.open("rb") as f:
-        reader = StreamReader(f, validate_crcs=True)
-        records = reader.records
-        rec.stopped_at = 0
-        while True:
-            try:
-                record = next(records)
-            except StopIteration:
-                break
-            except EndOfFile:
-                rec.whole = False
-                rec.error = "the end of the file (truncated: no footer)"
-                return
-            except Exception as exc:  # bad CRC, garbage: what we have is it
-                rec.whole = False
-                rec.error = f"{type(exc).__name__}: {exc}".rstrip(": ")
-                return
-            rec.stopped_at = f.tell()
-            yield record
-        rec.stopped_at = f.tell()
-        if rec.stopped_at != rec.size:
-            rec.whole = False
-            rec.error = f"{rec.size - rec.stopped_at} bytes after the end magic"
+    """Records in file order, past damage (noted in ``rec``)."""
+    state = WalkState(limits=Limits.from_environment())
+    rec.damage = state.damage  # the same list: iter_messages looks at it as it goes
+    try:
+        yield from walk(path, state)
+    finally:
+        rec.size, rec.damage, rec.footer = state.size, state.damage, state.footer
+        rec.stopped_at = state.good_end
+        rec.whole = state.footer and not state.damage
+        if state.damage:
+            rec.error = state.damage[0].reason
+        elif not state.footer:
+            rec.error = "no footer (truncated, or the recorder was stopped)"
+
+
+def _fallback_channels(path: Path) -> dict[int, Channel]:
+    """The summary's channels, for messages whose chunk of channel records was lost; {}
+    without a readable summary."""
+    try:
+        with path.open("rb") as f:
+            summary = make_reader(f).get_summary()
+    except Exception:
+        return {}
+    return dict(summary.channels) if summary is not None else {}
 
 
 def iter_messages(path: str | Path, rec: Recording | None = None
@@ -122,13 +186,19 @@ def iter_messages(path: str | Path, rec: Recording | None = None
     path = Path(path)
     rec = rec if rec is not None else Recording(str(path))
     channels: dict[int, Channel] = {}
+    fallback: dict[int, Channel] | None = None
     for record in _records(path, rec):
         if isinstance(record, Channel):
             channels[record.id] = record
         elif isinstance(record, Message):
             channel = channels.get(record.channel_id)
-            if channel is not None:
-                yield channel.topic, record
+            if channel is None and rec.damage:  # its channel record may have been lost
+                fallback = _fallback_channels(path) if fallback is None else fallback
+                channel = fallback.get(record.channel_id)
+            if channel is None:
+                rec.unknown_channel += 1
+                continue
+            yield channel.topic, record
 
 
 def scan(path: str | Path) -> Recording:
@@ -138,7 +208,6 @@ def scan(path: str | Path) -> Recording:
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
     counts: dict[int, int] = {}
-    saw_footer = False
     for record in _records(path, rec):
         if isinstance(record, Schema):
             schemas[record.id] = record
@@ -150,11 +219,9 @@ def scan(path: str | Path) -> Recording:
             t = record.log_time
             rec.start_ns = t if rec.start_ns is None else min(rec.start_ns, t)
             rec.end_ns = t if rec.end_ns is None else max(rec.end_ns, t)
-        elif isinstance(record, Footer):
-            saw_footer = True
-    if not saw_footer and rec.whole:
-        rec.whole = False
-        rec.error = "no footer"
+    if rec.damage:  # channel records lost with a chunk: the summary may still name them
+        for cid, channel in _fallback_channels(path).items():
+            channels.setdefault(cid, channel)
     rec.channels = _channel_infos(channels, schemas, counts)
     return rec
 
@@ -180,4 +247,4 @@ def read_tracks(path: str | Path, camera: str | None = None) -> RecordedTracks:
     recorded = collect_tracks(str(path), pairs, camera)
     if rec.whole:
         return recorded
-    return dataclasses.replace(recorded, damaged=f"read up to byte {rec.stopped_at}: {rec.error}")
+    return dataclasses.replace(recorded, damaged=rec.damaged_text())

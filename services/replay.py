@@ -206,9 +206,8 @@ def recorded(paths: tuple[str, ...], report: Report) -> Iterator[tuple[str, Any]
         rec = Recording(path)
         yield from iter_messages(path, rec)
         if not rec.whole:
-            report.damaged.append(
-                f"{path} is damaged: read up to byte {rec.stopped_at} of {rec.size} "
-                f"({rec.error}); messages after that are not in the file")
+            report.damaged.append(f"{path} is damaged ({rec.size} bytes): "
+                                  f"{rec.damaged_text()}")
 
 
 class Replayer:

@@ -127,8 +127,8 @@ def log_recording(rec, paths: Sequence[str | Path], camera: str) -> ViewSummary:
             getattr(viewer, method)(msg)
             summary.logged[parsed.kind.value] += 1
         if not state.whole:
-            summary.damaged.append(f"{path} is damaged: shown up to byte {state.stopped_at} "
-                                   f"of {state.size} ({state.error})")
+            summary.damaged.append(f"{path} is damaged ({state.size} bytes), not all of it "
+                                   f"is shown: {state.damaged_text()}")
     summary.tracks = len(viewer.styled)
     rec.send_blueprint(blueprint(viewer.styled))
     return summary

@@ -170,7 +170,7 @@ def test_sigkill_loses_at_most_the_last_second(router, zsession, tmp_path, capsy
     assert old <= got
     assert main(["recording", "check", str(files[0])]) == 1
     text = capsys.readouterr().out
-    assert "recovered:" in text and "the last complete record ends at byte" in text
+    assert "recovered:" in text and "the last good record ends at byte" in text
 
 
 def test_rotation_by_max_bytes_keeps_every_message(router, zsession, tmp_path):

@@ -79,7 +79,7 @@ def test_check_recovers_the_whole_chunks_of_a_truncated_file(tmp_path, capsys, c
     assert main(["recording", "check", str(path)]) == 1
     out = capsys.readouterr().out
     assert f"recovered: {10 * chunk} messages" in out
-    assert "the last complete record ends at byte" in out
+    assert "the last good record ends at byte" in out
     assert info(path).messages == 10 * chunk  # info falls back to a scan
     assert main(["recording", "info", str(path)]) == 0
     assert "damaged" in capsys.readouterr().out
@@ -92,16 +92,24 @@ def test_check_of_an_unfinished_but_flushed_file(tmp_path, capsys):
     assert "recovered: 12 messages" in capsys.readouterr().out
 
 
-def test_check_of_a_corrupted_chunk_stops_before_it(tmp_path, capsys):
+def test_check_skips_a_corrupted_chunk_and_resumes_at_the_next(tmp_path, capsys):
     path = tmp_path / "c.mcap"
     _write(path, 30, flush_every=10)
     data = bytearray(path.read_bytes())
     data[_chunk_ends(path)[1] - 20] ^= 0xFF  # inside the second chunk's compressed data
     path.write_bytes(bytes(data))
     rec = scan(path)
-    assert not rec.whole and rec.messages == 10
+    # chunks 1 and 3 and the footer are read; chunk 2 is one damaged stretch
+    assert not rec.whole and rec.messages == 20 and rec.footer
+    assert len(rec.damage) == 1 and rec.damage[0].resumed
     assert main(["recording", "check", str(path)]) == 1
-    assert "Traceback" not in capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert "recovered: 20 messages" in captured.out
+    assert "skipped, resumed at the next good record" in captured.out
+    assert "Traceback" not in captured.err
+    # the messages of the chunks either side, in order
+    steps = [codec.decode_for_key(t, m.data).step for t, m in iter_messages(path)]
+    assert steps == list(range(10)) + list(range(20, 30))
 
 
 def test_check_of_garbage_and_of_a_missing_file(tmp_path, capsys):

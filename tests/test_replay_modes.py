@@ -85,7 +85,8 @@ def test_timed_replay_of_a_truncated_file_says_how_far_it_got(router, tmp_path):
     path.write_bytes(data[: len(data) // 3])
     run = _replay(router, str(path), "--speed", "20", "--keys", keys.tracks(CAMERA))
     assert run.returncode == 1, run.stdout + run.stderr
-    assert "is damaged: read up to byte" in run.stdout, run.stdout
+    assert "is damaged (" in run.stdout, run.stdout
+    assert "the last good record ends at byte" in run.stdout, run.stdout
     sent = int(run.stdout.split("sent ")[1].split()[0])
     skipped = int(run.stdout.split("skipped ")[1].split()[0])
     assert 0 < sent < 40 and 0 < skipped < 40  # the heartbeats are not selected

@@ -6,8 +6,11 @@
     stare recording check FILE    read as far as possible; how much survived
 
 ``check`` exits 0 when the file is whole, 1 when it is damaged or truncated but messages
-were recovered up to some point, 2 when nothing could be read (not an MCAP file, missing).
+were recovered (reading resumes at the next good chunk after each damaged stretch, and
+every stretch is listed), 2 when nothing could be read (not an MCAP file, missing).
 ``info`` exits 0 (a damaged file is scanned and shown as such), 2 for a missing file.
+Chunks and records past 256 MiB are refused as damage before they are decompressed
+(``STARE_MCAP_MAX_BYTES`` raises the limit).
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"stare recording: {exc.strerror or exc}: {args.file}", file=sys.stderr)
         return 2
+    except ValueError as exc:  # a bad STARE_MCAP_MAX_BYTES
+        print(f"stare recording: {exc}", file=sys.stderr)
+        return 2
     print(f"file: {rec.path} ({rec.size} bytes)")
     if args.action == "info":
         _print_channels(rec)
@@ -50,14 +56,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"time range: {format_ns(rec.start_ns)} .. {format_ns(rec.end_ns)} "
               f"({rec.duration_s:.3f} s)")
         if not rec.whole:
-            print(f"damaged: stopped at byte {rec.stopped_at} by {rec.error} "
-                  "(see `stare recording check`)")
+            _print_damage(rec)
+            print("(the counts are what could be read; see `stare recording check`)")
         return 0
     print(f"recovered: {rec.messages} messages on {len(rec.channels)} channels, "
           f"last at {format_ns(rec.end_ns)}")
     if rec.whole:
         print("whole: read to the footer")
         return 0
-    print(f"damaged: the last complete record ends at byte {rec.stopped_at} of {rec.size}; "
-          f"stopped by {rec.error}")
-    return 1 if rec.stopped_at else 2
+    _print_damage(rec)
+    return 1 if rec.messages or rec.stopped_at else 2
+
+
+def _print_damage(rec) -> None:
+    lines = rec.damage_lines()
+    print(f"damaged: {len(lines)} problem{'s' if len(lines) != 1 else ''} in {rec.size} bytes")
+    for line in lines:
+        print(f"damaged: {line}")

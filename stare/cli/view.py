@@ -7,7 +7,9 @@
 
 The same view as the live viewer (``python -m stare.services.viewer``): boxes, the attended
 window, per-track entropy and mutual-information series, posteriors, decisions. Exit
-status 0, 2 for bad usage or a recording that cannot be shown. rerun and mcap are
+status 0; 1 when a file is damaged (what could be read is shown, and what was lost is
+printed) or the output cannot be written; 2 for bad usage or a recording that cannot be
+shown. rerun and mcap are
 imported only when it runs.
 """
 
@@ -42,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     from stare.services.view_offline import ViewError, view  # rerun stays out of `import stare`
 
     try:
-        view(args.files, save=args.save, serve=args.serve, spawn=args.spawn,
+        summary = view(args.files, save=args.save, serve=args.serve, spawn=args.spawn,
              camera=args.camera, grpc_port=args.grpc_port, web_port=args.web_port,
              on_ready=lambda line: print(line, flush=True))
     except ViewError as exc:
@@ -50,5 +52,9 @@ def run(args: argparse.Namespace) -> int:
         return 2
     except (OSError, RuntimeError) as exc:  # unwritable output, a port in use, no viewer
         print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 1
+    if summary.damaged:  # shown as far as it goes, but not everything: say so in the status
+        print(f"{PROG}: {len(summary.damaged)} damaged file(s): the view is incomplete",
+              file=sys.stderr)
         return 1
     return 0
