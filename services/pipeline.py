@@ -152,16 +152,16 @@ def parse_pipeline(data: Any, path: str = "<pipeline>") -> Pipeline:
 
 
 def load_pipeline(path: str | Path) -> Pipeline:
-    import yaml
+    from stare.services.runtime import safe_yaml
 
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise PipelineError(f"cannot read {path}: {exc.strerror or exc}") from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise PipelineError(f"{path}: not valid YAML: {exc}") from None
+        data = safe_yaml.load(text, str(path))  # aliases, depth and size bounded
+    except safe_yaml.YamlLimitError as exc:
+        raise PipelineError(str(exc)) from None
     pipeline = parse_pipeline(data, str(path))
     return _absolute_paths(pipeline, Path(path).resolve().parent)
 

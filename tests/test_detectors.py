@@ -197,7 +197,7 @@ def test_missing_and_foreign_files_are_refused(saved, tmp_path):
 def test_pickled_or_tampered_arrays_are_refused(saved):
     arrays = dict(np.load(saved / "arrays.npz", allow_pickle=False))
     np.savez(saved / "arrays.npz", **{**arrays, "coef": np.array([object()], dtype=object)})
-    with pytest.raises(ModelError, match="unreadable arrays file"):
+    with pytest.raises(ModelError, match="'coef.npy' holds Python objects \\(never unpickled\\)"):
         load_detector(saved)
     np.savez(saved / "arrays.npz", **{**arrays, "coef": arrays["coef"][:, :3]})
     with pytest.raises(ModelError, match="array 'coef' has shape"):

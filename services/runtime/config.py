@@ -301,16 +301,16 @@ def _check(f: _Field, value: Any, source: str) -> None:
 
 
 def _read_yaml(path: str, fields: Mapping[str, _Field]) -> dict[str, tuple[Any, str]]:
-    import yaml
+    from stare.services.runtime import safe_yaml
 
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"cannot read config file {path}: {exc.strerror or exc}") from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        data = safe_yaml.load(text, path)  # aliases, depth and size bounded
+    except safe_yaml.YamlLimitError as exc:
+        raise ConfigError(str(exc)) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -327,14 +327,14 @@ def parse_security(data: Any, where: str = "security",
 
 def load_security_file(path: str | Path) -> Security:
     """The ``security:`` section of a pipeline (or any YAML) file, paths resolved."""
-    import yaml
+    from stare.services.runtime import safe_yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        data = safe_yaml.load(Path(path).read_text(encoding="utf-8"), str(path))
     except OSError as exc:
         raise SecurityError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise SecurityError(f"{path}: not valid YAML: {exc}") from None
+    except (safe_yaml.YamlLimitError, UnicodeDecodeError) as exc:
+        raise SecurityError(str(exc)) from None
     if not isinstance(data, dict) or "security" not in data:
         raise SecurityError(f"{path}: no top-level `security:` section")
     security = parse_security(data["security"], f"{path}: security")

@@ -34,6 +34,7 @@ import numpy as np
 
 from stare.vision.detectors.base import ActionDetector, ModelError
 from stare.vision.features import FeatureConfig
+from stare.vision.model_files import ModelFileError, check_npz, read_json
 
 __all__ = ["FORMAT", "MODEL_FILE", "ARRAYS_FILE", "CONFUSION_FILE", "READABLE", "VERSION",
            "load_detector", "read_model_json", "save_detector"]
@@ -94,8 +95,8 @@ def read_model_json(directory: str | os.PathLike) -> dict[str, Any]:
         raise ModelError(f"{path}: model file not found{hint}; train one with "
                          "`stare train-detector`")
     try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        meta = read_json(path)
+    except (OSError, ValueError) as exc:  # bad JSON or UTF-8, nested too deeply
         raise ModelError(f"{path}: not a readable JSON model file: {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise ModelError(f"{path}: not a {FORMAT} model (format "
@@ -147,6 +148,10 @@ def load_detector(directory: str | os.PathLike,
 def _read_arrays(path: Path, listed: Mapping[str, Any]) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise ModelError(f"{path}: arrays file not found (it belongs next to model.json)")
+    try:
+        check_npz(path)  # sizes from the headers: nothing is loaded past the limit
+    except ModelFileError as exc:
+        raise ModelError(str(exc)) from None
     try:
         with np.load(path, allow_pickle=False) as npz:
             arrays = {name: npz[name] for name in npz.files}

@@ -40,6 +40,8 @@ import cv2
 import numpy as np
 from scipy.special import expit
 
+from stare.vision.model_files import check_npz, read_json
+
 __all__ = ["MODEL_FORMAT", "PersonWindowModel", "PersonWindows", "blob_candidates",
            "candidate_windows", "map_integral", "suppress", "window_features",
            "default_model_dir", "feature_names"]
@@ -228,8 +230,8 @@ class PersonWindowModel:
                                  f"model.json and arrays.npz; train one with "
                                  f"`stare train-persons`)")
         try:
-            doc = json.loads(meta_path.read_text())
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            doc = read_json(meta_path)
+        except (OSError, ValueError) as exc:  # bad JSON or UTF-8, nested too deeply
             raise ValueError(f"{meta_path}: not readable JSON ({exc})") from None
         if not isinstance(doc, dict) or doc.get("kind") != "person-windows":
             raise ValueError(f"{meta_path}: not a person-window model (kind must be "
@@ -240,6 +242,7 @@ class PersonWindowModel:
         if doc.get("features") != feature_names():
             raise ValueError(f"{meta_path}: its features differ from this version's "
                              f"({len(feature_names())} named in feature_names()); retrain it")
+        check_npz(arrays_path)  # a ValueError naming the file and the limit, before loading
         try:
             with np.load(arrays_path, allow_pickle=False) as z:
                 arrays = {k: np.asarray(z[k], dtype=np.float64)
