@@ -3,7 +3,7 @@
 ::
 
     stare view FILE.mcap [NEXT.mcap ...] (--save OUT.rrd | --serve | --spawn)
-        [--camera CAM] [--grpc-port 9876] [--web-port 9090]
+        [--camera CAM] [--grpc-port 9876] [--web-port 9090] [--bind 127.0.0.1]
 
 Reads the recorder's files in order (rotated files one after another) and hands every
 message of one camera to `stare.services.viewer_log.ViewerLog`, exactly as the live viewer
@@ -12,7 +12,8 @@ message of one camera to `stare.services.viewer_log.ViewerLog`, exactly as the l
 Tracks, decisions, beliefs, ended tracks, previews and crops are shown; full frames are
 not (the preview is the camera view). A damaged file is shown as far as it can be read.
 
-No Zenoh here. ``--serve`` keeps serving until interrupted (Ctrl-C); ``--spawn`` starts
+No Zenoh here. ``--serve`` keeps serving, on ``--bind`` (127.0.0.1 unless asked
+otherwise; `stare.services.rerun_serve`), until interrupted (Ctrl-C); ``--spawn`` starts
 the desktop viewer (never in tests).
 """
 
@@ -25,7 +26,6 @@ from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import quote
 
 from stare.schemas import codec, keys
 
@@ -134,14 +134,32 @@ def log_recording(rec, paths: Sequence[str | Path], camera: str) -> ViewSummary:
     return summary
 
 
+def _serve_until_stopped() -> None:
+    """Sleep until Ctrl-C or SIGTERM (treated alike, so the web viewer child is stopped
+    and the stream closed either way)."""
+    import signal
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        with contextlib.suppress(KeyboardInterrupt):
+            while True:
+                time.sleep(3600)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: bool = False,
          spawn: bool = False, camera: str | None = None, grpc_port: int = 9876,
-         web_port: int = 9090, on_ready=print) -> ViewSummary:
+         web_port: int = 9090, bind: str = "127.0.0.1", on_ready=print) -> ViewSummary:
     """Show ``paths`` in rerun: saved to ``save``, served, or in a spawned viewer (exactly
     one). ``--serve`` blocks until KeyboardInterrupt; ``on_ready`` gets the lines to print
     (the URLs) once the data is available."""
     import rerun as rr
 
+    from stare.services.rerun_serve import check_bind, serve_rerun
     from stare.services.viewer import APPLICATION_ID
     from stare.services.viewer_log import blueprint
 
@@ -150,16 +168,18 @@ def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: 
     if len(modes) != 1:
         raise ViewError("give exactly one of --save FILE.rrd, --serve, --spawn"
                         + (f" (got {', '.join(modes)})" if modes else ""))
+    try:
+        check_bind(bind)
+    except ValueError as exc:
+        raise ViewError(str(exc)) from None
     camera = pick_camera(paths, camera)
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"{Path(paths[0]).stem}-{camera}")
-    urls: list[str] = []
+    served = None
     if save:
         rec.save(save, default_blueprint=blueprint())
     elif serve:
-        grpc = rec.serve_grpc(grpc_port=grpc_port, default_blueprint=blueprint())
-        rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc)
-        urls = [f"gRPC: {grpc}",
-                f"web viewer: http://127.0.0.1:{web_port}/?url={quote(grpc, safe='')}"]
+        served = serve_rerun(rec, bind=bind, grpc_port=grpc_port, web_port=web_port,
+                       default_blueprint=blueprint())
     else:
         rec.spawn(connect=True, default_blueprint=blueprint())
     try:
@@ -168,13 +188,13 @@ def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: 
         on_ready(summary.line())
         if save:
             on_ready(f"view: saved {save} (open it with `rerun {save}`)")
-        for url in urls:
+        for url in served.urls() if served else []:
             on_ready(f"view: {url}")
-        if serve:
+        if served:
             on_ready("view: serving until Ctrl-C")
-            with contextlib.suppress(KeyboardInterrupt):
-                while True:
-                    time.sleep(3600)
+            _serve_until_stopped()
     finally:
         rec.disconnect()  # the .rrd footer
+        if served:
+            served.close()
     return summary

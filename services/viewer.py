@@ -3,7 +3,7 @@
 ::
 
     python -m stare.services.viewer (--save FILE.rrd | --serve | --spawn) [--grpc-port 9876]
-        [--web-port 9090] [--connect ...] [--camera cam0]
+        [--web-port 9090] [--bind 127.0.0.1] [--connect ...] [--camera cam0]
 
 Reads:  ``keys.tracks(camera)`` (`StepTracks`), ``keys.attention(camera)``
         (`AttentionDecision`), ``keys.belief_all(camera)`` (`ActivityBelief`),
@@ -15,8 +15,9 @@ Writes: nothing but its heartbeat and stats (``extra``: messages logged per kind
 What is logged where is `stare.services.viewer_log`. Modes (exactly one):
 
 * ``--save FILE.rrd``: stream to a file (footer written at a clean stop, SIGTERM included);
-* ``--serve``: a gRPC server on ``--grpc-port`` and the web viewer on ``--web-port``
-  (127.0.0.1; both URLs printed at start);
+* ``--serve``: a gRPC server on ``--grpc-port`` and the web viewer on ``--web-port``,
+  both on ``--bind`` (127.0.0.1 unless asked otherwise: the data is camera pixels, served
+  without authentication; `stare.services.rerun_serve`); both URLs printed at start;
 * ``--spawn``: start the desktop viewer (``rerun`` CLI). Never used in tests: the SDK
   itself sends no usage data, the desktop viewer does unless ``rerun analytics disable``.
 """
@@ -26,7 +27,6 @@ from __future__ import annotations
 import logging
 import sys
 from dataclasses import dataclass
-from urllib.parse import quote
 
 from stare.schemas import keys
 from stare.schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
@@ -48,10 +48,13 @@ APPLICATION_ID = "stare"
 @dataclass(frozen=True, kw_only=True)
 class ViewerConfig(ServiceConfig):
     save: str | None = setting(None, "stream the recording to this .rrd file")
-    serve: bool = setting(False, "serve gRPC + the web viewer on localhost")
+    serve: bool = setting(False, "serve gRPC + the web viewer on --bind (127.0.0.1)")
     spawn: bool = setting(False, "start the desktop viewer (not for tests or CI)")
     grpc_port: int = setting(9876, "gRPC port for --serve", min=1, max=65535)
     web_port: int = setting(9090, "web viewer port for --serve", min=1, max=65535)
+    bind: str = setting(
+        "127.0.0.1", "--serve: the address to listen on (0.0.0.0: every interface, serving "
+        "camera pixels to the network without authentication)")
     open_browser: bool = setting(False, "--serve: open the web viewer in a browser")
     queue_droppable: int = setting(
         1000, "queue length per subscription (oldest dropped when full)", min=1,
@@ -63,27 +66,30 @@ class ViewerConfig(ServiceConfig):
         if len(modes) != 1:
             raise ValueError("give exactly one of --save FILE.rrd, --serve, --spawn"
                              + (f" (got {', '.join(modes)})" if modes else ""))
+        from stare.services.rerun_serve import check_bind
+
+        check_bind(self.bind)
 
 
 def open_recording(config: ViewerConfig):
-    """The explicit recording stream with its sink attached; (stream, printed URLs)."""
+    """The explicit recording stream with its sink attached; (stream, `Served` or None).
+    """
     import rerun as rr
 
+    from stare.services.rerun_serve import serve_rerun
     from stare.services.viewer_log import blueprint
 
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"stare-{config.camera}")
-    urls: list[str] = []
+    served = None
     if config.save:
         rec.save(config.save, default_blueprint=blueprint())
     elif config.serve:
-        grpc = rec.serve_grpc(grpc_port=config.grpc_port, default_blueprint=blueprint())
-        rr.serve_web_viewer(web_port=config.web_port, open_browser=config.open_browser,
-                            connect_to=grpc)
-        urls = [f"gRPC: {grpc}",
-                f"web viewer: http://127.0.0.1:{config.web_port}/?url={quote(grpc, safe='')}"]
+        served = serve_rerun(rec, bind=config.bind, grpc_port=config.grpc_port,
+                       web_port=config.web_port, default_blueprint=blueprint(),
+                       open_browser=config.open_browser)
     else:
         rec.spawn(connect=True, default_blueprint=blueprint())
-    return rec, urls
+    return rec, served
 
 
 def make_setup(config: ViewerConfig, viewer):
@@ -120,11 +126,11 @@ def main(config: ViewerConfig) -> int:
     configure_logging(config.log_level)
     config = with_instance(config, NAME)
     try:
-        rec, urls = open_recording(config)
+        rec, served = open_recording(config)
     except (OSError, RuntimeError) as exc:  # a port in use, no rerun CLI for --spawn
         log.error("%s: %s", NAME, exc)
         return 1
-    for url in urls:
+    for url in served.urls() if served else []:
         print(f"{NAME}: {url}", flush=True)
     if config.save:
         print(f"{NAME}: saving to {config.save}", flush=True)
@@ -134,6 +140,8 @@ def main(config: ViewerConfig) -> int:
     finally:
         rec.flush()
         rec.disconnect()  # writes the .rrd footer
+        if served:
+            served.close()
         log.info("%s: %d messages logged", NAME, viewer.logged)
 
 

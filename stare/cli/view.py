@@ -3,7 +3,7 @@
 ::
 
     stare view FILE.mcap [NEXT.mcap ...] (--save OUT.rrd | --serve | --spawn)
-               [--camera CAM] [--grpc-port 9876] [--web-port 9090]
+               [--camera CAM] [--grpc-port 9876] [--web-port 9090] [--bind 127.0.0.1]
 
 The same view as the live viewer (``python -m stare.services.viewer``): boxes, the attended
 window, per-track entropy and mutual-information series, posteriors, decisions. Exit
@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     mode = parser.add_mutually_exclusive_group(required=True)
     mode.add_argument("--save", metavar="OUT.rrd", default=None, help="write a .rrd file")
     mode.add_argument("--serve", action="store_true",
-                      help="serve gRPC + the web viewer on 127.0.0.1 until Ctrl-C")
+                      help="serve gRPC + the web viewer on --bind until Ctrl-C")
     mode.add_argument("--spawn", action="store_true", help="start the desktop viewer")
     parser.add_argument("--camera", default=None, metavar="CAM",
                         help="which camera, when the recording holds several")
@@ -37,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="--serve: gRPC port (default 9876)")
     parser.add_argument("--web-port", type=positive_int, default=9090, metavar="PORT",
                         help="--serve: web viewer port (default 9090)")
+    parser.add_argument("--bind", default="127.0.0.1", metavar="ADDRESS",
+                        help="--serve: the address to listen on (default 127.0.0.1, this "
+                             "machine only; 0.0.0.0 serves camera pixels to the network "
+                             "without authentication)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -45,8 +49,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         summary = view(args.files, save=args.save, serve=args.serve, spawn=args.spawn,
-             camera=args.camera, grpc_port=args.grpc_port, web_port=args.web_port,
-             on_ready=lambda line: print(line, flush=True))
+                       camera=args.camera, grpc_port=args.grpc_port, web_port=args.web_port,
+                       bind=args.bind, on_ready=lambda line: print(line, flush=True))
     except ViewError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
