@@ -105,6 +105,10 @@ class Launcher:
         base = dict(os.environ if env is None else env)
         base["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), base.get("PYTHONPATH")]))
         base["PYTHONUNBUFFERED"] = "1"
+        if base.get("RUST_LOG", "").strip():  # children log into the run log: no secrets
+            from stare.services.runtime.shell import capped_rust_log
+
+            base["RUST_LOG"] = capped_rust_log(base["RUST_LOG"])
         self.env = base
         self._lock = threading.Lock()
         self._stop = threading.Event()

@@ -47,6 +47,7 @@ callback to the end of its handler (queueing plus handling), over the last 1024 
 from __future__ import annotations
 
 import logging
+import os
 from collections.abc import Callable
 
 import zenoh
@@ -73,11 +74,35 @@ __all__ = [
 ]
 
 
+#: zenoh logs its whole session config, the usrpwd password included, at debug level
+#: under this target (zenoh 1.10, checked by tests/test_secret_logs.py).
+CONFIG_LOG_TARGET = "zenoh::api::session"
+
+
+def capped_rust_log(value: str) -> str:
+    """``RUST_LOG`` with `CONFIG_LOG_TARGET` held at info, whatever else it asks for.
+
+    EnvFilter picks the most specific directive whose target is a prefix of an event's
+    target, so an appended ``zenoh::api::session=info`` outranks ``debug``, ``zenoh=trace``
+    and the like; a directive for that very target, or one with span filters (``[...]``,
+    which match by span rather than target), is dropped so nothing can outrank it."""
+    kept = []
+    for directive in filter(None, (d.strip() for d in value.split(","))):
+        target = directive.split("=", 1)[0].strip()
+        if "[" in directive or target.startswith(CONFIG_LOG_TARGET):
+            continue
+        kept.append(directive)
+    return ",".join([*kept, f"{CONFIG_LOG_TARGET}=info"])
+
+
 def configure_logging(level: str = "info") -> None:
-    """Python logs to stderr at ``level``; zenoh's own logs only if RUST_LOG is set."""
+    """Python logs to stderr at ``level``; zenoh's own logs only if RUST_LOG is set, and
+    never its config dump (`capped_rust_log`: the password would be in it)."""
     logging.basicConfig(level=level.upper(), format="%(asctime)s %(levelname)s %(name)s: "
                         "%(message)s")
-    zenoh.try_init_log_from_env()
+    if os.environ.get("RUST_LOG", "").strip():
+        os.environ["RUST_LOG"] = capped_rust_log(os.environ["RUST_LOG"])
+        zenoh.try_init_log_from_env()
 
 
 def run_program(name: str, config: ServiceConfig, body: Callable[[Service], int]) -> int:
