@@ -90,12 +90,16 @@ def with_instance(config, service: str, suffix: str = ""):
 def load_source_clip(annotations: str, clip_index: int = 0):
     """The clip ``clip_index`` of ``annotations`` (a directory or a clip prefix)."""
     from stare.loop.inputs import load_clips
+    from stare.virat import issue_lines
 
     clips = load_clips(annotations)
     if not 0 <= clip_index < len(clips):
         raise ValueError(f"clip index {clip_index} is out of range: {annotations} has "
                          f"{len(clips)} clip(s)")
-    return clips[clip_index]
+    clip = clips[clip_index]
+    for line in issue_lines(clip.issues):  # played as read, but not without saying so
+        log.warning("%s: %s: %s", NAME, clip.name, line)
+    return clip
 
 
 def _live_count(svc: Service, service: str, camera: str) -> int:

@@ -187,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
 
         run_evaluation, failures = evaluate_via_zenoh, (ZenohRunError,)
     try:
+        show_annotation_issues(args.annotations)
         report = run_evaluation(
             args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
@@ -202,6 +203,18 @@ def run(args: argparse.Namespace) -> int:
         return 1
     write_report(report, Path(args.out), time.perf_counter() - started, format_table(report))
     return 0
+
+
+def show_annotation_issues(annotations) -> None:
+    """Print the clips' annotation issues to stderr, a count and the first few (numbers
+    from damaged files are numbers all the same: say so before them); `InputError` for a
+    file without one valid record."""
+    from stare.loop.inputs import load_clips
+    from stare.virat import issue_lines
+
+    for clip in load_clips(annotations):
+        for line in issue_lines(clip.issues):
+            print(f"{PROG}: warning: {clip.name}: {line}", file=sys.stderr)
 
 
 def write_report(report: dict, out: Path, elapsed: float, *tables: str) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.grammar.reader import load_grammar
-from stare.virat import TERMINALS, Clip, list_clips, load_clip
+from stare.virat import TERMINALS, Clip, issue_lines, list_clips, load_clip
 
 __all__ = ["InputError", "load_clips", "load_grammars"]
 
@@ -57,6 +57,24 @@ def load_grammars(source: str | Path | Sequence[str | Path | Grammar | CompiledG
     return tuple(out)
 
 
+def _checked(clip: Clip) -> Clip:
+    """``clip`` unless one of its files holds no valid record at all: random bytes in an
+    objects file would otherwise evaluate as a clip without people, 0 tracks, exit 0."""
+    files = clip.files
+    found = {"objects": clip.objects, "events": clip.events, "mapping": clip.mapping}
+    for kind, path in (("objects", files.objects if files else None),
+                       ("events", files.events if files else None),
+                       ("mapping", files.mapping if files else None)):
+        if path is None or found[kind]:
+            continue
+        bad = [i for i in clip.issues if i.path == str(path) and i.skipped]
+        if kind == "objects" or bad:  # events and mapping may be empty; objects may not
+            detail = "\n".join(issue_lines(bad, first=3)) if bad else "the file is empty"
+            raise InputError(f"{path}: no valid {kind} record, so nothing to evaluate "
+                             f"(check that this is a VIRAT {kind} file): {detail}")
+    return clip
+
+
 def load_clips(source: str | Path | Iterable[str | Path | Clip]) -> tuple[Clip, ...]:
     """Clips from a directory (every clip in it), a prefix, or a list of those or `Clip`s."""
     items = [source] if isinstance(source, str | Path | Clip) else list(source)
@@ -70,9 +88,9 @@ def load_clips(source: str | Path | Iterable[str | Path | Clip]) -> tuple[Clip, 
             prefixes = list_clips(path)
             if not prefixes:
                 raise InputError(f"no VIRAT clips (*.viratdata.objects.txt) in {path}")
-            out += [load_clip(p) for p in prefixes]
+            out += [_checked(load_clip(p)) for p in prefixes]
         else:
-            out.append(load_clip(path))
+            out.append(_checked(load_clip(path)))
     if not out:
         raise InputError("no clips given")
     return tuple(out)

@@ -52,6 +52,7 @@ from stare.virat.records import (
     ObjectRecord,
     ObjectType,
     Parsed,
+    issue_lines,
 )
 from stare.virat.records import MAX_VALUE as MAX_VALUE
 from stare.virat.records import T as T
@@ -81,6 +82,7 @@ __all__ = [
     "WANDER",
     "AnnotationFileNotFoundError",
     "AnnotationIssue",
+    "issue_lines",
     "BBox",
     "Clip",
     "ClipFiles",

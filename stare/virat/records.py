@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import errno
 import operator
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -139,6 +139,22 @@ class AnnotationIssue:
         where = self.path if self.line is None else f"{self.path}:{self.line}"
         kept = "" if self.skipped else " (kept)"
         return f"{where}: {self.message}{kept}"
+
+
+def issue_lines(issues: Sequence[AnnotationIssue], first: int = 5) -> list[str]:
+    """``issues`` for a log or a terminal: a count (how many records were skipped), then
+    the ``first`` few as ``path:line: message``; [] for none. A file with thousands of bad
+    lines gives a few lines, not thousands."""
+    if not issues:
+        return []
+    skipped = sum(1 for i in issues if i.skipped)
+    files = len({i.path for i in issues})
+    head = (f"{len(issues)} annotation issue{'s' if len(issues) != 1 else ''} in {files} "
+            f"file{'s' if files != 1 else ''} ({skipped} record{'s' if skipped != 1 else ''} "
+            "skipped)")
+    lines = [head + (f"; the first {first}:" if len(issues) > first else ":")]
+    lines += [f"  {issue}" for issue in issues[:first]]
+    return lines
 
 
 class AnnotationFileNotFoundError(FileNotFoundError):
