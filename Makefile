@@ -80,11 +80,13 @@ bench: $(STAMP)
 bench-loop: $(STAMP)
 	$(BIN)/stare bench loop
 
-# The fuzz tests with 10,000 inputs per target (`make test` runs 100 each, derandomized).
+# The fuzz tests with 10,000 inputs per target (`make test` runs 100 each, derandomized);
+# test_fuzz_oversize: inputs sized to exhaust memory (MCAP chunks, YAML aliases, .npz).
 FUZZ_EXAMPLES ?= 10000
 fuzz: $(STAMP)
 	STARE_FUZZ_EXAMPLES=$(FUZZ_EXAMPLES) $(BIN)/python -m pytest -q -p no:cacheprovider \
-		tests/test_fuzz_codec.py tests/test_fuzz_readers.py -k fuzzed --durations=0
+		tests/test_fuzz_codec.py tests/test_fuzz_readers.py tests/test_fuzz_oversize.py \
+		-k fuzzed --durations=0
 
 bench-soak: $(STAMP)
 	$(BIN)/stare bench soak

@@ -134,10 +134,13 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "zstd":
         import zstandard
 
+        # a frame header may ask for a window up to zstd's default limit (128 MiB)
+        # whatever the chunk's size: allow none larger than the size it claims
+        window = 1 << min(max(10, size.bit_length()), 31)
         out = bytearray()
-        with zstandard.ZstdDecompressor().stream_reader(data) as reader:
-            while len(out) <= size:
-                piece = reader.read(size + 1 - len(out))
+        with zstandard.ZstdDecompressor(max_window_size=window).stream_reader(data) as reader:
+            while len(out) <= size:  # in pieces: read(n) allocates n bytes up front
+                piece = reader.read(min(size + 1 - len(out), 1 << 20))
                 if not piece:
                     break
                 out += piece
@@ -305,6 +308,47 @@ def _walk(mm: mmap.mmap, state: WalkState) -> Iterator[Any]:
     if state.footer and pos < size:
         state.damage.append(Damage(pos, size, f"{size - pos} bytes after the end magic",
                                    False, skipped=False))
+
+
+@dataclass
+class Summary:
+    """What a finished file's summary section lists."""
+
+    channels: dict[int, Channel] = field(default_factory=dict)
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    statistics: Statistics | None = None
+
+
+def read_summary(path: str | Path, limits: Limits) -> Summary | None:
+    """The summary section of ``path`` read within ``limits``, or None if there is no
+    well-formed one. mcap's own reader trusts the footer's offsets and every length in
+    the summary, and ``f.read(n)`` allocates ``n`` bytes before reading: a cut file whose
+    last bytes happen to look like a footer could ask for gigabytes."""
+    with Path(path).open("rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        footer_at = size - len(MAGIC) - _FOOTER_LENGTH - _PREFIX.size
+        if footer_at < len(MAGIC):
+            return None
+        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+            if not _footer_at(mm, footer_at):
+                return None
+            start = struct.unpack_from("<Q", mm, footer_at + _PREFIX.size)[0]
+            if not len(MAGIC) <= start <= footer_at:
+                return None
+            summary, pos = Summary(), start
+            try:
+                while pos < footer_at:
+                    opcode, pos, records = _record_at(mm, pos, limits)
+                    for record in records:
+                        if isinstance(record, Channel):
+                            summary.channels[record.id] = record
+                        elif isinstance(record, Schema):
+                            summary.schemas[record.id] = record
+                        elif isinstance(record, Statistics):
+                            summary.statistics = record
+            except _Bad:
+                return None
+            return summary if pos == footer_at else None
 
 
 def _check_data_crc(mm: mmap.mmap, pos: int, data_end: DataEnd, state: WalkState) -> None:

@@ -21,11 +21,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.reader import make_reader
 from mcap.records import Channel, Header, Message, Schema
 
 from stare.evaluation.recording import RecordedTracks, collect_tracks
-from stare.services.mcap_walk import MAGIC, Damage, Limits, WalkState, walk
+from stare.services.mcap_walk import MAGIC, Damage, Limits, WalkState, read_summary, walk
 
 
 @dataclass(frozen=True)
@@ -92,7 +91,10 @@ def info(path: str | Path) -> Recording:
     size = path.stat().st_size
     try:
         with path.open("rb") as f:
-            summary = make_reader(f).get_summary() if _framing_ok(f, size) else None
+            framed = _framing_ok(f, size)
+        summary = read_summary(path, Limits.from_environment()) if framed else None
+    except OSError:
+        raise
     except Exception:  # truncated or damaged: no usable summary
         summary = None
     if summary is None or summary.statistics is None:
@@ -172,9 +174,8 @@ def _fallback_channels(path: Path) -> dict[int, Channel]:
     """The summary's channels, for messages whose chunk of channel records was lost; {}
     without a readable summary."""
     try:
-        with path.open("rb") as f:
-            summary = make_reader(f).get_summary()
-    except Exception:
+        summary = read_summary(path, Limits.from_environment())
+    except (OSError, ValueError):
         return {}
     return dict(summary.channels) if summary is not None else {}
 

@@ -81,10 +81,21 @@ def test_a_chunk_lying_about_its_size_is_read_no_further_than_it_claims(tmp_path
     path = tmp_path / "liar.mcap"
     offset = bomb(path, 64 * MIB, claims=1000)
     rec, peak = _peak(scan, path)
-    assert peak < 4 * MIB  # not 64 MiB: the stream is read to 1001 bytes and dropped
+    assert peak < 4 * MIB  # not 64 MiB: refused, or read to 1001 bytes and dropped
     assert rec.messages == 0
+    # zstd refuses a frame whose window (512 KiB here) exceeds what 1000 bytes need
+    assert rec.damage[0].reason == (f"chunk at byte {offset}: cannot decompress (zstd "
+                                    "decompress error: Frame requires too much memory for "
+                                    "decoding)")
+
+
+def test_a_chunk_whose_stream_outgrows_its_claimed_size_is_cut_there(tmp_path):
+    path = tmp_path / "liar.mcap"
+    offset = bomb(path, 64 * MIB, claims=MIB)  # the window (512 KiB) fits 1 MiB
+    rec, peak = _peak(scan, path)
+    assert peak < 4 * MIB
     assert rec.damage[0].reason == (f"chunk at byte {offset}: decompresses to more than "
-                                    "1001 bytes, its header says 1000")
+                                    f"{MIB + 1} bytes, its header says {MIB}")
 
 
 def test_eval_recording_of_a_bomb_says_it_is_damaged(tmp_path):

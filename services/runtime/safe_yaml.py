@@ -80,7 +80,10 @@ def load(text: str, source: str) -> Any:
     if len(text) > MAX_TEXT:
         raise YamlLimitError(f"{source}: {len(text)} characters, more than the limit of "
                              f"{MAX_TEXT} for a YAML settings file")
-    loader = _Loader(text, source)
+    try:
+        loader = _Loader(text, source)  # checks the characters already
+    except yaml.YAMLError as exc:
+        raise YamlLimitError(f"{source}: not valid YAML: {exc}") from None
     try:
         node = loader.get_single_node()
         if node is None:
