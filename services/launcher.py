@@ -317,6 +317,10 @@ class Launcher:
         if self.progress is not None:
             if lost:
                 time.sleep(0.3)  # the last TrackEnded of the final step
+            from stare.services.launcher_watch import recording_losses
+
+            self.progress.settle()  # the recorders' last stats, sent as they stop
+            lost += recording_losses(self.progress.recorder_stats.values())
             tracks = self.progress.reinitialised_tracks()
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)

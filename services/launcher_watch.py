@@ -23,7 +23,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from stare.schemas import codec, keys
-from stare.schemas.messages import Heartbeat, TrackEnded
+from stare.schemas.messages import Heartbeat, ServiceStats, TrackEnded
 from stare.services.runtime.config import SessionConfig
 from stare.services.runtime.session import open_session
 
@@ -49,11 +49,13 @@ class Progress:
         self._beats: dict[int, Beat] = {}
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
         self.ended: dict[tuple[str, int], TrackEnded] = {}
+        self.recorder_stats: dict[str, ServiceStats] = {}  # instance -> its latest
         self._session = open_session(config)
         try:
             self._beat_sub = self._session.declare_subscriber(keys.heartbeat_all())
             self._ended_sub = self._session.declare_subscriber(
                 keys.kind_all(keys.Kind.TRACK_ENDED))
+            self._stats_sub = self._session.declare_subscriber(keys.stats_all("recorder"))
         except BaseException:
             self._session.close()
             raise
@@ -73,6 +75,12 @@ class Progress:
             except codec.DecodeError:
                 continue
             self.ended[(msg.camera_id, msg.track_id)] = msg
+        while (sample := self._stats_sub.try_recv()) is not None:
+            try:
+                stats = codec.decode(sample.payload, ServiceStats)
+            except codec.DecodeError:
+                continue
+            self.recorder_stats[stats.instance] = stats
             if msg.reinitialised:
                 self.reinitialised.add((msg.camera_id, msg.track_id))
 
@@ -97,7 +105,7 @@ class Progress:
         return sorted(self.reinitialised)
 
     def close(self) -> None:
-        for sub in (self._beat_sub, self._ended_sub):
+        for sub in (self._beat_sub, self._ended_sub, self._stats_sub):
             try:
                 sub.undeclare()
             except Exception:  # already gone with the session
@@ -124,4 +132,19 @@ def summary_lines(ended: Iterable[TrackEnded], limit: int = 20) -> list[str]:
                      f"{m.n_observed} of {m.n_steps} steps{note}")
     if len(results) > limit:
         lines.append(f"  ... and {len(results) - limit} more")
+    return lines
+
+
+#: A recorder's counters of messages that did not reach its file.
+RECORDING_LOSSES = ("unrecorded", "queue_dropped", "overflow")
+
+
+def recording_losses(stats: Iterable[ServiceStats]) -> list[str]:
+    """One line per recorder whose last stats count messages it did not record."""
+    lines = []
+    for s in sorted(stats, key=lambda s: s.instance):
+        lost = {name: int(s.extra.get(name, 0)) for name in RECORDING_LOSSES}
+        if any(lost.values()):
+            what = ", ".join(f"{n} {name.replace('_', ' ')}" for name, n in lost.items() if n)
+            lines.append(f"recorder {s.instance}: {what}: the recording misses them")
     return lines

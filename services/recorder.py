@@ -32,7 +32,9 @@ SIGINT/SIGTERM the file is finished (summary, statistics, indexes) before exit.
 
 from __future__ import annotations
 
+import errno
 import logging
+import math
 import sys
 import threading
 import time
@@ -216,6 +218,11 @@ class McapFile:
             self._stream.close()
 
 
+#: Errors of a disk that takes no more (full, over quota, file too large): the recorder
+#: stops recording and goes on (`Recorder._fail`) rather than stopping the loop.
+_DISK_FULL = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG})
+
+
 class Recorder:
     """Queues raw samples from Zenoh callbacks; writes them on the service thread."""
 
@@ -229,10 +236,17 @@ class Recorder:
         self._subscribers: list[Any] = []
         self.file: McapFile | None = None
         self._last_flush = time.monotonic()
+        self.failed: str | None = None  # why recording stopped (a full disk), if it did
+        self.unrecorded = 0
 
     def start(self) -> None:
-        self.out.mkdir(parents=True, exist_ok=True)
-        self._open()
+        self.out.mkdir(parents=True, exist_ok=True)  # a bad --out is a settings error
+        try:
+            self._open()
+        except OSError as exc:
+            if exc.errno not in _DISK_FULL:
+                raise
+            self._fail(exc)
         for key_expr in self.config.keys or keys.everything():
             self._subscribers.append(
                 self.svc.session.declare_subscriber(key_expr, self._on_sample))
@@ -285,7 +299,47 @@ class Recorder:
             current.finish()
             log.info("%s: finished %s (%d messages)", NAME, current.path, current.messages)
 
+    def _fail(self, exc: OSError) -> None:
+        """The disk took no more (full, quota, I/O error): stop recording, keep running.
+
+        The recorder fails alone: it goes on taking messages off the network, so nothing
+        waits on it, and counts each one it cannot write (``unrecorded``); the launcher's
+        report and this service's last line say how many."""
+        self.failed = f"{type(exc).__name__}: {exc}"
+        current, self.file = self.file, None
+        written = current.messages if current is not None else 0
+        if current is not None:
+            try:
+                current.finish()  # a finished file is readable; it may not fit any more
+            except OSError:
+                pass
+            # What a cut-off chunk held is lost: count what the file gives back, so the
+            # recorded and unrecorded messages add up to what arrived.
+            from stare.services.recording import iter_messages
+
+            written = sum(1 for _ in iter_messages(current.path))
+            self.unrecorded += current.messages - written
+            self.svc.count("unrecorded", current.messages - written)
+        log.error("%s: cannot write to %s (%s): recording stopped after %d message(s) in "
+                  "this file; the loop goes on and every later message is counted as "
+                  "unrecorded", NAME, self.out, self.failed, written)
+
+    def _unrecorded(self) -> None:
+        self.unrecorded += 1
+        self.svc.count("unrecorded")
+
     def write(self, key: str, data: bytes, received: int) -> None:
+        self.svc.count("arrived")  # = what the file gives back + unrecorded, at the end
+        if self.failed is not None:
+            self._unrecorded()
+            return
+        try:
+            self._write(key, data, received)
+        except OSError as exc:
+            self._fail(exc)
+            self._unrecorded()
+
+    def _write(self, key: str, data: bytes, received: int) -> None:
         stamp = publish_time(data, received)
         if stamp is None:
             self.svc.count("undecodable")
@@ -307,11 +361,21 @@ class Recorder:
     def flush_due(self) -> float:
         """When the chunk in progress is to be finished (monotonic time): a little before
         ``flush_interval`` is up, so that it is never longer than that."""
+        if self.file is None:  # nothing to flush (recording stopped): never due
+            return math.inf
         interval = self.config.flush_interval
         return self._last_flush + interval - min(_FLUSH_MARGIN_S, interval / 10)
 
     def tick(self) -> None:
         """Flush and rotate by time."""
+        if self.file is None:
+            return
+        try:
+            self._tick()
+        except OSError as exc:
+            self._fail(exc)
+
+    def _tick(self) -> None:
         now = time.monotonic()
         if self.file is None:
             return
@@ -349,7 +413,13 @@ class Recorder:
                 self.write(*got[1])
         finally:
             self.inbox.close()
-            self._close()
+            try:
+                self._close()
+            except OSError as exc:
+                self._fail(exc)
+            if self.failed is not None:
+                log.error("%s: %d message(s) not recorded (%s)", NAME, self.unrecorded,
+                          self.failed)
 
 
 def main(config: RecorderConfig) -> int:

@@ -217,3 +217,16 @@ def test_stare_service_offers_every_service_of_the_pipeline_files():
     from stare.services.pipeline import SERVICES
 
     assert set(SERVICE_NAMES) == set(SERVICES)
+
+
+def test_the_report_names_what_a_recorder_did_not_record():
+    from stare.schemas.messages import ServiceStats
+    from stare.services.launcher_watch import recording_losses
+
+    def stats(instance, **extra):
+        return ServiceStats(camera_id="cam0", service="recorder", instance=instance, t_ns=0,
+                            uptime_s=1.0, extra={k: float(v) for k, v in extra.items()})
+
+    assert recording_losses([stats("a", recorded=10)]) == []
+    assert recording_losses([stats("b", unrecorded=7, queue_dropped=2), stats("a")]) == [
+        "recorder b: 7 unrecorded, 2 queue dropped: the recording misses them"]

@@ -7,6 +7,7 @@ to MCAP; the files are read back with `stare.services.recording` and `stare reco
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -20,7 +21,14 @@ from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
 from stare.cli.main import main
 from stare.schemas import codec, keys
-from stare.schemas.messages import AttentionDecision, BeliefsDone, Heartbeat, StepTracks, TrackBox
+from stare.schemas.messages import (
+    AttentionDecision,
+    BeliefsDone,
+    Heartbeat,
+    ServiceStats,
+    StepTracks,
+    TrackBox,
+)
 from stare.services.recording import info, iter_messages, scan
 from stare.services.runtime.session import publisher_options
 
@@ -245,3 +253,62 @@ def test_file_names_and_publish_times(tmp_path):
     name, data = schema_for(keys.tracks(CAMERA))
     assert name == "StepTracks" and b'"$defs"' in data
     assert schema_for("stare/@live/x/y") is None and schema_for("other/key") is None
+
+
+def _limit_file_size(limit: int):
+    """In the child, before exec: files may grow to ``limit`` bytes, and past it a write
+    fails with EFBIG (SIGXFSZ ignored), as on a full disk."""
+    def apply() -> None:
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return apply
+
+
+def test_a_full_disk_stops_the_recording_not_the_recorder(router, zsession, tmp_path):
+    out = tmp_path / "rec"
+    out.mkdir()
+    log = tmp_path / "rec-full.log"
+    with log.open("w") as stream:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "stare.services.recorder", "--connect", router, "--out",
+             str(out), "--instance", "rec-full", "--stats-interval", "0.5",
+             "--flush-interval", "0.05", "--keys", keys.tracks(CAMERA)],
+            cwd=ROOT, env=child_env(), stdout=stream, stderr=subprocess.STDOUT,
+            preexec_fn=_limit_file_size(48 * 1024))
+    pub = Publisher(zsession)
+    try:
+        _wait_live(zsession, proc, "rec-full")
+        for step in range(3000):
+            pub.put(keys.tracks(CAMERA), _tracks(step))
+            if step % 50 == 0:
+                time.sleep(0.02)
+        wait_for(lambda: "recording stopped after" in log.read_text(), 20,
+                 "the recorder to notice the disk is full")
+        arrived = zsession.declare_subscriber(keys.stats("recorder", "rec-full"))
+        try:
+            def all_arrived() -> bool:
+                while (sample := arrived.try_recv()) is not None:
+                    stats = codec.decode(sample.payload, ServiceStats)
+                    if stats.extra.get("arrived") == len(pub.sent):
+                        return True
+                return False
+
+            wait_for(all_arrived, 20, "every message at the recorder")
+        finally:
+            arrived.undeclare()
+        assert proc.poll() is None, log.read_text()  # it fails alone: still running
+    finally:
+        pub.close()
+        status = stop_process(proc)
+    text = log.read_text()
+    assert status == 0, text
+    lost = [line for line in text.splitlines() if "message(s) not recorded" in line]
+    assert lost, text
+    unrecorded = int(re.search(r"(\d+) message\(s\) not recorded", lost[-1]).group(1))
+    readable = sum(1 for path in sorted(out.glob("stare-*.mcap")) for _ in iter_messages(path))
+    assert unrecorded > 0 and readable > 0
+    # every message is either in the file or counted as not recorded, never both
+    assert readable + unrecorded == len(pub.sent), (readable, unrecorded, len(pub.sent))
