@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from stare.grammar.blocks import LengthTables
+from stare.grammar.closures import relation, sum_closure
 from stare.grammar.model import SKIP, Grammar, GrammarError, Rule, is_nonterminal
 
 # What follows the dot.
@@ -106,19 +107,25 @@ class CompiledGrammar:
             & (lengths[self.dot_rule] >= 2)
         )
 
-        p_left = np.zeros((n, n))
-        p_unit = np.zeros((n, n))
+        # Leftmost and unit rule probabilities, summed in rule order (as the dense matrices
+        # of earlier versions were, so small grammars keep the same numbers).
+        left: dict[tuple[int, int], float] = {}
+        unit: dict[tuple[int, int], float] = {}
         for rule in rules:  # blocks have no rules here, so R_L[X, X] = 1 for them
             first = rule.rhs[0]
-            if is_nonterminal(first):
-                p_left[nt[rule.lhs], nt[first]] += rule.prob
+            if is_nonterminal(first) and rule.prob > 0.0:
+                key = (nt[rule.lhs], nt[first])
+                left[key] = left.get(key, 0.0) + rule.prob
                 if len(rule.rhs) == 1:
-                    p_unit[nt[rule.lhs], nt[first]] += rule.prob
-        self.left_closure = _closure(p_left, grammar, "left-corner")
-        self.unit_closure = _closure(p_unit, grammar, "unit-production")
-        self.has_units = bool(p_unit.any())
-        # unit_reach[Y, X]: a complete X also completes Y through unit rules (Y =>* X).
-        self.unit_reach = self.unit_closure > 0
+                    unit[key] = unit.get(key, 0.0) + rule.prob
+        # Dense arrays for small grammars, sparse ones for large (the chart only multiplies
+        # by them); see stare.grammar.closures.
+        self.left_closure = sum_closure(relation(left, n), grammar, "left-corner")
+        self.unit_closure = sum_closure(relation(unit, n), grammar, "unit-production")
+        self.has_units = bool(unit)
+        # unit_reach[Y, X] = 1 where a complete X also completes Y through unit rules
+        # (Y =>* X), as 0/1 numbers so that both layouts multiply the same way.
+        self.unit_reach = (self.unit_closure > 0).astype(float)
 
 
 def find_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple[str, float]]]]:
@@ -168,19 +175,3 @@ def find_geometric_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple
                 continue
             out[name] = (p, list(stop.items()))
     return out
-
-
-def _closure(p: np.ndarray, grammar: Grammar, what: str) -> np.ndarray:
-    """(I - P)^-1: the total probability of chains of any length (Stolcke's R)."""
-    eye = np.eye(len(p))
-    try:
-        r = np.linalg.solve(eye - p, eye)
-    except np.linalg.LinAlgError:
-        r = None
-    if r is None or not np.all(np.isfinite(r)) or (r < -1e-9).any():
-        raise GrammarError(
-            f"the {what} relation of grammar {grammar.name!r} has a cycle of probability 1, "
-            "so the parser's closure matrix does not exist; lower one of the cycle's rules",
-            grammar.source,
-        )
-    return np.maximum(r, 0.0)

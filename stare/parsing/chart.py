@@ -381,7 +381,7 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
         # until what can complete with origin p stops growing.
         while can[p].any():
             before = can[p].copy()
-            entry_live[a:b] = reaches[:, before].any(axis=1)[waits]
+            entry_live[a:b] = (reaches @ before.astype(float) > 0)[waits]
             live = np.flatnonzero(entry_live[a:b]) + a
             can[ints[live, 1], g.dot_lhs[ints[live, 2]]] = True
             if (can[p] == before).all():
@@ -399,7 +399,7 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     cols = c.cols.data[:n_live].copy()
     nc_owner = np.repeat(np.arange(n_live), np.diff(np.append(cols[:, 2], c.n_nc)))
     nci = c.nci.data[: c.n_nc]
-    z_live = (can.astype(np.int8) @ reaches.T.astype(np.int8)) > 0
+    z_live = (can.astype(float) @ reaches.T) > 0  # counts as floats: int8 would wrap
     z_live[cur] = True
     nc_keep = alive[nc_owner] & z_live[nc_owner, nci[:, 2]]
     nci = nci[nc_keep]

@@ -260,7 +260,7 @@ def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet,
         head = len(nodes)
         nodes.append([names[z], start, end, []])
         while z != y:
-            z = hop[z][y]
+            z = hop(z, y)
             nodes[-1][3].append(len(nodes))
             nodes.append([names[z], start, end, []])
         return head, len(nodes) - 1

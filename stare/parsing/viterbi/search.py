@@ -21,7 +21,8 @@ How it works.
   instead uses the max-product unit closure ``R_U`` (best chain of unit rules
   ``Z =>* Y``), so unit cycles are exact: probabilities are at most 1, hence
   the best chain never goes round a cycle. Both closures are computed once
-  per grammar by max-plus Floyd-Warshall.
+  per grammar object and shared by later parses (max-plus Floyd-Warshall
+  for small grammars, Dijkstra for large ones: `stare.grammar.closures`).
 * Without epsilon rules a completed state only completes states of strictly
   smaller origin, so each column's completions run in decreasing origin order
   and every completed state is final when it is used.
@@ -71,7 +72,7 @@ import numpy as np
 
 from stare.grammar.model import SKIP, Grammar, GrammarError
 from stare.parsing.viterbi.chart import _build_tree, _chart
-from stare.parsing.viterbi.tables import NEG_INF, _Tables, left_linear_blocks
+from stare.parsing.viterbi.tables import NEG_INF, tables_for
 from stare.parsing.viterbi.tree import ParseTree, ViterbiResult
 
 __all__ = ["ParseTree", "ViterbiResult", "viterbi_parse"]
@@ -143,8 +144,7 @@ def viterbi_parse(
     n = obs.shape[0]
     if n == 0:
         return ViterbiResult(NEG_INF, None, (), ())
-    work, renames = left_linear_blocks(grammar)
-    tab = _Tables(work, alphabet)
+    tab, renames = tables_for(grammar, alphabet)
     with np.errstate(divide="ignore"):
         log_l = np.log(obs)
         log_skip = np.log(obs.max(axis=1)) - math.log(len(alphabet))

@@ -1,18 +1,23 @@
 """Per-grammar preparation for `stare.parsing.viterbi.search`: items, max-product closures,
 left-linear blocks.
 
-Everything here depends on the grammar and alphabet only, not on the input, and is
-computed once per parse before the chart (`stare.parsing.viterbi.chart`) runs.
+Everything here depends on the grammar and alphabet only, not on the input, so it is
+computed once per grammar object and alphabet (`tables_for`) and shared by every parse;
+the closures themselves are in `stare.grammar.closures`.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 
+import numpy as np
+
+from stare.grammar.closures import max_closure, max_closure_into, relation
 from stare.grammar.compiled import find_blocks
 from stare.grammar.model import SKIP_ALIASES, Grammar, GrammarError, Rule, is_nonterminal
 
-__all__ = ["NEG_INF", "left_linear_blocks"]
+__all__ = ["NEG_INF", "left_linear_blocks", "tables_for"]
 
 NEG_INF = float("-inf")
 
@@ -20,16 +25,48 @@ NEG_INF = float("-inf")
 _END, _TERM, _WILD, _NONTERM = 0, 1, 2, 3
 
 
+class _Rows:
+    """Rows of a sparse closure as ``[(column, value), ...]`` lists, made on first use.
+
+    Only the nonterminals a parse actually waits for or completes are ever asked
+    for, so a large grammar (a unit chain has n^2/2 closure entries) never turns
+    its whole closure into Python tuples. Rows past the matrix are empty.
+    """
+
+    def __init__(self, matrix, keep: np.ndarray | None = None):
+        self._m = matrix
+        self._keep = keep
+        self._rows: dict[int, list[tuple[int, float]]] = {}
+
+    def __getitem__(self, i: int) -> list[tuple[int, float]]:
+        row = self._rows.get(i)
+        if row is None:
+            m = self._m
+            if i >= m.shape[0]:
+                row = []
+            else:
+                lo, hi = m.indptr[i], m.indptr[i + 1]
+                cols, vals = m.indices[lo:hi], m.data[lo:hi]
+                if self._keep is not None:
+                    sel = self._keep[cols]
+                    cols, vals = cols[sel], vals[sel]
+                row = list(zip(cols.tolist(), vals.tolist(), strict=True))
+            self._rows[i] = row
+        return row
+
+
 class _Tables:
     """Per-grammar item arrays and max-product closures (log space)."""
 
     def __init__(self, grammar: Grammar, alphabet: tuple[str, ...]):
         names = list(grammar.nonterminals)
+        known = set(names)
         for rule in grammar.rules:
             for sym in rule.rhs:
-                if is_nonterminal(sym) and sym not in names:
+                if is_nonterminal(sym) and sym not in known:
                     names.append(sym)  # used but never defined: derives nothing
-        if grammar.start not in names:
+                    known.add(sym)
+        if grammar.start not in known:
             names.insert(0, grammar.start)
         self.names = names
         nt = {x: i for i, x in enumerate(names)}
@@ -42,8 +79,8 @@ class _Tables:
         sym = [nt[grammar.start], -1]
         lhs = [start_lhs, start_lhs]
         self.rules_of: list[list[tuple[int, float]]] = [[] for _ in range(n_nt)]
-        unit = [[NEG_INF] * n_nt for _ in range(n_nt)]
-        corner = [[NEG_INF] * n_nt for _ in range(n_nt)]
+        unit: dict[tuple[int, int], float] = {}
+        corner: dict[tuple[int, int], float] = {}
         for rule in grammar.rules:
             if not rule.prob > 0.0:
                 continue
@@ -51,9 +88,10 @@ class _Tables:
             x = nt[rule.lhs]
             head = rule.rhs[0]
             if is_nonterminal(head):
-                corner[x][nt[head]] = max(corner[x][nt[head]], lp)
+                key = (x, nt[head])
+                corner[key] = max(corner.get(key, NEG_INF), lp)
                 if len(rule.rhs) == 1:
-                    unit[x][nt[head]] = max(unit[x][nt[head]], lp)
+                    unit[key] = max(unit.get(key, NEG_INF), lp)
                     continue  # unit rules act only through R_U and R_L
             item = len(kind)
             self.rules_of[x].append((item, lp))
@@ -81,49 +119,40 @@ class _Tables:
         # For each item: does advancing its dot complete the rule?
         self.completes = [i + 1 < len(kind) and kind[i + 1] == _END for i in range(len(kind))]
 
-        ru, hop = _max_closure(unit)
-        rl, _ = _max_closure(corner)
-        self.unit_hop = hop
+        ru, self._hop = max_closure_into(relation(unit, n_nt), grammar, "unit-production")
+        rl = max_closure(relation(corner, n_nt), grammar, "left-corner")
         # unit_up[Y] = [(Z, log R_U(Z, Y))]: parents waiting for Z accept a complete Y.
-        self.unit_up: list[list[tuple[int, float]]] = [[] for _ in range(n_nt + 1)]
-        for z in range(n_nt):
-            for y in range(n_nt):
-                if ru[z][y] > NEG_INF:
-                    self.unit_up[y].append((z, ru[z][y]))
+        self.unit_up = _Rows(ru)
         # predict[Z] = [(Y, log R_L(Z, Y))] for Y with rules to predict.
-        self.predict: list[list[tuple[int, float]]] = [
-            [(y, rl[z][y]) for y in range(n_nt) if rl[z][y] > NEG_INF and self.rules_of[y]]
-            for z in range(n_nt)
-        ]
+        self.predict = _Rows(rl, keep=np.array([bool(r) for r in self.rules_of]))
+
+    def unit_hop(self, z: int, y: int) -> int:
+        """The nonterminal after ``z`` on the best unit chain z =>* y."""
+        hop = self._hop
+        lo, hi = hop.indptr[y], hop.indptr[y + 1]
+        return int(hop.data[lo + np.searchsorted(hop.indices[lo:hi], z)])
 
 
-def _max_closure(weights: list[list[float]]):
-    """Max-plus reflexive-transitive closure and first-hop table (Floyd-Warshall).
+# Tables per grammar object (and alphabet), shared by every parse of that grammar: the
+# parser service runs a Viterbi parse at every ended track. Keyed by identity, because
+# hashing a large grammar's rules on every call would cost more than a small parse;
+# an entry goes when its grammar does.
+_CACHE: dict[int, tuple[weakref.ref, dict]] = {}
 
-    All weights are log probabilities (<= 0), so there are no positive cycles
-    and the best paths are simple; ``hop[z][y]`` is the node after ``z`` on
-    the best path to ``y``.
-    """
-    n = len(weights)
-    dist = [row[:] for row in weights]
-    hop = [[y if dist[z][y] > NEG_INF else -1 for y in range(n)] for z in range(n)]
-    for z in range(n):
-        if dist[z][z] < 0.0:
-            dist[z][z] = 0.0
-            hop[z][z] = z
-    for k in range(n):
-        dk = dist[k]
-        for z in range(n):
-            dzk = dist[z][k]
-            if dzk == NEG_INF:
-                continue
-            dz, hz = dist[z], hop[z]
-            for y in range(n):
-                s = dzk + dk[y]
-                if s > dz[y]:
-                    dz[y] = s
-                    hz[y] = hz[k]
-    return dist, hop
+
+def tables_for(grammar: Grammar, alphabet: tuple[str, ...]) -> tuple[_Tables, dict[str, str]]:
+    """The tables of ``grammar`` (made left-linear) over ``alphabet``, and its renaming."""
+    entry = _CACHE.get(id(grammar))
+    if entry is None or entry[0]() is not grammar:
+        key = id(grammar)
+        entry = (weakref.ref(grammar, lambda _, key=key: _CACHE.pop(key, None)), {})
+        _CACHE[key] = entry
+    per_alphabet = entry[1]
+    found = per_alphabet.get(alphabet)
+    if found is None:
+        work, renames = left_linear_blocks(grammar)
+        found = per_alphabet[alphabet] = (_Tables(work, alphabet), renames)
+    return found
 
 
 def left_linear_blocks(grammar: Grammar) -> tuple[Grammar, dict[str, str]]:

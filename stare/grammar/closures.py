@@ -1,0 +1,297 @@
+"""Closures of the grammar's chain relations: the sum over chains for the Earley parser's
+R_L and R_U, and the best chain (max-product) for the Viterbi parser's.
+
+Both are reflexive-transitive closures of a nonterminal-by-nonterminal relation
+(left corners ``X -> Y ...`` or unit rules ``X -> Y``). Small grammars keep the
+dense computations they always had (one LAPACK solve; Floyd-Warshall, here with
+numpy rows), so their numbers do not change by a rounding error. Above
+``DENSE_MAX`` nonterminals those cost O(n^3) time and O(n^2) memory whatever
+the relation looks like, while real relations are sparse and mostly acyclic
+(chains, alternatives): the sum closure is then built one strongly connected
+component at a time, callees first (a dense solve only inside cyclic
+components), and the best chains by Dijkstra on -log weights. The closures'
+entries are pairs ``X =>* Y``, at most n^2 (a chain of n unit rules has
+n(n+1)/2), so a closure with more than ``MAX_ENTRIES`` entries, or a cyclic
+component of more than ``MAX_CYCLE`` nonterminals, is refused up front with a
+`GrammarError` naming the size and the limit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import connected_components, dijkstra
+
+from stare.grammar.model import Grammar, GrammarError
+
+__all__ = ["DENSE_MAX", "MAX_CYCLE", "MAX_ENTRIES", "max_closure", "max_closure_into",
+           "relation", "sum_closure"]
+
+NEG_INF = float("-inf")
+# Up to this many nonterminals the dense computations are fast (a 512 x 512 solve takes
+# milliseconds) and exactly what earlier versions computed.
+DENSE_MAX = 512
+# 4 million entries are about 50 MB as a sparse matrix (a unit chain of 2,800 rules).
+MAX_ENTRIES = 4_000_000
+# A cyclic component is solved densely: 1,500 nonterminals are 18 MB and about 1 s.
+MAX_CYCLE = 1_500
+# Dijkstra writes dense (sources x n) rows; this many cells per batch (about 50 MB).
+_BATCH_CELLS = 1 << 22
+
+
+def relation(pairs: dict[tuple[int, int], float], n: int) -> csr_array:
+    """The n x n sparse matrix of ``{(x, y): value}`` (explicit zeros kept: log 1 = 0)."""
+    if not pairs:
+        return csr_array((n, n))
+    keys = np.array(list(pairs), dtype=np.int64).reshape(-1, 2)
+    vals = np.fromiter(pairs.values(), dtype=float, count=len(pairs))
+    order = np.lexsort((keys[:, 1], keys[:, 0]))
+    keys, vals = keys[order], vals[order]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.add.at(indptr, keys[:, 0] + 1, 1)
+    return csr_array((vals, np.ascontiguousarray(keys[:, 1]), np.cumsum(indptr)), shape=(n, n))
+
+
+def _too_large(grammar: Grammar, what: str, size: str, limit: str) -> GrammarError:
+    return GrammarError(
+        f"grammar {grammar.name!r} is too large for the parser: its {what} closure {size}, "
+        f"more than the limit of {limit}; split the grammar or shorten its chains of "
+        f"{what} rules", grammar.source)
+
+
+def _probability_one(grammar: Grammar, what: str) -> GrammarError:
+    return GrammarError(
+        f"the {what} relation of grammar {grammar.name!r} has a cycle of probability 1, "
+        "so the parser's closure matrix does not exist; lower one of the cycle's rules",
+        grammar.source,
+    )
+
+
+# ------------------------------------------------------------- sum over chains
+
+
+def sum_closure(p: csr_array, grammar: Grammar, what: str, *, dense_max: int = DENSE_MAX,
+                max_entries: int = MAX_ENTRIES, max_cycle: int = MAX_CYCLE
+                ) -> np.ndarray | csr_array:
+    """(I - P)^-1, the total probability of chains of any length (Stolcke's R).
+
+    A dense array up to ``dense_max`` nonterminals, else a sparse one (the parser
+    only multiplies by it, which both support).
+    """
+    n = p.shape[0]
+    if n <= dense_max:
+        return _dense_sum_closure(p.toarray(), grammar, what)
+    return _sparse_sum_closure(p, grammar, what, max_entries, max_cycle)
+
+
+def _dense_sum_closure(p: np.ndarray, grammar: Grammar, what: str) -> np.ndarray:
+    eye = np.eye(len(p))
+    try:
+        r = np.linalg.solve(eye - p, eye)
+    except np.linalg.LinAlgError:
+        r = None
+    if r is None or not np.all(np.isfinite(r)) or (r < -1e-9).any():
+        raise _probability_one(grammar, what)
+    return np.maximum(r, 0.0)
+
+
+def _callees_first(p: csr_array) -> tuple[list[np.ndarray], np.ndarray]:
+    """The strongly connected components of ``p``, each after every component it reaches."""
+    n = p.shape[0]
+    count, labels = connected_components(p, directed=True, connection="strong")
+    members = np.split(np.argsort(labels, kind="stable"),
+                       np.cumsum(np.bincount(labels, minlength=count))[:-1])
+    rows = np.repeat(np.arange(n), np.diff(p.indptr))
+    src, dst = labels[rows], labels[p.indices]
+    cross = src != dst
+    edges = np.unique(src[cross] * count + dst[cross])
+    src, dst = edges // count, edges % count
+    waiting = np.bincount(src, minlength=count)  # callees not yet placed
+    callers = np.split(src[np.argsort(dst, kind="stable")],
+                       np.cumsum(np.bincount(dst, minlength=count))[:-1])
+    ready = list(np.flatnonzero(waiting == 0))
+    order = []
+    while ready:  # Kahn's algorithm on the component graph: O(components + edges)
+        c = ready.pop()
+        order.append(c)
+        for caller in callers[c]:
+            waiting[caller] -= 1
+            if waiting[caller] == 0:
+                ready.append(caller)
+    return [members[c] for c in order], labels
+
+
+def _sparse_sum_closure(p: csr_array, grammar: Grammar, what: str, max_entries: int,
+                        max_cycle: int) -> csr_array:
+    """R row by row from R = I + P R, callees first: a row is its node plus its successors'
+    rows, weighted; a cyclic component solves its rows together (one dense solve)."""
+    n = p.shape[0]
+    p = csr_array(p)
+    p.sort_indices()
+    indptr, indices, data = p.indptr, p.indices, p.data
+    row_idx: list[np.ndarray | None] = [None] * n
+    row_val: list[np.ndarray | None] = [None] * n
+    entries = 0
+    order, labels = _callees_first(p)
+    for nodes in order:
+        if len(nodes) > max_cycle:
+            raise _too_large(grammar, what,
+                             f"has a cycle of {len(nodes):,} mutually recursive nonterminals",
+                             f"{max_cycle:,}")
+        # What each member reaches through one rule into components already done.
+        parts_idx, parts_val = [], []
+        inner = np.zeros((len(nodes), len(nodes)))
+        local = {int(x): i for i, x in enumerate(nodes)}
+        successors = 0
+        for i, x in enumerate(nodes):
+            cols, vals = indices[indptr[x]:indptr[x + 1]], data[indptr[x]:indptr[x + 1]]
+            same = labels[cols] == labels[x]
+            successors += int(np.count_nonzero(~same))
+            for y, v in zip(cols[same].tolist(), vals[same].tolist(), strict=True):
+                inner[i, local[y]] += v
+            idx = [np.array([x])] + [row_idx[y] for y in cols[~same]]
+            val = [np.ones(1)] + [row_val[y] * v for y, v in zip(cols[~same], vals[~same],
+                                                                 strict=True)]
+            parts_idx.append(np.concatenate(idx))
+            parts_val.append(np.concatenate(val))
+        if len(nodes) == 1:
+            if not inner[0, 0] < 1.0:
+                raise _probability_one(grammar, what)
+            idx, val = parts_idx[0], parts_val[0]
+            if successors > 1:  # two successors may reach the same nonterminals
+                idx, inv = np.unique(idx, return_inverse=True)
+                val = np.bincount(inv, val, len(idx))
+            row_idx[nodes[0]], row_val[nodes[0]] = idx, val / (1.0 - inner[0, 0])
+            entries += len(idx)
+        else:
+            # (I - P_CC) R_C = B, B the member rows of I + P[C, done] R[done].
+            union, inv = np.unique(np.concatenate(parts_idx), return_inverse=True)
+            if entries + len(nodes) * len(union) > max_entries:
+                raise _too_large(grammar, what, f"has more than "
+                                 f"{entries + len(nodes) * len(union):,} entries (pairs of "
+                                 "nonterminals linked by a chain)", f"{max_entries:,}")
+            owner = np.repeat(np.arange(len(nodes)), [len(x) for x in parts_idx])
+            b = np.zeros((len(nodes), len(union)))
+            np.add.at(b, (owner, inv), np.concatenate(parts_val))
+            try:
+                r = np.linalg.solve(np.eye(len(nodes)) - inner, b)
+            except np.linalg.LinAlgError:
+                r = None
+            if r is None or not np.all(np.isfinite(r)) or (r < -1e-9).any():
+                raise _probability_one(grammar, what)
+            for i, x in enumerate(nodes):
+                keep = r[i] > 0.0
+                row_idx[x], row_val[x] = union[keep], r[i, keep]
+            entries += int(np.count_nonzero(r > 0.0))
+        if entries > max_entries:
+            raise _too_large(grammar, what, f"has more than {entries:,} entries "
+                             "(pairs of nonterminals linked by a chain)", f"{max_entries:,}")
+    lengths = np.array([len(x) for x in row_idx], dtype=np.int64)
+    out = csr_array((np.concatenate(row_val), np.concatenate(row_idx),
+                     np.concatenate([[0], np.cumsum(lengths)])), shape=(n, n))
+    out.sort_indices()
+    return out
+
+
+# --------------------------------------------------------------- best chains
+
+
+def _floyd_warshall(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Max-plus reflexive-transitive closure and first-hop table of dense log weights.
+
+    Row k of pass k is final before the pass (dist[k, k] = 0), so updating all rows
+    at once does the same additions and the same strict comparisons as the triple
+    loop it replaces: the same numbers and, on ties, the same paths.
+    """
+    n = len(w)
+    dist = w.copy()
+    hop = np.where(dist > NEG_INF, np.arange(n)[None, :], -1)
+    diag = np.arange(n)
+    low = dist[diag, diag] < 0.0
+    dist[diag[low], diag[low]] = 0.0
+    hop[diag[low], diag[low]] = diag[low]
+    for k in range(n):
+        s = dist[:, k:k + 1] + dist[k][None, :]
+        better = s > dist
+        if better.any():
+            np.copyto(dist, s, where=better)
+            np.copyto(hop, hop[:, k:k + 1].copy(), where=better)
+    return dist, hop
+
+
+def _dense_to_csr(values: np.ndarray, mask: np.ndarray) -> csr_array:
+    rows, cols = np.nonzero(mask)
+    indptr = np.concatenate([[0], np.cumsum(mask.sum(axis=1))])
+    return csr_array((values[rows, cols], cols, indptr), shape=values.shape)
+
+
+def _dijkstra_rows(graph: csr_array, grammar: Grammar, what: str, max_entries: int,
+                   hops: bool) -> tuple[csr_array, csr_array | None]:
+    """Rows of the best-path closure (log scores) by Dijkstra from every source, in
+    batches so the dense output of a batch stays small; the predecessors if ``hops``."""
+    n = graph.shape[0]
+    cost = csr_array((0.0 - graph.data, graph.indices, graph.indptr), shape=graph.shape)
+    step = max(1, _BATCH_CELLS // max(n, 1))
+    idx, val, prd, lengths = [], [], [], []
+    entries = 0
+    for lo in range(0, n, step):
+        sources = np.arange(lo, min(n, lo + step))
+        if hops:
+            d, pred = dijkstra(cost, directed=True, indices=sources, return_predecessors=True)
+            pred[np.arange(len(sources)), sources] = sources  # the chain z =>* z is z
+        else:
+            d = dijkstra(cost, directed=True, indices=sources)
+        mask = np.isfinite(d)
+        entries += int(mask.sum())
+        if entries > max_entries:
+            raise _too_large(grammar, what, f"has more than {entries:,} entries "
+                             "(pairs of nonterminals linked by a chain)", f"{max_entries:,}")
+        rows, cols = np.nonzero(mask)
+        idx.append(cols)
+        val.append(0.0 - d[rows, cols])
+        lengths.append(mask.sum(axis=1))
+        if hops:
+            prd.append(pred[rows, cols])
+    indptr = np.concatenate([[0], np.cumsum(np.concatenate(lengths))])
+    indices = np.concatenate(idx)
+    best = csr_array((np.concatenate(val), indices, indptr), shape=(n, n))
+    pred = (csr_array((np.concatenate(prd).astype(np.int64), indices, indptr), shape=(n, n))
+            if hops else None)
+    return best, pred
+
+
+def max_closure(logw: csr_array, grammar: Grammar, what: str, *, dense_max: int = DENSE_MAX,
+                max_entries: int = MAX_ENTRIES) -> csr_array:
+    """best[z, y] = log probability of the best chain z =>* y (0 for z = y), sparse.
+
+    Weights are log probabilities (<= 0), so there are no positive cycles and
+    the best chains are simple paths.
+    """
+    n = logw.shape[0]
+    if n <= dense_max:
+        w = np.full((n, n), NEG_INF)
+        w[np.repeat(np.arange(n), np.diff(logw.indptr)), logw.indices] = logw.data
+        dist, _ = _floyd_warshall(w)
+        return _dense_to_csr(dist, dist > NEG_INF)
+    return _dijkstra_rows(logw, grammar, what, max_entries, hops=False)[0]
+
+
+def max_closure_into(logw: csr_array, grammar: Grammar, what: str, *,
+                     dense_max: int = DENSE_MAX, max_entries: int = MAX_ENTRIES
+                     ) -> tuple[csr_array, csr_array]:
+    """The best chains by their end: ``best[y, z]`` = log probability of the best chain
+    z =>* y and ``hop[y, z]`` = the node after z on it (z itself for z = y).
+
+    Indexed by the end because the Viterbi completer asks "who accepts a complete Y".
+    """
+    n = logw.shape[0]
+    if n <= dense_max:
+        w = np.full((n, n), NEG_INF)
+        w[np.repeat(np.arange(n), np.diff(logw.indptr)), logw.indices] = logw.data
+        dist, hop = _floyd_warshall(w)
+        mask = (dist > NEG_INF).T
+        return _dense_to_csr(dist.T, mask), _dense_to_csr(hop.T, mask)
+    # Dijkstra towards y runs from y on the reversed relation; there the predecessor of z
+    # is the node z steps to, which is the next hop.
+    best, pred = _dijkstra_rows(csr_array(logw.T), grammar, what, max_entries, hops=True)
+    return best, pred
