@@ -11,7 +11,7 @@ import math
 import warnings
 
 import numpy as np
-from scipy.sparse import csr_matrix
+from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
 from stare.grammar.lines import _Alternative
@@ -101,17 +101,31 @@ def _check_defined(grammar: Grammar, alternatives: list[_Alternative]) -> None:
 
 
 def _productive(grammar: Grammar) -> set[str]:
-    """Nonterminals that can derive at least one finite string of terminals."""
+    """Nonterminals that can derive at least one finite string of terminals.
+
+    A worklist in time linear in the grammar's size: each rule counts its
+    nonterminal occurrences not yet known to be productive, and a nonterminal
+    that becomes productive decrements the rules that use it.
+    """
+    missing: list[int] = []
+    users: dict[str, list[int]] = {}
+    todo: list[str] = []
     productive: set[str] = set()
-    changed = True
-    while changed:
-        changed = False
-        for rule in grammar.rules:
-            if rule.lhs not in productive and all(
-                not is_nonterminal(s) or s in productive for s in rule.rhs
-            ):
-                productive.add(rule.lhs)
-                changed = True
+    for i, rule in enumerate(grammar.rules):
+        uses = [s for s in rule.rhs if is_nonterminal(s)]
+        missing.append(len(uses))
+        for s in uses:
+            users.setdefault(s, []).append(i)
+        if not uses and rule.lhs not in productive:
+            productive.add(rule.lhs)
+            todo.append(rule.lhs)
+    while todo:
+        for i in users.get(todo.pop(), ()):
+            missing[i] -= 1
+            lhs = grammar.rules[i].lhs
+            if missing[i] == 0 and lhs not in productive:
+                productive.add(lhs)
+                todo.append(lhs)
     return productive
 
 
@@ -168,7 +182,7 @@ def _check_consistent(grammar: Grammar, reachable: set[str]) -> None:
     """
     used = Grammar(grammar.name, tuple(r for r in grammar.rules if r.lhs in reachable),
                    grammar.source, grammar.start)
-    matrix = expectation_matrix(used)
+    matrix = expectation_matrix(used, sparse=True)
     radius = spectral_radius(matrix)
     if radius <= 1.0 + CONSISTENCY_TOLERANCE:
         return
@@ -186,12 +200,15 @@ def _check_consistent(grammar: Grammar, reachable: set[str]) -> None:
     )
 
 
-def _supercritical_component(grammar: Grammar, matrix: np.ndarray) -> set[str]:
+def _supercritical_component(grammar: Grammar, matrix) -> set[str]:
     """Nonterminals of the first mutually recursive group whose own spectral radius exceeds 1."""
     names = grammar.nonterminals
-    _, labels = connected_components(csr_matrix(matrix != 0), directed=True, connection="strong")
+    matrix = csr_array(matrix)
+    _, labels = connected_components(csr_array(matrix != 0), directed=True,
+                                      connection="strong")
     for index in range(len(names)):
         members = np.flatnonzero(labels == labels[index])
-        if spectral_radius(matrix[np.ix_(members, members)]) > 1.0 + CONSISTENCY_TOLERANCE:
+        block = matrix[np.ix_(members, members)].toarray()
+        if spectral_radius(block) > 1.0 + CONSISTENCY_TOLERANCE:
             return {names[i] for i in members}
     return set(names)  # not reached: some component carries the radius

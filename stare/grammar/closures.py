@@ -24,7 +24,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from stare.grammar.model import Grammar, GrammarError
 
-__all__ = ["DENSE_MAX", "MAX_CYCLE", "MAX_ENTRIES", "max_closure", "max_closure_into",
+__all__ = ["DENSE_MAX", "FLOYD_MAX", "MAX_CYCLE", "MAX_ENTRIES", "max_closure", "max_closure_into",
            "relation", "sum_closure"]
 
 NEG_INF = float("-inf")
@@ -35,8 +35,9 @@ DENSE_MAX = 512
 MAX_ENTRIES = 4_000_000
 # A cyclic component is solved densely: 1,500 nonterminals are 18 MB and about 1 s.
 MAX_CYCLE = 1_500
-# Dijkstra writes dense (sources x n) rows; this many cells per batch (about 50 MB).
-_BATCH_CELLS = 1 << 22
+# Floyd-Warshall costs n^3 numpy element operations: up to this many nonterminals it
+# takes milliseconds, and keeps the numbers and tie-breaks of earlier versions.
+FLOYD_MAX = 128
 
 
 def relation(pairs: dict[tuple[int, int], float], n: int) -> csr_array:
@@ -52,11 +53,16 @@ def relation(pairs: dict[tuple[int, int], float], n: int) -> csr_array:
     return csr_array((vals, np.ascontiguousarray(keys[:, 1]), np.cumsum(indptr)), shape=(n, n))
 
 
-def _too_large(grammar: Grammar, what: str, size: str, limit: str) -> GrammarError:
+def _too_large(grammar: Grammar, what: str, size: str, limit: int) -> GrammarError:
     return GrammarError(
         f"grammar {grammar.name!r} is too large for the parser: its {what} closure {size}, "
-        f"more than the limit of {limit}; split the grammar or shorten its chains of "
+        f"more than the limit of {limit:,}; split the grammar or shorten its chains of "
         f"{what} rules", grammar.source)
+
+
+def _too_many(grammar: Grammar, what: str, entries: int, limit: int) -> GrammarError:
+    return _too_large(grammar, what, f"would hold at least {entries:,} entries (pairs of "
+                      f"nonterminals linked by a chain of {what} rules)", limit)
 
 
 def _probability_one(grammar: Grammar, what: str) -> GrammarError:
@@ -137,7 +143,7 @@ def _sparse_sum_closure(p: csr_array, grammar: Grammar, what: str, max_entries: 
         if len(nodes) > max_cycle:
             raise _too_large(grammar, what,
                              f"has a cycle of {len(nodes):,} mutually recursive nonterminals",
-                             f"{max_cycle:,}")
+                             max_cycle)
         # What each member reaches through one rule into components already done.
         parts_idx, parts_val = [], []
         inner = np.zeros((len(nodes), len(nodes)))
@@ -167,9 +173,7 @@ def _sparse_sum_closure(p: csr_array, grammar: Grammar, what: str, max_entries: 
             # (I - P_CC) R_C = B, B the member rows of I + P[C, done] R[done].
             union, inv = np.unique(np.concatenate(parts_idx), return_inverse=True)
             if entries + len(nodes) * len(union) > max_entries:
-                raise _too_large(grammar, what, f"has more than "
-                                 f"{entries + len(nodes) * len(union):,} entries (pairs of "
-                                 "nonterminals linked by a chain)", f"{max_entries:,}")
+                raise _too_many(grammar, what, entries + len(nodes) * len(union), max_entries)
             owner = np.repeat(np.arange(len(nodes)), [len(x) for x in parts_idx])
             b = np.zeros((len(nodes), len(union)))
             np.add.at(b, (owner, inv), np.concatenate(parts_val))
@@ -184,8 +188,7 @@ def _sparse_sum_closure(p: csr_array, grammar: Grammar, what: str, max_entries: 
                 row_idx[x], row_val[x] = union[keep], r[i, keep]
             entries += int(np.count_nonzero(r > 0.0))
         if entries > max_entries:
-            raise _too_large(grammar, what, f"has more than {entries:,} entries "
-                             "(pairs of nonterminals linked by a chain)", f"{max_entries:,}")
+            raise _too_many(grammar, what, entries, max_entries)
     lengths = np.array([len(x) for x in row_idx], dtype=np.int64)
     out = csr_array((np.concatenate(row_val), np.concatenate(row_idx),
                      np.concatenate([[0], np.cumsum(lengths)])), shape=(n, n))
@@ -219,79 +222,139 @@ def _floyd_warshall(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return dist, hop
 
 
+def _inner_best(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best chains inside one cyclic component (dense log weights): Dijkstra on -log
+    weights, which are non-negative; towards each end on the reversed relation, where
+    the predecessor of z is the node z steps to (the first hop)."""
+    s = len(w)
+    rows, cols = np.nonzero(w > NEG_INF)
+    reverse = csr_array((0.0 - w[rows, cols], (cols, rows)), shape=(s, s))
+    dist, pred = dijkstra(reverse, directed=True, return_predecessors=True)
+    pred[np.arange(s), np.arange(s)] = np.arange(s)
+    return 0.0 - dist.T, pred.T
+
+
 def _dense_to_csr(values: np.ndarray, mask: np.ndarray) -> csr_array:
     rows, cols = np.nonzero(mask)
     indptr = np.concatenate([[0], np.cumsum(mask.sum(axis=1))])
     return csr_array((values[rows, cols], cols, indptr), shape=values.shape)
 
 
-def _dijkstra_rows(graph: csr_array, grammar: Grammar, what: str, max_entries: int,
-                   hops: bool) -> tuple[csr_array, csr_array | None]:
-    """Rows of the best-path closure (log scores) by Dijkstra from every source, in
-    batches so the dense output of a batch stays small; the predecessors if ``hops``."""
-    n = graph.shape[0]
-    cost = csr_array((0.0 - graph.data, graph.indices, graph.indptr), shape=graph.shape)
-    step = max(1, _BATCH_CELLS // max(n, 1))
-    idx, val, prd, lengths = [], [], [], []
+def _best_of(idx: np.ndarray, val: np.ndarray, hop: np.ndarray):
+    """Per distinct index the largest value, ties to the smallest hop (sorted by index)."""
+    order = np.lexsort((hop, -val, idx))
+    idx, val, hop = idx[order], val[order], hop[order]
+    first = np.concatenate([[True], idx[1:] != idx[:-1]])
+    return idx[first], val[first], hop[first]
+
+
+def _sparse_max_closure(logw: csr_array, grammar: Grammar, what: str, max_entries: int,
+                        max_cycle: int) -> tuple[csr_array, csr_array]:
+    """best[z, y] and hop[z, y] row by row, callees first: the best chain from z is one
+    rule into a successor's best chain (or, in a cyclic component, a best chain inside
+    it and then one rule out)."""
+    n = logw.shape[0]
+    logw = csr_array(logw)
+    logw.sort_indices()
+    indptr, indices, data = logw.indptr, logw.indices, logw.data
+    row_idx: list = [None] * n
+    row_val: list = [None] * n
+    row_hop: list = [None] * n
     entries = 0
-    for lo in range(0, n, step):
-        sources = np.arange(lo, min(n, lo + step))
-        if hops:
-            d, pred = dijkstra(cost, directed=True, indices=sources, return_predecessors=True)
-            pred[np.arange(len(sources)), sources] = sources  # the chain z =>* z is z
+    order, labels = _callees_first(logw)
+    for nodes in order:
+        if len(nodes) > max_cycle:
+            raise _too_large(grammar, what,
+                             f"has a cycle of {len(nodes):,} mutually recursive nonterminals",
+                             max_cycle)
+        # Rules out of the component: (member, successor, log weight).
+        exits = []
+        inner = np.full((len(nodes), len(nodes)), NEG_INF)
+        local = {int(x): i for i, x in enumerate(nodes)}
+        for i, x in enumerate(nodes):
+            lo, hi = indptr[x], indptr[x + 1]
+            for y, v in zip(indices[lo:hi].tolist(), data[lo:hi].tolist(), strict=True):
+                if y in local:
+                    inner[i, local[y]] = max(inner[i, local[y]], v)
+                else:
+                    exits.append((i, y, v))
+        if len(nodes) == 1:
+            x = int(nodes[0])
+            idx = [np.array([x])] + [row_idx[y] for _, y, _ in exits]
+            val = [np.zeros(1)] + [row_val[y] + v for _, y, v in exits]
+            hop = [np.array([x])] + [np.full(len(row_idx[y]), y) for _, y, _ in exits]
+            idx, val, hop = (np.concatenate(a) for a in (idx, val, hop))
+            if len(exits) > 1:  # two successors may reach the same nonterminals
+                idx, val, hop = _best_of(idx, val, hop)
+            row_idx[x], row_val[x], row_hop[x] = idx, val, hop
+            entries += len(idx)
         else:
-            d = dijkstra(cost, directed=True, indices=sources)
-        mask = np.isfinite(d)
-        entries += int(mask.sum())
+            dist, first = _inner_best(inner)
+            union = np.unique(np.concatenate([row_idx[y] for _, y, _ in exits]
+                                             or [np.zeros(0, dtype=np.int64)]))
+            if entries + len(nodes) * (len(nodes) + len(union)) > max_entries:
+                raise _too_many(grammar, what, entries + len(nodes) * (len(nodes) + len(union)),
+                                max_entries)
+            # Leaving through exit (m, y, v): dist[z, m] + v + best[y, .]; the first hop
+            # is the first inner hop towards m, or y itself when z = m.
+            out = np.full((len(nodes), len(union)), NEG_INF)
+            out_hop = np.full((len(nodes), len(union)), -1)
+            for m, y, v in exits:
+                pos = np.searchsorted(union, row_idx[y])
+                cand = dist[:, m:m + 1] + (v + row_val[y])[None, :]
+                hop_z = np.where(np.arange(len(nodes)) == m, y, nodes[first[:, m]])
+                sub, sub_hop = out[:, pos], out_hop[:, pos]
+                better = (cand > sub) | ((cand == sub) & (hop_z[:, None] < sub_hop))
+                out[:, pos] = np.where(better, cand, sub)
+                out_hop[:, pos] = np.where(better, hop_z[:, None], sub_hop)
+            for i, x in enumerate(nodes):
+                reach = dist[i] > NEG_INF
+                keep = out[i] > NEG_INF
+                idx = np.concatenate([nodes[reach], union[keep]])
+                order_ = np.argsort(idx, kind="stable")
+                row_idx[x] = idx[order_]
+                row_val[x] = np.concatenate([dist[i, reach], out[i, keep]])[order_]
+                row_hop[x] = np.concatenate([nodes[first[i, reach]], out_hop[i, keep]])[order_]
+                entries += len(idx)
         if entries > max_entries:
-            raise _too_large(grammar, what, f"has more than {entries:,} entries "
-                             "(pairs of nonterminals linked by a chain)", f"{max_entries:,}")
-        rows, cols = np.nonzero(mask)
-        idx.append(cols)
-        val.append(0.0 - d[rows, cols])
-        lengths.append(mask.sum(axis=1))
-        if hops:
-            prd.append(pred[rows, cols])
-    indptr = np.concatenate([[0], np.cumsum(np.concatenate(lengths))])
-    indices = np.concatenate(idx)
-    best = csr_array((np.concatenate(val), indices, indptr), shape=(n, n))
-    pred = (csr_array((np.concatenate(prd).astype(np.int64), indices, indptr), shape=(n, n))
-            if hops else None)
-    return best, pred
+            raise _too_many(grammar, what, entries, max_entries)
+    lengths = np.array([len(x) for x in row_idx], dtype=np.int64)
+    indptr = np.concatenate([[0], np.cumsum(lengths)])
+    cols = np.concatenate(row_idx)
+    best = csr_array((np.concatenate(row_val), cols, indptr), shape=(n, n))
+    hops = csr_array((np.concatenate(row_hop).astype(np.int64), cols, indptr), shape=(n, n))
+    return best, hops
 
 
-def max_closure(logw: csr_array, grammar: Grammar, what: str, *, dense_max: int = DENSE_MAX,
-                max_entries: int = MAX_ENTRIES) -> csr_array:
+def _best_chains(logw: csr_array, grammar: Grammar, what: str, dense_max: int,
+                 max_entries: int, max_cycle: int) -> tuple[csr_array, csr_array]:
+    n = logw.shape[0]
+    if n > dense_max:
+        return _sparse_max_closure(logw, grammar, what, max_entries, max_cycle)
+    w = np.full((n, n), NEG_INF)
+    w[np.repeat(np.arange(n), np.diff(logw.indptr)), logw.indices] = logw.data
+    dist, hop = _floyd_warshall(w)
+    mask = dist > NEG_INF
+    return _dense_to_csr(dist, mask), _dense_to_csr(hop, mask)
+
+
+def max_closure(logw: csr_array, grammar: Grammar, what: str, *, dense_max: int = FLOYD_MAX,
+                max_entries: int = MAX_ENTRIES, max_cycle: int = MAX_CYCLE) -> csr_array:
     """best[z, y] = log probability of the best chain z =>* y (0 for z = y), sparse.
 
     Weights are log probabilities (<= 0), so there are no positive cycles and
     the best chains are simple paths.
     """
-    n = logw.shape[0]
-    if n <= dense_max:
-        w = np.full((n, n), NEG_INF)
-        w[np.repeat(np.arange(n), np.diff(logw.indptr)), logw.indices] = logw.data
-        dist, _ = _floyd_warshall(w)
-        return _dense_to_csr(dist, dist > NEG_INF)
-    return _dijkstra_rows(logw, grammar, what, max_entries, hops=False)[0]
+    return _best_chains(logw, grammar, what, dense_max, max_entries, max_cycle)[0]
 
 
 def max_closure_into(logw: csr_array, grammar: Grammar, what: str, *,
-                     dense_max: int = DENSE_MAX, max_entries: int = MAX_ENTRIES
-                     ) -> tuple[csr_array, csr_array]:
+                     dense_max: int = FLOYD_MAX, max_entries: int = MAX_ENTRIES,
+                     max_cycle: int = MAX_CYCLE) -> tuple[csr_array, csr_array]:
     """The best chains by their end: ``best[y, z]`` = log probability of the best chain
     z =>* y and ``hop[y, z]`` = the node after z on it (z itself for z = y).
 
     Indexed by the end because the Viterbi completer asks "who accepts a complete Y".
     """
-    n = logw.shape[0]
-    if n <= dense_max:
-        w = np.full((n, n), NEG_INF)
-        w[np.repeat(np.arange(n), np.diff(logw.indptr)), logw.indices] = logw.data
-        dist, hop = _floyd_warshall(w)
-        mask = (dist > NEG_INF).T
-        return _dense_to_csr(dist.T, mask), _dense_to_csr(hop.T, mask)
-    # Dijkstra towards y runs from y on the reversed relation; there the predecessor of z
-    # is the node z steps to, which is the next hop.
-    best, pred = _dijkstra_rows(csr_array(logw.T), grammar, what, max_entries, hops=True)
-    return best, pred
+    best, hop = _best_chains(logw, grammar, what, dense_max, max_entries, max_cycle)
+    return csr_array(best.T), csr_array(hop.T)

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse import csr_matrix
+from scipy.sparse import csr_array, csr_matrix, issparse
 from scipy.sparse.csgraph import connected_components
 
 SKIP = "SKIP"
@@ -113,23 +113,32 @@ class Grammar:
         return "\n".join(str(r) for r in self.rules)
 
 
-def expectation_matrix(grammar: Grammar) -> np.ndarray:
+def expectation_matrix(grammar: Grammar, *, sparse: bool = False) -> np.ndarray | csr_array:
     """M[X, Y] = expected number of Y's in one expansion of X (nonterminal order).
 
     The grammar is consistent (no probability lost to infinite derivations)
-    when the spectral radius of M is at most 1.
+    when the spectral radius of M is at most 1. ``sparse``: as a `csr_array`,
+    for large grammars (M has one entry per nonterminal use, n^2 cells dense).
     """
     nts = grammar.nonterminals
     pos = {n: i for i, n in enumerate(nts)}
-    m = np.zeros((len(nts), len(nts)))
-    for rule in grammar.rules:
+    sums: dict[tuple[int, int], float] = {}
+    for rule in grammar.rules:  # summed in rule order, as the dense matrix always was
         for sym in rule.rhs:
             if sym in pos:
-                m[pos[rule.lhs], pos[sym]] += rule.prob
+                key = (pos[rule.lhs], pos[sym])
+                sums[key] = sums.get(key, 0.0) + rule.prob
+    n = len(nts)
+    keys = np.array(list(sums), dtype=np.int64).reshape(-1, 2)
+    vals = np.fromiter(sums.values(), dtype=float, count=len(sums))
+    if sparse:
+        return csr_array((vals, (keys[:, 0], keys[:, 1])), shape=(n, n))
+    m = np.zeros((n, n))
+    m[keys[:, 0], keys[:, 1]] = vals
     return m
 
 
-def spectral_radius(matrix: np.ndarray) -> float:
+def spectral_radius(matrix: np.ndarray | csr_array) -> float:
     """Largest absolute eigenvalue of a square non-negative matrix (0 for an empty one).
 
     The matrix is split into the blocks of its strongly connected components
@@ -138,23 +147,29 @@ def spectral_radius(matrix: np.ndarray) -> float:
     precision when several components share the eigenvalue 1 (a Jordan block),
     which is exactly the critical case that must come out as 1, not 1 + 1e-8.
     Each block of a non-negative matrix has a simple Perron root, which
-    eigensolvers get right to rounding error.
+    eigensolvers get right to rounding error. A sparse matrix is only made
+    dense block by block.
     """
-    matrix = np.asarray(matrix, dtype=float)
-    if matrix.size == 0:
+    if issparse(matrix):
+        matrix = csr_array(matrix, dtype=float)
+        pattern = csr_array(matrix != 0)
+        diagonal = matrix.diagonal()
+    else:
+        matrix = np.asarray(matrix, dtype=float)
+        pattern = csr_array(matrix != 0)
+        diagonal = np.diagonal(matrix) if matrix.size else np.zeros(0)
+    if matrix.shape[0] == 0:
         return 0.0
-    count, labels = connected_components(
-        csr_matrix(matrix != 0), directed=True, connection="strong"
-    )
-    radius = 0.0
-    for component in range(count):
-        members = np.flatnonzero(labels == component)
-        block = matrix[np.ix_(members, members)]
-        if len(members) == 1:
-            value = abs(block[0, 0])
-        else:
-            value = np.max(np.abs(np.linalg.eigvals(block)))
-        radius = max(radius, float(value))
+    count, labels = connected_components(pattern, directed=True, connection="strong")
+    sizes = np.bincount(labels, minlength=count)
+    # Singleton components are their diagonal entry; only the others need a solver.
+    radius = float(np.max(np.abs(diagonal[sizes[labels] == 1]), initial=0.0))
+    order = np.argsort(labels, kind="stable")
+    for members in np.split(order, np.cumsum(sizes)[:-1]):
+        if len(members) > 1:
+            block = matrix[np.ix_(members, members)]
+            block = block.toarray() if issparse(block) else block
+            radius = max(radius, float(np.max(np.abs(np.linalg.eigvals(block)))))
     return radius
 
 
