@@ -3,17 +3,19 @@ R_L and R_U, and the best chain (max-product) for the Viterbi parser's.
 
 Both are reflexive-transitive closures of a nonterminal-by-nonterminal relation
 (left corners ``X -> Y ...`` or unit rules ``X -> Y``). Small grammars keep the
-dense computations they always had (one LAPACK solve; Floyd-Warshall, here with
-numpy rows), so their numbers do not change by a rounding error. Above
-``DENSE_MAX`` nonterminals those cost O(n^3) time and O(n^2) memory whatever
-the relation looks like, while real relations are sparse and mostly acyclic
-(chains, alternatives): the sum closure is then built one strongly connected
-component at a time, callees first (a dense solve only inside cyclic
-components), and the best chains by Dijkstra on -log weights. The closures'
-entries are pairs ``X =>* Y``, at most n^2 (a chain of n unit rules has
-n(n+1)/2), so a closure with more than ``MAX_ENTRIES`` entries, or a cyclic
+dense computations they always had (one LAPACK solve up to ``DENSE_MAX``
+nonterminals; Floyd-Warshall, now with numpy rows, up to ``FLOYD_MAX``), so
+their numbers do not change by a rounding error. Beyond that those cost O(n^3)
+time and O(n^2) memory whatever the relation looks like, while real relations
+are sparse and mostly acyclic (chains, alternatives): both closures are then
+built one strongly connected component at a time, callees first, a row being
+its nonterminal plus its successors' rows; only a cyclic component needs a
+dense step (a solve, or Dijkstra on -log weights for the best chains). A
+closure holds the pairs ``X =>* Y``, up to n^2 (a chain of n unit rules has
+n(n+1)/2), so one with more than ``MAX_ENTRIES`` entries, or a cyclic
 component of more than ``MAX_CYCLE`` nonterminals, is refused up front with a
-`GrammarError` naming the size and the limit.
+`GrammarError` naming the size and the limit. The limits are module constants
+read at each call.
 """
 
 from __future__ import annotations
@@ -76,18 +78,15 @@ def _probability_one(grammar: Grammar, what: str) -> GrammarError:
 # ------------------------------------------------------------- sum over chains
 
 
-def sum_closure(p: csr_array, grammar: Grammar, what: str, *, dense_max: int = DENSE_MAX,
-                max_entries: int = MAX_ENTRIES, max_cycle: int = MAX_CYCLE
-                ) -> np.ndarray | csr_array:
+def sum_closure(p: csr_array, grammar: Grammar, what: str) -> np.ndarray | csr_array:
     """(I - P)^-1, the total probability of chains of any length (Stolcke's R).
 
-    A dense array up to ``dense_max`` nonterminals, else a sparse one (the parser
-    only multiplies by it, which both support).
+    A dense array up to ``DENSE_MAX`` nonterminals, else a sparse one (the parser
+    only multiplies by it, which both support). The limits are read when called.
     """
-    n = p.shape[0]
-    if n <= dense_max:
+    if p.shape[0] <= DENSE_MAX:
         return _dense_sum_closure(p.toarray(), grammar, what)
-    return _sparse_sum_closure(p, grammar, what, max_entries, max_cycle)
+    return _sparse_sum_closure(p, grammar, what, MAX_ENTRIES, MAX_CYCLE)
 
 
 def _dense_sum_closure(p: np.ndarray, grammar: Grammar, what: str) -> np.ndarray:
@@ -326,11 +325,10 @@ def _sparse_max_closure(logw: csr_array, grammar: Grammar, what: str, max_entrie
     return best, hops
 
 
-def _best_chains(logw: csr_array, grammar: Grammar, what: str, dense_max: int,
-                 max_entries: int, max_cycle: int) -> tuple[csr_array, csr_array]:
+def _best_chains(logw: csr_array, grammar: Grammar, what: str) -> tuple[csr_array, csr_array]:
     n = logw.shape[0]
-    if n > dense_max:
-        return _sparse_max_closure(logw, grammar, what, max_entries, max_cycle)
+    if n > FLOYD_MAX:
+        return _sparse_max_closure(logw, grammar, what, MAX_ENTRIES, MAX_CYCLE)
     w = np.full((n, n), NEG_INF)
     w[np.repeat(np.arange(n), np.diff(logw.indptr)), logw.indices] = logw.data
     dist, hop = _floyd_warshall(w)
@@ -338,23 +336,21 @@ def _best_chains(logw: csr_array, grammar: Grammar, what: str, dense_max: int,
     return _dense_to_csr(dist, mask), _dense_to_csr(hop, mask)
 
 
-def max_closure(logw: csr_array, grammar: Grammar, what: str, *, dense_max: int = FLOYD_MAX,
-                max_entries: int = MAX_ENTRIES, max_cycle: int = MAX_CYCLE) -> csr_array:
+def max_closure(logw: csr_array, grammar: Grammar, what: str) -> csr_array:
     """best[z, y] = log probability of the best chain z =>* y (0 for z = y), sparse.
 
     Weights are log probabilities (<= 0), so there are no positive cycles and
     the best chains are simple paths.
     """
-    return _best_chains(logw, grammar, what, dense_max, max_entries, max_cycle)[0]
+    return _best_chains(logw, grammar, what)[0]
 
 
-def max_closure_into(logw: csr_array, grammar: Grammar, what: str, *,
-                     dense_max: int = FLOYD_MAX, max_entries: int = MAX_ENTRIES,
-                     max_cycle: int = MAX_CYCLE) -> tuple[csr_array, csr_array]:
+def max_closure_into(logw: csr_array, grammar: Grammar, what: str
+                     ) -> tuple[csr_array, csr_array]:
     """The best chains by their end: ``best[y, z]`` = log probability of the best chain
     z =>* y and ``hop[y, z]`` = the node after z on it (z itself for z = y).
 
     Indexed by the end because the Viterbi completer asks "who accepts a complete Y".
     """
-    best, hop = _best_chains(logw, grammar, what, dense_max, max_entries, max_cycle)
+    best, hop = _best_chains(logw, grammar, what)
     return csr_array(best.T), csr_array(hop.T)
