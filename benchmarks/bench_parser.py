@@ -27,6 +27,9 @@ Cases (``--quick`` lengths in brackets):
     The thesis ROOM grammar on the 201-step noisy input enter^100 meet
     exit^100. Reference: the C++ implementation takes about 0.08 ms per step;
     the target is within 3x.
+``size/unit-chain-800``, ``size/unit-chain-2000``, ``size/alternatives-5000``
+    Large generated grammars: load, compile, 20 parse steps, Viterbi, peak RSS,
+    each repetition in a fresh process (`benchmarks.grammar_size` says how).
 
 Noisy input (the thesis noise model): the true symbol's likelihood is drawn
 from N(0.85, 0.1), every other symbol's from N(0.15, 0.1), all clipped to
@@ -82,6 +85,7 @@ from typing import TextIO
 
 import numpy as np
 
+from benchmarks import grammar_size
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.grammar.reader import load_grammar, parse_grammar
@@ -395,6 +399,18 @@ def _table(rows: list[list[str]], right: set[int]) -> list[str]:
 
 def format_report(report: dict) -> str:
     results = report["cases"]
+    lines = [f"stare bench parser ({'quick, ' if report['quick'] else ''}"
+             f"median of up to {report['repeat']} run(s) per case; python {report['python']}, "
+             f"numpy {report['numpy']}, {report['cpus']} CPU(s))", ""]
+    if results:
+        lines += _step_table(report)
+    if report.get("sizes"):
+        lines += ([""] if results else []) + grammar_size.format_rows(report["sizes"])
+    return "\n".join(lines)
+
+
+def _step_table(report: dict) -> list[str]:
+    results = report["cases"]
     rows = [["case", "steps", "µs/step", "µs@start", "µs@end", "states", "peak MB"]]
     for r in results:
         rows.append([
@@ -404,10 +420,7 @@ def format_report(report: dict) -> str:
             f"{r['states']:,}",
             f"{r['peak_mb']:.2f}" + ("+" if r["memory_steps"] < r["steps"] else ""),
         ])
-    lines = [f"stare bench parser ({'quick, ' if report['quick'] else ''}"
-             f"median of up to {report['repeat']} run(s) per case; python {report['python']}, "
-             f"numpy {report['numpy']}, {report['cpus']} CPU(s))", ""]
-    lines += _table(rows, right={1, 2, 3, 4, 5, 6})
+    lines = _table(rows, right={1, 2, 3, 4, 5, 6})
     lines += [
         "",
         "µs/step: run time / steps; µs@start, µs@end: median step time over steps 51-150 and "
@@ -445,7 +458,7 @@ def format_report(report: dict) -> str:
             rows.append([ref["case"], _us(ref["ours_us"]), f"~{ref['cpp_us']:,.0f}",
                          f"{ref['ratio']:.2f}", f"{ref['median_step_ratio']:.2f}", target])
         lines += ["  " + line for line in _table(rows, right={1, 2, 3, 4})]
-    return "\n".join(lines)
+    return lines
 
 
 # --------------------------------------------------------------------- run
@@ -486,7 +499,14 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         raise ValueError(f"repeat must be at least 1, got {repeat}")
     if budget is not None and not budget > 0:
         raise ValueError(f"budget must be positive seconds, got {budget}")
-    chosen = select_cases(define_cases(quick), cases)
+    # The size cases (names starting with "size") run apart: see benchmarks.grammar_size.
+    size_filters = None if cases is None else [f for f in cases if f.startswith("size")]
+    step_filters = None if cases is None else [f for f in cases if not f.startswith("size")]
+    sizes = grammar_size.select(size_filters)
+    if size_filters and not sizes:
+        raise ValueError(f"no benchmark case matches {', '.join(map(repr, size_filters))}; "
+                         f"the size cases are {', '.join(grammar_size.CASES)}")
+    chosen = ([] if step_filters == [] else select_cases(define_cases(quick), step_filters))
     out = sys.stdout if out is None else out
     progress = sys.stderr if progress is None else progress
 
@@ -501,6 +521,14 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
             progress.flush()
 
         results.append(_measure(case, budget, repeat, note))
+    size_rows = []
+    for name in sizes:
+        progress.write(f"{name}: running {repeat} fresh process(es)\n")
+        progress.flush()
+        size_rows.append(grammar_size.measure(name, repeat))
+        progress.write(f"{name}: {size_rows[-1]['total_s']:.2f} s in all, "
+                       f"{size_rows[-1]['peak_rss_mb']:.0f} MB peak RSS\n")
+        progress.flush()
 
     by_name = {c.name: c for c in chosen}
     report = {
@@ -516,6 +544,7 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         "cases": results,
         "growth": _growth(results, by_name),
         "references": _references(results, by_name),
+        "sizes": size_rows,
     }
     if cases is None:
         report["viterbi"] = viterbi_timings(150 if quick else 450, repeat)

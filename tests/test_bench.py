@@ -81,3 +81,22 @@ def test_cli(tmp_path, capsys):
     assert main(["bench", "parser", "--repeat", "0"]) == 2
     assert main(["bench", "nope"]) == 2
     capsys.readouterr()
+
+
+def test_size_case_plumbing(bench):
+    """One grammar-size case in a fresh process: the figures are there and add up."""
+    out = io.StringIO()
+    report = bench.run(quick=True, cases=["size/unit-chain-800"], out=out,
+                       progress=io.StringIO())
+    assert report["cases"] == [] and [r["case"] for r in report["sizes"]] == [
+        "size/unit-chain-800"]
+    row = report["sizes"][0]
+    assert row["nonterminals"] == 801 and row["rules"] == 1601 and row["repeats"] == 1
+    parts = row["load_s"] + row["compile_s"] + row["parse_s"] + row["viterbi_s"]
+    assert row["total_s"] == pytest.approx(parts)
+    assert row["peak_rss_mb"] >= row["base_rss_mb"] > 0
+    assert row["prefix_log_likelihood"] < 0 and row["viterbi_log_probability"] < 0
+    assert isinstance(row["ok"], bool)
+    assert "size/unit-chain-800" in out.getvalue() and "peak MB" in out.getvalue()
+    with pytest.raises(ValueError, match="the size cases are"):
+        bench.run(quick=True, cases=["size/nope"], out=io.StringIO(), progress=io.StringIO())
