@@ -107,7 +107,8 @@ def _callees_first(p: csr_array) -> tuple[list[np.ndarray], np.ndarray]:
     members = np.split(np.argsort(labels, kind="stable"),
                        np.cumsum(np.bincount(labels, minlength=count))[:-1])
     rows = np.repeat(np.arange(n), np.diff(p.indptr))
-    src, dst = labels[rows], labels[p.indices]
+    wide = labels.astype(np.int64)  # component pairs are numbered count * src + dst
+    src, dst = wide[rows], wide[p.indices]
     cross = src != dst
     edges = np.unique(src[cross] * count + dst[cross])
     src, dst = edges // count, edges % count
