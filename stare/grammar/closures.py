@@ -167,8 +167,10 @@ def _sparse_sum_closure(p: csr_array, grammar: Grammar, what: str, max_entries: 
             if successors > 1:  # two successors may reach the same nonterminals
                 idx, inv = np.unique(idx, return_inverse=True)
                 val = np.bincount(inv, val, len(idx))
-            row_idx[nodes[0]], row_val[nodes[0]] = idx, val / (1.0 - inner[0, 0])
-            entries += len(idx)
+            val = val / (1.0 - inner[0, 0])
+            keep = val > 0.0  # long chains underflow: their entries add nothing
+            row_idx[nodes[0]], row_val[nodes[0]] = idx[keep], val[keep]
+            entries += int(np.count_nonzero(keep))
         else:
             # (I - P_CC) R_C = B, B the member rows of I + P[C, done] R[done].
             union, inv = np.unique(np.concatenate(parts_idx), return_inverse=True)
@@ -189,11 +191,25 @@ def _sparse_sum_closure(p: csr_array, grammar: Grammar, what: str, max_entries: 
             entries += int(np.count_nonzero(r > 0.0))
         if entries > max_entries:
             raise _too_many(grammar, what, entries, max_entries)
-    lengths = np.array([len(x) for x in row_idx], dtype=np.int64)
-    out = csr_array((np.concatenate(row_val), np.concatenate(row_idx),
-                     np.concatenate([[0], np.cumsum(lengths)])), shape=(n, n))
+    out = _rows_to_csr(row_idx, [row_val], n)[0]
     out.sort_indices()
     return out
+
+
+def _rows_to_csr(row_idx: list, row_data: list[list], n: int) -> list[csr_array]:
+    """Sparse matrices sharing one pattern, given row by row (column indices, then one
+    list of row values per matrix), with 32-bit indices: a closure of millions of entries
+    then takes 12 bytes per entry, not 16."""
+    lengths = np.array([len(x) for x in row_idx], dtype=np.int64)
+    indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+    cols = np.concatenate(row_idx).astype(np.int32)
+    return [csr_array((np.concatenate(rows), cols, indptr), shape=(n, n)) for rows in row_data]
+
+
+def _narrow(m: csr_array) -> csr_array:
+    """The same matrix with 32-bit indices (its entries are limited to MAX_ENTRIES)."""
+    return csr_array((m.data, m.indices.astype(np.int32), m.indptr.astype(np.int32)),
+                     shape=m.shape)
 
 
 # --------------------------------------------------------------- best chains
@@ -318,11 +334,8 @@ def _sparse_max_closure(logw: csr_array, grammar: Grammar, what: str, max_entrie
                 entries += len(idx)
         if entries > max_entries:
             raise _too_many(grammar, what, entries, max_entries)
-    lengths = np.array([len(x) for x in row_idx], dtype=np.int64)
-    indptr = np.concatenate([[0], np.cumsum(lengths)])
-    cols = np.concatenate(row_idx)
-    best = csr_array((np.concatenate(row_val), cols, indptr), shape=(n, n))
-    hops = csr_array((np.concatenate(row_hop).astype(np.int64), cols, indptr), shape=(n, n))
+    row_hop = [h.astype(np.int32) for h in row_hop]
+    best, hops = _rows_to_csr(row_idx, [row_val, row_hop], n)
     return best, hops
 
 
@@ -343,7 +356,7 @@ def max_closure(logw: csr_array, grammar: Grammar, what: str) -> csr_array:
     Weights are log probabilities (<= 0), so there are no positive cycles and
     the best chains are simple paths.
     """
-    return _best_chains(logw, grammar, what)[0]
+    return _narrow(_best_chains(logw, grammar, what)[0])
 
 
 def max_closure_into(logw: csr_array, grammar: Grammar, what: str
@@ -354,4 +367,4 @@ def max_closure_into(logw: csr_array, grammar: Grammar, what: str
     Indexed by the end because the Viterbi completer asks "who accepts a complete Y".
     """
     best, hop = _best_chains(logw, grammar, what)
-    return csr_array(best.T), csr_array(hop.T)
+    return _narrow(csr_array(best.T)), _narrow(csr_array(hop.T))

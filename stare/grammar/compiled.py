@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from scipy.sparse import csr_array
 
 from stare.grammar.blocks import LengthTables
 from stare.grammar.closures import relation, sum_closure
@@ -124,8 +125,13 @@ class CompiledGrammar:
         self.unit_closure = sum_closure(relation(unit, n), grammar, "unit-production")
         self.has_units = bool(unit)
         # unit_reach[Y, X] = 1 where a complete X also completes Y through unit rules
-        # (Y =>* X), as 0/1 numbers so that both layouts multiply the same way.
-        self.unit_reach = (self.unit_closure > 0).astype(float)
+        # (Y =>* X), as 0/1 numbers so that both layouts multiply the same way; a sparse
+        # one shares the closure's index arrays (its entries are all positive).
+        if isinstance(self.unit_closure, np.ndarray):
+            self.unit_reach = (self.unit_closure > 0).astype(float)
+        else:
+            uc = self.unit_closure
+            self.unit_reach = csr_array((np.ones(uc.nnz), uc.indices, uc.indptr), shape=uc.shape)
 
 
 def find_blocks(grammar: Grammar) -> dict[str, tuple[float, list[tuple[str, float]]]]:
