@@ -4,16 +4,24 @@
 
     stare track-eval CLIP_PREFIX_OR_DIR [--preview-scale 0.5] [--iou 0.5]
                      [--jpeg-quality Q] [--preview-every K] [--max-frames N]
-                     [--person-model DIR|none] [--json]
+                     [--detector windows|blobs|hog] [--person-model DIR|none]
+                     [--write-mot FILE_OR_DIR] [--json]
 
-For every clip (a prefix, or each clip of a directory) the video ``PREFIX.mp4`` (or
-``.avi``/``.mkv``/``.mov``) is decoded, each frame shrunk to the preview scale as the
+For every clip (a VIRAT prefix, each clip of a directory, a MOTChallenge sequence
+directory with ``seqinfo.ini``, or a directory of such sequences) the video
+``PREFIX.mp4`` (or ``.avi``/``.mkv``/``.mov``; a sequence's ``NAME.mp4`` or its
+``img1/`` frames) is decoded, each frame shrunk to the preview scale as the
 ingest shrinks it (`stare.vision.previews`; with ``--jpeg-quality`` also JPEG-encoded
 and decoded, as the preview travels on the wire) and handed to
 `stare.vision.tracking.LiveTracker`; its confirmed tracks are scored against the persons
 annotated in that exact frame (`stare.evaluation.mot`, IoU >= ``--iou``).
-``--person-model``: the tracker's person-window model (default: the shipped
-``models/person-windows``; ``none``: the foreground blobs' boxes as detections).
+``--detector``: the tracker's detection source (`LiveTrackerConfig.for_detector`):
+``windows`` (default; ``--person-model``: the person-window model, default the shipped
+``models/person-windows``, ``none``: the blobs), ``blobs`` (the foreground blobs' boxes)
+or ``hog`` (OpenCV's HOG people detector in the foreground). ``--write-mot``: the
+reported tracks in MOTChallenge format, to FILE (one clip) or DIR/NAME.txt.
+A MOTChallenge sequence's bad ground-truth lines are reported on stderr (file:line) and
+skipped.
 With ``--preview-every K`` only the frames the ingest's ``--preview-every K`` previews
 (every K-th of each ``--step-frames`` step, from its first) are tracked and scored.
 Prints a table per clip and overall (or ``--json``). Bad input exits 2 with one line.
@@ -54,6 +62,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--person-model", default="", metavar="DIR|none",
                         help="person-window model directory (default: models/person-windows;"
                              " none: the blobs' boxes)")
+    parser.add_argument("--detector", choices=("windows", "blobs", "hog"), default="windows",
+                        help="detection source: person windows (default), the foreground "
+                             "blobs, or OpenCV's HOG people detector")
+    parser.add_argument("--write-mot", default=None, metavar="FILE_OR_DIR",
+                        help="write the tracks in MOTChallenge format (FILE for one clip, "
+                             "else DIR/NAME.txt)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
 
@@ -67,46 +81,87 @@ def find_video(prefix: Path) -> Path:
 
 
 def clip_prefixes(location: str) -> list[Path]:
-    """The clip prefixes of a directory, or the one clip a prefix (or file) names."""
+    """The clips a location names: MOTChallenge sequence directories (one, or those in a
+    directory), the VIRAT clip prefixes of a directory, or the one clip a prefix (or
+    file) names."""
+    from stare.evaluation.motchallenge import is_sequence
     from stare.virat import clip_files, list_clips
 
     path = Path(location)
+    if is_sequence(path):
+        return [path]
     if path.is_dir():
+        sequences = sorted(p for p in path.iterdir() if is_sequence(p))
+        if sequences:
+            return sequences
         prefixes = list_clips(path)
         if not prefixes:
-            raise FileNotFoundError(f"{path} holds no VIRAT clip (*.viratdata.objects.txt)")
+            raise FileNotFoundError(f"{path} holds no VIRAT clip (*.viratdata.objects.txt) "
+                                    f"and no MOTChallenge sequence (*/seqinfo.ini)")
         return prefixes
     return [clip_files(path).prefix]
+
+
+def _source(prefix: Path):
+    """(frames: a video or image pattern, truth with ``boxes_at``/``track_ids``)."""
+    from stare.evaluation.motchallenge import is_sequence, load_sequence
+    from stare.vision.tracking import GroundTruthTracker
+
+    if is_sequence(prefix):
+        seq = load_sequence(prefix)
+        for issue in seq.truth.issues:
+            print(f"{PROG}: warning: {issue}", file=sys.stderr)
+        return seq.frames, seq.truth
+    return find_video(prefix), GroundTruthTracker(prefix)
 
 
 def track_clip(prefix: Path, *, preview_scale: float, iou: float = 0.5,
                jpeg_quality: int | None = None, max_frames: int | None = None,
                config=None, preview_every: int = 1, step_frames: int = 15) -> dict:
-    """Run the live tracker on one clip's video; its `stare.evaluation.mot.MotAccumulator` and run
-    figures (frames, distinct track ids, people, frames per second)."""
+    """Run the live tracker on one clip's video (VIRAT prefix or MOTChallenge sequence);
+    its `stare.evaluation.mot.MotAccumulator`, the reported tracks per frame
+    (``tracks``) and run figures (frames, distinct track ids, people, frames per second,
+    CPU ms per tracked frame: the tracker alone, decoding and preview excluded)."""
     from stare.evaluation.mot import MotAccumulator
     from stare.vision.previews import PreviewSettings, previews
-    from stare.vision.tracking import GroundTruthTracker, LiveTracker, LiveTrackerConfig
+    from stare.vision.tracking import LiveTracker, LiveTrackerConfig
 
-    video = find_video(prefix)
-    truth = GroundTruthTracker(prefix)
+    video, truth = _source(prefix)
     tracker = LiveTracker(config or LiveTrackerConfig(preview_scale=preview_scale))
     acc = MotAccumulator(iou)
     settings = PreviewSettings(scale=preview_scale, every=preview_every,
                                step_frames=step_frames, jpeg_quality=jpeg_quality)
     ids: set[int] = set()
+    tracks: list[tuple[int, list]] = []
     started = time.perf_counter()
-    frames = 0
+    cpu = 0.0
+    frames = tracked = 0
     for index, preview, scale in previews(video, settings, max_frames=max_frames):
+        t0 = time.process_time()
         states = tracker.update(preview, index, scale=scale)
+        cpu += time.process_time() - t0
         ids.update(s.track_id for s in states)
         acc.update(index, truth.boxes_at(index), states)
-        frames = index + 1
+        tracks.append((index, states))
+        frames, tracked = index + 1, tracked + 1
     elapsed = time.perf_counter() - started
     if frames == 0:
         raise ValueError(f"{video}: no frame could be decoded")
     return {"accumulator": acc, "frames": frames, "track_ids": len(ids),
-            "people": len(truth.track_ids), "fps": frames / elapsed if elapsed > 0 else 0.0}
+            "people": len(truth.track_ids), "fps": frames / elapsed if elapsed > 0 else 0.0,
+            "tracker_ms": 1000 * cpu / tracked, "tracks": tracks}
+
+
+def _write_mot(target: str, runs: dict[str, dict]) -> None:
+    from stare.evaluation.motchallenge import write_boxes
+
+    path = Path(target)
+    if not path.is_dir() and len(runs) > 1:
+        raise ValueError(f"--write-mot {target}: {len(runs)} clips need a directory")
+    for name, r in runs.items():
+        out = path / f"{name}.txt" if path.is_dir() else path
+        write_boxes(out, r["tracks"])
+        print(f"{PROG}: wrote {out}", file=sys.stderr)
 
 
 def _fmt(value, spec: str = ".3f") -> str:
@@ -117,14 +172,15 @@ def _fmt(value, spec: str = ".3f") -> str:
 
 def format_table(rows: dict[str, dict]) -> str:
     head = (f"{'clip':<24} {'frames':>6} {'people':>6} {'tracks':>6} {'MOTA':>7} {'IDF1':>6} "
-            f"{'IDsw':>5} {'prec':>6} {'recall':>6} {'MOTP':>6} {'fps':>6}")
+            f"{'IDsw':>5} {'prec':>6} {'recall':>6} {'MT':>4} {'MOTP':>6} {'fps':>6} {'ms':>6}")
     lines = [head, "-" * len(head)]
     for name, r in rows.items():
         lines.append(
             f"{name:<24} {r['frames']:>6} {r.get('people', '-'):>6} {r.get('track_ids', '-'):>6} "
             f"{_fmt(r['mota']):>7} {_fmt(r['idf1']):>6} {r['id_switches']:>5} "
-            f"{_fmt(r['precision']):>6} {_fmt(r['recall']):>6} {_fmt(r['motp']):>6} "
-            f"{_fmt(r.get('fps'), '.0f'):>6}")
+            f"{_fmt(r['precision']):>6} {_fmt(r['recall']):>6} {r['mostly_tracked']:>4} "
+            f"{_fmt(r['motp']):>6} {_fmt(r.get('fps'), '.0f'):>6} "
+            f"{_fmt(r.get('tracker_ms'), '.1f'):>6}")
     return "\n".join(lines)
 
 
@@ -152,9 +208,11 @@ def run(args: argparse.Namespace) -> int:
                 prefix, preview_scale=args.preview_scale, iou=args.iou,
                 jpeg_quality=args.jpeg_quality, max_frames=args.max_frames,
                 preview_every=args.preview_every, step_frames=args.step_frames,
-                config=LiveTrackerConfig.with_person_model(args.person_model,
-                                                           preview_scale=args.preview_scale))
-    except (FileNotFoundError, ValueError) as error:
+                config=LiveTrackerConfig.for_detector(args.detector, args.person_model,
+                                                      preview_scale=args.preview_scale))
+        if args.write_mot:
+            _write_mot(args.write_mot, runs)
+    except (FileNotFoundError, ValueError, OSError) as error:
         print(f"{PROG}: error: {' '.join(str(error).split())}", file=sys.stderr)
         return 2
     scores = summarize({name: r["accumulator"] for name, r in runs.items()})
@@ -162,12 +220,13 @@ def run(args: argparse.Namespace) -> int:
     for name, s in scores.items():
         row = s.as_dict()
         if name in runs:
-            row.update({k: runs[name][k] for k in ("track_ids", "people", "fps")})
+            row.update({k: runs[name][k] for k in ("track_ids", "people", "fps",
+                                                   "tracker_ms")})
         rows[name] = row
     if args.json:
         print(json.dumps({"preview_scale": args.preview_scale, "iou": args.iou,
                           "jpeg_quality": args.jpeg_quality,
-                          "preview_every": args.preview_every,
+                          "preview_every": args.preview_every, "detector": args.detector,
                           "person_model": args.person_model or "default", "clips": rows},
                          indent=1,
                          allow_nan=False))

@@ -6,8 +6,12 @@ import math
 from dataclasses import dataclass, field
 
 from stare.vision.tracking.blobs import BlobConfig
+from stare.vision.tracking.hog import HogConfig
 from stare.vision.tracking.kalman import KalmanNoise
 from stare.vision.tracking.persons import default_model_dir
+
+#: The detection sources `LiveTrackerConfig.for_detector` knows.
+DETECTORS = ("windows", "blobs", "hog")
 
 #: Hits (tracked previews in a row) that confirm a track, and missed video frames that end
 #: one: the defaults of the tracker service and of the evaluation from pixels too. Five
@@ -81,6 +85,10 @@ class LiveTrackerConfig:
     its person (within ``appearance_gate``) that far from its prediction and with a
     height within that factor of its own, instead of that person starting a new track.
 
+    ``hog``: detect people with OpenCV's HOG people detector inside the foreground
+    regions (`hog.HogPeople`, every ``hog.every``-th tracked frame, the filters coasting
+    without a miss in between) instead of the person windows or blobs; None: off.
+
     The defaults are the best found on the default ``stare synth`` scene
     (docs/tracking.md): with person windows, doors, lids and merged blobs no longer come out as
     detections, so the rules that guarded against them (travel before reporting, the
@@ -120,6 +128,33 @@ class LiveTrackerConfig:
     look_weight: float = 1.5
     reid_distance: float = 2.0
     reid_size: float = 1.5
+    hog: HogConfig | None = None
+
+    @classmethod
+    def for_detector(cls, detector: str, person_model: str = "",
+                     **changes) -> LiveTrackerConfig:
+        """The settings for a detection source: ``windows`` (the person-window model
+        ``person_model``, `with_person_model`), ``blobs`` (`blob_boxes`) or ``hog``
+        (`hog_people`)."""
+        if detector == "windows":
+            return cls.with_person_model(person_model, **changes)
+        if detector == "blobs":
+            return cls.blob_boxes(**changes)
+        if detector == "hog":
+            return cls.hog_people(**changes)
+        raise ValueError(f"unknown detector {detector!r}: one of {', '.join(DETECTORS)}")
+
+    @classmethod
+    def hog_people(cls, **changes) -> LiveTrackerConfig:
+        """The settings for the HOG people detector (`hog.HogPeople`), with ``changes``.
+
+        The background model starts after 5 frames rather than 30: a person in the
+        median image leaves a ghost blob, which costs the detector a scan but is no
+        person to it (and while the model is learnt, the whole frame is scanned).
+        """
+        settings = {"person_model": None, "hog": HogConfig(),
+                    "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
+        return cls(**{**settings, **changes})
 
     @classmethod
     def with_person_model(cls, person_model: str, **changes) -> LiveTrackerConfig:

@@ -68,9 +68,10 @@ import math
 
 import numpy as np
 
-from stare.vision.tracking.assignment import as_boxes, associate
+from stare.vision.tracking.assignment import as_boxes, associate, iou_matrix
 from stare.vision.tracking.blobs import BlobDetector, fit_box, mask_integral
 from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale
+from stare.vision.tracking.hog import HogPeople
 from stare.vision.tracking.kalman import BoxKalman, KalmanNoise
 from stare.vision.tracking.looks import FrameLooks
 from stare.vision.tracking.persons import PersonWindowModel, PersonWindows
@@ -121,6 +122,8 @@ class LiveTracker:
         self.persons = None if not c.person_model else PersonWindows(
             PersonWindowModel.load(c.person_model), threshold=c.person_threshold,
             overlap=c.person_overlap)
+        self.hog = None if c.hog is None else HogPeople(c.hog)
+        self._tracked = 0  # frames handed in, for the HOG detector's every k-th
         self.frame_size_wh = frame_size_wh
         self._tracks: list[_Track] = []
         self._next_id = 1
@@ -165,7 +168,19 @@ class LiveTracker:
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
             boxes = self.blobs.detect(frame, protect=protect, frames=dt)
-            if self.persons is not None and len(boxes):
+            if self.hog is not None:
+                self._tracked += 1
+                if (self._tracked - 1) % self.hog.config.every:
+                    # no detection this frame: the tracks coast on their prediction and
+                    # count no miss (the foreground model has still learnt the frame)
+                    self._last_frame = frame_index
+                    self.last_detections = np.zeros((0, 4))
+                    if self.frame_size_wh is None:
+                        self.frame_size_wh = (round(frame.shape[1] / s),
+                                              round(frame.shape[0] / s))
+                    return self.states()
+                boxes = self._hog_people(frame, boxes, s)
+            elif self.persons is not None and len(boxes):
                 boxes = self.persons.find(boxes, self.blobs.mask, self.blobs.still,
                                           self.blobs.moved)
             boxes = boxes / s
@@ -184,6 +199,25 @@ class LiveTracker:
         self.last_detections = boxes
         self._step(boxes, dt)
         return self.states()
+
+    def _hog_people(self, frame: np.ndarray, blobs: np.ndarray, s: float) -> np.ndarray:
+        """HOG people in the blobs and around every live track's prediction (a person
+        standing still fades from the foreground but is still there), in preview px; the
+        whole frame while the background model is still being learnt. Away from the
+        tracks, a detection needs ``hog.min_foreground`` of foreground pixels."""
+        hog = self.hog
+        if not self.blobs.ready:
+            return hog.find(frame, None, s) if hog.config.whole_frame else np.zeros((0, 4))
+        tracks = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4) * s
+        if not len(blobs) and not len(tracks):
+            return np.zeros((0, 4))
+        people = hog.find(frame, blobs, s, tracks=tracks)
+        if not len(people) or hog.config.min_foreground <= 0:
+            return people
+        fill = _foreground_share(mask_integral(self.blobs.mask), people)
+        near = iou_matrix(people, tracks).max(axis=1) >= 0.3 if len(tracks) \
+            else np.zeros(len(people), bool)
+        return people[(fill >= hog.config.min_foreground) | near]
 
     def states(self, *, include_hidden: bool = False) -> list[TrackState]:
         """The tracks reported after the last frame (module docstring, step 7), by id;
@@ -355,3 +389,15 @@ def _inside_fraction(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     ih = np.minimum(ay2[:, None], by2[None, :]) - np.maximum(a[:, None, 1], b[None, :, 1])
     inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
     return inter / (a[:, 2] * a[:, 3])[:, None]
+
+
+def _foreground_share(integral: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """The share of foreground pixels in each box (``integral``: `blobs.mask_integral`)."""
+    H, W = integral.shape[0] - 1, integral.shape[1] - 1
+    x0 = np.clip(boxes[:, 0].round().astype(int), 0, W)
+    y0 = np.clip(boxes[:, 1].round().astype(int), 0, H)
+    x1 = np.clip((boxes[:, 0] + boxes[:, 2]).round().astype(int), 0, W)
+    y1 = np.clip((boxes[:, 1] + boxes[:, 3]).round().astype(int), 0, H)
+    area = np.maximum((x1 - x0) * (y1 - y0), 1)
+    inside = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
+    return inside / area
