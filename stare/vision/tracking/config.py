@@ -148,11 +148,16 @@ class LiveTrackerConfig:
     def hog_people(cls, **changes) -> LiveTrackerConfig:
         """The settings for the HOG people detector (`hog.HogPeople`), with ``changes``.
 
-        The background model starts after 5 frames rather than 30: a person in the
-        median image leaves a ghost blob, which costs the detector a scan but is no
-        person to it (and while the model is learnt, the whole frame is scanned).
+        Three hits confirm a track rather than five: the HOG detector is a person
+        detector trained on real people, not a blob, and what it takes for a person
+        away from the foreground never starts a track (``HogConfig.min_foreground``).
+        Blobs of any size are searched (``max_area_fraction`` 1): a crowd close to the
+        camera covers much of the view. The background model starts after 5 frames
+        rather than 30: a person in the median image leaves a ghost blob, which costs
+        the detector a scan but is no person to it (and while the model is learnt, the
+        whole frame is scanned).
         """
-        settings = {"person_model": None, "hog": HogConfig(),
+        settings = {"person_model": None, "hog": HogConfig(), "min_hits": 3,
                     "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
         return cls(**{**settings, **changes})
 
