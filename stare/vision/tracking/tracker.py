@@ -12,8 +12,10 @@ pixels). Per frame:
    lid or a ghost does;
 2. detections: the person windows (`persons.PersonWindows`, with ``person_model``) found
    in the `BlobDetector` blobs of the preview frame, or without a model the blobs' boxes,
-   divided by the preview scale; or boxes handed in directly (already in
-   full-resolution pixels);
+   divided by the preview scale; or, with ``hog``, OpenCV's HOG people detector run in
+   the blobs and around the tracks every ``hog.every``-th frame (`LiveTracker._hog_people`;
+   on the other frames the tracks coast and count no miss); or boxes handed in directly
+   (already in full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
    two or more confirmed tracks is people passing each other; those tracks coast on their
    prediction (no miss counted) and the merged blob updates nobody and starts nothing,
