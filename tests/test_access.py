@@ -307,12 +307,13 @@ def test_default_endpoints_are_loopback_only():
     from stare.services.router import RouterConfig
 
     assert listen(RouterConfig()) == '["tcp/127.0.0.1:7447"]'
-    assert listen(ServiceConfig()) == '["tcp/127.0.0.1:0"]'  # a peer
+    assert listen(ServiceConfig(mode="peer")) == '["tcp/127.0.0.1:0"]'  # a peer
+    assert listen(ServiceConfig()) == "[]"  # a client of the local router
     assert listen(ServiceConfig(connect=("tcp/127.0.0.1:1",))) == "[]"  # a client
     if not Path("/proc/net/tcp").exists():
         pytest.skip("no /proc/net/tcp to check the real sockets")
     before = _own_sockets()
-    with open_session(ServiceConfig()):  # a real peer with the default settings
+    with open_session(ServiceConfig(mode="peer")):  # a real peer, default listening
         ours = {i: a for i, a in _listening_inodes().items()
                 if i in _own_sockets() - before}
     assert ours, "the peer listens somewhere"

@@ -60,7 +60,10 @@ def load(argv=(), env=None, **kw):
 def test_defaults_and_mode_resolution():
     config = load()
     assert config == DemoConfig()
-    assert config.session_mode == "peer" and config.instance is None and config.camera == "cam0"
+    # a service with no network flags joins the local router (stare router)
+    assert config.session_mode == "client" and config.endpoints == ("tcp/127.0.0.1:7447",)
+    assert config.instance is None and config.camera == "cam0"
+    assert load(["--listen", "tcp/127.0.0.1:0"]).session_mode == "peer"
     assert load(["--connect", "tcp/127.0.0.1:7447"]).session_mode == "client"
     assert load(["--connect", "tcp/127.0.0.1:7447", "--mode", "peer"]).session_mode == "peer"
 
@@ -193,7 +196,11 @@ def _json(conf, key):
 def test_zenoh_config_defaults_are_loopback_and_no_discovery():
     from stare.services.runtime.session import zenoh_config
 
-    conf = zenoh_config(ServiceConfig())
+    conf = zenoh_config(ServiceConfig())  # no network flags: a client of the local router
+    assert _json(conf, "mode") == "client" and _json(conf, "listen/endpoints") == []
+    assert _json(conf, "connect/endpoints") == ["tcp/127.0.0.1:7447"]
+
+    conf = zenoh_config(ServiceConfig(mode="peer"))
     assert _json(conf, "mode") == "peer"
     assert _json(conf, "listen/endpoints") == ["tcp/127.0.0.1:0"]
     assert _json(conf, "connect/endpoints") == []
