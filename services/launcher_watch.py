@@ -75,14 +75,14 @@ class Progress:
             except codec.DecodeError:
                 continue
             self.ended[(msg.camera_id, msg.track_id)] = msg
+            if msg.reinitialised:
+                self.reinitialised.add((msg.camera_id, msg.track_id))
         while (sample := self._stats_sub.try_recv()) is not None:
             try:
                 stats = codec.decode(sample.payload, ServiceStats)
             except codec.DecodeError:
                 continue
             self.recorder_stats[stats.instance] = stats
-            if msg.reinitialised:
-                self.reinitialised.add((msg.camera_id, msg.track_id))
 
     def settle(self, quiet_s: float = 0.2, limit_s: float = 1.0) -> None:
         """Poll until nothing new arrived for ``quiet_s`` (at most ``limit_s``): the last
