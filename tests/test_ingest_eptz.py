@@ -1,9 +1,10 @@
 """Ingest -> ePTZ through a real router: a generated clip, tracks from its annotation files.
 
 The ingest plays a 2 s clip (640x360) as fast as it decodes, full frames through Zenoh
-shared memory; once the cropper holds them, the test publishes each step's tracks (from
-the clip's annotation files) and an attention decision, and checks that crops arrive for
-exactly the chosen (track, frame) pairs and contain the person.
+shared memory, paced by the tracks (``--max-ahead``: reliable frames, none dropped); the
+test plays the tracker and the attention, publishing each step's tracks (from the clip's
+annotation files) and a decision, and checks that crops arrive for exactly the chosen
+(track, frame) pairs and contain the person.
 """
 
 from __future__ import annotations
@@ -125,13 +126,19 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
     try:
         wait_for(lambda: inbox.extra("eptz", "frames_buffered") is not None, 20,
                  "the eptz service's first stats")
+        # Paced by the tracks (--max-ahead): full frames are sent reliably and never
+        # dropped, however loaded the machine; this test plays the tracker's part.
         ingest = _start("stare.services.ingest", router, tmp_path / "ingest.log", "--source",
                         str(video), "--rate", "max", "--frames", "shm", "--step-frames",
                         str(STEP_FRAMES), "--preview-scale", "0.25", "--frames-every",
-                        str(CROP_EVERY), "--wait-for", "eptz")
-        assert ingest.wait(30) == 0, (tmp_path / "ingest.log").read_text()
-        wait_for(lambda: inbox.extra("eptz", "frames_buffered") == n_frames // CROP_EVERY, 10,
-                 "every 5th frame in the cropper's buffer")
+                        str(CROP_EVERY), "--wait-for", "eptz", "--max-ahead", "2")
+
+        def ingest_live() -> bool:
+            replies = zsession.liveliness().get(
+                keys.liveliness("ingest", f"ingest-{CAMERA}"), timeout=0.5)
+            return any(r.ok is not None for r in replies)
+
+        wait_for(ingest_live, 20, "the ingest's liveliness (its tracks subscription is up)")
         # malformed payloads are counted, and the service goes on
         _put(zsession, keys.attention(CAMERA), b"\xc1 not msgpack")
         _put(zsession, keys.frames(CAMERA), b"garbage")
@@ -151,6 +158,7 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
             _put(zsession, keys.attention(CAMERA), codec.encode(AttentionDecision(
                 camera_id=CAMERA, step=step, t_ns=1, policy="test", budget=1,
                 chosen_track_ids=chosen)))
+        assert ingest.wait(60) == 0, (tmp_path / "ingest.log").read_text()
         assert len({t for t, _ in expected}) >= 2, "the clip should show two people"
         wait_for(lambda: {(c.track_id, c.frame_index) for c in list(inbox.crops)} >= expected,
                  15, "the crops of every chosen track and frame")
