@@ -22,6 +22,25 @@ from stare.grammar.model import SKIP, Grammar, GrammarError, Rule, is_nontermina
 END, TERM, WILD, NONTERM = 0, 1, 2, 3
 
 
+def check_alphabet(grammar: Grammar, alphabet: Sequence[str]) -> tuple[str, ...]:
+    """``alphabet`` as a tuple, checked: not empty, no name twice, every terminal of
+    ``grammar`` in it (a `GrammarError` naming the grammar's file otherwise)."""
+    alphabet = tuple(alphabet)
+    if not alphabet:
+        raise ValueError("the alphabet is empty: give the detector's terminal names")
+    if len(set(alphabet)) != len(alphabet):
+        dup = sorted({a for a in alphabet if alphabet.count(a) > 1})
+        raise ValueError(f"the alphabet names {', '.join(dup)} more than once")
+    missing = [t for t in grammar.terminals if t not in alphabet]
+    if missing:
+        raise GrammarError(
+            f"terminal {missing[0]!r} of grammar {grammar.name!r} is not in the alphabet "
+            f"({', '.join(alphabet)}); add it to the detector's symbols or rename it",
+            grammar.source,
+        )
+    return alphabet
+
+
 class CompiledGrammar:
     """Index arrays and closure matrices of ``grammar`` over ``alphabet``.
 
@@ -31,19 +50,7 @@ class CompiledGrammar:
     """
 
     def __init__(self, grammar: Grammar, alphabet: Sequence[str]):
-        alphabet = tuple(alphabet)
-        if not alphabet:
-            raise ValueError("the alphabet is empty: give the detector's terminal names")
-        if len(set(alphabet)) != len(alphabet):
-            dup = sorted({a for a in alphabet if alphabet.count(a) > 1})
-            raise ValueError(f"the alphabet names {', '.join(dup)} more than once")
-        missing = [t for t in grammar.terminals if t not in alphabet]
-        if missing:
-            raise GrammarError(
-                f"terminal {missing[0]!r} of grammar {grammar.name!r} is not in the alphabet "
-                f"({', '.join(alphabet)}); add it to the detector's symbols or rename it",
-                grammar.source,
-            )
+        alphabet = check_alphabet(grammar, alphabet)
         self.grammar = grammar
         self.alphabet = alphabet
         self.nonterminals = grammar.nonterminals

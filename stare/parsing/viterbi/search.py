@@ -70,7 +70,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from stare.grammar.model import SKIP, Grammar, GrammarError
+from stare.grammar.compiled import check_alphabet
+from stare.grammar.model import SKIP, Grammar
 from stare.parsing.viterbi.chart import _build_tree, _chart
 from stare.parsing.viterbi.tables import NEG_INF, tables_for
 from stare.parsing.viterbi.tree import ParseTree, ViterbiResult
@@ -81,19 +82,7 @@ __all__ = ["ParseTree", "ViterbiResult", "viterbi_parse"]
 def _check_inputs(
     grammar: Grammar, alphabet: Sequence[str], L
 ) -> tuple[tuple[str, ...], np.ndarray]:
-    alphabet = tuple(alphabet)
-    if not alphabet:
-        raise ValueError("the alphabet is empty: give the detector's terminal names")
-    if len(set(alphabet)) != len(alphabet):
-        dup = sorted({a for a in alphabet if alphabet.count(a) > 1})
-        raise ValueError(f"the alphabet names {', '.join(dup)} more than once")
-    missing = [t for t in grammar.terminals if t not in alphabet]
-    if missing:
-        raise GrammarError(
-            f"terminal {missing[0]!r} of grammar {grammar.name!r} is not in the alphabet "
-            f"({', '.join(alphabet)}); add it to the detector's symbols or rename it",
-            grammar.source,
-        )
+    alphabet = check_alphabet(grammar, alphabet)
     obs = np.asarray(L, dtype=float)
     if obs.size == 0:
         obs = obs.reshape(0, len(alphabet))
