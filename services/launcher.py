@@ -315,11 +315,11 @@ class Launcher:
                         + ", ".join(f"{o:.1f} s" for o in self.outages)
                         + ": messages published meanwhile were lost")
         if self.progress is not None:
-            if lost:
-                time.sleep(0.3)  # the last TrackEnded of the final step
             from stare.services.launcher_watch import recording_losses
 
-            self.progress.settle()  # the recorders' last stats, sent as they stop
+            # the final step's TrackEnded and the recorders' stats are still in flight
+            # (`_summary`, called next, reads the same)
+            self.progress.settle()
             lost += recording_losses(self.progress.recorder_stats.values())
             tracks = self.progress.reinitialised_tracks()
             if tracks:
@@ -336,8 +336,7 @@ class Launcher:
         """What was recognised per track, and where the run's outputs are."""
         from stare.services.launcher_watch import summary_lines
 
-        if self.progress is not None:
-            self.progress.settle()
+        if self.progress is not None:  # settled by `_report`
             for line in summary_lines(self.progress.ended.values()):
                 self.say("launcher", f"summary: {line}")
         for node in self.pipeline.nodes:
