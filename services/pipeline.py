@@ -47,6 +47,7 @@ SERVICES: dict[str, tuple[str, str]] = {
     "tracker": ("stare.services.tracker", "TrackerConfig"),
     "eptz": ("stare.services.eptz", "EptzConfig"),
     "detector": ("stare.services.detector", "DetectorConfig"),
+    "replay": ("stare.services.replay", "ReplayConfig"),
 }
 
 #: Parameters that name files or directories.

@@ -70,17 +70,23 @@ nodes:
 """
 
 
-def recorded_run(clip: Path, tmp: Path, policy: str, camera: str = CAMERA) -> Path:
-    """``stare run`` of the loop with ``policy`` and a recorder; the .mcap file."""
-    out = tmp / f"rec-{policy}"
-    pipeline = tmp / f"{policy}.yaml"
+def recorded_run(clip: Path, tmp: Path, policy: str, camera: str = CAMERA,
+                 replay: Path | None = None) -> Path:
+    """``stare run`` of the loop with ``policy`` and a recorder; the .mcap file. With
+    ``replay``, ``stare run --replay`` of that recording in place of the annotations."""
+    name = policy if replay is None else f"{policy}-replayed"
+    out = tmp / f"rec-{name}"
+    pipeline = tmp / f"{name}.yaml"
     pipeline.write_text(PIPELINE.format(camera=camera, clip=clip, policy=policy,
                                         grammars=GRAMMARS, out=out,
                                         recorder=f"recorder-{camera}"))
-    run = subprocess.run([sys.executable, "-m", "stare", "run", str(pipeline)], cwd=ROOT,
-                         env=child_env(), capture_output=True, text=True, timeout=120)
+    extra = [] if replay is None else ["--replay", str(replay)]
+    run = subprocess.run([sys.executable, "-m", "stare", "run", str(pipeline), *extra],
+                         cwd=ROOT, env=child_env(), capture_output=True, text=True,
+                         timeout=120)
     assert run.returncode == 0, run.stdout + run.stderr
     assert "end of stream" in run.stdout, run.stdout
+    assert "report: nothing lost" in run.stdout, run.stdout
     files = sorted(out.glob("stare-*.mcap"))
     assert len(files) == 1, (files, run.stdout)
     return files[0]
@@ -143,8 +149,9 @@ def runs(router, zsession, clip_dir, tmp_path_factory):
     direct = recorded_run(clip_dir, tmp, "mmia")
     (tmp / "replay").mkdir()
     replayed, stdout = _replayed_run(router, zsession, orig, clip_dir, tmp / "replay", "mmia")
+    node = recorded_run(clip_dir, tmp, "mmia", replay=orig)
     return {"orig": _messages(orig), "direct": _messages(direct),
-            "replay": _messages(replayed), "stdout": stdout,
+            "replay": _messages(replayed), "stdout": stdout, "node": _messages(node),
             "files": {"orig": orig, "direct": direct, "replay": replayed}, "clip": clip_dir}
 
 
@@ -161,6 +168,16 @@ def test_the_replayed_run_decides_as_the_direct_run(runs):
     assert replay == direct
     assert {d.policy for d in runs["replay"][AttentionDecision]} == {"mmia"}
     assert orig != direct  # the recorded run's policy decided otherwise
+
+
+def test_a_replay_node_in_the_pipeline_decides_as_the_direct_run(runs):
+    """``stare run PIPELINE --replay orig.mcap``: the same loop, the recording as source."""
+    assert _decisions(runs["node"]) == _decisions(runs["direct"])
+    assert runs["node"][StepTracks] == runs["orig"][StepTracks]
+    beliefs = {(b.step, b.track_id): b.posterior for b in runs["node"][ActivityBelief]}
+    direct = {(b.step, b.track_id): b.posterior for b in runs["direct"][ActivityBelief]}
+    assert beliefs.keys() == direct.keys()
+    assert all(beliefs[k] == pytest.approx(direct[k], abs=1e-12) for k in direct)
 
 
 def test_the_replayed_run_has_the_direct_run_beliefs(runs):

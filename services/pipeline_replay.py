@@ -1,0 +1,90 @@
+"""A recording replayed into a pipeline: ``stare run PIPELINE.yaml --replay FILE.mcap``.
+
+The replay takes the place of the pipeline's source side, the nodes whose messages the
+replay publishes by default (tracks, previews and frames: `SOURCE_SERVICES`), and
+everything else runs live, so another policy, detector or grammar set can be tried on
+the same input. What the replay node needs is read off the pipeline rather than asked
+for:
+
+* ``wait_for``: the services of the nodes that remain (what the source would have
+  waited for, minus what it replaces);
+* ``lockstep``: on when the replaced source ran in lockstep (its ``lockstep``
+  parameter, else its service's default), with ``parser_shards`` the number of parser
+  nodes, so decisions match a live lockstep run step for step;
+* with ``security``: the replay logs in as the replaced source node, so the ACL that let
+  the source publish tracks lets the replay do it.
+
+A remaining node's own ``wait_for`` loses the replaced services (they never come up).
+This module does not import zenoh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+
+from stare.services.pipeline import Node, Pipeline, PipelineError, config_class
+
+#: The services whose output the replay publishes (its default ``--keys``).
+SOURCE_SERVICES = frozenset({"annotations", "ingest", "tracker"})
+REPLAY_ID = "replay"
+
+
+def replay_into(pipeline: Pipeline, recordings: Sequence[str | Path]) -> Pipeline:
+    """``pipeline`` with its source side replaced by a replay node of ``recordings``.
+
+    Paths are made absolute against the working directory (they come from the command
+    line). `PipelineError` when the pipeline has no source-side node to replace or
+    already has a node called ``replay``."""
+    if not recordings:
+        raise PipelineError("--replay: give at least one recording")
+    replaced = [n for n in pipeline.nodes if n.service in SOURCE_SERVICES]
+    if not replaced:
+        raise PipelineError(f"{pipeline.path}: --replay replaces the source side (nodes of "
+                            f"service {', '.join(sorted(SOURCE_SERVICES))}); this pipeline "
+                            "has none")
+    if any(n.id == REPLAY_ID for n in pipeline.nodes):
+        raise PipelineError(f"{pipeline.path}: a node is already called {REPLAY_ID!r}; "
+                            "rename it to replay into this pipeline")
+    gone = {n.service for n in replaced}
+    kept = [_without_waits(n, gone) for n in pipeline.nodes if n.service not in gone]
+    source = next((n for n in replaced if n.id == pipeline.source), replaced[0])
+    replay = Node(REPLAY_ID, "replay", {
+        "recording": [str(Path(r).resolve()) for r in recordings],
+        "lockstep": _lockstep(source),
+        "parser_shards": max(1, sum(n.service == "parser" for n in kept)),
+        "wait_for": sorted({n.service for n in kept}),
+        "start_timeout": source.parameters.get("start_timeout", 60.0),
+        "step_timeout": source.parameters.get("step_timeout", 10.0),
+    }, writes=tuple(w for n in replaced for w in n.writes))
+    return dataclasses.replace(pipeline, nodes=(replay, *kept), source=REPLAY_ID,
+                               security=_security(pipeline, source))
+
+
+def _lockstep(source: Node) -> bool:
+    if "lockstep" in source.parameters:
+        return bool(source.parameters["lockstep"])
+    field = {f.name: f for f in dataclasses.fields(config_class(source.service))}
+    return bool(field["lockstep"].default) if "lockstep" in field else False
+
+
+def _without_waits(node: Node, gone: set[str]) -> Node:
+    waits = node.parameters.get("wait_for")
+    if not isinstance(waits, list):
+        return node
+    return dataclasses.replace(node, parameters={
+        **node.parameters, "wait_for": [w for w in waits if w not in gone]})
+
+
+def _security(pipeline: Pipeline, source: Node):
+    security = pipeline.security
+    if security is None or security.auth is None:
+        return security
+    users = {k: v for k, v in security.auth.users.items()
+             if k in {n.id for n in pipeline.nodes if n.service not in SOURCE_SERVICES}}
+    if source.id not in security.auth.users:
+        raise PipelineError(f"{pipeline.path}: security.auth.users has no credentials for "
+                            f"{source.id!r}, which the replay would log in as")
+    users[REPLAY_ID] = security.auth.users[source.id]
+    return dataclasses.replace(security, auth=dataclasses.replace(security.auth, users=users))

@@ -1,0 +1,68 @@
+"""``stare run PIPELINE --replay FILE``: which nodes the replay replaces and what it waits for.
+
+The end-to-end check (decisions identical to a live run) is in tests/test_replay.py.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from zenoh_fixtures import ROOT
+
+from stare.services.pipeline import (
+    PipelineError,
+    apply_sets,
+    check_parameters,
+    load_pipeline,
+    node_argv,
+)
+from stare.services.pipeline_replay import REPLAY_ID, replay_into
+
+PIPELINES = ROOT / "pipelines"
+
+
+def test_the_annotation_source_is_replaced_and_the_rest_waited_for(tmp_path):
+    pipeline = replay_into(apply_sets(load_pipeline(PIPELINES / "demo.yaml"), []),
+                           [tmp_path / "a.mcap"])
+    services = [n.service for n in pipeline.nodes]
+    assert "annotations" not in services and pipeline.source == REPLAY_ID
+    replay = pipeline.node(REPLAY_ID)
+    assert replay.parameters["recording"] == [str((tmp_path / "a.mcap").resolve())]
+    assert replay.parameters["lockstep"] is True  # the demo's annotations run in lockstep
+    assert replay.parameters["wait_for"] == sorted(set(services) - {"replay"})
+    assert replay.parameters["parser_shards"] == services.count("parser")
+    check_parameters(pipeline)  # every parameter is a valid replay setting
+    assert node_argv(replay).count("--recording") == 1
+
+
+def test_the_pixel_source_side_is_replaced_whole(tmp_path):
+    pipeline = replay_into(load_pipeline(PIPELINES / "virat-synthetic.yaml"),
+                           [tmp_path / "a.mcap", tmp_path / "b.mcap"])
+    services = {n.service for n in pipeline.nodes}
+    assert not services & {"ingest", "tracker"}
+    replay = pipeline.node(REPLAY_ID)
+    assert replay.parameters["lockstep"] is True  # the tracker's default
+    assert replay.parameters["parser_shards"] == 2
+    assert "stare/cam0/frames" in replay.writes and "stare/cam0/tracks" in replay.writes
+    for node in pipeline.nodes:  # nobody waits for a service that is not started
+        assert not {"ingest", "tracker"} & set(node.parameters.get("wait_for") or ())
+
+
+def test_the_replay_logs_in_as_the_source_it_replaces(tmp_path):
+    pipeline = replay_into(load_pipeline(PIPELINES / "secure-example.yaml"),
+                           [tmp_path / "a.mcap"])
+    users = pipeline.security.auth.users
+    assert REPLAY_ID in users and "annotations" not in users
+    assert users[REPLAY_ID].user == "annotations"  # the ACL lets that user publish tracks
+    pipeline.security.check_nodes(n.id for n in pipeline.nodes)
+
+
+def test_a_pipeline_without_a_source_side_is_refused(tmp_path):
+    pipeline = load_pipeline(PIPELINES / "demo.yaml")
+    rest = pipeline.__class__(tuple(n for n in pipeline.nodes if n.service != "annotations"),
+                              "parser", pipeline.camera, pipeline.path)
+    with pytest.raises(PipelineError, match="replaces the source side"):
+        replay_into(rest, [Path("a.mcap")])
+    with pytest.raises(PipelineError, match="at least one recording"):
+        replay_into(pipeline, [])
