@@ -5,14 +5,14 @@
     stare service NAME [FLAGS ...]        # one service: annotations, simdetector, parser,
                                           # attention (FLAGS: see stare service NAME --help)
     stare run PIPELINE.yaml [--set NODE.PARAM=VALUE ...] [--connect ENDPOINT]
-              [--max-restarts N] [--replay FILE.mcap ...]
+              [--max-restarts N] [--replay FILE.mcap ...] [--without NODE ...]
 
 ``run`` starts a router on a free loopback port (or uses ``--connect``) and every node of
 the pipeline file as its own process (see `stare.services.launcher`); it exits 0 when the source
 has played its clip. ``--replay`` puts a recording in place of the pipeline's source side
-(`stare.services.pipeline_replay`). Bad settings (an unknown node or parameter in
-``--set``, a bad value) print one ``stare run: error: ...`` line and exit 2. zenoh is
-imported only when a command runs.
+and ``--without`` leaves a node out (`stare.services.pipeline_edits`). Bad settings (an
+unknown node or parameter in ``--set``, a bad value) print one ``stare run: error: ...``
+line and exit 2. zenoh is imported only when a command runs.
 """
 
 from __future__ import annotations
@@ -63,6 +63,8 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="replay this recording in place of the pipeline's source "
                              "nodes (annotations, ingest, tracker); repeatable: rotated "
                              "files in order")
+    parser.add_argument("--without", action="append", default=[], metavar="NODE",
+                        help="leave this node out (e.g. the viewer); repeatable")
     parser.add_argument("--max-restarts", type=int, default=3, metavar="N",
                         help="restarts of a crashed node before giving up (default 3)")
     parser.add_argument("--hang-timeout", type=float, default=60.0, metavar="SECONDS",
@@ -85,9 +87,13 @@ def run_pipeline(args: argparse.Namespace) -> int:
     try:
         pipeline = apply_sets(load_pipeline(args.pipeline), args.sets)
         if args.replay:
-            from stare.services.pipeline_replay import replay_into
+            from stare.services.pipeline_edits import replay_into
 
             pipeline = replay_into(pipeline, args.replay)
+        if args.without:
+            from stare.services.pipeline_edits import without_nodes
+
+            pipeline = without_nodes(pipeline, args.without)
         extra = ["--connect", args.connect] if args.connect else []
         check_parameters(pipeline, extra)
         if pipeline.security is not None:  # unreadable secrets fail here, not as timeouts

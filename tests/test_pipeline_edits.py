@@ -17,7 +17,7 @@ from stare.services.pipeline import (
     load_pipeline,
     node_argv,
 )
-from stare.services.pipeline_replay import REPLAY_ID, replay_into
+from stare.services.pipeline_edits import REPLAY_ID, replay_into, without_nodes
 
 PIPELINES = ROOT / "pipelines"
 
@@ -66,3 +66,16 @@ def test_a_pipeline_without_a_source_side_is_refused(tmp_path):
         replay_into(rest, [Path("a.mcap")])
     with pytest.raises(PipelineError, match="at least one recording"):
         replay_into(pipeline, [])
+
+
+def test_a_node_left_out_is_no_longer_waited_for():
+    pipeline = apply_sets(load_pipeline(PIPELINES / "demo.yaml"), [])
+    lean = without_nodes(pipeline, ["viewer", "recorder"])
+    assert {n.id for n in lean.nodes} == {n.id for n in pipeline.nodes} - {"viewer", "recorder"}
+    assert lean.node("annotations").parameters["wait_for"] == [
+        "attention", "simdetector", "parser"]
+    check_parameters(lean)
+    with pytest.raises(PipelineError, match="that node is the source"):
+        without_nodes(pipeline, ["annotations"])
+    with pytest.raises(PipelineError, match="no node 'viewr'; nodes: annotations"):
+        without_nodes(pipeline, ["viewr"])

@@ -1,4 +1,7 @@
-"""A recording replayed into a pipeline: ``stare run PIPELINE.yaml --replay FILE.mcap``.
+"""Pipelines edited from the command line: ``stare run PIPELINE.yaml --replay FILE.mcap``
+and ``--without NODE``.
+
+`without_nodes` drops nodes (an optional viewer, a recorder) and whatever waited for them.
 
 The replay takes the place of the pipeline's source side, the nodes whose messages the
 replay publishes by default (tracks, previews and frames: `SOURCE_SERVICES`), and
@@ -60,6 +63,25 @@ def replay_into(pipeline: Pipeline, recordings: Sequence[str | Path]) -> Pipelin
     }, writes=tuple(w for n in replaced for w in n.writes))
     return dataclasses.replace(pipeline, nodes=(replay, *kept), source=REPLAY_ID,
                                security=_security(pipeline, source))
+
+
+def without_nodes(pipeline: Pipeline, node_ids: Sequence[str]) -> Pipeline:
+    """``pipeline`` without the named nodes; the remaining nodes' ``wait_for`` lose the
+    services no node provides any more. The source cannot be left out."""
+    for node_id in node_ids:
+        pipeline.node(node_id)  # PipelineError naming the nodes there are
+    if pipeline.source in node_ids:
+        raise PipelineError(f"--without {pipeline.source}: that node is the source; the run "
+                            "ends when it does (use --replay to give another source)")
+    kept = [n for n in pipeline.nodes if n.id not in node_ids]
+    gone = {n.service for n in pipeline.nodes} - {n.service for n in kept}
+    security = pipeline.security
+    if security is not None and security.auth is not None:
+        security = dataclasses.replace(security, auth=dataclasses.replace(
+            security.auth, users={k: v for k, v in security.auth.users.items()
+                                  if k not in node_ids}))
+    return dataclasses.replace(pipeline, nodes=tuple(_without_waits(n, gone) for n in kept),
+                               security=security)
 
 
 def _lockstep(source: Node) -> bool:
