@@ -19,6 +19,7 @@
 # for both BeliefsDone markers of a step. Put a shard on another host to add cores.
 #
 # The run ends when the tracker has published the final step (it is the source).
+# The viewer node saves the live view (out/pixels/view.rrd; --without viewer: none).
 #
 # Lockstep without loss: the ingest publishes step s only after the tracker's step s - 2
 # (max_ahead), so at most 4 steps of full frames (60) wait in the cropper for their
@@ -40,7 +41,7 @@ nodes:
       preview_quality: 95
       frames: shm
       frames_every: 1
-      wait_for: [tracker, eptz, detector, parser, attention]
+      wait_for: [tracker, eptz, detector, parser, attention, viewer]
       start_timeout: 60.0
       max_ahead: 2
     writes:
@@ -135,3 +136,19 @@ nodes:
       - stare/cam0/belief/*
       - stare/cam0/ended
       - stare/cam0/beliefs-done
+
+  # The live view: plots, boxes, the preview and the attended crops. It saves a .rrd
+  # (relative to the working directory); watch live instead with
+  # --set viewer.save=null --set viewer.serve=true (web viewer on 127.0.0.1:9090),
+  # or leave it out with --without viewer.
+  - id: viewer
+    service: viewer
+    parameters:
+      save: out/pixels/view.rrd
+    reads:
+      - stare/cam0/tracks
+      - stare/cam0/attention
+      - stare/cam0/belief/*
+      - stare/cam0/ended
+      - stare/cam0/preview
+      - stare/cam0/crops/*

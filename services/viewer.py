@@ -163,7 +163,7 @@ def main(config: ViewerConfig) -> int:
         rec.disconnect()  # writes the .rrd footer
         if served:
             served.close()
-        log.info("%s: %d messages logged", NAME, viewer.logged)
+        log.info("%s: %s", NAME, viewer.summary())
 
 
 if __name__ == "__main__":

@@ -131,6 +131,7 @@ class ViewerLog:
         self.previews_skipped = 0
         self._clock = clock
         self._lags: deque[float] = deque(maxlen=256)
+        self.max_lag_ms = 0.0
         self.styled: set[int] = set()
         self.posterior_styled: set[tuple[int, str]] = set()
         self.tracks: dict[int, StepTracks] = {}  # step -> its tracks (until decided)
@@ -141,7 +142,9 @@ class ViewerLog:
         self.rec.set_time(TIMELINE, sequence=step)
 
     def _lag(self, t_ns: int) -> None:
-        self._lags.append(max(0.0, (self._clock() - t_ns) / 1e6))
+        lag = max(0.0, (self._clock() - t_ns) / 1e6)
+        self._lags.append(lag)
+        self.max_lag_ms = max(self.max_lag_ms, lag)
 
     def lag_ms(self) -> tuple[float, float] | None:
         """(p50, p99) of how long after publishing the last messages were logged, in ms;
@@ -150,6 +153,15 @@ class ViewerLog:
             return None
         p50, p99 = np.percentile(np.fromiter(self._lags, float), [50, 99])
         return float(p50), float(p99)
+
+    def summary(self) -> str:
+        """The closing line's figures: messages logged and how far the view lagged."""
+        lag = self.lag_ms()
+        text = f"{self.logged} messages logged"
+        if lag is not None:
+            text += (f"; lag after publishing p50 {lag[0]:.0f} ms, p99 {lag[1]:.0f} ms (last "
+                     f"{len(self._lags)} messages), max {self.max_lag_ms:.0f} ms")
+        return text + f"; previews skipped {self.previews_skipped}"
 
     def _boxes(self, msg: StepTracks, attended: set[int]) -> None:
         self._at(msg.step)

@@ -168,7 +168,7 @@ def test_the_pixel_pipeline_file_is_complete():
     assert check_keys(pipeline) == []
     check_parameters(pipeline)
     services = {n.service for n in pipeline.nodes}
-    assert services == {"ingest", "tracker", "eptz", "detector", "parser", "attention"}
+    assert services == {"ingest", "tracker", "eptz", "detector", "parser", "attention", "viewer"}
     written = {key: n.id for n in pipeline.nodes for key in n.writes}
     assert written["stare/cam0/crops/*"] == "eptz"
     assert written["stare/cam0/actions/*"] == "detector"

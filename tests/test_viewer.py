@@ -246,5 +246,8 @@ def test_previews_are_thinned_to_preview_hz_and_the_lag_is_measured(tmp_path):
     # logged at 0, 0.2, ..., 0.8 s of publish time, all at 1.03 s: lags 1030 .. 230 ms
     p50, p99 = viewer.lag_ms()
     assert p50 == pytest.approx(630.0) and 830.0 < p99 <= 1030.0
+    assert viewer.summary() == ("5 messages logged; lag after publishing p50 630 ms, p99 "
+                                f"{p99:.0f} ms (last 5 messages), max 1030 ms; previews "
+                                "skipped 10")
     with pytest.raises(ValueError, match="preview_hz"):
         ViewerLog(rec, preview_hz=-1.0)
