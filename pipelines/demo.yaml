@@ -5,9 +5,11 @@
 #
 # As pipelines/virat-annotations.yaml, plus the recorder (every message, into
 # recorder.out) and the viewer (saving viewer.save); the source waits until both are
-# live, so step 0 is recorded and shown. The output paths are relative to the working
-# directory (make runs from the repository root: out/demo/, gitignored). To use another
-# source later (the pixel pipeline), replace the annotations node and keep the rest.
+# live, so step 0 is recorded and shown. Paths in this file, outputs included, are
+# relative to this file (out/demo/ at the repository root, gitignored); paths given
+# with --set are relative to the working directory. To use another source later (the
+# pixel pipeline), replace the annotations node and keep the rest, or replay a
+# recording into it: stare run pipelines/demo.yaml --replay FILE.mcap.
 camera: cam0
 source: annotations
 nodes:
@@ -74,7 +76,7 @@ nodes:
   - id: recorder
     service: recorder
     parameters:
-      out: out/demo
+      out: ../out/demo
       instance: recorder-cam0
     reads:
       - stare/**
@@ -82,7 +84,7 @@ nodes:
   - id: viewer
     service: viewer
     parameters:
-      save: out/demo/demo.rrd
+      save: ../out/demo/demo.rrd
     reads:
       - stare/cam0/tracks
       - stare/cam0/attention

@@ -41,7 +41,7 @@ nodes:
       preview_quality: 95
       frames: shm
       frames_every: 1
-      wait_for: [tracker, eptz, detector, parser, attention, viewer]
+      wait_for: [tracker, eptz, detector, parser, attention]
       start_timeout: 60.0
       max_ahead: 2
     writes:
@@ -138,13 +138,14 @@ nodes:
       - stare/cam0/beliefs-done
 
   # The live view: plots, boxes, the preview and the attended crops. It saves a .rrd
-  # (relative to the working directory); watch live instead with
+  # (out/pixels/ at the repository root); watch live instead with
   # --set viewer.save=null --set viewer.serve=true (web viewer on 127.0.0.1:9090),
-  # or leave it out with --without viewer.
+  # or leave it out with --without viewer. Nothing waits for it (it is optional, as in
+  # compose.yaml, where it is the "viewer" profile).
   - id: viewer
     service: viewer
     parameters:
-      save: out/pixels/view.rrd
+      save: ../out/pixels/view.rrd
     reads:
       - stare/cam0/tracks
       - stare/cam0/attention

@@ -17,10 +17,11 @@ Parameters become flags: ``step_frames: 15`` -> ``--step-frames 15``, ``true``/`
 then resolves references: a value that is exactly ``${node.param}`` is that node's
 parameter (after the overrides; no chains);
 `check_parameters` validates every node's parameters against its service's config class.
-Relative paths in the parameters of `PATH_PARAMETERS` are relative to the pipeline
-file's directory (in the file) or to the working directory (``--set``); both are made
-absolute, since the node processes may run anywhere. This module does not import zenoh;
-`config_class` imports the service module (which does).
+Relative paths in the parameters of `PATH_PARAMETERS` (inputs and outputs alike) are
+relative to the pipeline file's directory when written in the file, as in a Compose file,
+and to the working directory when given on the command line (``--set``), as any command
+line path is; both are made absolute, since the node processes may run anywhere. This
+module does not import zenoh; `config_class` imports the service module (which does).
 """
 
 from __future__ import annotations
@@ -50,10 +51,11 @@ SERVICES: dict[str, tuple[str, str]] = {
     "replay": ("stare.services.replay", "ReplayConfig"),
 }
 
-#: Parameters that name files or directories.
+#: Parameters that name files or directories, inputs and outputs alike.
 PATH_PARAMETERS = frozenset({"annotations", "grammars", "zenoh_config", "password_file",
                              "tls_root_ca", "tls_certificate", "tls_private_key",
-                             "model", "confusion_file", "person_model"})
+                             "model", "confusion_file", "person_model", "out", "save",
+                             "recording"})
 
 _ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
@@ -168,6 +170,8 @@ def load_pipeline(path: str | Path) -> Pipeline:
 
 
 def _absolute(value: Any, base: Path) -> Any:
+    if isinstance(value, list):
+        return [_absolute(v, base) for v in value]
     if isinstance(value, str) and value and not _REF.fullmatch(value.strip()):
         return str((base / value).resolve())
     return value

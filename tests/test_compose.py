@@ -49,10 +49,13 @@ def test_compose_runs_the_pipeline_nodes_with_the_same_parameters():
     compose = yaml.safe_load((ROOT / "compose.yaml").read_text(encoding="utf-8"))
     pipeline = apply_sets(load_pipeline(ROOT / compose["x-pipeline"]), [])
     services = compose["services"]
-    assert set(_pipeline_services(compose)) == {n.id for n in pipeline.nodes}
+    observers = {n for n, s in compose["services"].items() if s.get("profiles")}
+    # the pipeline's optional nodes (its viewer) are optional services in compose
+    nodes = [n for n in pipeline.nodes if n.id not in observers]
+    assert set(_pipeline_services(compose)) == {n.id for n in nodes}
     assert services["router"]["image"].startswith("eclipse/zenoh:")
     assert "--no-multicast-scouting" in services["router"]["command"]
-    for node in pipeline.nodes:
+    for node in nodes:
         command = services[node.id]["command"]
         assert command[:3] == ["python", "-m", node.module], node.id
         assert command[3:5] == ROUTER, node.id

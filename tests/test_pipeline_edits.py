@@ -79,3 +79,24 @@ def test_a_node_left_out_is_no_longer_waited_for():
         without_nodes(pipeline, ["annotations"])
     with pytest.raises(PipelineError, match="no node 'viewr'; nodes: annotations"):
         without_nodes(pipeline, ["viewr"])
+
+
+def test_paths_in_the_file_are_relative_to_it_and_set_paths_to_the_working_directory(
+        tmp_path, monkeypatch):
+    (tmp_path / "conf").mkdir()
+    (tmp_path / "conf" / "p.yaml").write_text(
+        "nodes:\n"
+        "  - {id: annotations, service: annotations, parameters: {annotations: clips}}\n"
+        "  - {id: recorder, service: recorder, parameters: {out: ../rec}}\n"
+        "  - {id: viewer, service: viewer, parameters: {save: view.rrd}}\n"
+        "  - {id: replay, service: replay, parameters: {recording: [a.mcap, b.mcap]}}\n")
+    monkeypatch.chdir(tmp_path)
+    pipeline = load_pipeline("conf/p.yaml")
+    conf = tmp_path.resolve() / "conf"
+    assert pipeline.node("annotations").parameters["annotations"] == str(conf / "clips")
+    assert pipeline.node("recorder").parameters["out"] == str(tmp_path.resolve() / "rec")
+    assert pipeline.node("viewer").parameters["save"] == str(conf / "view.rrd")
+    assert pipeline.node("replay").parameters["recording"] == [str(conf / "a.mcap"),
+                                                               str(conf / "b.mcap")]
+    pipeline = apply_sets(pipeline, ["viewer.save=out/v.rrd"])
+    assert pipeline.node("viewer").parameters["save"] == str(tmp_path.resolve() / "out/v.rrd")
