@@ -72,9 +72,13 @@ def test_a_long_session_of_separate_services(scripts):
     shutil.rmtree(ROOT / "out" / "session", ignore_errors=True)
     done = _run(scripts["A long session: the services as separate processes"], 300)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    status = done.stdout.split("SERVICE", 1)[1]
+    tables = done.stdout.split("SERVICE")[1:]
+    assert len(tables) == 2, done.stdout  # before and after the parser's restart
     for service in ("attention", "parser", "recorder"):
-        assert re.search(rf"^{service}\s", status, re.M), done.stdout
+        assert re.search(rf"^{service}\s", tables[0], re.M), done.stdout
+    pids = [re.search(r"^parser\s+\S+\s+\S+\s+(\d+)", t, re.M) for t in tables]
+    assert all(pids), done.stdout
+    assert pids[0].group(1) != pids[1].group(1), done.stdout  # a new parser process
     assert re.search(r"^messages: \d+ on \d+ channels", done.stdout, re.M), done.stdout
     assert not port_accepts(PORT), "the journey left its router running"
 

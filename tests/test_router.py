@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 import time
 
 import zenoh_fixtures
@@ -103,6 +104,36 @@ def test_status_lists_a_token_without_heartbeat(router, zsession):
     head, row = result.stdout.splitlines()
     assert head.split() == ["SERVICE", "INSTANCE", "STEP", "PID", "HEARTBEAT"]
     assert row.split() == ["bare", "b1", "-", "-", "none"]
+
+
+def test_status_waits_for_a_service_and_says_which_one_never_came(router, zsession):
+    from stare.schemas.messages import Heartbeat
+
+    token = zsession.liveliness().declare_token(keys.liveliness("late", "l1"))
+    beat = Heartbeat(service="late", instance="l1", t_ns=time.time_ns(), step=3, pid=7)
+
+    def beating() -> None:  # the service's heartbeat starts a little after its token
+        time.sleep(0.5)
+        while not stop.is_set():
+            zsession.put(keys.heartbeat("late", "l1"), codec.encode(beat))
+            stop.wait(0.1)
+
+    stop = threading.Event()
+    thread = threading.Thread(target=beating, daemon=True)
+    thread.start()
+    try:
+        result = stare("status", "--connect", router, "--timeout", "0.3",
+                       "--wait-for", "late", "--wait-timeout", "60")
+        missing = stare("status", "--connect", router, "--timeout", "0.3",
+                        "--wait-for", "late", "--wait-for", "nobody", "--wait-timeout", "0.5")
+    finally:
+        stop.set()
+        thread.join()
+        token.undeclare()
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.splitlines()[1].split()[:3] == ["late", "l1", "3"]
+    assert missing.returncode == 1
+    assert "not live after 0.5 s: nobody" in missing.stderr, missing.stderr
 
 
 def test_importing_stare_does_not_import_zenoh():

@@ -44,6 +44,11 @@ class StatusConfig(SessionConfig):
         1.5, "seconds to wait for liveliness replies and heartbeats", min=0.1, max=600.0)
     log_level: str = setting("warning", "Python log level",
                              choices=("debug", "info", "warning", "error", "critical"))
+    wait_for: tuple[str, ...] = setting(
+        (), "wait until a service of this name is live, with a heartbeat (repeatable); "
+            "exit 1 if one is not within --wait-timeout")
+    wait_timeout: float = setting(
+        30.0, "seconds --wait-for waits", min=0.0, max=3600.0)
 
 
 # --- stare router -----------------------------------------------------------------------
@@ -91,13 +96,27 @@ def run_status(args: argparse.Namespace) -> int:
         return 1
     with session:
         rows = live_services(session, config.timeout)
+        deadline = time.monotonic() + config.wait_timeout
+        while _missing(rows, config.wait_for) and time.monotonic() < deadline:
+            rows = live_services(session, config.timeout)
     if args.json:
         print(json.dumps(rows, indent=1))
     elif not rows:
         print(f"no live services (asked {', '.join(config.connect) or 'the local network'})")
     else:
         print(_table(rows))
+    missing = _missing(rows, config.wait_for)
+    if missing:
+        print(f"stare status: not live after {config.wait_timeout:g} s: {', '.join(missing)}",
+              file=sys.stderr)
+        return 1
     return 0
+
+
+def _missing(rows: list[dict], wanted: tuple[str, ...]) -> list[str]:
+    """The ``wanted`` services with no live instance that has sent a heartbeat."""
+    beating = {r["service"] for r in rows if r["heartbeat_age_s"] is not None}
+    return [name for name in wanted if name not in beating]
 
 
 def live_services(session, timeout: float) -> list[dict]:
