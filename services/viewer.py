@@ -29,6 +29,7 @@ from __future__ import annotations
 import logging
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 from stare.schemas import keys
 from stare.schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
@@ -90,6 +91,8 @@ def open_recording(config: ViewerConfig):
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"stare-{config.camera}")
     served = None
     if config.save:
+        # like the recorder's --out: a path to a new folder is made, not refused
+        Path(config.save).parent.mkdir(parents=True, exist_ok=True)
         rec.save(config.save, default_blueprint=blueprint())
     elif config.serve:
         served = serve_rerun(rec, bind=config.bind, grpc_port=config.grpc_port,

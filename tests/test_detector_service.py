@@ -205,7 +205,8 @@ def test_the_pixel_pipeline_runs_from_video_to_likelihoods_without_losing_crops(
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "stare", "run", str(PIPELINE), "--connect", router,
-             "--set", "ingest.source=synth:seed=2,seconds=8,size=1280x720,fps=30"],
+             "--set", "ingest.source=synth:seed=2,seconds=8,size=1280x720,fps=30",
+             "--without", "viewer"],
             cwd=ROOT, env=child_env(STARE_FAULT="detector:delay_ms:80"),
             capture_output=True, text=True, timeout=240)
         time.sleep(0.5)  # the final stats
