@@ -14,7 +14,7 @@ import numpy as np
 from scipy.sparse import csr_array
 from scipy.sparse.csgraph import connected_components
 
-from stare.grammar.lines import _Alternative
+from stare.grammar.lines import SUPERCRITICAL_DIRECTIVE, _Alternative
 from stare.grammar.model import (
     START,
     Grammar,
@@ -172,19 +172,21 @@ def _warn_unreachable(grammar: Grammar) -> set[str]:
     return reachable
 
 
-def _check_consistent(grammar: Grammar, reachable: set[str]) -> None:
+def _check_consistent(grammar: Grammar, reachable: set[str], *,
+                      allow_supercritical: bool = False) -> None:
     """Reject grammars that lose probability mass to infinite derivations.
 
     The expected-count matrix M of the reachable part (all of it productive
     by now) has spectral radius at most 1 exactly when derivations from S
     finish with probability 1. Radius 1 (a critical grammar such as
-    ``X -> X X [0.5] | x [0.5]``) is still consistent.
+    ``X -> X X [0.5] | x [0.5]``) is still consistent. ``allow_supercritical``
+    accepts a radius above 1 (the caller opted in, see `stare.grammar.reader`).
     """
     used = Grammar(grammar.name, tuple(r for r in grammar.rules if r.lhs in reachable),
                    grammar.source, grammar.start)
     matrix = expectation_matrix(used, sparse=True)
     radius = spectral_radius(matrix)
-    if radius <= 1.0 + CONSISTENCY_TOLERANCE:
+    if radius <= 1.0 + CONSISTENCY_TOLERANCE or allow_supercritical:
         return
     lost = 1.0 - termination_probabilities(used)[used.nonterminals.index(used.start)]
     members = _supercritical_component(used, matrix)
@@ -195,7 +197,10 @@ def _check_consistent(grammar: Grammar, reachable: set[str]) -> None:
         f"{radius:.6g} > 1, so derivations from {used.start} never finish with probability "
         f"{lost:.6g} (mass lost to infinite derivations); lower the probability of the "
         f"recursive rules of {', '.join(sorted(members))} (such as '{rule}') until the "
-        "spectral radius is at most 1",
+        "spectral radius is at most 1, or, to use it as written (prefix probabilities stay "
+        f"defined, but its sentences' probabilities sum to {1.0 - lost:.6g}), opt in with the "
+        f"line '{SUPERCRITICAL_DIRECTIVE}' in the file (allow_supercritical=True when "
+        "reading it from Python)",
         grammar.source, rule.line, rule.column,
     )
 

@@ -31,6 +31,14 @@ _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
 _LINE_BREAK = re.compile(r"\r\n|\r|\n")
 
+#: Directive lines: ``#!`` then a name, alone on its line (a comment to readers without
+#: them, which then apply their default checks).
+DIRECTIVE_PREFIX = "#!"
+#: Accept a supercritical grammar as written (see `stare.grammar.reader`).
+ALLOW_SUPERCRITICAL = "allow-supercritical"
+SUPERCRITICAL_DIRECTIVE = f"{DIRECTIVE_PREFIX} {ALLOW_SUPERCRITICAL}"
+DIRECTIVES = (ALLOW_SUPERCRITICAL,)
+
 
 @dataclass(frozen=True)
 class _Token:
@@ -54,6 +62,25 @@ class _Alternative:
 
 
 # ------------------------------------------------------- tokens and lines
+
+
+def _directives(text: str, source: str) -> frozenset[str]:
+    """The names of the directive lines (``#! NAME``); an unknown name is an error."""
+    found = set()
+    for number, raw in enumerate(_LINE_BREAK.split(text), start=1):
+        line = raw.strip()
+        if not line.startswith(DIRECTIVE_PREFIX):
+            continue
+        name = line[len(DIRECTIVE_PREFIX):].strip()
+        if name not in DIRECTIVES:
+            raise GrammarError(
+                f"unknown directive {line!r}: the directives are "
+                f"{', '.join(f'{DIRECTIVE_PREFIX} {d}' for d in DIRECTIVES)} (write '# ' "
+                "rather than '#!' to start a comment)",
+                source, number, raw.index(DIRECTIVE_PREFIX) + 1,
+            )
+        found.add(name)
+    return frozenset(found)
 
 
 def _parse_lines(text: str, source: str) -> list[_Alternative]:
