@@ -84,6 +84,7 @@ __all__ = [
     "Score",
     "choose",
     "make_policy",
+    "register_policy",
 ]
 
 #: The policy names, in the order reports list them.
@@ -259,6 +260,9 @@ class Policy:
     tag: str = ""
     uses_min_mi: bool = False
     ignores_budget: bool = False
+    #: How the beliefs it reads compute their expected entropy and MI
+    #: (`stare.belief.thesis.INFORMATION_MODELS`).
+    information: str = "exact"
 
     def select(
         self,
@@ -441,6 +445,16 @@ _CLASSES: dict[str, type[Policy]] = {
     "random": RandomPolicy,
     "round-robin": RoundRobinPolicy,
 }
+#: Every name `make_policy` knows: `POLICIES` first, then the registered extras, which the
+#: default comparisons leave out.
+KNOWN_POLICIES = _CLASSES.keys()
+
+
+def register_policy(cls: type[Policy]) -> None:
+    """Make ``cls`` (a `Policy` subclass with a ``name`` and a no-argument constructor) known
+    to `make_policy` by its name; a name already taken by another class is an error."""
+    if _CLASSES.setdefault(cls.name, cls) is not cls:
+        raise AttentionError(f"policy name {cls.name!r} is taken by {_CLASSES[cls.name]!r}")
 
 
 def make_policy(name: str, *, seed: int = 0, phase_weight: float = 0.0) -> Policy:
@@ -448,7 +462,8 @@ def make_policy(name: str, *, seed: int = 0, phase_weight: float = 0.0) -> Polic
     ``phase_weight`` by ``mmia`` only (see `MmiaPolicy`)."""
     cls = _CLASSES.get(name) if isinstance(name, str) else None
     if cls is None:
-        raise AttentionError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
+        raise AttentionError(
+            f"unknown policy {name!r}; choose from {', '.join(KNOWN_POLICIES)}")
     if cls is RandomPolicy:
         return RandomPolicy(seed)
     _track_id(seed, "seed")

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stare.belief import ActivityBelief as Belief
+from stare.belief.thesis import INFORMATION_MODELS, with_information
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.loop.base import Clock, HandlerError, _Counters, shard_of
@@ -46,7 +47,9 @@ class ParserHandler:
     skips the Viterbi parse at the end of a track (it costs about as much as
     the whole incremental parse): ``TrackEnded.viterbi_symbols`` is then empty
     and ``viterbi_log_probability`` all ``None``, which then means "not
-    computed", not "impossible".
+    computed", not "impossible". ``information="thesis"`` publishes the thesis's estimate
+    of the expected entropy and MI (`stare.belief.thesis`, for ``mmia-thesis``) instead of
+    the exact ones.
     """
 
     def __init__(
@@ -63,6 +66,7 @@ class ParserHandler:
         confusion: np.ndarray | None = None,
         observation: str = "soft",
         viterbi: bool = True,
+        information: str = "exact",
         clock: Clock = time.time_ns,
     ):
         if isinstance(n_shards, bool) or not isinstance(n_shards, int) or n_shards < 1:
@@ -80,6 +84,10 @@ class ParserHandler:
         probe = Belief(self.compiled, self.alphabet, **self._options)
         self.grammar_names = probe.grammar_names
         self.viterbi = bool(viterbi)
+        if information not in INFORMATION_MODELS:
+            raise ValueError(f"information must be one of {', '.join(INFORMATION_MODELS)}, "
+                             f"got {information!r}")
+        self.information = information
         self._clock = clock
         self._index = {a: i for i, a in enumerate(self.alphabet)}
         self._tracks: dict[int, _TrackState] = {}
@@ -165,7 +173,7 @@ class ParserHandler:
         for track_id in live:
             state = self._tracks[track_id]
             lik = observations.pop(track_id, None)
-            s = state.belief.step(lik)
+            s = with_information(state.belief, state.belief.step(lik), self.information)
             state.n_steps += 1
             state.n_observed += lik is not None
             state.last_step = step

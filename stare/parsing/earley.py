@@ -165,6 +165,22 @@ class EarleyParser:
             return np.zeros(self._g.n_terminals), 0.0
         return c.next_mass / total, c.end / total
 
+    @property
+    def max_forward_log_probability(self) -> float:
+        """log of the largest forward probability among the current column's hypotheses: the
+        states waiting for the next terminal, the open blocks (before their next leaf) and
+        the completed start symbol (the string ends here). The thesis's "maximum forward
+        probability at the prediction step" (section 6.2). -inf after an impossible input."""
+        c = self._chart
+        if not math.isfinite(c.log_scale):
+            return -math.inf
+        best = max(float(c.t_a.max()) if len(c.t_a) else 0.0, float(c.end))
+        if len(c.b_b):
+            self._g.lengths.ensure(int(c.b_m.max()))
+            blocks = c.b_la + self._g.lengths.log_surv[c.b_b, c.b_m] + c.b_lp
+            best = max(best, float(np.exp(blocks.max())))
+        return c.log_total + math.log(best) if best > 0.0 else -math.inf
+
     def sentence_log_likelihood(self) -> float:
         """log P(the observations so far are a whole sentence)."""
         c = self._chart
