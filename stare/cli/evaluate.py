@@ -7,6 +7,7 @@
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
                [--observation soft|report] [--via-zenoh]
+               [--score sentence|thesis] [--activities NAME,NAME]
     stare eval --recording FILE.mcap --annotations CLIP ... (the recorded tracks, the clip's
                truth: `stare.evaluation.recording`)
     stare eval --pipeline pipelines/virat-synthetic.yaml --clips DIR
@@ -37,6 +38,13 @@ much slower), and writes
 ``OUT/roc.png``
     ROC curves, one per policy: one panel per grammar (one-vs-rest) and the
     macro average, pooled over seeds.
+
+The thesis's protocol (section 6.3): ``--score thesis`` scores each track by its Viterbi
+log-likelihood per observation and only the tracks of the grammars' activities (ROC drawn
+as Fig. 6.4: one panel, one curve per policy), ``--activities delivery,collection`` keeps
+only those grammars of the directory, and the policy ``mmia-thesis`` is the thesis's MI
+estimate; the three run in process (``--annotations``), not with ``--recording``,
+``--via-zenoh`` or ``--clips``.
 
 It prints the table of means and the run time, with a tqdm progress bar on
 stderr. Bad input prints one ``stare eval: error: ...`` line and exits with
@@ -93,6 +101,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "setting by default)")
     parser.add_argument("--substitution-rate", type=non_negative, default=None, metavar="R",
                         help="simulated detector's substitution rate (default 0.2)")
+    parser.add_argument("--score", choices=("sentence", "thesis"), default="sentence",
+                        help="tracks' final scores: the whole-sentence posterior (default) or "
+                             "the thesis's Viterbi log-likelihood per observation, over the "
+                             "tracks of the grammars' activities only")
+    parser.add_argument("--activities", default=None, metavar="NAME,NAME",
+                        help="only these grammars of --grammars (by file stem), e.g. the "
+                             "thesis's delivery,collection")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--via-zenoh", action="store_true",
                         help="run every clip, policy and seed through the service processes "
@@ -120,7 +135,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate attention policies on annotated clips; write report.json and roc.png."""
-    from stare.attention.policies import POLICIES
+    from stare.attention.policies import KNOWN_POLICIES as POLICIES
     from stare.evaluation.annotations import evaluate
     from stare.evaluation.scores import format_table
     from stare.grammar.model import GrammarError
@@ -131,6 +146,13 @@ def run(args: argparse.Namespace) -> int:
     if unknown or not policies:
         what = f"unknown policy {unknown[0]!r}" if unknown else "no policies"
         print(f"{PROG}: error: {what}; choose from {', '.join(POLICIES)}", file=sys.stderr)
+        return 2
+    thesis_only = [f for f, on in (("--score thesis", args.score != "sentence"),
+                                   ("--activities", args.activities),
+                                   ("mmia-thesis", "mmia-thesis" in policies)) if on]
+    if thesis_only and (args.clips or args.pipeline or args.recording or args.via_zenoh):
+        print(f"{PROG}: error: {thesis_only[0]} runs in process on --annotations only (not "
+              "--clips, --recording or --via-zenoh)", file=sys.stderr)
         return 2
     if args.clips or args.pipeline:
         return run_pixels(args, policies)
@@ -186,10 +208,17 @@ def run(args: argparse.Namespace) -> int:
         from stare.services.evaluation import ZenohRunError, evaluate_via_zenoh
 
         run_evaluation, failures = evaluate_via_zenoh, (ZenohRunError,)
+    if args.score != "sentence":
+        extra["score"] = args.score
+    grammars = args.grammars
     try:
+        if args.activities:
+            from stare.cli.eval_thesis import chosen_grammars
+
+            grammars = chosen_grammars(args.grammars, args.activities)
         show_annotation_issues(args.annotations)
         report = run_evaluation(
-            args.annotations, args.grammars, policies, budget=args.budget, seeds=args.seeds,
+            args.annotations, grammars, policies, budget=args.budget, seeds=args.seeds,
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
             progress=not args.no_progress, observation=args.observation or "soft", **extra)
@@ -222,7 +251,12 @@ def write_report(report: dict, out: Path, elapsed: float, *tables: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(
         json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
-    plot_roc(report, out / "roc.png")
+    if report["settings"].get("score") == "thesis":
+        from stare.cli.eval_thesis import plot_roc_thesis
+
+        plot_roc_thesis(report, out / "roc.png")
+    else:
+        plot_roc(report, out / "roc.png")
     for table in tables:
         print(table)
     saved = calls_saved(report)

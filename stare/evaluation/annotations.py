@@ -60,8 +60,11 @@ from stare.evaluation.inputs import (
 )
 from stare.evaluation.scores import (
     TrackResult,
+    check_score,
+    final_scores,
     run_settings,
     score_tracks,
+    scored_tracks,
     summarise_seeds,
 )
 from stare.grammar.compiled import CompiledGrammar
@@ -87,11 +90,12 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
              priors: Mapping[str, float] | None = None, prune: float = 1e-12,
              max_states: int | None = None, confident: float = CONFIDENT,
              on_step=None, steps=None, phase_weight: float = 0.0,
-             observation: str = "soft") -> tuple[list[TrackResult], dict[str, int]]:
+             observation: str = "soft",
+             score: str = "sentence") -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed, through the handlers; per-track results and the
     counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
     to play instead of the clip's (a recorded session, `stare.evaluation.recording`; the
-    clip is still the truth)."""
+    clip is still the truth). ``score``: the tracks' final scores (`SCORES`)."""
     from stare.loop.handlers import (
         AnnotationSourceHandler,
         AttentionHandler,
@@ -106,23 +110,24 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     sim = SimulatedDetector(alphabet, seed=derived_seed(seed, clip_index), **settings)
     source = AnnotationSourceHandler(clip, camera, step_frames, clock=zero_clock)
     det = SimDetectorHandler(sim, source.truth_symbol, camera, clock=zero_clock)
+    chooser = make_policy(policy, seed=derived_seed(seed, clip_index, 1),
+                          phase_weight=phase_weight if policy == "mmia" else 0.0)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            priors=priors, confusion=confusion, observation=observation,
-                           viterbi=False, clock=zero_clock)
-    attention = AttentionHandler(
-        make_policy(policy, seed=derived_seed(seed, clip_index, 1),
-                    phase_weight=phase_weight if policy == "mmia" else 0.0),
-        budget, min_mi, camera_id=camera, clock=zero_clock)
+                           viterbi=score == "thesis", information=chooser.information,
+                           clock=zero_clock)
+    attention = AttentionHandler(chooser, budget, min_mi, camera_id=camera, clock=zero_clock)
     results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
                                      attention, det, source.activities, clip.name,
-                                     confident=confident, on_step=on_step)
+                                     confident=confident, on_step=on_step, score=score)
     counts = {"detector_calls": det.calls, "track_steps": track_steps,
               "steps": source.n_steps}
     return results, counts
 
 
 def run_steps(steps, parser, attention, detector, activities: Mapping[int, str], clip: str, *,
-              confident: float = CONFIDENT, on_step=None) -> tuple[list[TrackResult], int]:
+              confident: float = CONFIDENT, on_step=None,
+              score: str = "sentence") -> tuple[list[TrackResult], int]:
     """The loop of one clip through the handlers: per step, tracks to the parser and the
     attention (and to the detector, if it has ``on_tracks``), the decision to the
     detector, its observations to the parser, the parser's beliefs back to the attention.
@@ -153,10 +158,11 @@ def run_steps(steps, parser, attention, detector, activities: Mapping[int, str],
                     if msg.posterior[names.index(truth)] > confident:
                         first_confident[msg.track_id] = seen_steps[msg.track_id]
             elif isinstance(msg, TrackEnded):
+                final, best = final_scores(msg, score)
                 results.append(TrackResult(
                     clip=clip, track_id=msg.track_id, activity=activities[msg.track_id],
-                    final_posterior=dict(zip(msg.grammars, msg.final_posterior, strict=True)),
-                    best=msg.best, n_steps=msg.n_steps, n_observed=msg.n_observed,
+                    final_posterior=final, best=best, n_steps=msg.n_steps,
+                    n_observed=msg.n_observed,
                     steps_to_confident=first_confident.get(msg.track_id, msg.n_steps),
                     confident=msg.track_id in first_confident))
         if on_step is not None:
@@ -186,6 +192,7 @@ def evaluate(
     progress: bool = True,
     phase_weight: float = 0.0,
     observation: str = "soft",
+    score: str = "sentence",
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -198,8 +205,11 @@ def evaluate(
     information (`stare.attention.policies.MmiaPolicy`; 0, the default, is the thesis's MMIA).
     ``observation``: how the detector's outputs update the beliefs, ``"soft"`` (the
     thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
+    ``score``: the tracks' final scores, ``"sentence"`` or ``"thesis"`` (`SCORES`; the
+    thesis's also scores only the tracks whose activity has a grammar).
     """
     check_observation(observation, confusion)
+    check_score(score)
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
     names = tuple(c.grammar.name for c in compiled)
@@ -245,9 +255,10 @@ def evaluate(
                         step_frames=step_frames, detector=settings_detector, confusion=matrix,
                         priors=priors, prune=prune, max_states=max_states, confident=confident,
                         on_step=lambda: bar.update(1), phase_weight=phase_weight,
-                        observation=observation)
+                        observation=observation, score=score)
                     tracks += found
                     counts.update(c)
+                tracks = scored_tracks(tracks, names, score)
                 scored = score_tracks(tracks, names, counts)
                 scored["seed"] = seed
                 scored["tracks"] = [t.as_dict() for t in tracks]
@@ -263,7 +274,7 @@ def evaluate(
             min_mi=min_mi, prune=prune, phase_weight=phase_weight, observation=observation,
             max_states=max_states, priors=priors, confusion=confusion_name,
             detector=settings_detector, grammars=names, confident=confident,
-            unscored=unscored),
+            unscored=unscored, **({"score": score} if score != "sentence" else {})),
         "clips": clips_summary,
         "policies": report_policies,
     }

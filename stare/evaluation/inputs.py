@@ -11,7 +11,7 @@ import math
 import operator
 from collections.abc import Sequence
 
-from stare.attention.policies import POLICIES
+from stare.attention.policies import KNOWN_POLICIES
 from stare.loop.inputs import InputError
 
 #: The simulated detector's settings unless told otherwise (those of SimulatedDetector).
@@ -62,8 +62,9 @@ def check_run_arguments(policies, budget, step_frames, seeds, min_mi, confident,
     if not policies:
         raise EvaluationError("no policies given")
     for p in policies:
-        if p not in POLICIES:
-            raise EvaluationError(f"unknown policy {p!r}; choose from {', '.join(POLICIES)}")
+        if p not in KNOWN_POLICIES:
+            raise EvaluationError(
+                f"unknown policy {p!r}; choose from {', '.join(KNOWN_POLICIES)}")
     if len(set(policies)) != len(policies):
         raise EvaluationError(f"a policy is listed twice: {policies}")
     budget = _check_count("budget", budget, 1)

@@ -13,6 +13,13 @@ import numpy as np
 
 from stare.evaluation.metrics import macro_auc, one_vs_rest_auc
 
+#: The tracks' final scores: ``sentence``, P(E | the observations are a whole sentence)
+#: (`stare.belief.ActivityBelief.final`); ``thesis`` (section 6.3), each grammar's Viterbi
+#: log-likelihood divided by the number of observations, turned into a distribution over
+#: the grammars by a softmax (monotone in the normalised likelihoods, so the ROC is the
+#: thesis's), scored only on the tracks whose activity has a grammar.
+SCORES = ("sentence", "thesis")
+
 METRICS = ("macro", "accuracy", "observed_fraction", "mean_steps_to_confident",
            "n_tracks", "detector_calls", "track_steps", "never_confident")
 
@@ -36,6 +43,42 @@ class TrackResult:
                 "final_posterior": dict(self.final_posterior), "best": self.best,
                 "n_steps": self.n_steps, "n_observed": self.n_observed,
                 "steps_to_confident": self.steps_to_confident, "confident": self.confident}
+
+
+def check_score(score: object) -> str:
+    if score not in SCORES:
+        raise ValueError(f"score must be one of {', '.join(SCORES)}, got {score!r}")
+    return score
+
+
+def final_scores(ended, score: str = "sentence") -> tuple[dict[str, float], str]:
+    """A `TrackEnded` message's final score per grammar and the best grammar (`SCORES`).
+
+    ``thesis``: softmax over grammars of log V_E / n, with V_E the Viterbi probability and n
+    the observations the track had (at least 1: an unobserved track is scored on its
+    dummy steps); a grammar without a parse gets 0, and if none has one, every grammar
+    gets the same score and the first is best.
+    """
+    names = list(ended.grammars)
+    if score == "sentence":
+        return dict(zip(names, ended.final_posterior, strict=True)), ended.best
+    logv = np.array([-np.inf if v is None else float(v)
+                     for v in ended.viterbi_log_probability])
+    if not np.isfinite(logv).any():
+        return {n: 1.0 / len(names) for n in names}, names[0]
+    per_observation = logv / max(int(ended.n_observed), 1)
+    weights = np.exp(per_observation - per_observation[np.isfinite(per_observation)].max())
+    weights /= weights.sum()
+    return dict(zip(names, map(float, weights), strict=True)), names[int(np.argmax(weights))]
+
+
+def scored_tracks(tracks: list[TrackResult], names: Sequence[str],
+                  score: str = "sentence") -> list[TrackResult]:
+    """The tracks a score is computed over: all of them, or for ``thesis`` those whose
+    activity has a grammar (the thesis's ROC is over the activities it models)."""
+    if score == "thesis":
+        return [t for t in tracks if t.activity in names]
+    return tracks
 
 
 def run_settings(*, policies, budget, seeds, step_frames, min_mi, prune, max_states, priors,
