@@ -172,13 +172,12 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
     camera = camera_id_for(cf.name or f"clip{clip_index}")
     alphabet = compiled[0].alphabet
     det = PixelDetectorHandler(detector, cf, camera)
+    chooser = make_policy(policy, seed=derived_seed(seed, clip_index, 1),
+                          phase_weight=phase_weight if policy == "mmia" else 0.0)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            confusion=confusion, observation=observation, viterbi=False,
-                           clock=zero_clock)
-    attention = AttentionHandler(
-        make_policy(policy, seed=derived_seed(seed, clip_index, 1),
-                    phase_weight=phase_weight if policy == "mmia" else 0.0),
-        budget, min_mi, camera_id=camera, clock=zero_clock)
+                           information=chooser.information, clock=zero_clock)
+    attention = AttentionHandler(chooser, budget, min_mi, camera_id=camera, clock=zero_clock)
     results, track_steps = run_steps(cf.steps, parser, attention, det, cf.activities, cf.name,
                                      confident=confident, on_step=on_step)
     counts = {"detector_calls": det.calls, "track_steps": track_steps, "steps": cf.n_steps,
