@@ -62,8 +62,9 @@ def plot_roc_thesis(report: dict, path: str | Path) -> None:
             ax.text(0.5, 0.5, "one class only:\nno ROC", ha="center", va="center")
     s = report["settings"]
     n_tracks = len(next(iter(report["policies"].values()))["per_seed"][0]["tracks"])
-    fig.suptitle(f"thesis protocol (Viterbi likelihood per observation): budget {s['budget']}, "
-                 f"{len(s['seeds'])} seed(s), {n_tracks} scored tracks", fontsize=9)
+    fig.suptitle(f"thesis protocol: Viterbi log-likelihood per observation\nbudget "
+                 f"{s['budget']}, {len(s['seeds'])} seed(s), {n_tracks} tracks scored per seed",
+                 fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
