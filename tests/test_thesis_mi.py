@@ -59,3 +59,26 @@ def test_mmia_thesis_is_registered_beside_the_default_five_and_ranks_by_h_minus_
     # Track 2's look is expected to confuse it less than track 1's (MI fields both 0).
     choice = policy.select([Candidate(1, 0.5, 0.9, 0.0), Candidate(2, 0.5, 0.6, 0.0)], 1)
     assert choice.chosen_ids == (2,) and choice.reason == "max-mi-thesis"
+
+
+def test_parser_handler_publishes_the_thesis_estimate_when_asked():
+    from stare.loop.parser import ParserHandler
+    from stare.schemas.messages import ActivityBelief as BeliefMessage
+    from stare.schemas.messages import StepTracks, TrackBox
+
+    x = parse_grammar("S -> a A [1.0]\nA -> b c [0.5] | b d [0.5]", "x")
+    y = parse_grammar("S -> a b e [1.0]", "y")
+    alphabet = ["a", "b", "c", "d", "e"]
+    published = {}
+    for information in ("exact", "thesis"):
+        handler = ParserHandler([x, y], alphabet, "cam", prune=0.0, information=information)
+        handler.on_tracks(StepTracks(camera_id="cam", step=0, t_ns=0, frame_start=0,
+                                     frame_end=1, tracks=[TrackBox(
+                                         track_id=1, bbox_xywh_px=(0.0, 0.0, 1.0, 1.0))]))
+        beliefs = [m for m in handler.finish_step(0) if isinstance(m, BeliefMessage)]
+        published[information] = beliefs[0].expected_entropy_bits
+    # After a missing first step the next symbol is b in both grammars (see above).
+    assert published["exact"] == pytest.approx(1.0)
+    assert published["thesis"] == pytest.approx(h(1 / 3, 2 / 3))
+    with pytest.raises(ValueError, match="information must be one of"):
+        ParserHandler([x, y], alphabet, "cam", information="max")
