@@ -4,7 +4,7 @@
 
     stare track-eval CLIP_PREFIX_OR_DIR [--preview-scale 0.5] [--iou 0.5]
                      [--jpeg-quality Q] [--preview-every K] [--max-frames N]
-                     [--detector windows|blobs|hog] [--person-model DIR|none]
+                     [--detector windows|blobs|hog|ssd] [--person-model DIR|none]
                      [--write-mot FILE_OR_DIR] [--json]
 
 For every clip (a VIRAT prefix, each clip of a directory, a MOTChallenge sequence
@@ -18,7 +18,8 @@ annotated in that exact frame (`stare.evaluation.mot`, IoU >= ``--iou``).
 ``--detector``: the tracker's detection source (`LiveTrackerConfig.for_detector`):
 ``windows`` (default; ``--person-model``: the person-window model, default the shipped
 ``models/person-windows``, ``none``: the blobs), ``blobs`` (the foreground blobs' boxes)
-or ``hog`` (OpenCV's HOG people detector in the foreground). ``--write-mot``: the
+``hog`` (OpenCV's HOG people detector in the foreground) or ``ssd`` (the SSDLite
+pedestrian network, `stare.vision.tracking.ssd`: the one for real footage). ``--write-mot``: the
 reported tracks in MOTChallenge format, to FILE (one clip) or DIR/NAME.txt.
 A MOTChallenge sequence's bad ground-truth lines are reported on stderr (file:line) and
 skipped.
@@ -37,6 +38,9 @@ import time
 from pathlib import Path
 
 from stare.cli.args import positive_float, positive_int
+
+#: as stare.vision.tracking.config.DETECTORS (not imported here: the CLI starts fast)
+DETECTORS = ("windows", "blobs", "hog", "ssd")
 
 PROG = "stare track-eval"
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov")
@@ -62,9 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--person-model", default="", metavar="DIR|none",
                         help="person-window model directory (default: models/person-windows;"
                              " none: the blobs' boxes)")
-    parser.add_argument("--detector", choices=("windows", "blobs", "hog"), default="windows",
+    parser.add_argument("--detector", choices=DETECTORS, default="windows",
                         help="detection source: person windows (default), the foreground "
-                             "blobs, or OpenCV's HOG people detector")
+                             "blobs, OpenCV's HOG people detector, or the SSDLite "
+                             "pedestrian network (ssd: for real footage)")
     parser.add_argument("--write-mot", default=None, metavar="FILE_OR_DIR",
                         help="write the tracks in MOTChallenge format (FILE for one clip, "
                              "else DIR/NAME.txt)")

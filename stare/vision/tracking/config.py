@@ -9,9 +9,10 @@ from stare.vision.tracking.blobs import BlobConfig
 from stare.vision.tracking.hog import HogConfig
 from stare.vision.tracking.kalman import KalmanNoise
 from stare.vision.tracking.persons import default_model_dir
+from stare.vision.tracking.ssd import SsdConfig
 
 #: The detection sources `LiveTrackerConfig.for_detector` knows.
-DETECTORS = ("windows", "blobs", "hog")
+DETECTORS = ("windows", "blobs", "hog", "ssd")
 
 #: Hits (tracked previews in a row) that confirm a track, and missed video frames that end
 #: one: the defaults of the tracker service and of the evaluation from pixels too. Five
@@ -88,6 +89,7 @@ class LiveTrackerConfig:
     ``hog``: detect people with OpenCV's HOG people detector inside the foreground
     regions (`hog.HogPeople`, every ``hog.every``-th tracked frame, the filters coasting
     without a miss in between) instead of the person windows or blobs; None: off.
+    ``ssd``: the same with the SSDLite pedestrian network (`ssd.SsdPeople`).
 
     The defaults are the best found on the default ``stare synth`` scene
     (docs/tracking.md): with person windows, doors, lids and merged blobs no longer come out as
@@ -129,19 +131,22 @@ class LiveTrackerConfig:
     reid_distance: float = 2.0
     reid_size: float = 1.5
     hog: HogConfig | None = None
+    ssd: SsdConfig | None = None
 
     @classmethod
     def for_detector(cls, detector: str, person_model: str = "",
                      **changes) -> LiveTrackerConfig:
         """The settings for a detection source: ``windows`` (the person-window model
         ``person_model``, `with_person_model`), ``blobs`` (`blob_boxes`) or ``hog``
-        (`hog_people`)."""
+        (`hog_people`) or ``ssd`` (`ssd_people`)."""
         if detector == "windows":
             return cls.with_person_model(person_model, **changes)
         if detector == "blobs":
             return cls.blob_boxes(**changes)
         if detector == "hog":
             return cls.hog_people(**changes)
+        if detector == "ssd":
+            return cls.ssd_people(**changes)
         raise ValueError(f"unknown detector {detector!r}: one of {', '.join(DETECTORS)}")
 
     @classmethod
@@ -158,6 +163,28 @@ class LiveTrackerConfig:
         whole frame is scanned).
         """
         settings = {"person_model": None, "hog": HogConfig(), "min_hits": 3,
+                    "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
+        return cls(**{**settings, **changes})
+
+    @classmethod
+    def ssd_people(cls, **changes) -> LiveTrackerConfig:
+        """The settings for the SSDLite pedestrian network (`ssd.SsdPeople`), the
+        real-footage detector, with ``changes``.
+
+        Chosen on TUD-Campus and TUD-Stadtmitte, each setting the same on both
+        (docs/tracking.md): two hits in a row confirm a track (the network's detections
+        are precise, a tentative track still dies at its first miss); a person may be
+        born inside half of another's box (real people overlap, rendered doors do
+        not); and the rules made for the rendered scene's blobs are off, each of which
+        cost identities or precision on real people: the merge rule (a detection over
+        two tracks made both coast: two people walking side by side are two
+        detections here, not one blob), the wide re-identification (in a crowd it hands
+        a lost track to a neighbour), the look in the association cost and reporting
+        a coasting track (its box drifts off the person).
+        """
+        settings = {"person_model": None, "ssd": SsdConfig(), "min_hits": 2,
+                    "birth_max_overlap": 0.5, "merge_overlap": 1.0, "reid_distance": 0.0,
+                    "look_weight": 0.0, "appearance_gate": 1.0, "coast_report_frames": 0,
                     "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
         return cls(**{**settings, **changes})
 
@@ -181,6 +208,8 @@ class LiveTrackerConfig:
 
     def __post_init__(self) -> None:
         _check_scale(self.preview_scale)
+        if self.hog is not None and self.ssd is not None:
+            raise ValueError("hog and ssd are two detectors: set at most one of them")
         if self.person_model is not None and (not isinstance(self.person_model, str)
                                               or not self.person_model):
             raise ValueError(f"person_model must be a model directory or None, "

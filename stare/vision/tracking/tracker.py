@@ -12,9 +12,10 @@ pixels). Per frame:
    lid or a ghost does;
 2. detections: the person windows (`persons.PersonWindows`, with ``person_model``) found
    in the `BlobDetector` blobs of the preview frame, or without a model the blobs' boxes,
-   divided by the preview scale; or, with ``hog``, OpenCV's HOG people detector run in
-   the blobs and around the tracks every ``hog.every``-th frame (`LiveTracker._hog_people`;
-   on the other frames the tracks coast and count no miss); or boxes handed in directly
+   divided by the preview scale; or, with ``hog`` (``ssd``), OpenCV's HOG people
+   detector (the SSDLite pedestrian network, `ssd.SsdPeople`) run in the blobs and
+   around the tracks every ``every``-th frame (`LiveTracker._detect_people`; on the
+   other frames the tracks coast and count no miss); or boxes handed in directly
    (already in full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
    two or more confirmed tracks is people passing each other; those tracks coast on their
@@ -74,6 +75,7 @@ from stare.vision.tracking.assignment import as_boxes, associate, iou_matrix
 from stare.vision.tracking.blobs import BlobDetector, fit_box, mask_integral
 from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale
 from stare.vision.tracking.hog import HogPeople
+from stare.vision.tracking.ssd import SsdPeople
 from stare.vision.tracking.kalman import BoxKalman, KalmanNoise
 from stare.vision.tracking.looks import FrameLooks
 from stare.vision.tracking.persons import PersonWindowModel, PersonWindows
@@ -124,7 +126,9 @@ class LiveTracker:
         self.persons = None if not c.person_model else PersonWindows(
             PersonWindowModel.load(c.person_model), threshold=c.person_threshold,
             overlap=c.person_overlap)
-        self.hog = None if c.hog is None else HogPeople(c.hog)
+        # a person detector run every k-th frame (HOG or the SSDLite network), or None
+        self.people = HogPeople(c.hog) if c.hog is not None \
+            else SsdPeople(c.ssd) if c.ssd is not None else None
         self._tracked = 0  # frames handed in, for the HOG detector's every k-th
         self.frame_size_wh = frame_size_wh
         self._tracks: list[_Track] = []
@@ -170,9 +174,9 @@ class LiveTracker:
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
             boxes = self.blobs.detect(frame, protect=protect, frames=dt)
-            if self.hog is not None:
+            if self.people is not None:
                 self._tracked += 1
-                if (self._tracked - 1) % self.hog.config.every:
+                if (self._tracked - 1) % self.people.config.every:
                     # no detection this frame: the tracks coast on their prediction and
                     # count no miss (the foreground model has still learnt the frame)
                     self._last_frame = frame_index
@@ -181,7 +185,7 @@ class LiveTracker:
                         self.frame_size_wh = (round(frame.shape[1] / s),
                                               round(frame.shape[0] / s))
                     return self.states()
-                boxes = self._hog_people(frame, boxes, s)
+                boxes = self._detect_people(frame, boxes, s)
             elif self.persons is not None and len(boxes):
                 boxes = self.persons.find(boxes, self.blobs.mask, self.blobs.still,
                                           self.blobs.moved)
@@ -202,12 +206,12 @@ class LiveTracker:
         self._step(boxes, dt)
         return self.states()
 
-    def _hog_people(self, frame: np.ndarray, blobs: np.ndarray, s: float) -> np.ndarray:
-        """HOG people in the blobs and around every live track's prediction (a person
+    def _detect_people(self, frame: np.ndarray, blobs: np.ndarray, s: float) -> np.ndarray:
+        """People (HOG or SSDLite) in the blobs and around every live track's prediction (a person
         standing still fades from the foreground but is still there), in preview px; the
         whole frame while the background model is still being learnt. Away from the
-        tracks, a detection needs ``hog.min_foreground`` of foreground pixels."""
-        hog = self.hog
+        tracks, a detection needs the detector's ``min_foreground`` of foreground pixels."""
+        hog = self.people
         if not self.blobs.ready:
             return hog.find(frame, None, s) if hog.config.whole_frame else np.zeros((0, 4))
         tracks = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4) * s
