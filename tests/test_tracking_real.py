@@ -1,9 +1,10 @@
-"""The live tracker with the HOG people detector on real footage: TUD-Stadtmitte
-(MOTChallenge 2015, ``../shared/data/mot15``; skipped where that folder is absent).
+"""The live tracker with the SSDLite pedestrian network (``--detector ssd``) on real
+footage: TUD-Stadtmitte (MOTChallenge 2015, ``../shared/data/mot15``; skipped where that
+folder is absent).
 
 The thresholds sit a little below what was measured (docs/tracking.md, 16 Dec: MOTA
-0.419, IDF1 0.503, precision 0.787, recall 0.587, 14 track ids for 10 people): they catch
-a tracker that stops finding people or starts tracking clutter.
+0.738, IDF1 0.691, precision 0.976, recall 0.768, 13 ID switches, 9 track ids for 10
+people): they catch a tracker that stops finding people or starts tracking clutter.
 """
 
 from __future__ import annotations
@@ -26,22 +27,22 @@ def stadtmitte():
     from stare.vision.tracking import LiveTrackerConfig
 
     run = track_clip(SEQUENCE, preview_scale=1.0,
-                     config=LiveTrackerConfig.for_detector("hog", preview_scale=1.0))
+                     config=LiveTrackerConfig.for_detector("ssd", preview_scale=1.0))
     return run, summarize({"seq": run["accumulator"]}, overall=False)["seq"]
 
 
 def test_most_people_are_found_with_few_false_boxes(stadtmitte):
     run, scores = stadtmitte
     assert scores.frames == 179 and scores.unique_objects == 10
-    assert scores.recall >= 0.52
-    assert scores.precision >= 0.72
-    assert scores.mota >= 0.35
+    assert scores.recall >= 0.70
+    assert scores.precision >= 0.92
+    assert scores.mota >= 0.66
 
 
 def test_few_false_or_broken_tracks(stadtmitte):
     run, scores = stadtmitte
-    assert scores.idf1 >= 0.43
+    assert scores.idf1 >= 0.62
     # 10 people: a tracker that breaks each person into many ids, or tracks static
-    # clutter, makes far more
-    assert run["track_ids"] <= 20
-    assert scores.id_switches <= 16
+    # clutter (shop windows, posters, parked bicycles), makes far more
+    assert run["track_ids"] <= 14
+    assert scores.id_switches <= 18
