@@ -38,7 +38,9 @@ together times 0.8 x the decode-only rate: how many fully used CPUs the front en
 to keep 80 % of the decode-only rate (a lower bound: it assumes perfect overlap and
 counts no router).
 
-After the table, `tracker_stages`: where the tracker's time goes, in process.
+After the table, `tracker_stages`: where the tracker's time goes, in process; then the
+real-footage front end's CPU ms per frame by part at 768x576 and 1280x720
+(`benchmarks.frontend_real`, on TUD-Stadtmitte where ``../shared`` has it).
 
 ``CPU ms/frame``: user + system CPU time per frame of the decode loop (its process time),
 of the ingest from its first frame on (``play_cpu_s`` in its stats) and of the downstream
@@ -56,6 +58,7 @@ import threading
 import time
 from pathlib import Path
 
+from benchmarks import frontend_real
 from benchmarks.bench_loop import _spawn, cpu_seconds, machine_facts, start_router, stop
 
 CAMERA = "bench-frontend"
@@ -295,6 +298,7 @@ def run(*, quick: bool = False, repeat: int | None = None, json_path: str | None
     print(format_table(report))
     if not full:
         print("frontend: skipped (services/tracker.py is not there)")
+    report["real_footage"] = frontend_real.run(quick)
     if json_path:
         Path(json_path).write_text(json.dumps(report, indent=2) + "\n")
     return report

@@ -95,6 +95,12 @@ class TrackerConfig(ServiceConfig):
                             max=1000)
     max_misses: int = setting(MAX_MISSES, "live: missed frames before a track ends", min=0,
                               max=100_000)
+    detector: str = setting(
+        "windows", "live: the detections: windows (the person-window model, learnt from "
+                   "rendered scenes: the default), blobs, hog, or ssd (the SSDLite "
+                   "pedestrian network, for real footage; --min-hits applies to windows "
+                   "only, the others confirm with their own setting)",
+        choices=("windows", "blobs", "hog", "ssd"))
     person_model: str = setting(
         "", "live: person-window model directory ('': models/person-windows of the source "
             "tree; 'none': the foreground blobs' boxes are the detections)")
@@ -145,6 +151,9 @@ def make_tracker(config: TrackerConfig):
         cv2.setNumThreads(config.opencv_threads)
     limit_blas_threads()
     # a missing or bad model: ValueError naming the file (exit status 2)
+    if config.detector != "windows":
+        return LiveTracker(LiveTrackerConfig.for_detector(
+            config.detector, config.person_model, max_misses=config.max_misses))
     return LiveTracker(LiveTrackerConfig.with_person_model(
         config.person_model, min_hits=config.min_hits, max_misses=config.max_misses))
 

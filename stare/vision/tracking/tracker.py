@@ -75,10 +75,10 @@ from stare.vision.tracking.assignment import as_boxes, associate, iou_matrix
 from stare.vision.tracking.blobs import BlobDetector, fit_box, mask_integral
 from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale
 from stare.vision.tracking.hog import HogPeople
-from stare.vision.tracking.ssd import SsdPeople
 from stare.vision.tracking.kalman import BoxKalman, KalmanNoise
 from stare.vision.tracking.looks import FrameLooks
 from stare.vision.tracking.persons import PersonWindowModel, PersonWindows
+from stare.vision.tracking.ssd import SsdPeople
 
 __all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
 

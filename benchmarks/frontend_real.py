@@ -1,0 +1,133 @@
+"""The real-footage front end's CPU time per frame, by part (part of ``stare bench frontend``)::
+
+    python -m benchmarks.frontend_real [--quick]
+
+TUD-Stadtmitte (``../shared/data/mot15``, 640x480, 179 frames) is resized to each camera
+size of `CASES` and written to a temporary ``mp4v`` video, so the decode is that size's.
+Then, in this process with one OpenCV and one BLAS thread (one core): decode
+(`VideoFileSource`, one FFmpeg thread), the preview (`previews.preview_of`: shrunk to the
+preview scale, JPEG-encoded and decoded at quality 95 as on the wire) and `LiveTracker`
+with the SSDLite detector (`LiveTrackerConfig.ssd_people`, the network every
+``every``-th frame), split into the blob maps (MOG2), the detector (`SsdPeople.find`)
+and the rest (association, filters). ``cameras/core`` = 1000 / (the camera's fps x the
+CPU ms one frame costs): how many such cameras one core keeps up with (>= 1: real
+time). Prints figures, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot15" \
+    / "TUD-Stadtmitte"
+#: (width, height, camera fps, detector every k-th frame, preview scale)
+CASES = ((768, 576, 10, 2, 0.5), (1280, 720, 30, 4, 0.5))
+#: the previews travel as JPEG at the pipeline's quality (pipelines/virat-synthetic.yaml)
+JPEG_QUALITY = 95
+PARTS = ("decode", "preview", "blobs", "detector", "tracks")
+
+
+def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | None) -> Path:
+    import cv2
+
+    from stare.evaluation.motchallenge import load_sequence
+
+    cap = cv2.VideoCapture(str(load_sequence(SEQUENCE).frames))
+    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    n = 0
+    while frames is None or n < frames:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        writer.write(cv2.resize(frame, size, interpolation=cv2.INTER_LINEAR))
+        n += 1
+    writer.release()
+    return out
+
+
+def stages(video: Path, every: int, scale: float) -> dict:
+    """CPU ms per frame of each of `PARTS` on ``video``, and the frames."""
+    import cv2
+    from threadpoolctl import threadpool_limits
+
+    from stare.vision.previews import preview_of
+    from stare.vision.tracking import LiveTracker, LiveTrackerConfig
+    from stare.vision.tracking.ssd import SsdConfig
+    from stare.vision.video import VideoFileSource
+
+    tracker = LiveTracker(LiveTrackerConfig.ssd_people(preview_scale=scale,
+                                                       ssd=SsdConfig(every=every)))
+    spent = dict.fromkeys(PARTS, 0.0)
+
+    def timed(name, method):
+        def call(*args, **kwargs):
+            started = time.process_time()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[name] += time.process_time() - started
+        return call
+
+    tracker.blobs.detect = timed("blobs", tracker.blobs.detect)
+    tracker.people.find = timed("detector", tracker.people.find)
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    n = 0
+    try:
+        with threadpool_limits(1), VideoFileSource(video, threads=1) as source:
+            frames = iter(source)
+            while True:
+                t0 = time.process_time()
+                frame = next(frames, None)
+                t1 = time.process_time()
+                spent["decode"] += t1 - t0
+                if frame is None:
+                    break
+                image, actual = preview_of(frame.image, scale, JPEG_QUALITY)
+                t2 = time.process_time()
+                spent["preview"] += t2 - t1
+                tracker.update(image, n, scale=actual)
+                spent["tracks"] += time.process_time() - t2
+                n += 1
+    finally:
+        cv2.setNumThreads(threads)
+    spent["tracks"] -= spent["blobs"] + spent["detector"]
+    return {"frames": n, **{f"{k}_ms": 1000 * v / max(1, n) for k, v in spent.items()}}
+
+
+def run(quick: bool = False) -> list[dict]:
+    """One row per case of `CASES` (empty where the sequence is absent)."""
+    if not (SEQUENCE / "seqinfo.ini").is_file():
+        print(f"real-footage front end: skipped ({SEQUENCE.resolve()} is absent)")
+        return []
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="stare-bench-real-") as tmp:
+        for width, height, fps, every, scale in CASES:
+            video = _resized_video((width, height), fps, Path(tmp) / f"{width}x{height}.mp4",
+                                   60 if quick else None)
+            row = {"size": f"{width}x{height}", "fps": fps, "every": every, "scale": scale,
+                   **stages(video, every, scale)}
+            row["total_ms"] = sum(row[f"{p}_ms"] for p in PARTS)
+            row["cameras_per_core"] = 1000 / (fps * row["total_ms"])
+            rows.append(row)
+    print(format_table(rows))
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    head = (f"{'real footage':<10} {'fps':>4} {'every':>5} {'scale':>5} "
+            + " ".join(f"{p:>8}" for p in PARTS) + f" {'total':>7} {'cameras/core':>12}")
+    lines = ["real-footage front end (TUD-Stadtmitte resized; CPU ms per frame, one thread)",
+             head]
+    for r in rows:
+        lines.append(f"{r['size']:<10} {r['fps']:>4} {r['every']:>5} {r['scale']:>5.2f} "
+                     + " ".join(f"{r[p + '_ms']:>8.1f}" for p in PARTS)
+                     + f" {r['total_ms']:>7.1f} {r['cameras_per_core']:>12.2f}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    run(quick="--quick" in sys.argv[1:])
