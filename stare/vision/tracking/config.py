@@ -48,7 +48,10 @@ class LiveTrackerConfig:
 
     ``preview_scale``: preview pixels per full-resolution pixel when `LiveTracker.update`
     gets no ``scale`` (0.5 = half-size preview). ``min_iou``/``max_distance``: the
-    association gate (`assignment`). ``min_hits``: consecutive hits to confirm a track.
+    association gate (`assignment`). ``min_hits`` and ``confirm_window``: a track is
+    confirmed once it has ``min_hits`` hits among its last ``confirm_window`` detection
+    frames (0: ``min_hits``, i.e. that many in a row); a tentative track still dies
+    after ``tentative_max_misses`` misses in a row.
     ``max_misses``/``tentative_max_misses``: missed frames tolerated before a confirmed /
     tentative track dies. ``merge_overlap``: see the module docstring, step 3.
     ``birth_max_overlap``: a detection with more than this fraction of its area inside a
@@ -104,6 +107,7 @@ class LiveTrackerConfig:
     min_iou: float = 0.1
     max_distance: float = 0.5
     min_hits: int = MIN_HITS
+    confirm_window: int = 0
     max_misses: int = MAX_MISSES
     tentative_max_misses: int = 1
     max_misses_still: int = 150
@@ -208,6 +212,9 @@ class LiveTrackerConfig:
 
     def __post_init__(self) -> None:
         _check_scale(self.preview_scale)
+        if self.confirm_window and self.confirm_window < self.min_hits:
+            raise ValueError(f"confirm_window must be 0 or >= min_hits ({self.min_hits}), "
+                             f"got {self.confirm_window!r}")
         if self.hog is not None and self.ssd is not None:
             raise ValueError("hog and ssd are two detectors: set at most one of them")
         if self.person_model is not None and (not isinstance(self.person_model, str)
@@ -227,7 +234,7 @@ class LiveTrackerConfig:
         if not 0 <= self.person_overlap < 1:
             raise ValueError(f"person_overlap must be in [0, 1), got {self.person_overlap!r}")
         for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
-                     "coast_report_frames", "slim_hits"):
+                     "coast_report_frames", "slim_hits", "confirm_window"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
                     or (name == "min_hits" and value < 1):

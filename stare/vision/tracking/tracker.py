@@ -84,21 +84,21 @@ __all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
 
 
 class _Track:
-    __slots__ = ("kf", "track_id", "confirmed", "hits", "streak", "misses", "origin",
-                 "travelled", "size", "look", "strange")
+    __slots__ = ("kf", "track_id", "confirmed", "hits", "misses", "origin",
+                 "travelled", "size", "look", "strange", "recent")
 
     def __init__(self, box, noise: KalmanNoise) -> None:
         self.kf = BoxKalman(box, noise)
         self.track_id: int | None = None  # given when first reported
         self.confirmed = False
         self.hits = 1
-        self.streak = 1
         self.misses = 0
         self.origin = (float(self.kf.x[0]), float(self.kf.x[1]))
         self.travelled = 0.0  # farthest distance from the origin, in box heights
         self.size = np.asarray(box, dtype=float)[2:].copy()  # of the last blob measured
         self.look: np.ndarray | None = None  # running mean of `appearance.appearance`
         self.strange = 0  # frames in a row its detection looked like someone else
+        self.recent = [True]  # hit or miss on each detection frame, newest last
 
     def state(self, frame_index: int) -> TrackState:
         return TrackState(
@@ -282,11 +282,11 @@ class LiveTracker:
                     looks.remember(t, measured, detection)
                 t.kf.update(measured)
                 t.hits += 1
-                t.streak += 1
                 t.misses = 0
+                t.recent.append(True)
             elif i not in merged_tracks:
                 t.misses += dt
-                t.streak = 0
+                t.recent.append(False)
                 if c.hold_size_on_miss:
                     t.kf.hold_size()
             self._promote(t)
@@ -310,7 +310,9 @@ class LiveTracker:
     def _promote(self, t: _Track) -> None:
         """Confirmation and reporting (module docstring, steps 6 and 7)."""
         c = self.config
-        if not t.confirmed and t.streak >= c.min_hits:
+        window = c.confirm_window or c.min_hits
+        del t.recent[:-window]
+        if not t.confirmed and sum(t.recent) >= c.min_hits:
             t.confirmed = True
         x = t.kf.x
         t.travelled = max(t.travelled, math.hypot(x[0] - t.origin[0], x[1] - t.origin[1])

@@ -1,0 +1,43 @@
+"""Confirmation by n of m detections (`LiveTrackerConfig.confirm_window`) and the
+settings for real detections (`LiveTrackerConfig.ssd_people`)."""
+
+from __future__ import annotations
+
+import pytest
+
+from stare.vision.tracking import LiveTracker, LiveTrackerConfig
+
+
+def box_at(f: int) -> tuple[float, float, float, float]:
+    return (100.0 + 3 * f, 200.0, 30.0, 80.0)
+
+
+def _ids(config: LiveTrackerConfig, pattern: str) -> list[list[int]]:
+    """The reported ids per frame for a person detected on the frames marked 'x'."""
+    tracker = LiveTracker(config)
+    return [[s.track_id for s in tracker.update([box_at(f)] if c == "x" else [], f)]
+            for f, c in enumerate(pattern)]
+
+
+def test_two_of_three_confirms_across_one_miss_two_in_a_row_does_not():
+    in_a_row = LiveTrackerConfig(min_hits=2, tentative_max_misses=1, coast_report_frames=0)
+    # x . x x: the miss breaks the run, so only the last two hits confirm
+    assert _ids(in_a_row, "x.xx") == [[], [], [], [1]]
+    two_of_three = LiveTrackerConfig(min_hits=2, confirm_window=3, tentative_max_misses=1,
+                                     coast_report_frames=0)
+    assert _ids(two_of_three, "x.xx") == [[], [], [1], [1]]
+    # x . . x: two misses end the tentative track before its second hit
+    assert _ids(two_of_three, "x..x") == [[], [], [], []]
+
+
+def test_a_window_shorter_than_the_hits_is_refused():
+    with pytest.raises(ValueError, match="confirm_window"):
+        LiveTrackerConfig(min_hits=3, confirm_window=2)
+
+
+def test_real_detection_settings_turn_the_blob_rules_off():
+    c = LiveTrackerConfig.for_detector("ssd")
+    assert c.ssd is not None and c.hog is None and c.person_model is None
+    assert c.min_hits == 2 and c.reid_distance == 0 and c.merge_overlap == 1.0
+    with pytest.raises(ValueError, match="at most one"):
+        LiveTrackerConfig.ssd_people(hog=LiveTrackerConfig.hog_people().hog)
