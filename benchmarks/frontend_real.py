@@ -24,7 +24,8 @@ from pathlib import Path
 SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot15" \
     / "TUD-Stadtmitte"
 #: (width, height, camera fps, detector every k-th frame, preview scale)
-CASES = ((768, 576, 10, 2, 0.5), (1280, 720, 30, 4, 0.5))
+CASES = ((768, 576, 10, 1, 0.5), (768, 576, 10, 2, 0.5), (1280, 720, 30, 3, 0.5),
+         (1280, 720, 30, 4, 0.5), (1280, 720, 30, 6, 0.5), (1280, 720, 30, 4, 0.4))
 #: the previews travel as JPEG at the pipeline's quality (pipelines/virat-synthetic.yaml)
 JPEG_QUALITY = 95
 PARTS = ("decode", "preview", "blobs", "detector", "tracks")
