@@ -183,12 +183,13 @@ class LiveTrackerConfig:
         cost identities or precision on real people: the merge rule (a detection over
         two tracks made both coast: two people walking side by side are two
         detections here, not one blob), the wide re-identification (in a crowd it hands
-        a lost track to a neighbour), the look in the association cost and reporting
-        a coasting track (its box drifts off the person).
+        a lost track to a neighbour) and reporting a coasting track (its box drifts off
+        the person); the look weighs less in the association cost (0.5: anything in
+        0.25-1 scored the same, 1.5 a little worse).
         """
         settings = {"person_model": None, "ssd": SsdConfig(), "min_hits": 2,
                     "birth_max_overlap": 0.5, "merge_overlap": 1.0, "reid_distance": 0.0,
-                    "look_weight": 0.0, "appearance_gate": 1.0, "coast_report_frames": 0,
+                    "look_weight": 0.5, "coast_report_frames": 0,
                     "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
         return cls(**{**settings, **changes})
 
