@@ -41,3 +41,24 @@ def test_real_detection_settings_turn_the_blob_rules_off():
     assert c.min_hits == 2 and c.reid_distance == 0 and c.merge_overlap == 1.0
     with pytest.raises(ValueError, match="at most one"):
         LiveTrackerConfig.ssd_people(hog=LiveTrackerConfig.hog_people().hog)
+
+
+def test_the_tracker_service_takes_the_detector_as_a_setting():
+    from stare.services.tracker import TrackerConfig, make_tracker
+    from stare.vision.tracking.ssd import SsdPeople
+
+    tracker = make_tracker(TrackerConfig(detector="ssd", max_misses=7))
+    assert isinstance(tracker.people, SsdPeople)
+    # the detector's own confirmation, the service's death limit
+    assert tracker.config.min_hits == 2 and tracker.config.max_misses == 7
+    assert make_tracker(TrackerConfig(person_model="none")).people is None
+    # and from a pipeline or the environment, checked against the choices
+    import argparse
+
+    from stare.services.runtime.config import config_from_args
+
+    ssd = config_from_args(TrackerConfig, argparse.Namespace(),
+                           env={"STARE_DETECTOR": "ssd"})
+    assert ssd.detector == "ssd"
+    with pytest.raises(ValueError, match="yolo"):
+        config_from_args(TrackerConfig, argparse.Namespace(), env={"STARE_DETECTOR": "yolo"})
