@@ -12,9 +12,10 @@ pixels). Per frame:
    lid or a ghost does;
 2. detections: the person windows (`persons.PersonWindows`, with ``person_model``) found
    in the `BlobDetector` blobs of the preview frame, or without a model the blobs' boxes,
-   divided by the preview scale; or, with ``hog``, OpenCV's HOG people detector run in
-   the blobs and around the tracks every ``hog.every``-th frame (`LiveTracker._hog_people`;
-   on the other frames the tracks coast and count no miss); or boxes handed in directly
+   divided by the preview scale; or, with ``hog`` (``ssd``), OpenCV's HOG people
+   detector (the SSDLite pedestrian network, `ssd.SsdPeople`) run in the blobs and
+   around the tracks every ``every``-th frame (`LiveTracker._detect_people`; on the
+   other frames the tracks coast and count no miss); or boxes handed in directly
    (already in full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
    two or more confirmed tracks is people passing each other; those tracks coast on their
@@ -77,26 +78,27 @@ from stare.vision.tracking.hog import HogPeople
 from stare.vision.tracking.kalman import BoxKalman, KalmanNoise
 from stare.vision.tracking.looks import FrameLooks
 from stare.vision.tracking.persons import PersonWindowModel, PersonWindows
+from stare.vision.tracking.ssd import SsdPeople
 
 __all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
 
 
 class _Track:
-    __slots__ = ("kf", "track_id", "confirmed", "hits", "streak", "misses", "origin",
-                 "travelled", "size", "look", "strange")
+    __slots__ = ("kf", "track_id", "confirmed", "hits", "misses", "origin",
+                 "travelled", "size", "look", "strange", "recent")
 
     def __init__(self, box, noise: KalmanNoise) -> None:
         self.kf = BoxKalman(box, noise)
         self.track_id: int | None = None  # given when first reported
         self.confirmed = False
         self.hits = 1
-        self.streak = 1
         self.misses = 0
         self.origin = (float(self.kf.x[0]), float(self.kf.x[1]))
         self.travelled = 0.0  # farthest distance from the origin, in box heights
         self.size = np.asarray(box, dtype=float)[2:].copy()  # of the last blob measured
         self.look: np.ndarray | None = None  # running mean of `appearance.appearance`
         self.strange = 0  # frames in a row its detection looked like someone else
+        self.recent = [True]  # hit or miss on each detection frame, newest last
 
     def state(self, frame_index: int) -> TrackState:
         return TrackState(
@@ -124,7 +126,9 @@ class LiveTracker:
         self.persons = None if not c.person_model else PersonWindows(
             PersonWindowModel.load(c.person_model), threshold=c.person_threshold,
             overlap=c.person_overlap)
-        self.hog = None if c.hog is None else HogPeople(c.hog)
+        # a person detector run every k-th frame (HOG or the SSDLite network), or None
+        self.people = HogPeople(c.hog) if c.hog is not None \
+            else SsdPeople(c.ssd) if c.ssd is not None else None
         self._tracked = 0  # frames handed in, for the HOG detector's every k-th
         self.frame_size_wh = frame_size_wh
         self._tracks: list[_Track] = []
@@ -170,9 +174,9 @@ class LiveTracker:
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
             boxes = self.blobs.detect(frame, protect=protect, frames=dt)
-            if self.hog is not None:
+            if self.people is not None:
                 self._tracked += 1
-                if (self._tracked - 1) % self.hog.config.every:
+                if (self._tracked - 1) % self.people.config.every:
                     # no detection this frame: the tracks coast on their prediction and
                     # count no miss (the foreground model has still learnt the frame)
                     self._last_frame = frame_index
@@ -181,7 +185,7 @@ class LiveTracker:
                         self.frame_size_wh = (round(frame.shape[1] / s),
                                               round(frame.shape[0] / s))
                     return self.states()
-                boxes = self._hog_people(frame, boxes, s)
+                boxes = self._detect_people(frame, boxes, s)
             elif self.persons is not None and len(boxes):
                 boxes = self.persons.find(boxes, self.blobs.mask, self.blobs.still,
                                           self.blobs.moved)
@@ -202,12 +206,12 @@ class LiveTracker:
         self._step(boxes, dt)
         return self.states()
 
-    def _hog_people(self, frame: np.ndarray, blobs: np.ndarray, s: float) -> np.ndarray:
-        """HOG people in the blobs and around every live track's prediction (a person
+    def _detect_people(self, frame: np.ndarray, blobs: np.ndarray, s: float) -> np.ndarray:
+        """People (HOG or SSDLite) in the blobs and around every live track's prediction (a person
         standing still fades from the foreground but is still there), in preview px; the
         whole frame while the background model is still being learnt. Away from the
-        tracks, a detection needs ``hog.min_foreground`` of foreground pixels."""
-        hog = self.hog
+        tracks, a detection needs the detector's ``min_foreground`` of foreground pixels."""
+        hog = self.people
         if not self.blobs.ready:
             return hog.find(frame, None, s) if hog.config.whole_frame else np.zeros((0, 4))
         tracks = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4) * s
@@ -278,11 +282,11 @@ class LiveTracker:
                     looks.remember(t, measured, detection)
                 t.kf.update(measured)
                 t.hits += 1
-                t.streak += 1
                 t.misses = 0
+                t.recent.append(True)
             elif i not in merged_tracks:
                 t.misses += dt
-                t.streak = 0
+                t.recent.append(False)
                 if c.hold_size_on_miss:
                     t.kf.hold_size()
             self._promote(t)
@@ -306,7 +310,9 @@ class LiveTracker:
     def _promote(self, t: _Track) -> None:
         """Confirmation and reporting (module docstring, steps 6 and 7)."""
         c = self.config
-        if not t.confirmed and t.streak >= c.min_hits:
+        window = c.confirm_window or c.min_hits
+        del t.recent[:-window]
+        if not t.confirmed and sum(t.recent) >= c.min_hits:
             t.confirmed = True
         x = t.kf.x
         t.travelled = max(t.travelled, math.hypot(x[0] - t.origin[0], x[1] - t.origin[1])
