@@ -1,0 +1,121 @@
+"""Demonstrations: what the detector reported at each step and how sure it was.
+
+A `Demonstration` keeps, per step, the likelihood row over the alphabet (what the
+soft-input parser reads), the reported symbol and its confidence P(s_i) (what the
+substring table weights by, eq. 4.3). Read from an observation file, the reported
+symbol is the row's argmax and its confidence the row's maximum clipped to [0, 1]
+(detector scores are read as probabilities, as in the thesis); a one-hot row is a hard
+symbol of confidence 1.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from stare.parsing.observations import ObservationError, read_observations
+
+
+@dataclass(frozen=True, eq=False)
+class Demonstration:
+    """One demonstration: ``rows[t]`` over ``alphabet``, ``symbols[t]`` reported with
+    confidence ``confidences[t]``; ``source`` names it in messages."""
+
+    alphabet: tuple[str, ...]
+    rows: np.ndarray
+    symbols: tuple[str, ...]
+    confidences: tuple[float, ...]
+    source: str = "<demonstration>"
+
+    def __len__(self) -> int:
+        return len(self.symbols)
+
+    def hard(self) -> Demonstration:
+        """The same reports as certain one-hot rows (what the base method reads)."""
+        return from_symbols(self.symbols, self.alphabet, self.source)
+
+
+def span_probability(confidences: Sequence[float]) -> float:
+    """P(lambda) of eq. 4.3: the geometric mean of the symbols' confidences."""
+    if not confidences:
+        raise ValueError("an empty span has no probability")
+    if min(confidences) <= 0.0:
+        return 0.0
+    return math.exp(sum(math.log(c) for c in confidences) / len(confidences))
+
+
+def from_symbols(symbols: Sequence[str], alphabet: Sequence[str],
+                 source: str = "<demonstration>") -> Demonstration:
+    """A clean demonstration: one-hot rows, confidence 1."""
+    alphabet = tuple(alphabet)
+    index = {a: i for i, a in enumerate(alphabet)}
+    rows = np.zeros((len(symbols), len(alphabet)))
+    for t, s in enumerate(symbols):
+        if s not in index:
+            raise ValueError(f"{source}: symbol {s!r} at step {t + 1} is not in the alphabet "
+                             f"({', '.join(alphabet)})")
+        rows[t, index[s]] = 1.0
+    return Demonstration(alphabet, rows, tuple(symbols), (1.0,) * len(symbols), source)
+
+
+def from_rows(rows: np.ndarray, alphabet: Sequence[str],
+              source: str = "<demonstration>") -> Demonstration:
+    """A demonstration from likelihood rows: the argmax reported, its value the confidence."""
+    rows = np.asarray(rows, dtype=float)
+    top = rows.argmax(axis=1)
+    alphabet = tuple(alphabet)
+    conf = np.clip(rows[np.arange(len(rows)), top], 0.0, 1.0)
+    return Demonstration(alphabet, rows, tuple(alphabet[i] for i in top),
+                         tuple(float(c) for c in conf), source)
+
+
+def read_demonstration(path: str | os.PathLike, alphabet: Sequence[str] | None = None
+                       ) -> Demonstration:
+    """An observation file (`stare parse --obs` format) as a demonstration.
+
+    Missing observations have no reported symbol, so a demonstration may not contain
+    any: an `ObservationError` names the line.
+    """
+    obs = read_observations(path, alphabet)
+    for seen, line in zip(obs.observed, obs.lines, strict=True):
+        if not seen:
+            raise ObservationError(
+                "a missing observation (empty row) in a demonstration: a demonstration "
+                "needs a reported symbol at every step; remove the row", obs.source, line)
+    for lik, line in zip(obs.likelihoods, obs.lines, strict=True):
+        if float(lik.max()) <= 0.0:
+            raise ObservationError(
+                "every likelihood of the row is 0, so no symbol is reported: give the "
+                "detector's score for at least one terminal", obs.source, line)
+    return from_rows(np.array(obs.likelihoods), obs.terminals, obs.source)
+
+
+def confused_rows(truth: Sequence[str | None], reported: Sequence[str], alphabet: Sequence[str],
+                  rng: np.random.Generator, *, sd: float = 0.1) -> Demonstration:
+    """Simulated detector rows for ``reported`` symbols whose intended ones are ``truth``.
+
+    A correct report gets N(0.85, sd) and every other terminal N(0.15, sd) (the thesis's
+    model). At an error (``truth[t] != reported[t]``; None for an inserted step) the
+    detector is torn: the reported symbol gets N(0.6, sd), the intended one N(0.4, sd),
+    the others N(0.15, sd); the reported one stays the row's largest. All clipped to
+    [0.01, 1]. This lowers the confidence of errors, which is what the thesis's
+    uncertainty weighting relies on; the exact means at an error are this project's.
+    """
+    alphabet = tuple(alphabet)
+    index = {a: i for i, a in enumerate(alphabet)}
+    rows = np.clip(rng.normal(0.15, sd, size=(len(reported), len(alphabet))), 0.01, 1.0)
+    for t, (want, got) in enumerate(zip(truth, reported, strict=True)):
+        if want == got:
+            rows[t, index[got]] = np.clip(rng.normal(0.85, sd), 0.01, 1.0)
+            continue
+        rows[t, index[got]] = np.clip(rng.normal(0.6, sd), 0.01, 1.0)
+        if want is not None:
+            rows[t, index[want]] = np.clip(rng.normal(0.4, sd), 0.01, 1.0)
+        top = rows[t, index[got]] = max(rows[t, index[got]], 0.02)
+        others = np.arange(len(alphabet)) != index[got]
+        rows[t, others] = np.minimum(rows[t, others], top - 0.01)
+    return from_rows(rows, alphabet, "<simulated>")

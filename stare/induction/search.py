@@ -1,0 +1,196 @@
+"""The beam search over grammars (the thesis's Fig. 4.3).
+
+From the naive grammar, every grammar in the beam proposes its neighbours (Substitute
+of the best-scoring substrings, Merge of nonterminal pairs). Each neighbour's rule
+probabilities are re-estimated from the Viterbi derivations of the demonstrations
+(weighted by the confidences of the spans they cover), rules below ``tau`` are pruned,
+and it is scored by its description length. The best ``beam`` neighbours form the next
+beam; the search stops when ``depth`` rounds in a row found nothing better than the
+best so far (so a Substitute may pay off through later Merges), or after ``max_rounds``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+from stare.induction.candidates import neighbours, substring_table
+from stare.induction.demos import Demonstration, span_probability
+from stare.induction.rules import CountedGrammar, naive_grammar, prune
+from stare.induction.score import (
+    data_length,
+    model_length,
+    parse_trees,
+    recount,
+    tree_log_probability,
+)
+from stare.parsing.viterbi.search import ParseTree
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How to search. ``weighted`` and ``soft`` off is the base method (Stolcke &
+    Omohundro's merging on the reported symbols)."""
+
+    beam: int = 3
+    depth: int = 3
+    tau: float = 0.01
+    max_length: int = 4
+    substitutes: int = 8
+    max_merges: int = 45
+    max_rounds: int = 200
+    mean_length: float = 3.0
+    weighted: bool = True
+    soft: bool = True
+    likelihood: str = "viterbi"
+
+    def __post_init__(self):
+        if self.beam < 1 or self.depth < 1 or self.max_rounds < 0:
+            raise ValueError("beam and depth must be at least 1 and max_rounds at least 0")
+        if not 0.0 <= self.tau < 1.0:
+            raise ValueError(f"tau must be in [0, 1), got {self.tau}")
+        if self.max_length < 2:
+            raise ValueError(f"max_length must be at least 2, got {self.max_length}")
+
+
+BASE = Settings(weighted=False, soft=False)
+
+
+@dataclass(frozen=True, eq=False)
+class Scored:
+    """A grammar with its description length and the derivations behind its counts."""
+
+    grammar: CountedGrammar
+    model: float
+    data: float
+    trees: list[ParseTree] = field(repr=False)
+    how: str = "naive grammar"
+
+    @property
+    def total(self) -> float:
+        return self.model + self.data
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    best: Scored
+    naive: Scored
+    rounds: int
+    evaluated: int
+    history: list[float]
+
+
+def _groups(demos: Sequence[Demonstration]) -> tuple[list[Demonstration], list[float]]:
+    """Identical demonstrations once, with their multiplicity."""
+    seen: dict[bytes, int] = {}
+    unique, weights = [], []
+    for d in demos:
+        key = d.rows.tobytes() + repr(d.symbols).encode()
+        if key in seen:
+            weights[seen[key]] += 1.0
+        else:
+            seen[key] = len(unique)
+            unique.append(d)
+            weights.append(1.0)
+    return unique, weights
+
+
+class _Evaluator:
+    def __init__(self, demos: Sequence[Demonstration], settings: Settings):
+        alphabets = {d.alphabet for d in demos}
+        if len(alphabets) != 1:
+            names = ", ".join(sorted({d.source for d in demos})[:4])
+            raise ValueError(f"the demonstrations have different alphabets ({names}): give "
+                             "every observation file the same header")
+        self.settings = settings
+        if not settings.soft:
+            demos = [d.hard() for d in demos]
+        self.demos, self.weights = _groups(demos)
+        self.n_terminals = len(self.demos[0].alphabet)
+        self.evaluated = 0
+
+    def data(self, grammar: CountedGrammar, trees: Sequence[ParseTree]) -> float:
+        probs = grammar.probabilities()
+        total = 0.0
+        for tree, demo, w in zip(trees, self.demos, self.weights, strict=True):
+            total -= w * tree_log_probability(tree, demo, probs)
+        return total
+
+    def score(self, grammar: CountedGrammar, how: str) -> Scored | None:
+        """Re-estimate, prune and score an operator's result (None if it cannot parse the
+        demonstrations)."""
+        s = self.settings
+        self.evaluated += 1
+        trees = parse_trees(grammar.to_grammar(), self.demos)
+        if trees is None:
+            return None
+        counted = recount(trees, self.demos, self.weights, s.weighted)
+        pruned = prune(counted, s.tau) if s.tau > 0 else counted
+        if pruned is not None and pruned.key() != counted.key():
+            again = parse_trees(pruned.to_grammar(), self.demos)
+            if again is not None:
+                return self._finish(pruned, again, how)
+        return self._finish(counted, trees, how)
+
+    def _finish(self, grammar: CountedGrammar, trees, how: str) -> Scored:
+        s = self.settings
+        if s.likelihood == "viterbi":
+            data = self.data(grammar, trees)
+        else:
+            data = data_length(grammar.to_grammar(), self.demos, self.weights, s.likelihood)
+        return Scored(grammar, model_length(grammar, self.n_terminals, s.mean_length),
+                      data, list(trees), how)
+
+    def table(self, node: Scored):
+        s = self.settings
+        return substring_table(node.trees, self.demos, self.weights,
+                               max_length=s.max_length, weighted=s.weighted)
+
+
+def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
+           progress: Callable[[int, Scored], None] | None = None) -> Result:
+    """Learn a grammar from demonstrations; ``progress(round, best)`` after each round."""
+    if not demos:
+        raise ValueError("no demonstrations: give at least one")
+    ev = _Evaluator(demos, settings)
+    weights = [(span_probability(d.confidences) if settings.weighted else 1.0) * w
+               for d, w in zip(ev.demos, ev.weights, strict=True)]
+    start = naive_grammar([d.symbols for d in ev.demos], weights)
+    root = ev.score(start, "naive grammar")
+    if root is None:
+        raise ValueError("the demonstrations' own symbols cannot be parsed from their rows "
+                         "(a reported symbol with likelihood 0?)")
+    root = replace(root, how="naive grammar")
+    best, beam, seen = root, [root], {root.grammar.key()}
+    history = [root.total]
+    stale = rounds = 0
+    while stale < settings.depth and rounds < settings.max_rounds:
+        found: list[Scored] = []
+        for node in beam:
+            for how, cand in neighbours(node.grammar, ev.table(node),
+                                        substitutes=settings.substitutes,
+                                        max_merges=settings.max_merges):
+                if cand.key() in seen:
+                    continue
+                seen.add(cand.key())
+                scored = ev.score(cand, how)
+                if scored is None or not math.isfinite(scored.total):
+                    continue
+                if scored.grammar.key() in seen and scored.grammar.key() != cand.key():
+                    continue
+                seen.add(scored.grammar.key())
+                found.append(scored)
+        rounds += 1
+        if not found:
+            break
+        found.sort(key=lambda n: n.total)
+        beam = found[:settings.beam]
+        if beam[0].total < best.total - 1e-9:
+            best, stale = beam[0], 0
+        else:
+            stale += 1
+        history.append(best.total)
+        if progress is not None:
+            progress(rounds, best)
+    return Result(best, root, rounds, ev.evaluated, history)

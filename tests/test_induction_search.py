@@ -1,0 +1,98 @@
+"""The description length against a hand computation, the substring table, and seeded
+end-to-end runs of the search."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from stare.induction.candidates import substring_table
+from stare.induction.demos import Demonstration, from_rows, from_symbols, span_probability
+from stare.induction.rules import CountedGrammar, naive_grammar
+from stare.induction.score import (
+    data_length,
+    description_length,
+    parameter_length,
+    parse_trees,
+    structure_length,
+)
+from stare.induction.search import BASE, Settings, induce
+from stare.parsing.earley import EarleyParser
+
+ABC = ("a", "b", "c")
+
+
+def test_description_length_by_hand():
+    g = CountedGrammar.of([("S", ("a", "S", "c"), 1.0), ("S", ("a", "b", "c"), 3.0)])
+    # Poisson(3; 3) = 27 e^-3 / 6 for each length-3 rule, each symbol one of |N| + |T| = 4
+    per_rule = -math.log(27 * math.exp(-3) / 6) + 3 * math.log(4)
+    assert structure_length(g, 3) == pytest.approx(2 * per_rule)
+    assert structure_length(g, 3) == pytest.approx(11.30958, abs=1e-4)
+    # Dirichlet(1/2, 1/2) at (1/4, 3/4): Gamma(1) / Gamma(1/2)^2 * (1/4 * 3/4)^(-1/2)
+    density = 1 / math.pi * (0.25 * 0.75) ** -0.5
+    assert parameter_length(g) == pytest.approx(-math.log(density))
+    demos = [from_symbols("abc", ABC), from_symbols("aabcc", ABC)]
+    model, data = description_length(g, demos)
+    assert model == pytest.approx(2 * per_rule - math.log(density))
+    assert data == pytest.approx(-(math.log(0.75) + math.log(0.25 * 0.75)))
+
+
+def test_soft_data_length_viterbi_and_inside():
+    g = CountedGrammar.of([("S", ("a",), 1.0), ("S", ("b",), 1.0)]).to_grammar()
+    demo = from_rows(np.array([[0.8, 0.2]]), ("a", "b"))
+    assert demo.symbols == ("a",) and demo.confidences == (0.8,)
+    assert data_length(g, [demo]) == pytest.approx(-math.log(0.5 * 0.8))
+    assert data_length(g, [demo], likelihood="inside") == pytest.approx(-math.log(0.5))
+    assert data_length(g, [demo, demo], [2.0, 1.0]) == pytest.approx(-3 * math.log(0.4))
+    with pytest.raises(ValueError, match="likelihood must be"):
+        data_length(g, [demo], likelihood="best")
+
+
+def test_substring_table_weights_by_confidence():
+    soft = Demonstration(("a", "b"), np.array([[0.81, 0.1], [0.1, 0.64]]), ("a", "b"),
+                         (0.81, 0.64))
+    demos = [soft, from_symbols("ab", ("a", "b"))]
+    g = naive_grammar([d.symbols for d in demos])
+    trees = parse_trees(g.to_grammar(), demos)
+    (entry,) = substring_table(trees, demos, [1.0, 1.0])
+    assert entry.pattern == ("a", "b") and entry.frequency == 2
+    assert entry.score == pytest.approx(span_probability([0.81, 0.64]) + 1.0)
+    assert span_probability([0.81, 0.64]) == pytest.approx(0.72)
+    (plain,) = substring_table(trees, demos, [1.0, 1.0], weighted=False)
+    assert plain.score == 2
+
+
+def _accepts(grammar, word):
+    """log P(word) summed over derivations, -inf outside the language."""
+    rows = from_symbols(word, ABC).rows
+    parser = EarleyParser(grammar, ABC, keep_history=False)
+    for row in rows:
+        parser.step(row)
+    return parser.sentence_log_likelihood()
+
+
+@pytest.mark.parametrize("settings", [Settings(), BASE])
+def test_recovers_a_n_b_c_n_and_generalises(settings):
+    rng = np.random.default_rng(3)
+    ns = rng.integers(1, 5, size=12)
+    demos = [from_symbols("a" * n + "b" + "c" * n, ABC) for n in ns]
+    result = induce(demos, settings)
+    assert result.best.total < result.naive.total
+    grammar = result.best.grammar.to_grammar()
+    for length in range(1, 6):
+        for word in itertools.product(ABC, repeat=length):
+            word = "".join(word)
+            n = length // 2
+            inside = n >= 1 and word == "a" * n + "b" + "c" * n
+            assert (_accepts(grammar, word) > -math.inf) == inside, word
+    longer = _accepts(grammar, "a" * 6 + "b" + "c" * 6) / 13
+    assert longer > _accepts(grammar, "a" * 6 + "b" + "c" * 5) / 12
+    assert longer > _accepts(grammar, "a" * 5 + "b" + "c" * 6) / 12
+
+
+def test_settings_are_checked():
+    with pytest.raises(ValueError, match="tau"):
+        Settings(tau=1.5)
+    with pytest.raises(ValueError, match="different alphabets"):
+        induce([from_symbols("ab", ("a", "b")), from_symbols("ab", ("a", "b", "c"))])
