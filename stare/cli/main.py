@@ -18,6 +18,7 @@ from stare.cli import (
     bench,
     durations,
     evaluate,
+    induce,
     network,
     parse,
     persons,
@@ -48,6 +49,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "train-persons": (persons.add_arguments, persons.run),
     "track-eval": (track.add_arguments, track.run),
     "fit-durations": (durations.add_arguments, durations.run),
+    "induce": (induce.add_arguments, induce.run),
 }
 
 

@@ -19,7 +19,8 @@ Rhs = tuple[str, ...]
 class CountedGrammar:
     """Rules ``lhs -> rhs`` with positive scores, the start symbol's rules first.
 
-    Identical rules are summed on construction; ``rules`` keeps the order of first use.
+    Identical rules are summed on construction; ``rules`` groups them by left-hand side,
+    in the order of first use.
     """
 
     rules: tuple[tuple[str, Rhs, float], ...]
@@ -30,7 +31,8 @@ class CountedGrammar:
         for lhs, rhs, count in rules:
             key = (lhs, tuple(rhs))
             summed[key] = summed.get(key, 0.0) + float(count)
-        ordered = sorted(summed.items(), key=lambda kv: kv[0][0] != START)
+        first = {lhs: i for i, (lhs, _) in reversed(list(enumerate(summed)))}
+        ordered = sorted(summed.items(), key=lambda kv: (kv[0][0] != START, first[kv[0][0]]))
         return cls(tuple((lhs, rhs, c) for (lhs, rhs), c in ordered))
 
     @property

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from stare.induction.candidates import neighbours, substring_table
 from stare.induction.demos import Demonstration, span_probability
@@ -65,7 +65,7 @@ class Scored:
     model: float
     data: float
     trees: list[ParseTree] = field(repr=False)
-    how: str = "naive grammar"
+    steps: tuple[str, ...] = ()
 
     @property
     def total(self) -> float:
@@ -74,11 +74,21 @@ class Scored:
 
 @dataclass(frozen=True, eq=False)
 class Result:
+    """The best grammar found and the naive one, with ``data`` the best grammar's
+    -log P(D|M) from a fresh parse (the search's figure is its derivations' probability
+    under the re-estimated rules, at most this much better), the rounds run, the
+    grammars scored and the best description length after each round."""
+
     best: Scored
     naive: Scored
+    data: float
     rounds: int
     evaluated: int
     history: list[float]
+
+    @property
+    def total(self) -> float:
+        return self.best.model + self.data
 
 
 def _groups(demos: Sequence[Demonstration]) -> tuple[list[Demonstration], list[float]]:
@@ -117,7 +127,7 @@ class _Evaluator:
             total -= w * tree_log_probability(tree, demo, probs)
         return total
 
-    def score(self, grammar: CountedGrammar, how: str) -> Scored | None:
+    def score(self, grammar: CountedGrammar, how: tuple[str, ...]) -> Scored | None:
         """Re-estimate, prune and score an operator's result (None if it cannot parse the
         demonstrations)."""
         s = self.settings
@@ -133,7 +143,7 @@ class _Evaluator:
                 return self._finish(pruned, again, how)
         return self._finish(counted, trees, how)
 
-    def _finish(self, grammar: CountedGrammar, trees, how: str) -> Scored:
+    def _finish(self, grammar: CountedGrammar, trees, how: tuple[str, ...]) -> Scored:
         s = self.settings
         if s.likelihood == "viterbi":
             data = self.data(grammar, trees)
@@ -157,11 +167,10 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
     weights = [(span_probability(d.confidences) if settings.weighted else 1.0) * w
                for d, w in zip(ev.demos, ev.weights, strict=True)]
     start = naive_grammar([d.symbols for d in ev.demos], weights)
-    root = ev.score(start, "naive grammar")
+    root = ev.score(start, ())
     if root is None:
         raise ValueError("the demonstrations' own symbols cannot be parsed from their rows "
                          "(a reported symbol with likelihood 0?)")
-    root = replace(root, how="naive grammar")
     best, beam, seen = root, [root], {root.grammar.key()}
     history = [root.total]
     stale = rounds = 0
@@ -174,7 +183,7 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
                 if cand.key() in seen:
                     continue
                 seen.add(cand.key())
-                scored = ev.score(cand, how)
+                scored = ev.score(cand, (*node.steps, how))
                 if scored is None or not math.isfinite(scored.total):
                     continue
                 if scored.grammar.key() in seen and scored.grammar.key() != cand.key():
@@ -193,4 +202,5 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
         history.append(best.total)
         if progress is not None:
             progress(rounds, best)
-    return Result(best, root, rounds, ev.evaluated, history)
+    data = data_length(best.grammar.to_grammar(), ev.demos, ev.weights, settings.likelihood)
+    return Result(best, root, data, rounds, ev.evaluated, history)
