@@ -18,6 +18,7 @@ from stare.cli import (
     bench,
     durations,
     evaluate,
+    experiment,
     induce,
     network,
     parse,
@@ -50,6 +51,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "track-eval": (track.add_arguments, track.run),
     "fit-durations": (durations.add_arguments, durations.run),
     "induce": (induce.add_arguments, induce.run),
+    "experiment": (experiment.add_arguments, experiment.run),
 }
 
 

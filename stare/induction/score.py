@@ -16,7 +16,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.special import gammaln
-from scipy.stats import poisson
 
 from stare.grammar.model import Grammar
 from stare.induction.demos import Demonstration, span_probability
@@ -25,12 +24,15 @@ from stare.parsing.earley import EarleyParser
 from stare.parsing.viterbi.search import ParseTree, viterbi_parse
 
 LIKELIHOODS = ("viterbi", "inside")
+PRUNE = 1e-6
 
 
 def structure_length(grammar: CountedGrammar, n_terminals: int, mean: float = 3.0) -> float:
     """-log P(M_S): per rule -log Poisson(|rhs|; mean) + |rhs| log(|N| + |alphabet|)."""
-    choices = len(grammar.nonterminals) + n_terminals
-    return float(sum(-poisson.logpmf(len(rhs), mean) + len(rhs) * math.log(choices)
+    choices = math.log(len(grammar.nonterminals) + n_terminals)
+    log_mean = math.log(mean)
+    # -log Poisson(k; m) = m - k log m + log k!
+    return float(sum(mean - len(rhs) * log_mean + math.lgamma(len(rhs) + 1) + len(rhs) * choices
                      for _, rhs, _ in grammar.rules))
 
 
@@ -64,7 +66,7 @@ def parse_trees(grammar: Grammar, demos: Sequence[Demonstration]) -> list[ParseT
     """The Viterbi derivation of each demonstration's rows; None if one has none."""
     trees = []
     for demo in demos:
-        result = viterbi_parse(grammar, demo.alphabet, demo.rows)
+        result = viterbi_parse(grammar, demo.alphabet, demo.rows, prune=PRUNE)
         if result.tree is None:
             return None
         trees.append(result.tree)

@@ -41,6 +41,7 @@ class Settings:
     max_merges: int = 45
     max_rounds: int = 200
     mean_length: float = 3.0
+    prior_weight: float = 1.0
     weighted: bool = True
     soft: bool = True
     likelihood: str = "viterbi"
@@ -149,7 +150,8 @@ class _Evaluator:
             data = self.data(grammar, trees)
         else:
             data = data_length(grammar.to_grammar(), self.demos, self.weights, s.likelihood)
-        return Scored(grammar, model_length(grammar, self.n_terminals, s.mean_length),
+        return Scored(grammar, s.prior_weight * model_length(grammar, self.n_terminals,
+                                                              s.mean_length),
                       data, list(trees), how)
 
     def table(self, node: Scored):

@@ -1,0 +1,112 @@
+"""Simulated Towers of Hanoi (section 4.4, Fig. 4.10).
+
+A move is lift (l), the pair of towers it is between (a: 1-2, b: 1-3, c: 2-3) and drop
+(d); the optimal solution for k disks is 2^k - 1 moves (4 disks: 45 symbols). Five
+simulated participants each demonstrate 2 and 3 disks three times (6 training
+sequences) and 4 disks three times (the test sequences), under a low- and a high-noise
+detector: each symbol is misreported with probability 2.5 % or 5 %, the thesis's error
+rates of Fig. 4.11 (1.13 and 2.20 wrong symbols per 45), with `confused_rows`' soft
+rows. Each participant's grammar (learnt by the proposed and the base method) parses
+every participant's test sequences (15 per grammar, 75 per scenario); a test succeeds
+when the Viterbi-corrected sequence is exactly the intended one. Pure imitation
+succeeds when the detector's top symbols are. Both methods weigh the model by
+`PRIOR_WEIGHT`.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from stare.induction.baselines import corrected, pure_imitation
+from stare.induction.demos import Demonstration, confused_rows
+from stare.induction.search import BASE, Settings, induce
+
+ALPHABET = ("l", "d", "a", "b", "c")
+PAIRS = {frozenset((1, 2)): "a", frozenset((1, 3)): "b", frozenset((2, 3)): "c"}
+NOISE = {"L": 0.025, "H": 0.05}
+#: Fig. 4.10: successes of 75 per scenario (proposed, base, pure imitation) and the
+#: average MDL of the proposed and base grammars.
+#: Both methods weigh the model twice (Stolcke & Omohundro's global prior weight): with
+#: weight 1 six demonstrations of two distinct sequences are best described by
+#: memorising them, and no 4-disk sequence parses (docs/induction.md has that table too).
+PRIOR_WEIGHT = 2.0
+PROPOSED = Settings(prior_weight=PRIOR_WEIGHT)
+METHODS = {"proposed": PROPOSED, "base": replace(BASE, prior_weight=PRIOR_WEIGHT)}
+THESIS = {"LL": (55, 43, 25, 284.63, 390.28), "LH": (37, 31, 15, 286.92, 393.26),
+          "HL": (49, 11, 25, 306.25, 469.32), "HH": (30, 9, 15, 306.66, 469.46)}
+
+
+def solution(disks: int, source: int = 1, target: int = 3, spare: int = 2) -> list[str]:
+    """The optimal move sequence as symbols: l, the towers' pair, d for each move."""
+    if disks == 0:
+        return []
+    return (solution(disks - 1, source, spare, target)
+            + ["l", PAIRS[frozenset((source, target))], "d"]
+            + solution(disks - 1, spare, target, source))
+
+
+def demonstrate(disks: int, noise: float, rng: np.random.Generator) -> Demonstration:
+    """One demonstration with substitution errors at rate ``noise``."""
+    truth = solution(disks)
+    reported = [str(rng.choice([x for x in ALPHABET if x != s])) if rng.random() < noise
+                else s for s in truth]
+    return confused_rows(truth, reported, ALPHABET, rng)
+
+
+@dataclass(frozen=True)
+class Participant:
+    training: dict[str, list[Demonstration]]
+    tests: dict[str, list[Demonstration]]
+
+
+def participants(count: int = 5, repeats: int = 3, seed: int = 0) -> list[Participant]:
+    """Per participant and noise level: the 2- and 3-disk and the 4-disk demonstrations."""
+    out = []
+    for p in range(count):
+        train, test = {}, {}
+        for k, (level, noise) in enumerate(NOISE.items()):
+            rng = np.random.default_rng([seed, p, k])
+            train[level] = [demonstrate(d, noise, rng) for d in (2, 3) for _ in range(repeats)]
+            test[level] = [demonstrate(4, noise, rng) for _ in range(repeats)]
+        out.append(Participant(train, test))
+    return out
+
+
+def success(grammar, tests: Sequence[Demonstration]) -> int:
+    intended = tuple(solution(4))
+    return sum(corrected(grammar, t) == intended for t in tests)
+
+
+@dataclass(frozen=True)
+class Row:
+    scenario: str
+    method: str
+    successes: int
+    tests: int
+    mdl: float | None
+
+
+def run(count: int = 5, repeats: int = 3, seed: int = 0,
+        methods: dict[str, Settings] = METHODS) -> list[Row]:
+    """Fig. 4.10's table: successes and average MDL per scenario and method."""
+    people = participants(count, repeats, seed)
+    learnt = {(level, name): [induce(p.training[level], s) for p in people]
+              for level in NOISE for name, s in methods.items()}
+    rows = []
+    for train in NOISE:
+        for test in NOISE:
+            tests = [t for p in people for t in p.tests[test]]
+            for name in methods:
+                results = learnt[train, name]
+                wins = sum(success(r.best.grammar.to_grammar(), tests) for r in results)
+                rows.append(Row(train + test, name, wins, len(results) * len(tests),
+                                statistics.fmean(r.total for r in results)))
+            intended = tuple(solution(4))
+            wins = sum(pure_imitation(t) == intended for t in tests)
+            rows.append(Row(train + test, "pure imitation", wins * len(people),
+                            len(people) * len(tests), None))
+    return rows

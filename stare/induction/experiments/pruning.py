@@ -1,0 +1,50 @@
+"""The pruning study (section 4.6): the threshold tau against accuracy and learning time.
+
+As in the thesis, each simulated Hanoi participant's grammar is learnt from all its
+training sequences (low and high noise together, 12) by the proposed method with
+pruning threshold tau, and tested on every 4-disk test sequence of both noise levels;
+a test succeeds when the Viterbi-corrected sequence is exactly the intended one.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+from stare.induction.experiments import hanoi
+from stare.induction.search import Settings, induce
+
+
+@dataclass(frozen=True)
+class Row:
+    tau: float
+    successes: int
+    tests: int
+    seconds: float
+    mdl: float
+
+    @property
+    def accuracy(self) -> float:
+        return self.successes / self.tests
+
+
+def run(taus: Sequence[float] = (0.0, 0.01, 0.05, 0.1, 0.15, 0.2), count: int = 5,
+        repeats: int = 3, seed: int = 0, settings: Settings = hanoi.PROPOSED) -> list[Row]:
+    """Per tau: successes over all tests, mean learning seconds and MDL per grammar."""
+    people = hanoi.participants(count, repeats, seed)
+    tests = [t for p in people for level in hanoi.NOISE for t in p.tests[level]]
+    rows = []
+    for tau in taus:
+        wins, times, mdls = 0, [], []
+        for p in people:
+            started = time.perf_counter()
+            result = induce([d for level in hanoi.NOISE for d in p.training[level]],
+                            replace(settings, tau=tau))
+            times.append(time.perf_counter() - started)
+            mdls.append(result.total)
+            wins += hanoi.success(result.best.grammar.to_grammar(), tests)
+        rows.append(Row(tau, wins, len(people) * len(tests), statistics.fmean(times),
+                        statistics.fmean(mdls)))
+    return rows
