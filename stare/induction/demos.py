@@ -35,8 +35,10 @@ class Demonstration:
         return len(self.symbols)
 
     def hard(self) -> Demonstration:
-        """The same reports as certain one-hot rows (what the base method reads)."""
-        return from_symbols(self.symbols, self.alphabet, self.source)
+        """The reports as one-hot rows (what the parser reads when the likelihood is not
+        soft), keeping their confidences for the substring table."""
+        rows = from_symbols(self.symbols, self.alphabet, self.source).rows
+        return Demonstration(self.alphabet, rows, self.symbols, self.confidences, self.source)
 
 
 def span_probability(confidences: Sequence[float]) -> float:

@@ -160,6 +160,16 @@ class _Evaluator:
                                max_length=s.max_length, weighted=s.weighted)
 
 
+def _next_beam(found: list[Scored], width: int) -> list[Scored]:
+    """The best ``width`` grammars made by a Merge and the best ``width`` made by a
+    Substitute (``found`` is sorted). Keeping both kinds matters because a Merge that
+    generalises usually costs data likelihood for a few rounds before the substitutions
+    it enables pay it back, and it would otherwise be crowded out by substitutions."""
+    merges = [n for n in found if n.steps[-1].startswith("merge")][:width]
+    others = [n for n in found if not n.steps[-1].startswith("merge")][:width]
+    return sorted(merges + others, key=lambda n: n.total)
+
+
 def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
            progress: Callable[[int, Scored], None] | None = None) -> Result:
     """Learn a grammar from demonstrations; ``progress(round, best)`` after each round."""
@@ -196,9 +206,9 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
         if not found:
             break
         found.sort(key=lambda n: n.total)
-        beam = found[:settings.beam]
-        if beam[0].total < best.total - 1e-9:
-            best, stale = beam[0], 0
+        beam = _next_beam(found, settings.beam)
+        if found[0].total < best.total - 1e-9:
+            best, stale = found[0], 0
         else:
             stale += 1
         history.append(best.total)

@@ -32,9 +32,11 @@ NOISE = {"L": 0.025, "H": 0.05}
 #: average MDL of the proposed and base grammars.
 #: Both methods weigh the model twice (Stolcke & Omohundro's global prior weight): with
 #: weight 1 six demonstrations of two distinct sequences are best described by
-#: memorising them, and no 4-disk sequence parses (docs/induction.md has that table too).
+#: memorising them, and no 4-disk sequence parses (docs/induction.md). As in the thesis
+#: the learner reads the detector's top symbols (``soft=False``); the proposed method
+#: weights them by their confidences, and the test sequences are parsed on soft input.
 PRIOR_WEIGHT = 2.0
-PROPOSED = Settings(prior_weight=PRIOR_WEIGHT)
+PROPOSED = Settings(prior_weight=PRIOR_WEIGHT, soft=False)
 METHODS = {"proposed": PROPOSED, "base": replace(BASE, prior_weight=PRIOR_WEIGHT)}
 THESIS = {"LL": (55, 43, 25, 284.63, 390.28), "LH": (37, 31, 15, 286.92, 393.26),
           "HL": (49, 11, 25, 306.25, 469.32), "HH": (30, 9, 15, 306.66, 469.46)}
