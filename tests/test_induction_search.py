@@ -96,3 +96,24 @@ def test_settings_are_checked():
         Settings(tau=1.5)
     with pytest.raises(ValueError, match="different alphabets"):
         induce([from_symbols("ab", ("a", "b")), from_symbols("ab", ("a", "b", "c"))])
+
+
+def test_inside_likelihood_and_prior_weight():
+    demos = [from_symbols("a" * n + "b" + "c" * n, ABC) for n in (1, 2, 3, 1, 2)]
+    inside = induce(demos, Settings(likelihood="inside"))
+    assert {rhs for _, rhs, _ in inside.best.grammar.rules} == {("a", "S", "c"),
+                                                                ("a", "b", "c")}
+    heavy = induce(demos, Settings(prior_weight=2.0, max_rounds=0))
+    light = induce(demos, Settings(max_rounds=0))
+    assert heavy.naive.model == pytest.approx(2 * light.naive.model)
+    assert heavy.naive.data == pytest.approx(light.naive.data)
+
+
+def test_the_naive_grammar_is_weighted_by_confidence():
+    rows = np.array([[0.9, 0.1], [0.2, 0.4]])
+    demo = from_rows(rows, ("a", "b"))
+    result = induce([demo, from_symbols("ab", ("a", "b"))], Settings(max_rounds=0))
+    assert result.naive.grammar.count("S", ("a", "b")) == pytest.approx(
+        1.0 + span_probability([0.9, 0.4]))
+    base = induce([demo, from_symbols("ab", ("a", "b"))], BASE)
+    assert base.naive.grammar.count("S", ("a", "b")) == 2.0
