@@ -2,9 +2,10 @@
 
 ::
 
-    stare experiment balls   [--trials 10] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
-    stare experiment hanoi   [--participants 5]
+    stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
+    stare experiment hanoi   [--participants 5] [--prior-weight 2]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
+                             [--prior-weight 2]
     stare experiment speed   [--repeats 3]
                              [--seed 0] [--out out/experiments]
 
@@ -21,7 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from stare.cli.args import non_negative_int, positive_int
+from stare.cli.args import non_negative_int, positive_float, positive_int
 
 PROG = "stare experiment"
 NAMES = ("balls", "hanoi", "pruning", "speed")
@@ -43,8 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=0)
     parser.add_argument("--out", default="out/experiments", metavar="DIR",
                         help="where the plot goes (default out/experiments)")
-    parser.add_argument("--trials", type=positive_int, default=10,
-                        help="balls: trials per noise level (default 10)")
+    parser.add_argument("--trials", type=positive_int, default=5,
+                        help="balls: trials per noise level (default 5; the thesis ran 10)")
     parser.add_argument("--demos", type=positive_int, default=20,
                         help="balls, speed: demonstrations per trial (default 20)")
     parser.add_argument("--noises", type=_floats, default=[0.0, 0.05, 0.1, 0.15, 0.2],
@@ -53,6 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="hanoi, pruning: simulated participants (default 5)")
     parser.add_argument("--taus", type=_floats, default=[0.0, 0.01, 0.05, 0.1, 0.15, 0.2],
                         help="pruning: thresholds (default 0,0.01,0.05,0.1,0.15,0.2)")
+    parser.add_argument("--prior-weight", type=positive_float, metavar="W",
+                        help="hanoi, pruning: the weight of -log P(M) (default 2, "
+                             "stare.induction.experiments.hanoi.PRIOR_WEIGHT)")
     parser.add_argument("--repeats", type=positive_int, default=3,
                         help="speed: trials timed per method (default 3)")
 
@@ -101,12 +105,16 @@ def _balls(args) -> tuple[list[str], Path]:
 
 
 def _hanoi(args) -> tuple[list[str], Path]:
+    from dataclasses import replace
+
     from stare.induction.experiments import hanoi
 
-    rows = hanoi.run(args.participants, seed=args.seed)
+    weight = args.prior_weight or hanoi.PRIOR_WEIGHT
+    methods = {k: replace(v, prior_weight=weight) for k, v in hanoi.METHODS.items()}
+    rows = hanoi.run(args.participants, seed=args.seed, methods=methods)
     scale = 75 / rows[0].tests
     lines = [f"simulated Towers of Hanoi: {args.participants} participants, seed "
-             f"{args.seed}, prior weight {hanoi.PRIOR_WEIGHT:g}; successes of "
+             f"{args.seed}, prior weight {weight:g}; successes of "
              f"{rows[0].tests} (thesis: of 75)",
              f"{'scenario':>8s} {'method':>14s} {'success':>8s} {'thesis':>7s} "
              f"{'avg MDL':>8s} {'thesis':>7s}"]
@@ -139,10 +147,15 @@ def _hanoi(args) -> tuple[list[str], Path]:
 
 
 def _pruning(args) -> tuple[list[str], Path]:
-    from stare.induction.experiments import pruning
+    from dataclasses import replace
 
-    rows = pruning.run(args.taus, args.participants, seed=args.seed)
-    lines = [f"pruning study: {args.participants} participants, seed {args.seed}",
+    from stare.induction.experiments import hanoi, pruning
+
+    weight = args.prior_weight or hanoi.PRIOR_WEIGHT
+    rows = pruning.run(args.taus, args.participants, seed=args.seed,
+                       settings=replace(hanoi.PROPOSED, prior_weight=weight))
+    lines = [f"pruning study: {args.participants} participants, seed {args.seed}, prior "
+             f"weight {weight:g}, proposed method",
              f"{'tau':>5s} {'success':>9s} {'accuracy':>8s} {'s/grammar':>9s} {'MDL':>8s}"]
     lines += [f"{r.tau:5.2f} {r.successes:4d}/{r.tests:<4d} {r.accuracy:8.3f} "
               f"{r.seconds:9.2f} {r.mdl:8.2f}" for r in rows]
