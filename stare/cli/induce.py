@@ -171,7 +171,8 @@ def run(args: argparse.Namespace) -> int:
         f"(the naive grammar: model {result.naive.model:.3f}, data {result.naive.data:.3f}, "
         f"total {result.naive.total:.3f}); {result.rounds} rounds, {result.evaluated} "
         f"grammars scored in {seconds:.1f} s.",
-        "Rule scores (uncertainty-weighted counts) follow each rule's probability.",
+        "Each rule is followed by its score (its count in the derivations, confidence-"
+        "weighted for the proposed method).",
     ]
     grammar = result.best.grammar.to_grammar(name)
     lines = grammar_text(grammar, header).splitlines()
