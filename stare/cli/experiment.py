@@ -153,9 +153,9 @@ def _pruning(args) -> tuple[list[str], Path]:
 
     weight = args.prior_weight or hanoi.PRIOR_WEIGHT
     rows = pruning.run(args.taus, args.participants, seed=args.seed,
-                       settings=replace(hanoi.PROPOSED, prior_weight=weight))
+                       settings=replace(pruning.SETTINGS, prior_weight=weight))
     lines = [f"pruning study: {args.participants} participants, seed {args.seed}, prior "
-             f"weight {weight:g}, proposed method",
+             f"weight {weight:g}, proposed method on soft input",
              f"{'tau':>5s} {'success':>9s} {'accuracy':>8s} {'s/grammar':>9s} {'MDL':>8s}"]
     lines += [f"{r.tau:5.2f} {r.successes:4d}/{r.tests:<4d} {r.accuracy:8.3f} "
               f"{r.seconds:9.2f} {r.mdl:8.2f}" for r in rows]

@@ -3,7 +3,10 @@
 As in the thesis, each simulated Hanoi participant's grammar is learnt from all its
 training sequences (low and high noise together, 12) by the proposed method with
 pruning threshold tau, and tested on every 4-disk test sequence of both noise levels;
-a test succeeds when the Viterbi-corrected sequence is exactly the intended one.
+a test succeeds when the Viterbi-corrected sequence is exactly the intended one. The
+learner reads the soft rows here (`SETTINGS`): on the top symbols alone a rule that a
+derivation uses cannot go without making that demonstration impossible, so pruning
+would never remove anything.
 """
 
 from __future__ import annotations
@@ -15,6 +18,8 @@ from dataclasses import dataclass, replace
 
 from stare.induction.experiments import hanoi
 from stare.induction.search import Settings, induce
+
+SETTINGS = Settings(prior_weight=hanoi.PRIOR_WEIGHT)
 
 
 @dataclass(frozen=True)
@@ -31,7 +36,7 @@ class Row:
 
 
 def run(taus: Sequence[float] = (0.0, 0.01, 0.05, 0.1, 0.15, 0.2), count: int = 5,
-        repeats: int = 3, seed: int = 0, settings: Settings = hanoi.PROPOSED) -> list[Row]:
+        repeats: int = 3, seed: int = 0, settings: Settings = SETTINGS) -> list[Row]:
     """Per tau: successes over all tests, mean learning seconds and MDL per grammar."""
     people = hanoi.participants(count, repeats, seed)
     tests = [t for p in people for level in hanoi.NOISE for t in p.tests[level]]
