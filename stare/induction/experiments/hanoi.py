@@ -31,8 +31,8 @@ NOISE = {"L": 0.025, "H": 0.05}
 #: Fig. 4.10: successes of 75 per scenario (proposed, base, pure imitation) and the
 #: average MDL of the proposed and base grammars.
 #: Both methods weigh the model twice (Stolcke & Omohundro's global prior weight): with
-#: weight 1 six demonstrations of two distinct sequences are best described by
-#: memorising them, and no 4-disk sequence parses (docs/induction.md). As in the thesis
+#: weight 1 the searches mostly settle on grammars close to the six demonstrations, which
+#: cannot derive a 4-disk sequence (docs/induction.md has both tables). As in the thesis
 #: the learner reads the detector's top symbols (``soft=False``); the proposed method
 #: weights them by their confidences, and the test sequences are parsed on soft input.
 PRIOR_WEIGHT = 2.0
