@@ -54,7 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=("proposed", "base"), default="proposed",
                         help="proposed: uncertainty-weighted on soft input (default); base: "
                              "plain counts on the reported symbols")
-    parser.add_argument("--beam", type=positive_int, default=3)
+    parser.add_argument("--beam", type=positive_int, default=3,
+                        help="grammars kept per round, of each operator kind (default 3)")
     parser.add_argument("--depth", type=positive_int, default=3,
                         help="rounds without improvement before the search stops (default 3)")
     parser.add_argument("--tau", type=non_negative, default=0.01,
@@ -63,7 +64,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="longest substring proposed for Substitute (default 4)")
     parser.add_argument("--substitutes", type=positive_int, default=8,
                         help="Substitute candidates per grammar (default 8)")
-    parser.add_argument("--max-rounds", type=positive_int, default=200)
+    parser.add_argument("--max-rounds", type=positive_int, default=200,
+                        help="stop after this many rounds in any case (default 200)")
     parser.add_argument("--likelihood", choices=("viterbi", "inside"), default="viterbi",
                         help="P(D|M) from the best derivation (default) or all of them")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
