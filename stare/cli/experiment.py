@@ -3,6 +3,7 @@
 ::
 
     stare experiment colour-windows [--seeds 10] [--out OUT] ...   (chapter 6, Figs. 6.1-6.2)
+    stare experiment balls|hanoi|pruning|speed [--seed 0] [--out OUT] ...  (chapter 4)
 
 The experiments are a registry, `EXPERIMENTS`: a name and the module of ``stare.cli``
 that runs it, which has ``add_arguments(parser)`` and ``run(args) -> int`` like a
@@ -18,6 +19,8 @@ import importlib
 #: NAME -> the module that runs ``stare experiment NAME``.
 EXPERIMENTS: dict[str, str] = {
     "colour-windows": "stare.cli.colour_windows",
+    **{name: "stare.cli.induction_experiments"
+       for name in ("balls", "hanoi", "pruning", "speed")},
 }
 
 

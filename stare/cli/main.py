@@ -19,6 +19,7 @@ from stare.cli import (
     durations,
     evaluate,
     experiment,
+    induce,
     network,
     parse,
     persons,
@@ -49,6 +50,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "train-persons": (persons.add_arguments, persons.run),
     "track-eval": (track.add_arguments, track.run),
     "fit-durations": (durations.add_arguments, durations.run),
+    "induce": (induce.add_arguments, induce.run),
     "experiment": (experiment.add_arguments, experiment.run),
 }
 
