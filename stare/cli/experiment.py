@@ -28,8 +28,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     experiments = parser.add_subparsers(dest="experiment", metavar="NAME", required=True)
     for name, module_name in EXPERIMENTS.items():
         module = importlib.import_module(module_name)
-        summary = (module.run.__doc__ or "").strip().splitlines()[0] if module.run.__doc__ \
-            else None
+        # a module that runs several experiments names each in SUMMARIES
+        summary = getattr(module, "SUMMARIES", {}).get(name) or (
+            (module.run.__doc__ or "").strip().splitlines() or [None])[0]
         sub = experiments.add_parser(name, help=summary, description=summary)
         module.add_arguments(sub)
         sub.set_defaults(_experiment=module.run)

@@ -28,6 +28,12 @@ from stare.cli.args import non_negative_int, positive_float, positive_int
 PROG = "stare experiment"
 #: The experiments of this module, in `stare.cli.experiment.EXPERIMENTS`.
 NAMES = ("balls", "hanoi", "pruning", "speed")
+SUMMARIES = {
+    "balls": "bag of balls (section 4.3, Figs. 4.4-4.5): description lengths per noise level",
+    "hanoi": "simulated Towers of Hanoi (section 4.4, Fig. 4.10): successes per method",
+    "pruning": "the pruning study (section 4.6): accuracy and learning time against tau",
+    "speed": "learning time for 20 demonstrations of up to 9 symbols",
+}
 
 
 def _floats(text: str) -> list[float]:
