@@ -212,6 +212,21 @@ def kind_all(kind: Kind | str) -> str:
     return _key(*(ANY if c.startswith("{") else c for c in _LAYOUT[Kind(kind)]))
 
 
+#: The second chunk of per-camera kinds with a ``{track}`` chunk (``actions``, ...).
+_PER_TRACK = frozenset(layout[1] for layout in _LAYOUT.values() if "{track}" in layout)
+
+
+def stream(key: str) -> str:
+    """The stream ``key`` belongs to, what `stare.schemas.messages.Origin` numbers: the
+    key itself, or for a per-track key its kind on the camera (``stare/cam0/belief/7`` ->
+    ``stare/cam0/belief/*``). No validation: called for every message sent and received."""
+    head, sep, last = key.rpartition("/")
+    if (sep and last.isdigit() and head.rpartition("/")[2] in _PER_TRACK
+            and not key.startswith(f"{PREFIX}/@")):
+        return f"{head}/{ANY}"
+    return key
+
+
 # --- parsing ----------------------------------------------------------------------------
 
 

@@ -15,6 +15,10 @@ Conventions:
   (equal lengths, unique ids, sums to one) by ``__post_init__``, which runs both when a
   message is built and when it is decoded.
 * Entropies and mutual information are >= 0: producers clamp round-off (``max(0.0, x)``).
+* ``origin`` is the header the publishing service stamps on every message (`Origin`): who
+  sent it, which incarnation of that process, and its number in that publisher's stream,
+  so that every consumer can count what it missed (`stare.services.runtime.accounting`).
+  It is None only for messages built outside a service (tests, files written by tools).
 """
 
 from __future__ import annotations
@@ -47,11 +51,28 @@ from stare.schemas.types import (
 SCHEMA_VERSION = 1
 
 
+class Origin(Struct, frozen=True, forbid_unknown_fields=True, array_like=True):
+    """The message header: ``publisher`` (``service/instance``) numbers what it sends.
+
+    ``seq`` counts 0, 1, 2... per publisher and stream, a stream being the key with its
+    track chunk as a wildcard (`stare.schemas.keys.stream`: every ``belief/{track}`` of a
+    camera is one stream, so a track whose every message was lost is still a gap).
+    ``epoch`` names the publisher process's incarnation (its start time, ns): a restart is
+    a new epoch whose ``seq`` starts again at 0, never a number going back. Sent as a
+    three-element array (about 30 bytes).
+    """
+
+    publisher: Label
+    epoch: TimeNs
+    seq: Count
+
+
 class Message(Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
-    """Base of every top-level message: carries the wire-format version."""
+    """Base of every top-level message: the wire-format version and the `Origin` header."""
 
     SCHEMA_VERSION: ClassVar[int] = SCHEMA_VERSION
     schema: Annotated[int, Meta(ge=1, le=SCHEMA_VERSION)] = SCHEMA_VERSION
+    origin: Origin | None = None
 
 
 # --- the attention loop ---------------------------------------------------------------
@@ -70,6 +91,9 @@ class StepTracks(Message, kw_only=True):
 
     ``ended_track_ids`` are tracks the tracker dropped at this step; their parsers publish
     ``TrackEnded``. ``final`` marks the end of the stream (the step may have no tracks).
+    ``start`` marks the first step of a stream: a restarted source says so explicitly, and
+    consumers start afresh only then (or after a ``final``), never because a step number
+    went back (a stray step 0 mid-stream is refused and counted).
     """
 
     camera_id: Name
@@ -80,6 +104,7 @@ class StepTracks(Message, kw_only=True):
     tracks: list[TrackBox]
     ended_track_ids: list[TrackId] = []
     final: bool = False
+    start: bool = False
 
     def __post_init__(self):
         if self.frame_end < self.frame_start:
@@ -290,8 +315,43 @@ class Image(Message, kw_only=True):
 # --- operations -----------------------------------------------------------------------
 
 
+class StreamLoss(Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    """What one consumer missed of one publisher's stream (see `Origin`).
+
+    ``missed``: messages never received, summed over ``gaps`` jumps in ``seq`` (those of
+    a restarted publisher's new epoch included); ``joined_at``: the ``seq`` of the first
+    message seen when it was above 0 (the consumer joined late, or missed the stream's
+    start: those messages are in ``missed`` too); ``duplicates``: a ``seq`` at or behind
+    one already seen; ``refused``: messages received but refused by the consumer, by
+    reason (``future`` steps, ``behind``, a ``foreign`` source...). ``first_t_ns`` and
+    ``last_t_ns`` are when the first and last of these were noticed (the consumer's
+    clock); ``step`` is the step of the message that revealed the last gap, if it has one.
+    """
+
+    stream: Text
+    publisher: Label
+    missed: Count = 0
+    gaps: Count = 0
+    joined_at: Count | None = None
+    duplicates: Count = 0
+    refused: dict[Label, Count] = {}
+    first_t_ns: TimeNs | None = None
+    last_t_ns: TimeNs | None = None
+    step: Step | None = None
+
+    @property
+    def lost(self) -> int:
+        """Messages this consumer did not take: missed, doubled or refused."""
+        return self.missed + self.duplicates + sum(self.refused.values())
+
+
 class ServiceStats(Message, kw_only=True):
-    """Periodic counters of one service instance; latencies are ``None`` before any sample."""
+    """Periodic counters of one service instance; latencies are ``None`` before any sample.
+
+    ``sequenced`` counts the messages received with an `Origin` (checked for gaps),
+    ``unsequenced`` those without; ``losses`` lists every stream with anything in
+    `StreamLoss.lost` (the first 64 by size; ``loss_streams`` says how many there are).
+    """
 
     camera_id: Name
     service: Name
@@ -306,6 +366,10 @@ class ServiceStats(Message, kw_only=True):
     latency_ms_p50: NonNegative | None = None
     latency_ms_p99: NonNegative | None = None
     extra: dict[Label, Finite] = {}
+    sequenced: Count = 0
+    unsequenced: Count = 0
+    losses: Annotated[list[StreamLoss], Meta(max_length=64)] = []
+    loss_streams: Count = 0
 
     def __post_init__(self):
         p50, p99 = self.latency_ms_p50, self.latency_ms_p99

@@ -48,6 +48,8 @@ import zenoh
 from mcap.writer import CompressionType, Writer
 
 from stare.schemas import keys
+from stare.schemas.messages import Origin
+from stare.services.runtime.accounting import checked
 from stare.services.runtime.config import setting
 from stare.services.runtime.loop import Inbox, Queue
 from stare.services.runtime.shell import (
@@ -94,21 +96,34 @@ class RecorderConfig(ServiceConfig):
 
 
 class _Stamp(msgspec.Struct):
-    """Just the ``t_ns`` of any message, every other field ignored."""
+    """Just the ``t_ns``, `Origin` and ``step`` of any message, every other field ignored."""
 
     t_ns: int | None = None
+    origin: Origin | None = None
+    step: int | None = None
 
 
 _stamp_decoder = msgspec.msgpack.Decoder(_Stamp)
 
 
+def read_stamp(data: bytes) -> _Stamp | None:
+    """The stamp of a msgpack message; None if it does not decode (a bad origin
+    included: such a message is recorded, and counted as undecodable)."""
+    try:
+        return _stamp_decoder.decode(data)
+    except (msgspec.DecodeError, RecursionError):
+        return None
+
+
 def publish_time(data: bytes, default: int) -> int | None:
     """The ``t_ns`` in a msgpack message, ``default`` if it has none; None if it does
     not decode."""
-    try:
-        t_ns = _stamp_decoder.decode(data).t_ns
-    except (msgspec.DecodeError, RecursionError):
-        return None
+    stamp = read_stamp(data)
+    return None if stamp is None else _time_of(stamp, default)
+
+
+def _time_of(stamp: _Stamp, default: int) -> int:
+    t_ns = stamp.t_ns
     return t_ns if isinstance(t_ns, int) and 0 <= t_ns < 2**64 else default
 
 
@@ -340,10 +355,15 @@ class Recorder:
             self._unrecorded()
 
     def _write(self, key: str, data: bytes, received: int) -> None:
-        stamp = publish_time(data, received)
-        if stamp is None:
+        header = read_stamp(data)
+        if header is None:
             self.svc.count("undecodable")
             stamp = received
+        else:
+            stamp = _time_of(header, received)
+            if checked(key):  # what the file misses: network gaps and queue drops alike
+                step = header.step if isinstance(header.step, int) else None
+                self.svc.account(key, header.origin, step)
         if self.file is None:
             self._open()
         assert self.file is not None

@@ -16,10 +16,12 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import msgspec
 import zenoh
 
 from stare.schemas import codec, keys
-from stare.schemas.messages import Heartbeat, Message, ServiceStats
+from stare.schemas.messages import Heartbeat, Message, Origin, ServiceStats
+from stare.services.runtime.accounting import Ledger, Stamper, checked
 from stare.services.runtime.config import ServiceConfig, describe
 from stare.services.runtime.loop import FAULT_ENV, Fault, Inbox, LatencyWindow, RateLimitedLog
 from stare.services.runtime.parts import (
@@ -65,9 +67,9 @@ class Service:
         self._stop = threading.Event()
         self._inbox = Inbox()
         self._subs: list[_Subscription] = []
-        # key -> (publisher, type), least recently used first (see `_put`)
-        self._publishers: collections.OrderedDict[str, tuple[Any, type[Message] | None]] = (
-            collections.OrderedDict())
+        # key -> (publisher, type, stream), least recently used first (see `_put`)
+        self._publishers: collections.OrderedDict[
+            str, tuple[Any, type[Message] | None, str]] = collections.OrderedDict()
         self._track_options: dict[keys.Kind, dict[str, Any]] = {}
         self._token: Any = None
         self._timers: list[_Timer] = []
@@ -81,6 +83,8 @@ class Service:
         self._announced = False
         self._closed = False
         self._fault = Fault.from_env(name)
+        self.stamper = Stamper(f"{name}/{self.instance}")
+        self.ledger = Ledger()  # under self._lock
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -133,7 +137,7 @@ class Service:
             for sub in self._subs:
                 _undeclare(sub.subscriber)
             _undeclare(self._token)
-            for publisher, _ in self._publishers.values():
+            for publisher, *_ in self._publishers.values():
                 _undeclare(publisher)
         finally:
             try:
@@ -214,6 +218,8 @@ class Service:
                 self._limited((key, reason), logging.WARNING, "%s/%s: dropped payload on %s "
                               "(%s): %s", self.name, self.instance, key, reason, exc)
                 return
+            if checked(key):
+                self.account(key, msg.origin, getattr(msg, "step", None))
             outcome = self._inbox.put(sub.queue, (sub, msg, arrived))
             if outcome == "dropped_oldest":
                 with self._lock:
@@ -231,6 +237,30 @@ class Service:
             self._limited(("callback", sub.key_expr), logging.ERROR,
                           "%s/%s: error in subscriber callback of %s", self.name,
                           self.instance, sub.key_expr, exc_info=True)
+
+    def account(self, key: str, origin: Origin | None, step: int | None = None) -> int:
+        """The `Ledger` check of one message received on ``key`` (done for every
+        subscription; the recorder, which reads raw samples, calls it itself); a gap is
+        logged, rate-limited. The number of messages found missing before it."""
+        stream = keys.stream(key)
+        with self._lock:
+            missing = self.ledger.check(stream, origin, step)
+        if missing:
+            self._limited((stream, "gap"), logging.ERROR,
+                          "%s/%s: MISSED %d message(s) of %s from %s (seq %d..%d, before "
+                          "step %s): resynchronised on the next one", self.name,
+                          self.instance, missing, stream, origin.publisher,
+                          origin.seq - missing, origin.seq - 1, step)
+        return missing
+
+    def refuse(self, key: str, msg: Message, reason: str) -> None:
+        """Count ``msg`` (received on ``key``) as refused for ``reason`` (a handler would
+        not take it: a step far off its stream's clock, a foreign source), per publisher
+        in `ServiceStats.losses`, and in ``extra[reason + "_refused"]``."""
+        with self._lock:
+            self.ledger.refuse(keys.stream(key), msg.origin, reason,
+                               getattr(msg, "step", None))
+            self._bump(f"{reason}_refused")
 
     def _bump(self, name: str, n: float = 1) -> None:
         self.extra[name] = self.extra.get(name, 0) + n
@@ -260,15 +290,21 @@ class Service:
                 return
             expected = keys.message_type_for(key)
             publisher = self.session.declare_publisher(key, **publisher_options(key))
-            entry = self._publishers[key] = (publisher, expected)
+            entry = self._publishers[key] = (publisher, expected, keys.stream(key))
             while len(self._publishers) > MAX_PUBLISHERS:
                 _undeclare(self._publishers.popitem(last=False)[1][0])
         else:
             self._publishers.move_to_end(key)
-        publisher, expected = entry
+        publisher, expected, stream = entry
         if expected is not None and not isinstance(msg, expected):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
-        publisher.put(codec.encode(msg))
+        publisher.put(codec.encode(self._stamped(stream, msg)))
+
+    def _stamped(self, stream: str, msg: Message) -> Message:
+        """``msg`` with this publisher's next `Origin` for ``stream``, set in place (a
+        frozen Struct's copy would run its checks again: 3 us against 0.1 us)."""
+        msgspec.structs.force_setattr(msg, "origin", self.stamper.stamp(stream))
+        return msg
 
     def _put_per_track(self, key: str, kind: keys.Kind, msg: Message) -> None:
         expected = keys.MESSAGE_TYPE[kind]
@@ -279,7 +315,7 @@ class Service:
             options = publisher_options(key)
             options.pop("reliability")  # a put is reliable; not an option of Session.put
             self._track_options[kind] = options
-        self.session.put(key, codec.encode(msg), **options)
+        self.session.put(key, codec.encode(self._stamped(keys.stream(key), msg)), **options)
 
     def progress(self, step: int) -> None:
         """Record the last step handled (done automatically for messages with ``step``)."""
@@ -403,13 +439,17 @@ class Service:
         with self._lock:
             extra = {k: float(v) for k, v in self.extra.items()}
             counts = (self.received, self.published, self.decode_errors, self.dropped)
+            ledger = self.ledger
+            losses, loss_streams = ledger.losses()
+            sequenced, unsequenced = ledger.sequenced, ledger.unsequenced
         extra["queued"] = float(len(self._inbox))
         return ServiceStats(
             camera_id=self.config.camera, service=self.name, instance=self.instance,
             t_ns=time.time_ns(), uptime_s=time.monotonic() - self._started,
             received=counts[0], published=counts[1], decode_errors=counts[2],
             dropped=counts[3], last_step=self.last_step, latency_ms_p50=p50,
-            latency_ms_p99=p99, extra=extra)
+            latency_ms_p99=p99, extra=extra, sequenced=sequenced, unsequenced=unsequenced,
+            losses=losses, loss_streams=loss_streams)
 
     def _publish_stats(self) -> None:
         self._put(self._stats_key, self.stats())
