@@ -351,6 +351,8 @@ class ServiceStats(Message, kw_only=True):
     ``sequenced`` counts the messages received with an `Origin` (checked for gaps),
     ``unsequenced`` those without; ``losses`` lists every stream with anything in
     `StreamLoss.lost` (the first 64 by size; ``loss_streams`` says how many there are).
+    ``final`` marks the last stats of a process, sent as it stops cleanly: the counts that
+    prove what it received.
     """
 
     camera_id: Name
@@ -370,6 +372,7 @@ class ServiceStats(Message, kw_only=True):
     unsequenced: Count = 0
     losses: Annotated[list[StreamLoss], Meta(max_length=64)] = []
     loss_streams: Count = 0
+    final: bool = False
 
     def __post_init__(self):
         p50, p99 = self.latency_ms_p50, self.latency_ms_p99

@@ -16,7 +16,8 @@ published before the source emits ``StepTracks(t)``; as the beliefs and the trac
 from different processes, the decision waits (at most ``--belief-wait`` s, 0: never) until
 each track of step ``t`` that was also in step ``t - 1`` has its belief of ``t - 1``.
 The random policy's seed is derived from ``--seed`` and ``--clip-index`` as
-`stare.evaluation.annotations` does. A ``StepTracks`` of step 0 after others starts a new stream.
+`stare.evaluation.annotations` does. A ``StepTracks`` with ``start`` starts a new stream
+(`stare.loop.base.StepClock`, as in the parser).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from stare.loop.base import StepClock
+from stare.loop.base import StepClock, source_of
 from stare.loop.simdetector import derived_seed
 from stare.schemas import keys
 from stare.schemas.messages import ActivityBelief, StepTracks
@@ -78,16 +79,17 @@ class AttentionShell:
         return AttentionHandler(policy, c.budget, c.min_mi, camera_id=c.camera)
 
     def on_tracks(self, msg: StepTracks) -> None:
-        if msg.step == 0 and self.last_step is not None:
-            log.info("%s: step 0 again: a new stream", NAME)
+        verdict = self.clock.take(msg.step, start=msg.start, final=msg.final,
+                                  source=source_of(msg))
+        if verdict == "new":
+            log.info("%s: a new stream at step %d", NAME, msg.step)
             self.handler = self._new_handler()
             self.previous, self.waiting = set(), []
             self.belief_step.clear()
-            self.clock.restart()
-        if self.clock.check(msg.step) == "future":  # see stare.loop.base.StepClock
-            self.svc.count("future_tracks")
-            log.warning("%s: refused the tracks of step %d: more than %d steps past the "
-                        "newest (%d)", NAME, msg.step, self.clock.max_ahead, self.clock.newest)
+        elif verdict != "ok":  # see stare.loop.base.StepClock
+            self.svc.count(f"{verdict}_tracks")
+            self.svc.refuse(keys.tracks(self.config.camera), msg, verdict,
+                            f"the stream's newest step is {self.clock.newest}")
             return
         self.last_step = msg.step
         live = {t.track_id for t in msg.tracks}

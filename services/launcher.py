@@ -51,6 +51,8 @@ ROUTER_GRACE_S = 1.0
 HANG_TIMEOUT_S = 60.0
 WATCH_CONNECT_S = 3.0
 POLL_S = 0.05
+#: The exit status of a run that reached its end of stream but lost messages.
+LOST_STATUS = 3
 
 
 def free_port() -> int:
@@ -167,8 +169,13 @@ class Launcher:
                 self.nodes[node.id] = run
                 self._start(run)
             status = self._supervise()
-            self._report()
+            self._stop_nodes()  # each sends its final counts as it stops
+            lost = self._report()
             self._summary()
+            if lost and status == 0:
+                self.say("launcher", "exit status 3: the run finished but lost messages "
+                                     "(see the report)")
+                return LOST_STATUS
             return status
         finally:
             self._stop_all()
@@ -302,8 +309,10 @@ class Launcher:
                                  f"(last step {step}); killing it")
             _signal_group(run.proc, signal.SIGKILL)
 
-    def _report(self) -> None:
-        """What was lost: restarts, hangs, router outages, re-initialised tracks."""
+    def _report(self) -> bool:
+        """What was lost (restarts, hangs, router outages, every consumer's counts of
+        missed, doubled and refused messages, re-initialised tracks); True if anything
+        counted was lost. "nothing lost" only when every node's final counts prove it."""
         lost = []
         for name, run in self.nodes.items():
             if run.restarts or run.exits:
@@ -314,23 +323,49 @@ class Launcher:
             lost.append(f"router: {len(self.outages)} restart(s), outage "
                         + ", ".join(f"{o:.1f} s" for o in self.outages)
                         + ": messages published meanwhile were lost")
-        if self.progress is not None:
+        counted: list[str] = []
+        unknown: list[str] = []
+        if self.progress is None:
+            unknown.append("no watch of the router: nothing was counted")
+        else:
+            from stare.services import launcher_report as lr
             from stare.services.launcher_watch import recording_losses
 
-            # the final step's TrackEnded and the recorders' stats are still in flight
-            # (`_summary`, called next, reads the same)
+            names = self._node_names()
+            self.progress.wait_final(set(names.values()))
+            # the final step's TrackEnded are still in flight (`_summary` reads them next)
             self.progress.settle()
-            lost += recording_losses(self.progress.recorder_stats.values())
+            stats = self.progress.stats
+            counted += lr.loss_lines(stats)
+            counted += recording_losses(self.progress.recorder_stats.values())
             tracks = self.progress.reinitialised_tracks()
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
                             f"mid-track): {len(tracks)}: {ids}")
-        if not lost:
-            self.say("launcher", "report: nothing lost")
-            return
-        for line in lost:
+            missing = set(lr.unproven(stats, names.values()))
+            unknown += [f"{node}: no final counts (it did not stop cleanly): what it "
+                        "missed is not known" for node, name in names.items()
+                        if name in missing]
+            unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
+                        for node in self.nodes if node not in names]
+            checked = lr.checked_total(stats)
+        if not (lost or counted or unknown):
+            self.say("launcher", f"report: nothing lost ({checked} messages checked against "
+                                 "their publishers' sequence numbers)")
+            return False
+        for line in [*lost, *counted, *unknown]:
             self.say("launcher", f"report: {line}")
+        return bool(counted)
+
+    def _node_names(self) -> dict[str, tuple[str, str]]:
+        """Node id -> (service, instance) of its last process, from its heartbeats."""
+        out = {}
+        for name, run in self.nodes.items():
+            beat = self.progress.beat(run.proc.pid) if run.proc is not None else None
+            if beat is not None:
+                out[name] = (beat.service, beat.instance)
+        return out
 
     def _summary(self) -> None:
         """What was recognised per track, and where the run's outputs are."""
@@ -394,6 +429,10 @@ class Launcher:
             self.say("launcher", f"{signal.Signals(signum).name}: stopping")
             return 128 + signum
         return 0
+
+    def _stop_nodes(self) -> None:
+        """SIGTERM every node (SIGKILL 4 s later), the router left running."""
+        _terminate([r for r in self.nodes.values() if r.proc is not None], STOP_GRACE_S)
 
     def _stop_all(self) -> None:
         procs = [r for r in self.nodes.values() if r.proc is not None]

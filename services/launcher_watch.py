@@ -9,7 +9,10 @@ subscriptions:
   an old heartbeat from a live process means the loop is blocked: hung;
 * ``keys.kind_all(TRACK_ENDED)``: every track's final result, for the run's summary
   (`summary_lines`), and the tracks that ended ``reinitialised`` (a parser met them
-  without state: it was restarted, or missed their start), for the final report.
+  without state: it was restarted, or missed their start), for the final report;
+* ``keys.stats_all()``: the latest `ServiceStats` of every process incarnation (by
+  service, instance and the `Origin` epoch), whose loss counts make the final report
+  (`stare.services.launcher_report`).
 
 The session reconnects by itself after a router restart, like the services'.
 """
@@ -50,12 +53,14 @@ class Progress:
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
         self.ended: dict[tuple[str, int], TrackEnded] = {}
         self.recorder_stats: dict[str, ServiceStats] = {}  # instance -> its latest
+        # (service, instance, epoch) -> the latest stats of that incarnation
+        self.stats: dict[tuple[str, str, int], ServiceStats] = {}
         self._session = open_session(config)
         try:
             self._beat_sub = self._session.declare_subscriber(keys.heartbeat_all())
             self._ended_sub = self._session.declare_subscriber(
                 keys.kind_all(keys.Kind.TRACK_ENDED))
-            self._stats_sub = self._session.declare_subscriber(keys.stats_all("recorder"))
+            self._stats_sub = self._session.declare_subscriber(keys.stats_all())
         except BaseException:
             self._session.close()
             raise
@@ -82,18 +87,35 @@ class Progress:
                 stats = codec.decode(sample.payload, ServiceStats)
             except codec.DecodeError:
                 continue
-            self.recorder_stats[stats.instance] = stats
+            epoch = stats.origin.epoch if stats.origin is not None else 0
+            self.stats[(stats.service, stats.instance, epoch)] = stats
+            if stats.service == "recorder":
+                self.recorder_stats[stats.instance] = stats
 
     def settle(self, quiet_s: float = 0.2, limit_s: float = 1.0) -> None:
         """Poll until nothing new arrived for ``quiet_s`` (at most ``limit_s``): the last
         step's results are in flight when the source ends the run."""
         start = last = time.monotonic()
-        count = len(self.ended)
+        count = self._count()
         while (now := time.monotonic()) - last < quiet_s and now - start < limit_s:
             time.sleep(0.02)
             self.poll()
-            if len(self.ended) != count:
-                count, last = len(self.ended), time.monotonic()
+            if self._count() != count:
+                count, last = self._count(), time.monotonic()
+
+    def _count(self) -> tuple[int, int]:
+        return len(self.ended), sum(s.final for s in self.stats.values())
+
+    def wait_final(self, names: set[tuple[str, str]], limit_s: float = 3.0) -> None:
+        """Poll until a ``final`` `ServiceStats` of each (service, instance) in ``names``
+        arrived (they are sent as the processes stop), at most ``limit_s``."""
+        deadline = time.monotonic() + limit_s
+        while time.monotonic() < deadline:
+            self.poll()
+            have = {(s.service, s.instance) for s in self.stats.values() if s.final}
+            if names <= have:
+                return
+            time.sleep(0.02)
 
     def beat(self, pid: int) -> Beat | None:
         """The last heartbeat of process ``pid`` (as of the last `poll`); None before its

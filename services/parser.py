@@ -18,11 +18,13 @@ chosen track this shard owns (shard ``I`` of ``N`` owns ``track_id % N == I``), 
 ``--step-timeout`` s after its ``StepTracks`` arrived (logged, counted in
 ``step_timeouts``: the step is finished with the missing observations missing). Steps
 are finished in order; a later step that is ready finishes the earlier ones first.
-A ``StepTracks`` of step 0 after a finished stream starts a new stream (fresh beliefs).
-A step more than 64 past the newest one is refused, counted (``future_tracks``) and
-logged (`stare.loop.base.StepClock`): one forged message must not make every later
-step look late; a step at or before the last finished one is counted in ``late_tracks``
-and logged.
+A ``StepTracks`` with ``start`` (or a step 0 after the stream's final step) starts a new
+stream (fresh beliefs). A step more than 64 past or behind the newest one, or from
+another source than the stream's without ``start``, is refused, counted
+(``future_tracks``, ``behind_tracks``, ``foreign_tracks``, and per publisher in the
+stats' losses) and logged (`stare.loop.base.StepClock`): one forged message must not
+make every later step look late nor wipe the beliefs; a step at or before the last
+finished one is counted in ``late_tracks`` and logged.
 
 ``--confusion detector`` (default) models the simulated detector's substitutions with
 ``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does;
@@ -38,7 +40,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from stare.loop.base import StepClock
+from stare.loop.base import StepClock, source_of
 from stare.schemas import keys
 from stare.schemas.messages import (
     ActionLikelihoods,
@@ -135,16 +137,17 @@ class ParserShell:
         return self.handler.owns(track_id)
 
     def on_tracks(self, msg: StepTracks) -> None:
-        if msg.step == 0 and self.finished is not None:
-            log.info("%s: step 0 again: a new stream, fresh beliefs", NAME)
+        verdict = self.clock.take(msg.step, start=msg.start, final=msg.final,
+                                  source=source_of(msg))
+        if verdict == "new":
+            log.info("%s: a new stream at step %d, fresh beliefs", NAME, msg.step)
             self.handler = self._new_handler()
             self.tracks.clear()  # the decisions and observations that came are the new ones
             self.finished = None
-            self.clock.restart()
-        if self.clock.check(msg.step) == "future":
-            self.svc.count("future_tracks")
-            log.warning("%s: refused the tracks of step %d: more than %d steps past the "
-                        "newest (%d)", NAME, msg.step, self.clock.max_ahead, self.clock.newest)
+        elif verdict != "ok":  # see stare.loop.base.StepClock
+            self.svc.count(f"{verdict}_tracks")
+            self.svc.refuse(keys.tracks(self.config.camera), msg, verdict,
+                            f"the stream's newest step is {self.clock.newest}")
             return
         if self.finished is not None and msg.step <= self.finished:
             self.svc.count("late_tracks")

@@ -239,6 +239,9 @@ class _FakeService:
     def count(self, name, n=1) -> None:
         self.counts[name] = self.counts.get(name, 0) + n
 
+    def refuse(self, key, msg, reason, why="") -> None:
+        self.refused = [*getattr(self, "refused", []), (key, msg.step, reason)]
+
     def progress(self, step) -> None:
         pass
 
@@ -251,12 +254,12 @@ def _shell(step_timeout: float = 10.0):
     return svc, ParserShell(svc, config)  # type: ignore[arg-type]
 
 
-def _tracks(step: int, ids, final: bool = False):
+def _tracks(step: int, ids, final: bool = False, start: bool = False, origin=None):
     from stare.schemas.messages import StepTracks, TrackBox
 
     return StepTracks(camera_id="c", step=step, t_ns=0, frame_start=0, frame_end=1,
                       tracks=[TrackBox(track_id=i, bbox_xywh_px=(0.0, 0.0, 1.0, 1.0))
-                              for i in ids], final=final)
+                              for i in ids], final=final, start=start, origin=origin)
 
 
 def _decision(step: int, chosen):
@@ -327,6 +330,40 @@ def test_the_step_clock_refuses_only_what_is_far_ahead():
     assert clock.check(0) == "ok" and clock.newest == 0
     with pytest.raises(ValueError, match="max_ahead"):
         StepClock(max_ahead=0)
+
+
+def test_a_stray_step_0_or_a_foreign_source_does_not_wipe_the_beliefs():
+    from stare.schemas.messages import Origin
+
+    source = Origin("annotations/a", 1, 0)
+    svc, shell = _shell()
+    for step in range(70):
+        shell.on_tracks(_tracks(step, [1], start=step == 0, origin=source))
+        shell.on_decision(_decision(step, []))
+    handler = shell.handler
+    shell.on_tracks(_tracks(0, [1]))  # forged: no origin, no start flag
+    shell.on_tracks(_tracks(0, [1], origin=source))  # the same source, far behind
+    shell.on_tracks(_tracks(70, [1], origin=Origin("forger/x", 1, 0)))
+    assert shell.handler is handler  # no fresh beliefs
+    assert svc.refused == [("stare/c/tracks", 0, "foreign"), ("stare/c/tracks", 0, "behind"),
+                           ("stare/c/tracks", 70, "foreign")]
+    assert svc.counts == {"foreign_tracks": 2, "behind_tracks": 1}
+    restarted = Origin("annotations/a", 2, 0)  # a new epoch says start: a new stream
+    shell.on_tracks(_tracks(0, [1], start=True, origin=restarted))
+    assert shell.handler is not handler and shell.finished is None
+
+
+def test_the_step_clock_verdicts():
+    from stare.loop.base import StepClock
+
+    clock = StepClock(max_ahead=3)
+    a, b = ("a", 1), ("b", 1)
+    verdicts = [clock.take(0, source=a), clock.take(1, source=a), clock.take(9, source=a),
+                clock.take(2, source=b), clock.take(4, source=a), clock.take(0, source=a),
+                clock.take(6, source=a, final=True), clock.take(0, source=a),
+                clock.take(3, source=b, start=True), clock.take(4, source=b)]
+    assert verdicts == ["ok", "ok", "future", "foreign", "ok", "behind", "ok", "new", "new",
+                        "ok"]
 
 
 def test_the_attention_refuses_a_far_future_step_too():

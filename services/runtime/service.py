@@ -131,7 +131,7 @@ class Service:
                          self.name, self.instance, left)
             if self._session is not None and self._announced:
                 try:
-                    self._publish_stats()  # the final counters
+                    self._publish_stats(final=True)  # the final counters
                 except Exception as exc:  # closing must go on whatever happens
                     log.warning("final stats not sent: %s", exc)
             for sub in self._subs:
@@ -253,14 +253,18 @@ class Service:
                           origin.seq - missing, origin.seq - 1, step)
         return missing
 
-    def refuse(self, key: str, msg: Message, reason: str) -> None:
+    def refuse(self, key: str, msg: Message, reason: str, why: str = "") -> None:
         """Count ``msg`` (received on ``key``) as refused for ``reason`` (a handler would
         not take it: a step far off its stream's clock, a foreign source), per publisher
-        in `ServiceStats.losses`, and in ``extra[reason + "_refused"]``."""
+        in `ServiceStats.losses`; logged with ``why``, rate-limited per stream and reason."""
+        stream = keys.stream(key)
+        step = getattr(msg, "step", None)
         with self._lock:
-            self.ledger.refuse(keys.stream(key), msg.origin, reason,
-                               getattr(msg, "step", None))
-            self._bump(f"{reason}_refused")
+            self.ledger.refuse(stream, msg.origin, reason, step)
+        who = msg.origin.publisher if msg.origin is not None else "a publisher without origin"
+        self._limited((stream, reason), logging.WARNING, "%s/%s: refused a message of %s "
+                      "from %s (%s, step %s)%s", self.name, self.instance, stream, who,
+                      reason, step, f": {why}" if why else "")
 
     def _bump(self, name: str, n: float = 1) -> None:
         self.extra[name] = self.extra.get(name, 0) + n
@@ -433,8 +437,8 @@ class Service:
             service=self.name, instance=self.instance, t_ns=time.time_ns(), pid=os.getpid(),
             step=self.last_step))
 
-    def stats(self) -> ServiceStats:
-        """A snapshot of the counters, as published."""
+    def stats(self, final: bool = False) -> ServiceStats:
+        """A snapshot of the counters, as published (``final``: the last, at close)."""
         p50, p99 = self._latency.percentiles()
         with self._lock:
             extra = {k: float(v) for k, v in self.extra.items()}
@@ -449,7 +453,7 @@ class Service:
             received=counts[0], published=counts[1], decode_errors=counts[2],
             dropped=counts[3], last_step=self.last_step, latency_ms_p50=p50,
             latency_ms_p99=p99, extra=extra, sequenced=sequenced, unsequenced=unsequenced,
-            losses=losses, loss_streams=loss_streams)
+            losses=losses, loss_streams=loss_streams, final=final)
 
-    def _publish_stats(self) -> None:
-        self._put(self._stats_key, self.stats())
+    def _publish_stats(self, final: bool = False) -> None:
+        self._put(self._stats_key, self.stats(final))

@@ -6,7 +6,7 @@ Kept apart from `stare.loop.handlers` so that `stare.loop.parser` can use it wit
 from __future__ import annotations
 
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 
 Clock = Callable[[], int]
 
@@ -41,14 +41,33 @@ class _Counters:
                 "dropped": self.dropped, "last_step": self.last_step}
 
 
+def source_of(msg: object) -> tuple[str, int] | None:
+    """The identity of a message's source: (publisher, epoch) of its ``origin`` header, or
+    None when it has none (see `stare.schemas.messages.Origin`)."""
+    origin = getattr(msg, "origin", None)
+    return None if origin is None else (origin.publisher, origin.epoch)
+
+
 class StepClock:
     """A consumer's view of the stream's own step clock: which ``StepTracks`` steps to take.
 
-    A step more than ``max_ahead`` past the newest one taken is refused (`check` returns
-    ``"future"``): adopting it would make every later real step look late, so one forged
-    or corrupted message would stall the loop. The first step is taken whatever it is (a
-    consumer may join a running stream); a consumer that takes a step 0 as a new stream
-    calls `restart`.
+    `take` says what to do with one ``StepTracks``, from its step, its ``start`` and
+    ``final`` flags and its source's identity (the publisher and epoch of its `Origin`,
+    None when it has none):
+
+    * ``"ok"``: take it. The first step is taken whatever it is (a consumer may join a
+      running stream), and its source becomes the stream's;
+    * ``"new"``: a new stream starts (``start``, or a step 0 after the stream's final
+      step): forget the old one, fresh state; its source becomes the stream's;
+    * ``"future"``: more than ``max_ahead`` past the newest step taken: refused, since
+      adopting it would make every later real step look late (one forged or corrupted
+      message would stall the loop);
+    * ``"behind"``: more than ``max_ahead`` behind the newest: refused (a stray step 0
+      mid-stream must not wipe every belief: a restart is said with ``start``);
+    * ``"foreign"``: from another source than the stream's, without ``start``: refused.
+
+    A step within ``max_ahead`` at or behind the newest is ``"ok"`` here: whether it is
+    late is the consumer's own business.
     """
 
     def __init__(self, max_ahead: int = 64) -> None:
@@ -56,15 +75,32 @@ class StepClock:
             raise ValueError(f"max_ahead must be a positive integer, got {max_ahead!r}")
         self.max_ahead = max_ahead
         self.newest: int | None = None
+        self.source: Hashable | None = None
+        self.ended = False
 
-    def check(self, step: int) -> str:
-        """``"ok"`` (taken) or ``"future"`` (refused); a step at or behind the newest is
-        ``"ok"`` here: whether it is late is the consumer's own business."""
-        if self.newest is not None and step > self.newest + self.max_ahead:
+    def take(self, step: int, *, start: bool = False, final: bool = False,
+             source: Hashable | None = None) -> str:
+        """The verdict on one ``StepTracks`` (see the class docstring)."""
+        if start or self.newest is None or (self.ended and step == 0):
+            verdict = "ok" if self.newest is None else "new"
+            self.newest, self.source, self.ended = step, source, final
+            return verdict
+        if source != self.source:
+            return "foreign"
+        if step > self.newest + self.max_ahead:
             return "future"
-        self.newest = step if self.newest is None else max(self.newest, step)
+        if step + self.max_ahead < self.newest:
+            return "behind"
+        self.newest = max(self.newest, step)
+        self.ended = self.ended or final
         return "ok"
 
+    def check(self, step: int) -> str:
+        """``"ok"`` or ``"future"`` for a step of the current source (no flags)."""
+        return "future" if self.take(step, source=self.source) == "future" else "ok"
+
     def restart(self) -> None:
-        """The stream starts again (a step 0 after its final step): forget its clock."""
+        """Forget the stream's clock (the next step is taken as the first)."""
         self.newest = None
+        self.source = None
+        self.ended = False

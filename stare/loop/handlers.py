@@ -186,7 +186,8 @@ class AnnotationSourceHandler:
         self.counters.last_step = step
         return StepTracks(camera_id=self.camera_id, step=step, t_ns=self._clock(),
                           frame_start=start, frame_end=end, tracks=tracks,
-                          ended_track_ids=ended, final=step == self.n_steps - 1)
+                          ended_track_ids=ended, final=step == self.n_steps - 1,
+                          start=step == 0)
 
     def steps(self) -> Iterator[StepTracks]:
         """Every step's ``StepTracks``, the last with ``final=True``."""

@@ -89,7 +89,7 @@ class StepAssembler:
             end = max(s * sf, min(end, frame_end))
         msg = StepTracks(camera_id=self.camera_id, step=s, t_ns=self.clock(),
                          frame_start=s * sf, frame_end=end, tracks=tracks,
-                         ended_track_ids=ended, final=final)
+                         ended_track_ids=ended, final=final, start=s == 0)
         self._published = {b.track_id for b in tracks}
         self._current = {i: b for i, b in self._current.items() if i not in self._gone}
         self._ended = set()

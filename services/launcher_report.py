@@ -1,0 +1,82 @@
+"""The launcher's account of a run: what each consumer missed, from its own counts.
+
+Every service reports, in its `ServiceStats`, the streams it lost messages of
+(`stare.schemas.messages.StreamLoss`: gaps in the publishers' sequence numbers, a late
+start, duplicates, messages it refused) and, in its last stats (``final``, sent as it
+stops), the counts that prove the rest arrived. `loss_lines` turns the latest stats of
+every process incarnation into report lines; `unproven` names the services whose last
+incarnation sent no final counts, so that "nothing lost" is said only when every count
+proves it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+
+from stare.schemas.messages import ServiceStats, StreamLoss
+
+Incarnation = tuple[str, str, int]  # (service, instance, epoch)
+
+
+def _clock(t_ns: int | None) -> str:
+    if t_ns is None:
+        return "?"
+    return time.strftime("%H:%M:%S", time.gmtime(t_ns / 1e9)) + f".{t_ns // 10**8 % 10}"
+
+
+def describe_loss(who: str, loss: StreamLoss) -> str:
+    """One line: who lost what of which publisher's stream, when, up to which step."""
+    parts = []
+    if loss.missed:
+        what = f"missed {loss.missed} message(s) in {loss.gaps} gap(s)"
+        if loss.joined_at is not None:
+            what += f" (the first seen was seq {loss.joined_at}: it joined late)"
+        parts.append(what)
+    if loss.duplicates:
+        parts.append(f"{loss.duplicates} duplicate(s)")
+    if loss.refused:
+        parts.append("refused " + ", ".join(f"{n} ({reason})" for reason, n in
+                                            sorted(loss.refused.items())))
+    when = f"noticed {_clock(loss.first_t_ns)}"
+    if loss.last_t_ns != loss.first_t_ns:
+        when += f" to {_clock(loss.last_t_ns)}"
+    when += " UTC"
+    if loss.step is not None:
+        when += f", the last before step {loss.step}"
+    return f"{who}: {'; '.join(parts)} of {loss.stream} from {loss.publisher}, {when}"
+
+
+def loss_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
+    """A line per stream with losses in each incarnation's latest stats (restarted
+    processes: ``(incarnation k)``), in service order."""
+    lines = []
+    by_name: dict[tuple[str, str], list[int]] = {}
+    for service, instance, epoch in stats:
+        by_name.setdefault((service, instance), []).append(epoch)
+    for (service, instance), epochs in sorted(by_name.items()):
+        epochs.sort()
+        for k, epoch in enumerate(epochs):
+            s = stats[(service, instance, epoch)]
+            who = f"{service}/{instance}" + (f" (incarnation {k + 1})" if len(epochs) > 1
+                                             else "")
+            lines += [describe_loss(who, loss) for loss in s.losses]
+            if s.loss_streams > len(s.losses):
+                lines.append(f"{who}: and {s.loss_streams - len(s.losses)} more stream(s) "
+                             "with losses")
+    return lines
+
+
+def unproven(stats: Mapping[Incarnation, ServiceStats],
+             names: Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The (service, instance) of ``names`` whose newest incarnation sent no final stats
+    (or none at all): what they received is not proven."""
+    newest: dict[tuple[str, str], ServiceStats] = {}
+    for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        newest[(service, instance)] = s
+    return sorted(n for n in set(names) if n not in newest or not newest[n].final)
+
+
+def checked_total(stats: Mapping[Incarnation, ServiceStats]) -> int:
+    """Messages checked against their sequence numbers, over every incarnation."""
+    return sum(s.sequenced for s in stats.values())
