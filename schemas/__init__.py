@@ -33,6 +33,7 @@ from stare.schemas.messages import (
     ServiceStats,
     StepTracks,
     StreamLoss,
+    StreamSeen,
     TrackBox,
     TrackEnded,
 )
@@ -55,6 +56,7 @@ __all__ = [
     "ServiceStats",
     "StepTracks",
     "StreamLoss",
+    "StreamSeen",
     "TrackBox",
     "TrackEnded",
     "codec",

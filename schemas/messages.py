@@ -345,6 +345,18 @@ class StreamLoss(Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
         return self.missed + self.duplicates + sum(self.refused.values())
 
 
+class StreamSeen(Struct, frozen=True, forbid_unknown_fields=True, array_like=True):
+    """How far one consumer got in one publisher's stream: ``next_seq`` is one past the
+    last ``seq`` it received of that publisher's incarnation ``epoch``. Against the
+    publisher's own count (`ServiceStats.sent`) it shows what never arrived at the end of
+    a stream, which no later message can reveal as a gap."""
+
+    stream: Text
+    publisher: Label
+    epoch: TimeNs
+    next_seq: Count
+
+
 class ServiceStats(Message, kw_only=True):
     """Periodic counters of one service instance; latencies are ``None`` before any sample.
 
@@ -352,7 +364,10 @@ class ServiceStats(Message, kw_only=True):
     ``unsequenced`` those without; ``losses`` lists every stream with anything in
     `StreamLoss.lost` (the first 64 by size; ``loss_streams`` says how many there are).
     ``final`` marks the last stats of a process, sent as it stops cleanly: the counts that
-    prove what it received.
+    prove what it received. ``sent`` is what this process published per stream (this
+    epoch, data streams only), ``seen`` how far it got in each stream it received, and
+    ``subscribed`` the key expressions it listens to: together they show a stream's lost
+    tail (`stare.services.launcher_report`).
     """
 
     camera_id: Name
@@ -373,6 +388,9 @@ class ServiceStats(Message, kw_only=True):
     losses: Annotated[list[StreamLoss], Meta(max_length=64)] = []
     loss_streams: Count = 0
     final: bool = False
+    sent: dict[Text, Count] = {}
+    seen: Annotated[list[StreamSeen], Meta(max_length=256)] = []
+    subscribed: Annotated[list[Text], Meta(max_length=256)] = []
 
     def __post_init__(self):
         p50, p99 = self.latency_ms_p50, self.latency_ms_p99

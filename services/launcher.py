@@ -20,9 +20,17 @@
   or not, see `stare.services.runtime.shell`) has not arrived for ``hang_timeout`` s is SIGKILLed
   and restarted like a crashed one (logged with its last step). The watch starts at the
   node's first heartbeat (start-up, such as loading a clip, is not timed) and pauses
-  while the router is down.
-* At the end a report says what was lost: restarts and hangs per node, router outages,
-  and the tracks that ended ``reinitialised`` (their parser state was lost).
+  while the router is down. A node is hung only while other nodes' heartbeats still
+  come: when none has come from any of two or more live nodes for ``ALL_SILENT_S`` (a
+  frozen router, a cut network), the launcher says the router is unreachable, kills
+  nobody, waits for heartbeats to come back and reports the silence.
+* At the end (every node stopped first, so that each sends its final counts) a report
+  says what was lost: restarts and hangs per node, router outages and silences, every
+  consumer's missed, doubled and refused messages per stream and publisher, with when
+  and up to which step (`stare.services.launcher_report`), and the tracks that ended
+  ``reinitialised`` (their parser state was lost). "nothing lost" only when every node's
+  final counts prove it; a run that reached its end of stream but lost messages exits
+  with status 3 (``LOST_STATUS``).
 * SIGINT/SIGTERM (and any other way out) stop everything: SIGTERM to every process, then
   SIGKILL to whatever is still running 4 s later, the router last; status 128 + signal.
 
@@ -51,6 +59,8 @@ ROUTER_GRACE_S = 1.0
 HANG_TIMEOUT_S = 60.0
 WATCH_CONNECT_S = 3.0
 POLL_S = 0.05
+#: No heartbeat from any node for this long: the router is unreachable (`_outage_tick`).
+ALL_SILENT_S = 4.0
 #: The exit status of a run that reached its end of stream but lost messages.
 LOST_STATUS = 3
 
@@ -97,6 +107,8 @@ class Launcher:
         self.progress = None  # launcher_watch.Progress once the router is up
         self.outages: list[float] = []
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
+        self.unreachable: list[float] = []  # silences of every node at once, seconds
+        self._silent_since: float | None = None  # every node silent since (monotonic)
         self.router_port = 0
         self._closing = False
         self._watch_thread: threading.Thread | None = None
@@ -293,11 +305,46 @@ class Launcher:
         self.say("launcher", f"the router exited with {rc}; restart in {delay:g} s")
         return None
 
-    def _check_hung(self, name: str, run: _Running, now: float) -> None:
-        """SIGKILL a live node whose heartbeats stopped (it is then restarted)."""
-        router_down = self.router is not None and self.router.down_since is not None
-        if self.progress is None or router_down or run.proc is None:
+    @property
+    def _all_silent_s(self) -> float:
+        """How long a silence of every node means the router is unreachable: below the
+        hang timeout, so that a frozen router is noticed before any node counts as hung."""
+        return min(ALL_SILENT_S, self.hang_timeout / 2) if self.hang_timeout else ALL_SILENT_S
+
+    def _outage_tick(self, now: float) -> None:
+        """Every node silent at once is the router (or the network) gone, not every node
+        hung: hang checks pause until a heartbeat comes back, and the silence is reported
+        (see the module docstring)."""
+        if self.progress is None:
             return
+        newest = self.progress.newest_beat
+        if self._silent_since is not None:
+            if newest is not None and newest > self._silent_since:
+                silence = now - self._silent_since
+                self.unreachable.append(silence)
+                self._silent_since = None
+                self._watch_from = now
+                self.say("launcher", f"heartbeats are back after {silence:.1f} s of silence "
+                                     "from every node: resuming hang checks")
+            return
+        armed = sum(1 for r in self.nodes.values() if r.proc is not None
+                    and r.proc.poll() is None and self.progress.beat(r.proc.pid) is not None)
+        if armed >= 2 and newest is not None and now - newest > self._all_silent_s:
+            self._silent_since = newest
+            self.say("launcher", f"no heartbeat from any of {armed} nodes for "
+                                 f"{now - newest:.1f} s: the router is unreachable (frozen "
+                                 "or cut off), not every node hung; waiting for it")
+
+    def _check_hung(self, name: str, run: _Running, now: float) -> None:
+        """SIGKILL a live node whose heartbeats stopped (it is then restarted) while
+        others' still come."""
+        router_down = self.router is not None and self.router.down_since is not None
+        if (self.progress is None or router_down or run.proc is None
+                or self._silent_since is not None):
+            return
+        newest = self.progress.newest_beat
+        if newest is None or now - newest > self._all_silent_s:
+            return  # nobody's heartbeats come: `_outage_tick` decides
         beat = self.progress.beat(run.proc.pid)
         if beat is None:  # not armed before the first heartbeat: start-up is not timed
             return
@@ -323,6 +370,12 @@ class Launcher:
             lost.append(f"router: {len(self.outages)} restart(s), outage "
                         + ", ".join(f"{o:.1f} s" for o in self.outages)
                         + ": messages published meanwhile were lost")
+        if self.unreachable or self._silent_since is not None:
+            silences = [*self.unreachable, *([time.monotonic() - self._silent_since]
+                                             if self._silent_since is not None else [])]
+            lost.append(f"router unreachable (no heartbeat from any node) {len(silences)} "
+                        "time(s), " + ", ".join(f"{o:.1f} s" for o in silences)
+                        + ": what it cost is in the counts below")
         counted: list[str] = []
         unknown: list[str] = []
         if self.progress is None:
@@ -337,6 +390,7 @@ class Launcher:
             self.progress.settle()
             stats = self.progress.stats
             counted += lr.loss_lines(stats)
+            counted += lr.tail_lines(stats)
             counted += recording_losses(self.progress.recorder_stats.values())
             tracks = self.progress.reinitialised_tracks()
             if tracks:
@@ -390,6 +444,7 @@ class Launcher:
                 return status
             if self.progress is not None:
                 self.progress.poll()
+                self._outage_tick(now)
             for name, run in self.nodes.items():
                 if run.done:
                     continue

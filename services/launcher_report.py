@@ -31,7 +31,7 @@ def describe_loss(who: str, loss: StreamLoss) -> str:
     if loss.missed:
         what = f"missed {loss.missed} message(s) in {loss.gaps} gap(s)"
         if loss.joined_at is not None:
-            what += f" (the first seen was seq {loss.joined_at}: it joined late)"
+            what += f" (the first it saw was seq {loss.joined_at})"
         parts.append(what)
     if loss.duplicates:
         parts.append(f"{loss.duplicates} duplicate(s)")
@@ -75,6 +75,41 @@ def unproven(stats: Mapping[Incarnation, ServiceStats],
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
         newest[(service, instance)] = s
     return sorted(n for n in set(names) if n not in newest or not newest[n].final)
+
+
+def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
+    """``service/instance`` -> the stats of its newest incarnation."""
+    out: dict[str, ServiceStats] = {}
+    for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        out[f"{service}/{instance}"] = s
+    return out
+
+
+def tail_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
+    """What never reached a consumer at the end of a stream (no later message showed it
+    as a gap): for the newest incarnation of every consumer and of every publisher, each
+    stream the publisher sent on that the consumer subscribes to, against how far the
+    consumer got in it (`ServiceStats.sent`, ``seen``, ``subscribed``)."""
+    from stare.services.pipeline import keys_intersect
+
+    newest = _newest(stats)
+    lines = []
+    for who, consumer in sorted(newest.items()):
+        seen = {(x.stream, x.publisher): x for x in consumer.seen}
+        for publisher, sender in sorted(newest.items()):
+            if publisher == who or sender.origin is None:
+                continue
+            for stream, n in sorted(sender.sent.items()):
+                if not any(keys_intersect(sub, stream) for sub in consumer.subscribed):
+                    continue
+                got = seen.get((stream, publisher))
+                if got is None or got.epoch < sender.origin.epoch:
+                    lines.append(f"{who}: received none of the {n} message(s) of {stream} "
+                                 f"from {publisher}")
+                elif got.epoch == sender.origin.epoch and got.next_seq < n:
+                    lines.append(f"{who}: never received the last {n - got.next_seq} of "
+                                 f"{n} message(s) of {stream} from {publisher}")
+    return lines
 
 
 def checked_total(stats: Mapping[Incarnation, ServiceStats]) -> int:

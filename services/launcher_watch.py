@@ -50,6 +50,7 @@ class Progress:
 
     def __init__(self, config: SessionConfig) -> None:
         self._beats: dict[int, Beat] = {}
+        self.newest_beat: float | None = None  # monotonic arrival of the newest, any pid
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
         self.ended: dict[tuple[str, int], TrackEnded] = {}
         self.recorder_stats: dict[str, ServiceStats] = {}  # instance -> its latest
@@ -74,6 +75,7 @@ class Progress:
             except codec.DecodeError:
                 continue
             self._beats[msg.pid] = Beat(now, msg.step, msg.service, msg.instance)
+            self.newest_beat = now
         while (sample := self._ended_sub.try_recv()) is not None:
             try:
                 msg = codec.decode(sample.payload, TrackEnded)

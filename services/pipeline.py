@@ -142,10 +142,11 @@ def parse_pipeline(data: Any, path: str = "<pipeline>") -> Pipeline:
         raise PipelineError(f"{path}: bad camera {camera!r}")
     security = None
     if "security" in data:
-        from stare.services.runtime.security import SecurityError, parse_security
+        from stare.services.runtime.security import SecurityError, parse_security, with_roles
 
         try:
-            security = parse_security(data["security"], f"{path}: security", ids)
+            security = with_roles(parse_security(data["security"], f"{path}: security", ids),
+                                  [(n.id, n.service, n.writes) for n in nodes])
         except SecurityError as exc:
             raise PipelineError(str(exc)) from None
     return Pipeline(tuple(nodes), source, camera, path, security)

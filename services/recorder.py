@@ -265,6 +265,7 @@ class Recorder:
         for key_expr in self.config.keys or keys.everything():
             self._subscribers.append(
                 self.svc.session.declare_subscriber(key_expr, self._on_sample))
+            self.svc.subscribed.append(key_expr)
         log.info("%s: recording %s into %s", NAME,
                  ", ".join(self.config.keys or keys.everything()), self.out)
 

@@ -27,13 +27,15 @@ import time
 from dataclasses import dataclass, field
 
 from stare.schemas import keys
-from stare.schemas.messages import Origin, StreamLoss
+from stare.schemas.messages import Origin, StreamLoss, StreamSeen
 
 #: (stream, publisher) pairs followed at most; more (forged publisher names) are counted
 #: in ``untracked``, not followed.
 MAX_STREAMS = 4096
 #: Streams listed in `ServiceStats.losses` (the largest losses first).
 MAX_LISTED = 64
+#: Streams listed in `ServiceStats.seen` and ``sent`` (the rest are left out).
+MAX_SEEN = 256
 _SERVICE_LEVEL = f"{keys.PREFIX}/@"
 
 
@@ -145,6 +147,11 @@ class Ledger:
                   for (s, p), st in lossy[:MAX_LISTED]]
         return listed, len(lossy)
 
+    def seen(self) -> list[StreamSeen]:
+        """How far this consumer got in each (stream, publisher): its newest epoch."""
+        return [StreamSeen(s, p, st.epoch, st.expect)
+                for (s, p), st in sorted(self._streams.items())[:MAX_SEEN] if p != "unknown"]
+
 
 @dataclass
 class Stamper:
@@ -158,3 +165,7 @@ class Stamper:
         seq = self._next.get(stream, 0)
         self._next[stream] = seq + 1
         return Origin(self.publisher, self.epoch, seq)
+
+    def sent(self) -> dict[str, int]:
+        """Messages sent per data stream (telemetry left out), this epoch."""
+        return {s: n for s, n in sorted(self._next.items())[:MAX_SEEN] if checked(s)}

@@ -18,6 +18,7 @@ turns into (user/password authentication, an ACL on the router, TLS endpoints).
       acl:                                   # Zenoh access_control on the router
         subscribe: {frames: [eptz, detector, recorder]}   # kind -> the only receivers
         publish: {attention: [attention]}                 # kind -> the only senders
+        roles: nodes                         # each node sends only what it `writes:`
         subjects:                            # optional: name -> how Zenoh recognises it
           detector: {usernames: [detector], cert_common_names: [detector.example]}
 
@@ -30,6 +31,12 @@ that a kind under ``subscribe`` is not delivered to (egress put/reply) nor subsc
 by (ingress declare_subscriber/query) any name not listed for it, and a kind under
 ``publish`` cannot be put by any name not listed for it. A session Zenoh cannot match to
 a subject gets nothing at all. A name without a ``subjects`` entry is the user name.
+
+``roles: nodes`` makes every pipeline node a role (its auth user, or its node id): it
+may put (and delete, and declare liveliness tokens) only on the keys of its ``writes:``
+list and on its own service's ``@heartbeat``, ``@stats`` and ``@live`` keys; names that
+are no node may put nothing. So only the parser publishes beliefs and the parser's
+heartbeat, and a detector's credentials cannot forge either (`Acl.roles`).
 
 `stare.services.runtime.session.security_entries` turns a `SessionConfig`'s flags (and a
 router's ``--security FILE``) into Zenoh config entries with this module's helpers.
@@ -55,6 +62,8 @@ _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 #: Every message kind Zenoh's ACL knows (all allowed on ``stare`` keys to known names).
 ACL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+#: What a role alone may send on its own keys (`Acl.roles`).
+_SENDING = frozenset({"put", "delete", "liveliness_token"})
 #: Kinds that carry samples (liveliness tokens are not published).
 KINDS = tuple(k.value for k in keys.Kind if keys.MESSAGE_TYPE[k] is not None)
 _TLS_KEYS = ("root_ca_certificate", "listen_certificate", "listen_private_key",
@@ -95,6 +104,9 @@ class Acl:
     subscribe: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     publish: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     subjects: Mapping[str, Mapping[str, tuple[str, ...]]] = field(default_factory=dict)
+    #: ``roles: nodes``: name -> the key expressions it alone may put (filled from the
+    #: pipeline's nodes by `with_roles`); None: no roles
+    roles: Mapping[str, tuple[str, ...]] | None = None
 
 
 @dataclass(frozen=True)
@@ -119,6 +131,7 @@ class Security:
             for table in (self.acl.subscribe, self.acl.publish):
                 for names in table.values():
                     out |= set(names)
+            out |= set(self.acl.roles or ())
         return sorted(out)
 
     def resolved(self, base: Path) -> Security:
@@ -290,7 +303,10 @@ def _parse_auth(data: Any, where: str) -> Auth:
 
 
 def _parse_acl(data: Any, where: str) -> Acl:
-    raw = _mapping(data, where, ("subscribe", "publish", "subjects"))
+    raw = _mapping(data, where, ("subscribe", "publish", "subjects", "roles"))
+    if raw.get("roles", "nodes") != "nodes":
+        raise SecurityError(f"{where}.roles: the only value is `nodes` (each node may "
+                            "publish only its `writes:` keys and its own service's keys)")
     subjects = {}
     for name, subject in _mapping(raw.get("subjects") or {}, f"{where}.subjects").items():
         at = f"{where}.subjects.{name}"
@@ -300,7 +316,45 @@ def _parse_acl(data: Any, where: str) -> Acl:
                                 "interfaces (an empty subject would match everyone)")
         subjects[_name(name, at)] = {k: _texts(v, f"{at}.{k}") for k, v in subject.items()}
     return Acl(_kind_table(raw.get("subscribe") or {}, f"{where}.subscribe"),
-               _kind_table(raw.get("publish") or {}, f"{where}.publish"), subjects)
+               _kind_table(raw.get("publish") or {}, f"{where}.publish"), subjects,
+               {} if "roles" in raw else None)
+
+
+#: A node as `with_roles` reads it: (node id, service, key expressions it writes).
+NodeRole = tuple[str, str, tuple[str, ...]]
+
+
+def with_roles(security: Security, nodes: Iterable[NodeRole]) -> Security:
+    """``security`` with `Acl.roles` filled from the pipeline's nodes (``roles: nodes``);
+    unchanged without it."""
+    acl = security.acl
+    if acl is None or acl.roles is None:
+        return security
+    roles: dict[str, tuple[str, ...]] = {}
+    users = security.auth.users if security.auth is not None else {}
+    for node_id, service, writes in nodes:
+        name = users[node_id].user if node_id in users else node_id
+        own = (keys.heartbeat_all(service), keys.stats_all(service),
+               keys.liveliness_all(service))
+        roles[name] = tuple(dict.fromkeys([*roles.get(name, ()), *writes, *own]))
+    return dataclasses.replace(security, acl=dataclasses.replace(acl, roles=roles))
+
+
+def _node_roles(data: Any, where: str) -> list[NodeRole]:
+    """The nodes of a pipeline file's raw YAML, as far as `with_roles` needs them."""
+    out = []
+    for i, item in enumerate(data if isinstance(data, list) else []):
+        if not isinstance(item, dict):
+            continue
+        node_id, service = item.get("id"), item.get("service")
+        writes = item.get("writes") or []
+        if not (isinstance(node_id, str) and isinstance(service, str)
+                and isinstance(writes, list) and all(isinstance(w, str) for w in writes)):
+            raise SecurityError(f"{where}[{i}]: a node needs an id, a service and a list "
+                                "of `writes:` key expressions for `acl.roles: nodes`")
+        out.append((_name(node_id, f"{where}[{i}].id"), _name(service, f"{where}[{i}]"),
+                    tuple(writes)))
+    return out
 
 
 def parse_security(data: Any, where: str = "security",
@@ -338,6 +392,7 @@ def load_security_file(path: str | Path) -> Security:
     if not isinstance(data, dict) or "security" not in data:
         raise SecurityError(f"{path}: no top-level `security:` section")
     security = parse_security(data["security"], f"{path}: security")
+    security = with_roles(security, _node_roles(data.get("nodes"), f"{path}: nodes"))
     return security.resolved(Path(path).resolve().parent)
 
 
@@ -395,11 +450,29 @@ def acl_config(security: Security) -> dict[str, Any]:
     subjects = [{"id": f"s-{n}", **{k: list(v) for k, v in
                                     acl.subjects.get(n, {"usernames": (n,)}).items()}}
                 for n in names]
-    rules: list[dict[str, Any]] = [{
-        "id": "stare-keys", "permission": "allow", "flows": ["ingress", "egress"],
-        "messages": list(ACL_MESSAGES), "key_exprs": _allowed_keys()}]
-    policies = [{"id": "p-stare-keys", "rules": ["stare-keys"],
-                 "subjects": [f"s-{n}" for n in names]}] if names else []
+    everyone = [f"s-{n}" for n in names]
+    if acl.roles is None:
+        rules: list[dict[str, Any]] = [{
+            "id": "stare-keys", "permission": "allow", "flows": ["ingress", "egress"],
+            "messages": list(ACL_MESSAGES), "key_exprs": _allowed_keys()}]
+        policies = [{"id": "p-stare-keys", "rules": ["stare-keys"],
+                     "subjects": everyone}] if names else []
+    else:  # sending is each role's own: the rest is everyone's
+        sending = [m for m in ACL_MESSAGES if m in _SENDING]
+        rules = [{"id": "stare-keys", "permission": "allow", "flows": ["egress"],
+                  "messages": list(ACL_MESSAGES), "key_exprs": _allowed_keys()},
+                 {"id": "stare-keys-in", "permission": "allow", "flows": ["ingress"],
+                  "messages": [m for m in ACL_MESSAGES if m not in _SENDING],
+                  "key_exprs": _allowed_keys()}]
+        policies = [{"id": "p-stare-keys", "rules": ["stare-keys", "stare-keys-in"],
+                     "subjects": everyone}] if names else []
+        for name, key_exprs in sorted(acl.roles.items()):
+            if name not in names:
+                continue
+            rules.append({"id": f"role-{name}", "permission": "allow", "flows": ["ingress"],
+                          "messages": sending, "key_exprs": list(key_exprs)})
+            policies.append({"id": f"p-role-{name}", "rules": [f"role-{name}"],
+                             "subjects": [f"s-{name}"]})
 
     def deny(rule_id: str, flow: str, messages: list[str], kind: str, allowed) -> None:
         others = [f"s-{n}" for n in names if n not in allowed]

@@ -85,6 +85,8 @@ class Service:
         self._fault = Fault.from_env(name)
         self.stamper = Stamper(f"{name}/{self.instance}")
         self.ledger = Ledger()  # under self._lock
+        #: key expressions listened to (`subscribe`, and the recorder's own), for the stats
+        self.subscribed: list[str] = []
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -131,7 +133,7 @@ class Service:
                          self.name, self.instance, left)
             if self._session is not None and self._announced:
                 try:
-                    self._publish_stats(final=True)  # the final counters
+                    self._publish_final_stats()
                 except Exception as exc:  # closing must go on whatever happens
                     log.warning("final stats not sent: %s", exc)
             for sub in self._subs:
@@ -194,6 +196,7 @@ class Service:
         sub.subscriber = self.session.declare_subscriber(
             key_expr, lambda sample: self._on_sample(sub, sample))
         self._subs.append(sub)
+        self.subscribed.append(key_expr)
 
     def _on_sample(self, sub: _Subscription, sample: zenoh.Sample) -> None:
         """Zenoh callback thread: decode, queue, never block, never raise."""
@@ -446,6 +449,7 @@ class Service:
             ledger = self.ledger
             losses, loss_streams = ledger.losses()
             sequenced, unsequenced = ledger.sequenced, ledger.unsequenced
+            seen = ledger.seen()
         extra["queued"] = float(len(self._inbox))
         return ServiceStats(
             camera_id=self.config.camera, service=self.name, instance=self.instance,
@@ -453,7 +457,17 @@ class Service:
             received=counts[0], published=counts[1], decode_errors=counts[2],
             dropped=counts[3], last_step=self.last_step, latency_ms_p50=p50,
             latency_ms_p99=p99, extra=extra, sequenced=sequenced, unsequenced=unsequenced,
-            losses=losses, loss_streams=loss_streams, final=final)
+            losses=losses, loss_streams=loss_streams, final=final,
+            sent=self.stamper.sent(), seen=seen, subscribed=self.subscribed[:256])
 
-    def _publish_stats(self, final: bool = False) -> None:
-        self._put(self._stats_key, self.stats(final))
+    def _publish_stats(self) -> None:
+        self._put(self._stats_key, self.stats())
+
+    def _publish_final_stats(self) -> None:
+        """The last counters, the ones that prove what this process received: reliably and
+        at once (periodic stats are best effort, batched, and a put just before the
+        session closes may not leave)."""
+        msg = self._stamped(self._stats_key, self.stats(final=True))
+        self.session.put(self._stats_key, codec.encode(msg),
+                         congestion_control=zenoh.CongestionControl.BLOCK,
+                         priority=zenoh.Priority.DATA_LOW, express=True)
