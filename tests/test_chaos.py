@@ -34,6 +34,7 @@ from stare.schemas import codec, keys
 from stare.schemas.messages import BeliefsDone, StepTracks, TrackBox, TrackEnded
 
 STALL_S = 4.0  # twice the lease
+FREEZE_S = 5.0  # with the 2 s before it is noticed: past the lease and the hang timeout
 
 
 @pytest.fixture(scope="module")
@@ -120,3 +121,43 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     assert others == [], report
     results = {t: (m.best, m.n_steps, m.n_observed) for t, m in ended.items()}
     assert results == _reference(clip_dir)
+
+
+def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(clip_dir, tmp_path):
+    """The router SIGSTOPped past both the lease and the hang timeout, then SIGCONTed: the
+    launcher says the router is unreachable and kills nobody; the sessions come back and
+    the run goes on to its end of stream (into the same recording); the report gives the
+    silence and what the consumers counted lost."""
+    from stare.services.runtime.config import SessionConfig
+    from stare.services.runtime.session import open_session
+
+    run = Run(tmp_path, pipeline(tmp_path, clip_dir, step_timeout=3.0), "--hang-timeout", "3")
+    done: set[int] = set()
+    try:
+        endpoint = run.endpoint()
+        with open_session(SessionConfig(connect=(endpoint,), connect_timeout=5.0)) as s:
+            sub = s.declare_subscriber(keys.beliefs_done(CAMERA), lambda x: done.add(
+                codec.decode(x.payload, BeliefsDone).step))
+            wait_for(lambda: max(done, default=-1) >= 10, 90, "the BeliefsDone of step 10")
+            sub.undeclare()
+        router = run.pid("router")
+        os.kill(router, signal.SIGSTOP)
+        try:
+            wait_for(lambda: "the router is unreachable" in run.text, 30,
+                     "the launcher noticing the silence")
+            time.sleep(FREEZE_S)  # the fault itself: past the lease and the hang timeout
+        finally:
+            os.kill(router, signal.SIGCONT)
+        rc = run.wait(180)
+    finally:
+        run.close()
+    text = run.text
+    report = run.report()
+    assert "alive but hung" not in text and "exit(s)" not in text, text
+    assert "heartbeats are back after" in text, text
+    assert "annotations finished: end of stream" in text, text
+    silence = [line for line in report if line.startswith("router unreachable")]
+    assert len(silence) == 1 and "1 time(s)" in silence[0], report
+    assert len(list((tmp_path / "rec").glob("*.mcap"))) == 1  # no restart, no second file
+    lost = [line for line in report if " missed " in line or "received" in line]
+    assert (rc == 3) == bool(lost), (rc, report)
