@@ -32,7 +32,7 @@ services:
   ingest:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "stare.services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--start-timeout", "60.0", "--max-ahead", "2", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--wait-for", "recorder", "--start-timeout", "60.0", "--max-ahead", "2", "--camera", "cam0"]
 
   tracker:
     <<: *service
@@ -67,6 +67,12 @@ services:
     volumes:
       - ./models:/app/models:ro
     command: ["python", "-m", "stare.services.parser", "--connect", "tcp/router:7447", "--grammars", "/app/pipelines/virat/grammars", "--shard", "1/2", "--prune", "1e-12", "--max-states", "64", "--confusion-file", "/app/models/svm-synthetic/confusion.csv", "--camera", "cam0"]
+
+  recorder:
+    <<: *service
+    volumes:
+      - ./out:/app/out
+    command: ["python", "-m", "stare.services.recorder", "--connect", "tcp/router:7447", "--out", "out/pixels", "--instance", "recorder-cam0", "--keys", "stare/cam0/tracks", "--keys", "stare/cam0/attention", "--keys", "stare/cam0/actions/*", "--keys", "stare/cam0/belief/*", "--keys", "stare/cam0/ended", "--keys", "stare/cam0/beliefs-done", "--keys", "stare/cam0/preview", "--keys", "stare/cam0/crops/*", "--keys", "stare/@stats/*/*", "--keys", "stare/@heartbeat/*/*", "--queue-droppable", "1024", "--camera", "cam0"]
 
   viewer:  # not a pipeline node: an optional observer (profile "viewer")
     <<: *service

@@ -40,7 +40,7 @@ nodes:
       preview_quality: 95
       frames: shm
       frames_every: 1
-      wait_for: [tracker, eptz, detector, parser, attention]
+      wait_for: [tracker, eptz, detector, parser, attention, recorder]
       start_timeout: 60.0
       max_ahead: 2
     writes:
@@ -135,3 +135,21 @@ nodes:
       - stare/cam0/belief/*
       - stare/cam0/ended
       - stare/cam0/beliefs-done
+
+  # Everything but the full frames (83 MB/s of raw pixels): the previews and crops are
+  # what a replay feeds the tracker and the detector. Every message is numbered by its
+  # publisher, so the recorder's last stats and the launcher's report say exactly which
+  # previews, crops or decisions the recording misses, if any (docs/operations.md).
+  - id: recorder
+    service: recorder
+    parameters:
+      out: out/pixels
+      instance: recorder-cam0
+      keys: [stare/cam0/tracks, stare/cam0/attention, stare/cam0/actions/*,
+             stare/cam0/belief/*, stare/cam0/ended, stare/cam0/beliefs-done,
+             stare/cam0/preview, stare/cam0/crops/*, "stare/@stats/*/*",
+             "stare/@heartbeat/*/*"]
+      queue_droppable: 1024
+    reads:
+      - stare/cam0/preview
+      - stare/cam0/crops/*

@@ -158,7 +158,7 @@ class FramePublisher:
         self._publisher = svc.session.declare_publisher(self.key, **options)
 
     def publish(self, msg: Image) -> None:
-        payload = codec.encode(msg)
+        payload = codec.encode(self.svc.stamp(self.key, msg))
         if self.mode == "shm":
             buffer = self._shm_buffer(len(payload))
             if buffer is not None:

@@ -107,8 +107,10 @@ class Launcher:
         self.progress = None  # launcher_watch.Progress once the router is up
         self.outages: list[float] = []
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
-        self.unreachable: list[float] = []  # silences of every node at once, seconds
-        self._silent_since: float | None = None  # every node silent since (monotonic)
+        from stare.services.launcher_watch import Silence
+
+        self.silence = Silence(min(ALL_SILENT_S, hang_timeout / 2) if hang_timeout
+                               else ALL_SILENT_S)
         self.router_port = 0
         self._closing = False
         self._watch_thread: threading.Thread | None = None
@@ -305,45 +307,24 @@ class Launcher:
         self.say("launcher", f"the router exited with {rc}; restart in {delay:g} s")
         return None
 
-    @property
-    def _all_silent_s(self) -> float:
-        """How long a silence of every node means the router is unreachable: below the
-        hang timeout, so that a frozen router is noticed before any node counts as hung."""
-        return min(ALL_SILENT_S, self.hang_timeout / 2) if self.hang_timeout else ALL_SILENT_S
-
     def _outage_tick(self, now: float) -> None:
-        """Every node silent at once is the router (or the network) gone, not every node
-        hung: hang checks pause until a heartbeat comes back, and the silence is reported
-        (see the module docstring)."""
+        """`launcher_watch.Silence`: every node silent at once is the router gone."""
         if self.progress is None:
-            return
-        newest = self.progress.newest_beat
-        if self._silent_since is not None:
-            if newest is not None and newest > self._silent_since:
-                silence = now - self._silent_since
-                self.unreachable.append(silence)
-                self._silent_since = None
-                self._watch_from = now
-                self.say("launcher", f"heartbeats are back after {silence:.1f} s of silence "
-                                     "from every node: resuming hang checks")
             return
         armed = sum(1 for r in self.nodes.values() if r.proc is not None
                     and r.proc.poll() is None and self.progress.beat(r.proc.pid) is not None)
-        if armed >= 2 and newest is not None and now - newest > self._all_silent_s:
-            self._silent_since = newest
-            self.say("launcher", f"no heartbeat from any of {armed} nodes for "
-                                 f"{now - newest:.1f} s: the router is unreachable (frozen "
-                                 "or cut off), not every node hung; waiting for it")
+        line = self.silence.tick(now, self.progress.newest_beat, armed)
+        if line is not None:
+            self.say("launcher", line)
+            if self.silence.since is None:  # it ended: hang checks count from now
+                self._watch_from = now
 
     def _check_hung(self, name: str, run: _Running, now: float) -> None:
         """SIGKILL a live node whose heartbeats stopped (it is then restarted) while
         others' still come."""
         router_down = self.router is not None and self.router.down_since is not None
         if (self.progress is None or router_down or run.proc is None
-                or self._silent_since is not None):
-            return
-        newest = self.progress.newest_beat
-        if newest is None or now - newest > self._all_silent_s:
+                or not self.silence.others_beat(now, self.progress.newest_beat)):
             return  # nobody's heartbeats come: `_outage_tick` decides
         beat = self.progress.beat(run.proc.pid)
         if beat is None:  # not armed before the first heartbeat: start-up is not timed
@@ -370,40 +351,25 @@ class Launcher:
             lost.append(f"router: {len(self.outages)} restart(s), outage "
                         + ", ".join(f"{o:.1f} s" for o in self.outages)
                         + ": messages published meanwhile were lost")
-        if self.unreachable or self._silent_since is not None:
-            silences = [*self.unreachable, *([time.monotonic() - self._silent_since]
-                                             if self._silent_since is not None else [])]
+        silences = self.silence.spans(time.monotonic())
+        if silences:
             lost.append(f"router unreachable (no heartbeat from any node) {len(silences)} "
                         "time(s), " + ", ".join(f"{o:.1f} s" for o in silences)
                         + ": what it cost is in the counts below")
-        counted: list[str] = []
-        unknown: list[str] = []
         if self.progress is None:
-            unknown.append("no watch of the router: nothing was counted")
+            counted, unknown, checked = [], ["no watch of the router: nothing was counted"], 0
         else:
-            from stare.services import launcher_report as lr
-            from stare.services.launcher_watch import recording_losses
+            from stare.services.launcher_report import counts
 
-            names = self._node_names()
-            self.progress.wait_final(set(names.values()))
-            # the final step's TrackEnded are still in flight (`_summary` reads them next)
-            self.progress.settle()
-            stats = self.progress.stats
-            counted += lr.loss_lines(stats)
-            counted += lr.tail_lines(stats)
-            counted += recording_losses(self.progress.recorder_stats.values())
-            tracks = self.progress.reinitialised_tracks()
+            pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
+            counted, unknown, checked, tracks = counts(self.progress, pids)
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
                             f"mid-track): {len(tracks)}: {ids}")
-            missing = set(lr.unproven(stats, names.values()))
-            unknown += [f"{node}: no final counts (it did not stop cleanly): what it "
-                        "missed is not known" for node, name in names.items()
-                        if name in missing]
             unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
-                        for node in self.nodes if node not in names]
-            checked = lr.checked_total(stats)
+                        for node in self.nodes if node not in pids
+                        or self.progress.beat(pids[node]) is None]
         if not (lost or counted or unknown):
             self.say("launcher", f"report: nothing lost ({checked} messages checked against "
                                  "their publishers' sequence numbers)")
@@ -411,15 +377,6 @@ class Launcher:
         for line in [*lost, *counted, *unknown]:
             self.say("launcher", f"report: {line}")
         return bool(counted)
-
-    def _node_names(self) -> dict[str, tuple[str, str]]:
-        """Node id -> (service, instance) of its last process, from its heartbeats."""
-        out = {}
-        for name, run in self.nodes.items():
-            beat = self.progress.beat(run.proc.pid) if run.proc is not None else None
-            if beat is not None:
-                out[name] = (beat.service, beat.instance)
-        return out
 
     def _summary(self) -> None:
         """What was recognised per track, and where the run's outputs are."""

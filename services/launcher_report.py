@@ -112,6 +112,28 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
     return lines
 
 
+def counts(progress, pids: Mapping[str, int]) -> tuple[list[str], list[str], int, list]:
+    """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
+    node was stopped, and node id -> the pid of its last process: (lines of counted
+    losses, lines of what is not known, messages checked, re-initialised tracks)."""
+    from stare.services.launcher_watch import recording_losses
+
+    names = {}
+    for node, pid in pids.items():
+        beat = progress.beat(pid)
+        if beat is not None:
+            names[node] = (beat.service, beat.instance)
+    progress.wait_final(set(names.values()))
+    progress.settle()  # the final step's TrackEnded may still be in flight
+    stats = progress.stats
+    counted = [*loss_lines(stats), *tail_lines(stats),
+               *recording_losses(progress.recorder_stats.values())]
+    missing = set(unproven(stats, names.values()))
+    unknown = [f"{node}: no final counts (it did not stop cleanly): what it missed is not "
+               "known" for node, name in names.items() if name in missing]
+    return counted, unknown, checked_total(stats), progress.reinitialised_tracks()
+
+
 def checked_total(stats: Mapping[Incarnation, ServiceStats]) -> int:
     """Messages checked against their sequence numbers, over every incarnation."""
     return sum(s.sequenced for s in stats.values())

@@ -137,6 +137,43 @@ class Progress:
         self._session.close()
 
 
+class Silence:
+    """No heartbeat from any of two or more live nodes for ``limit_s``: the router (or the
+    network) is unreachable, not every node hung (a frozen router, a cut cable). The
+    launcher then pauses its hang checks and waits; `spans` are the silences, for the
+    report."""
+
+    def __init__(self, limit_s: float) -> None:
+        self.limit_s = limit_s
+        self.since: float | None = None  # silent since (monotonic), while it lasts
+        self._ended: list[float] = []
+
+    def others_beat(self, now: float, newest: float | None) -> bool:
+        """Whether heartbeats still come from someone (only then can one node be hung)."""
+        return self.since is None and newest is not None and now - newest <= self.limit_s
+
+    def tick(self, now: float, newest: float | None, armed: int) -> str | None:
+        """Update from the newest heartbeat's arrival; a line to say when a silence
+        starts or ends."""
+        if self.since is not None:
+            if newest is not None and newest > self.since:
+                silence, self.since = now - self.since, None
+                self._ended.append(silence)
+                return (f"heartbeats are back after {silence:.1f} s of silence from every "
+                        "node: resuming hang checks")
+            return None
+        if armed >= 2 and newest is not None and now - newest > self.limit_s:
+            self.since = newest
+            return (f"no heartbeat from any of {armed} nodes for {now - newest:.1f} s: the "
+                    "router is unreachable (frozen or cut off), not every node hung; "
+                    "waiting for it")
+        return None
+
+    def spans(self, now: float) -> list[float]:
+        """Every silence so far, in seconds (one still going on included)."""
+        return [*self._ended, *([now - self.since] if self.since is not None else [])]
+
+
 def summary_lines(ended: Iterable[TrackEnded], limit: int = 20) -> list[str]:
     """What the run recognised: a count per best activity, then one line per track
     (its best activity and posterior, the observations it cost), the first ``limit``."""

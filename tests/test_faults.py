@@ -119,7 +119,9 @@ def test_a_killed_parser_is_restarted_and_its_tracks_are_marked_reinitialised(
         rc = proc.wait(30)
         reader.join(5)
         text = "".join(lines)
-        assert rc == 0, text
+        # the restarted parser missed the messages sent before it came: status 3, named
+        assert rc == 3, text
+        assert "report: parser/parser-cam0-0 (incarnation 2): missed" in text, text
         assert time.monotonic() - started < 40
         assert "parser exited with -9; restart in 0.5 s" in text, text
         assert "restarting parser (1/3)" in text, text

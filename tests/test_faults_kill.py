@@ -7,9 +7,10 @@ at the latest, the source moves on 2 s after a step). Once the loop has finished
 the test SIGKILLs one process, found in /proc as the launcher's child running that
 module. Every time: the launcher says what died and restarts it (the router on the same
 endpoint: the services' sessions reconnect), the loop resumes and the run ends with
-status 0 after the source's last step, and the final report says what was lost. For the
-parser: the tracks whose state died with it end ``reinitialised``, and the report lists
-them. For the router: the recorder keeps recording, losing only the outage.
+status 0 after the source's last step (3 when a consumer counted lost messages: a
+restarted consumer misses what was sent before it came), and the final report says what
+was lost. For the parser: the tracks whose state died with it end ``reinitialised``,
+and the report lists them. For the router: the recorder keeps recording, losing only the outage.
 """
 
 from __future__ import annotations
@@ -111,7 +112,13 @@ def test_sigkill_during_a_run(victim, clip_dir, tmp_path):
             proc.stdout.close()
     text = "".join(lines)
     print(f"{victim}: run ended {time.monotonic() - killed_at:.1f} s after the kill")
-    assert rc == 0, text
+    # status 3 exactly when a consumer counted lost messages (a restarted consumer misses
+    # what was sent before it came, a router restart what was sent meanwhile)
+    counted = [line for line in text.splitlines() if "report: " in line and (
+        " missed " in line or "received" in line or "refused" in line)]
+    assert rc == (3 if counted else 0), text
+    if victim not in ("annotations", "router"):
+        assert f"report: {victim}/" in text and " (incarnation 2): missed" in text, text
     assert "annotations finished: end of stream" in text, text
     if victim == "router":
         assert "the router exited with -9; restart in 0.5 s" in text, text

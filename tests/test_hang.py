@@ -64,7 +64,9 @@ def test_a_hung_parser_is_detected_by_its_heartbeats_and_restarted(
         rc = proc.wait(60)
         reader.join(5)
         text = "".join(lines)
-        assert rc == 0, text
+        # the restarted parser missed the messages sent before it came: status 3, named
+        assert rc == 3, text
+        assert "report: parser/parser-cam0-0 (incarnation 2): missed" in text, text
         wait_for(lambda: n_steps - 1 in done, 5, "the BeliefsDone of the last step")
     finally:
         stop_process(proc)

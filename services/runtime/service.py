@@ -307,6 +307,11 @@ class Service:
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
         publisher.put(codec.encode(self._stamped(stream, msg)))
 
+    def stamp(self, key: str, msg: Message) -> Message:
+        """``msg`` with this publisher's next `Origin` for ``key``'s stream, for a message
+        sent by other means than `publish` (the ingest's shared-memory frames)."""
+        return self._stamped(keys.stream(key), msg)
+
     def _stamped(self, stream: str, msg: Message) -> Message:
         """``msg`` with this publisher's next `Origin` for ``stream``, set in place (a
         frozen Struct's copy would run its checks again: 3 us against 0.1 us)."""

@@ -1,0 +1,83 @@
+"""The end-to-end accounting in one process: `Origin` stamps, the consumer's `Ledger`, the
+launcher's report lines (services/runtime/accounting.py, services/launcher_report.py)."""
+
+from __future__ import annotations
+
+from stare.schemas import codec, keys
+from stare.schemas.messages import Origin, ServiceStats, StepTracks, StreamSeen
+from stare.services import launcher_report as lr
+from stare.services.runtime.accounting import Ledger, Stamper, checked
+
+
+def _o(seq: int, epoch: int = 1, publisher: str = "annotations/a") -> Origin:
+    return Origin(publisher, epoch, seq)
+
+
+def test_per_track_keys_are_one_stream_and_telemetry_is_not_checked():
+    assert keys.stream(keys.belief("cam0", 7)) == keys.belief_all("cam0")
+    assert keys.stream(keys.tracks("cam0")) == keys.tracks("cam0")
+    assert keys.stream(keys.stats("belief", "12")) == keys.stats("belief", "12")
+    assert not checked(keys.heartbeat("parser", "p")) and checked(keys.tracks("cam0"))
+
+
+def test_the_stamper_numbers_each_stream_from_zero():
+    stamper = Stamper("parser/p", epoch=5)
+    got = [stamper.stamp(s) for s in ("a", "a", "b", "a")]
+    assert [(o.seq, o.epoch, o.publisher) for o in got] == [
+        (0, 5, "parser/p"), (1, 5, "parser/p"), (0, 5, "parser/p"), (2, 5, "parser/p")]
+    assert stamper.sent() == {"a": 3, "b": 1}
+
+
+def test_the_origin_travels_in_the_message_and_old_messages_have_none():
+    msg = StepTracks(camera_id="c", step=0, t_ns=0, frame_start=0, frame_end=1, tracks=[],
+                     origin=_o(3))
+    assert codec.decode(codec.encode(msg), StepTracks).origin == _o(3)
+    old = {"camera_id": "c", "step": 0, "t_ns": 0, "frame_start": 0, "frame_end": 1,
+           "tracks": []}
+    assert codec.from_builtins(old, StepTracks).origin is None
+
+
+def test_the_ledger_counts_gaps_late_joins_duplicates_restarts_and_refusals():
+    ledger = Ledger()
+    s = "stare/c/tracks"
+    missing = [ledger.check(s, _o(n), step=n) for n in (2, 3, 7, 7, 5, 8)]
+    assert missing == [2, 0, 3, 0, 0, 0]
+    assert ledger.check(s, _o(0, epoch=2)) == 0  # restarted: its own stream from 0
+    assert ledger.check(s, _o(9, epoch=1)) == 0  # a straggler of the old epoch
+    assert ledger.check(s, _o(2, epoch=2)) == 1
+    assert ledger.check(s, None) == 0
+    ledger.refuse(s, None, "foreign", step=100)
+    (loss, unknown), n = ledger.losses()
+    assert n == 2 and ledger.sequenced == 9 and ledger.unsequenced == 1
+    assert (loss.stream, loss.publisher, loss.missed, loss.gaps, loss.joined_at,
+            loss.duplicates, loss.step) == (s, "annotations/a", 6, 3, 2, 3, 7)
+    assert (unknown.publisher, unknown.refused, unknown.step) == ("unknown", {"foreign": 1}, 100)
+    assert ledger.seen() == [StreamSeen(s, "annotations/a", 2, 3)]
+
+
+def _stats(service: str, epoch: int, **fields) -> tuple[tuple, ServiceStats]:
+    msg = ServiceStats(camera_id="c", service=service, instance=service, t_ns=0,
+                       uptime_s=1.0, origin=Origin(f"{service}/{service}", epoch, 0), **fields)
+    return (service, service, epoch), msg
+
+
+def test_the_report_names_gaps_lost_tails_and_unproven_services():
+    ledger = Ledger()
+    ledger.check("stare/c/tracks", _o(0, publisher="src/src"))
+    ledger.check("stare/c/tracks", _o(4, publisher="src/src"), step=4)
+    losses, n = ledger.losses()
+    stats = dict([
+        _stats("src", 1, sent={"stare/c/tracks": 9}, final=True),
+        _stats("rec", 1, losses=losses, loss_streams=n, seen=ledger.seen(),
+               subscribed=["stare/**"], final=True),
+        _stats("viewer", 1, subscribed=["stare/c/tracks"]),
+    ])
+    lines = lr.loss_lines(stats)
+    assert len(lines) == 1 and lines[0].startswith(
+        "rec/rec: missed 3 message(s) in 1 gap(s) of stare/c/tracks from src/src, noticed ")
+    assert lines[0].endswith(" UTC, the last before step 4")
+    assert lr.tail_lines(stats) == [
+        "rec/rec: never received the last 4 of 9 message(s) of stare/c/tracks from src/src",
+        "viewer/viewer: received none of the 9 message(s) of stare/c/tracks from src/src"]
+    assert lr.unproven(stats, [("rec", "rec"), ("viewer", "viewer"), ("gone", "gone")]) == [
+        ("gone", "gone"), ("viewer", "viewer")]
