@@ -362,7 +362,8 @@ class Launcher:
             from stare.services.launcher_report import counts
 
             pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
-            counted, unknown, checked, tracks = counts(self.progress, pids)
+            finished = [n for n, r in self.nodes.items() if r.done]
+            counted, unknown, checked, tracks = counts(self.progress, pids, finished)
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "

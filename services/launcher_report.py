@@ -85,16 +85,22 @@ def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats
     return out
 
 
-def tail_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
+def tail_lines(stats: Mapping[Incarnation, ServiceStats],
+               finished: Iterable[tuple[str, str]] = ()) -> list[str]:
     """What never reached a consumer at the end of a stream (no later message showed it
     as a gap): for the newest incarnation of every consumer and of every publisher, each
     stream the publisher sent on that the consumer subscribes to, against how far the
-    consumer got in it (`ServiceStats.sent`, ``seen``, ``subscribed``)."""
+    consumer got in it (`ServiceStats.sent`, ``seen``, ``subscribed``). Consumers in
+    ``finished`` (service, instance) ended by themselves (exit 0: their input was done)
+    and are not expected to have received what came after."""
     from stare.services.pipeline import keys_intersect
 
     newest = _newest(stats)
+    done = {f"{service}/{instance}" for service, instance in finished}
     lines = []
     for who, consumer in sorted(newest.items()):
+        if who in done:
+            continue
         seen = {(x.stream, x.publisher): x for x in consumer.seen}
         for publisher, sender in sorted(newest.items()):
             if publisher == who or sender.origin is None:
@@ -112,10 +118,12 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
     return lines
 
 
-def counts(progress, pids: Mapping[str, int]) -> tuple[list[str], list[str], int, list]:
+def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
+           ) -> tuple[list[str], list[str], int, list]:
     """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
-    node was stopped, and node id -> the pid of its last process: (lines of counted
-    losses, lines of what is not known, messages checked, re-initialised tracks)."""
+    node was stopped, node id -> the pid of its last process, and the nodes that exited 0
+    by themselves: (lines of counted losses, lines of what is not known, messages
+    checked, re-initialised tracks)."""
     from stare.services.launcher_watch import recording_losses
 
     names = {}
@@ -126,7 +134,8 @@ def counts(progress, pids: Mapping[str, int]) -> tuple[list[str], list[str], int
     progress.wait_final(set(names.values()))
     progress.settle()  # the final step's TrackEnded may still be in flight
     stats = progress.stats
-    counted = [*loss_lines(stats), *tail_lines(stats),
+    ended = [names[node] for node in finished if node in names]
+    counted = [*loss_lines(stats), *tail_lines(stats, ended),
                *recording_losses(progress.recorder_stats.values())]
     missing = set(unproven(stats, names.values()))
     unknown = [f"{node}: no final counts (it did not stop cleanly): what it missed is not "

@@ -79,5 +79,6 @@ def test_the_report_names_gaps_lost_tails_and_unproven_services():
     assert lr.tail_lines(stats) == [
         "rec/rec: never received the last 4 of 9 message(s) of stare/c/tracks from src/src",
         "viewer/viewer: received none of the 9 message(s) of stare/c/tracks from src/src"]
+    assert lr.tail_lines(stats, [("viewer", "viewer")]) == lr.tail_lines(stats)[:1]
     assert lr.unproven(stats, [("rec", "rec"), ("viewer", "viewer"), ("gone", "gone")]) == [
         ("gone", "gone"), ("viewer", "viewer")]

@@ -10,6 +10,7 @@
     stare bench recording [--quick] [--repeat R] [--case tracks|frames] [--json OUT]
     stare bench frontend [--quick] [--repeat R] [--json OUT]
     stare bench detector [--quick] [--repeat R] [--json OUT]
+    stare bench accounting [--quick] [--repeat R] [--json OUT]
 
 The benchmarks live in the repository's ``benchmarks`` package (not part of
 the installed ``stare`` package), e.g. ``benchmarks/bench_parser.py`` for
@@ -30,7 +31,8 @@ from types import ModuleType
 from stare.cli.args import positive_float, positive_int
 
 PROG = "stare bench"
-SUITES = ("parser", "loop", "soak", "synth", "recording", "frontend", "detector")
+SUITES = ("parser", "loop", "soak", "synth", "recording", "frontend", "detector",
+          "accounting")
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -104,9 +106,10 @@ def run(args: argparse.Namespace) -> int:
             if args.tracks is not None or args.steps is not None or args.case is not None:
                 raise ValueError("--tracks, --steps and --case are not options of frontend")
             suite.run(quick=args.quick, repeat=args.repeat, json_path=args.json)
-        elif args.suite == "detector":  # CPU per detector call on ePTZ crops
+        elif args.suite in ("detector", "accounting"):  # CPU per call, in-process
             if args.tracks is not None or args.steps is not None or args.case is not None:
-                raise ValueError("--tracks, --steps and --case are not options of detector")
+                raise ValueError(f"--tracks, --steps and --case are not options of "
+                                 f"{args.suite}")
             suite.run(quick=args.quick, repeat=args.repeat, json_path=args.json)
         elif args.suite == "synth":  # rendering speed of `stare synth`, one core
             suite.run(quick=args.quick, json_path=args.json, budget=args.budget)
