@@ -46,6 +46,15 @@ def clip_dir(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def short_clip(tmp_path_factory) -> Path:
+    from stare.synth.annotations import make_annotation_set
+
+    out = tmp_path_factory.mktemp("short")
+    make_annotation_set(out, 1, people_at_once=3, seconds=20.0, seed=0)
+    return out
+
+
 def _forged(step: int) -> bytes:
     return codec.encode(StepTracks(camera_id=CAMERA, step=step, t_ns=time.time_ns(),
                                    frame_start=0, frame_end=15,
@@ -123,7 +132,7 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     assert results == _reference(clip_dir)
 
 
-def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(clip_dir, tmp_path):
+def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_clip, tmp_path):
     """The router SIGSTOPped past both the lease and the hang timeout, then SIGCONTed: the
     launcher says the router is unreachable and kills nobody; the sessions come back and
     the run goes on to its end of stream (into the same recording); the report gives the
@@ -131,7 +140,7 @@ def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(clip_dir
     from stare.services.runtime.config import SessionConfig
     from stare.services.runtime.session import open_session
 
-    run = Run(tmp_path, pipeline(tmp_path, clip_dir, step_timeout=3.0), "--hang-timeout", "3")
+    run = Run(tmp_path, pipeline(tmp_path, short_clip, step_timeout=3.0), "--hang-timeout", "3")
     done: set[int] = set()
     try:
         endpoint = run.endpoint()

@@ -168,7 +168,8 @@ def test_the_pixel_pipeline_file_is_complete():
     assert check_keys(pipeline) == []
     check_parameters(pipeline)
     services = {n.service for n in pipeline.nodes}
-    assert services == {"ingest", "tracker", "eptz", "detector", "parser", "attention"}
+    assert services == {"ingest", "tracker", "eptz", "detector", "parser", "attention",
+                        "recorder"}
     written = {key: n.id for n in pipeline.nodes for key in n.writes}
     assert written["stare/cam0/crops/*"] == "eptz"
     assert written["stare/cam0/actions/*"] == "detector"
@@ -177,7 +178,7 @@ def test_the_pixel_pipeline_file_is_complete():
 
 
 def test_the_pixel_pipeline_runs_from_video_to_likelihoods_without_losing_crops(
-        router, zsession):  # noqa: F811
+        router, zsession, tmp_path):  # noqa: F811
     """Every node its own process, in lockstep, with the detector slowed down (the test
     hook sleeps 80 ms before each message, 1.2 s per observed step of 15 crops, so the
     loop lags the real-time video; without --max-ahead 8 chosen windows lose their frames
@@ -205,7 +206,8 @@ def test_the_pixel_pipeline_runs_from_video_to_likelihoods_without_losing_crops(
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "stare", "run", str(PIPELINE), "--connect", router,
-             "--set", "ingest.source=synth:seed=2,seconds=8,size=1280x720,fps=30"],
+             "--set", "ingest.source=synth:seed=2,seconds=8,size=1280x720,fps=30",
+             "--set", f"recorder.out={tmp_path / 'rec'}"],
             cwd=ROOT, env=child_env(STARE_FAULT="detector:delay_ms:80"),
             capture_output=True, text=True, timeout=240)
         time.sleep(0.5)  # the final stats

@@ -2,9 +2,11 @@
 access control. A service shell imports `stare.services.runtime.shell`.
 
 Modules: `shell` (`Service`, `run_service`, `run_program`, logging: the entry points),
-`service` (the `Service` class), `config` (settings from defaults, YAML, environment and
-flags), `session` (opening sessions, publisher QoS), `loop` (bounded inboxes, latency,
-log limits), `parts` (subscriptions, timers), `security` (access control).
+`service` (the `Service` class), `telemetry` (its heartbeats, stats and accounting),
+`accounting` (sequence numbers and what each consumer missed), `config` (settings from
+defaults, YAML, environment and flags), `session` (opening sessions, publisher QoS),
+`loop` (bounded inboxes, latency, log limits), `parts` (subscriptions, timers),
+`security` (access control).
 
 Imports nothing itself, so reading a config (`config`) does not load zenoh.
 """

@@ -1,26 +1,25 @@
 """`Service`: one instance on the Zenoh network (behaviour: see the
 `stare.services.runtime.shell` docstring).
 
-The class alone fills this module; `stare.services.runtime.shell` re-exports it with the
-entry points.
+The class fills this module, its heartbeats, stats and accounting the mixin
+`stare.services.runtime.telemetry.Telemetry`; `stare.services.runtime.shell` re-exports it
+with the entry points.
 """
 
 from __future__ import annotations
 
 import collections
 import logging
-import os
 import signal
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
-import msgspec
 import zenoh
 
 from stare.schemas import codec, keys
-from stare.schemas.messages import Heartbeat, Message, Origin, ServiceStats
+from stare.schemas.messages import Message
 from stare.services.runtime.accounting import Ledger, Stamper, checked
 from stare.services.runtime.config import ServiceConfig, describe
 from stare.services.runtime.loop import FAULT_ENV, Fault, Inbox, LatencyWindow, RateLimitedLog
@@ -34,6 +33,7 @@ from stare.services.runtime.parts import (
     _undeclare,
 )
 from stare.services.runtime.session import open_session, publisher_options
+from stare.services.runtime.telemetry import Telemetry
 
 log = logging.getLogger("stare.services.runtime")
 
@@ -44,7 +44,7 @@ MAX_PUBLISHERS = 256
 _LOG_EVERY_S = 10.0
 
 
-class Service:
+class Service(Telemetry):
     """One service instance on the Zenoh network; use as a context manager.
 
     ``session`` may be passed in (tests, embedding): it is then not closed here.
@@ -241,34 +241,6 @@ class Service:
                           "%s/%s: error in subscriber callback of %s", self.name,
                           self.instance, sub.key_expr, exc_info=True)
 
-    def account(self, key: str, origin: Origin | None, step: int | None = None) -> int:
-        """The `Ledger` check of one message received on ``key`` (done for every
-        subscription; the recorder, which reads raw samples, calls it itself); a gap is
-        logged, rate-limited. The number of messages found missing before it."""
-        stream = keys.stream(key)
-        with self._lock:
-            missing = self.ledger.check(stream, origin, step)
-        if missing:
-            self._limited((stream, "gap"), logging.ERROR,
-                          "%s/%s: MISSED %d message(s) of %s from %s (seq %d..%d, before "
-                          "step %s): resynchronised on the next one", self.name,
-                          self.instance, missing, stream, origin.publisher,
-                          origin.seq - missing, origin.seq - 1, step)
-        return missing
-
-    def refuse(self, key: str, msg: Message, reason: str, why: str = "") -> None:
-        """Count ``msg`` (received on ``key``) as refused for ``reason`` (a handler would
-        not take it: a step far off its stream's clock, a foreign source), per publisher
-        in `ServiceStats.losses`; logged with ``why``, rate-limited per stream and reason."""
-        stream = keys.stream(key)
-        step = getattr(msg, "step", None)
-        with self._lock:
-            self.ledger.refuse(stream, msg.origin, reason, step)
-        who = msg.origin.publisher if msg.origin is not None else "a publisher without origin"
-        self._limited((stream, reason), logging.WARNING, "%s/%s: refused a message of %s "
-                      "from %s (%s, step %s)%s", self.name, self.instance, stream, who,
-                      reason, step, f": {why}" if why else "")
-
     def _bump(self, name: str, n: float = 1) -> None:
         self.extra[name] = self.extra.get(name, 0) + n
 
@@ -306,17 +278,6 @@ class Service:
         if expected is not None and not isinstance(msg, expected):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
         publisher.put(codec.encode(self._stamped(stream, msg)))
-
-    def stamp(self, key: str, msg: Message) -> Message:
-        """``msg`` with this publisher's next `Origin` for ``key``'s stream, for a message
-        sent by other means than `publish` (the ingest's shared-memory frames)."""
-        return self._stamped(keys.stream(key), msg)
-
-    def _stamped(self, stream: str, msg: Message) -> Message:
-        """``msg`` with this publisher's next `Origin` for ``stream``, set in place (a
-        frozen Struct's copy would run its checks again: 3 us against 0.1 us)."""
-        msgspec.structs.force_setattr(msg, "origin", self.stamper.stamp(stream))
-        return msg
 
     def _put_per_track(self, key: str, kind: keys.Kind, msg: Message) -> None:
         expected = keys.MESSAGE_TYPE[kind]
@@ -437,42 +398,3 @@ class Service:
         self._latency.add((time.monotonic() - arrived) * 1000.0)
         if self._fault is not None:
             self._fault_after_step()
-
-    # --- heartbeats and stats -----------------------------------------------------------
-
-    def _publish_heartbeat(self) -> None:
-        self._put(self._heartbeat_key, Heartbeat(
-            service=self.name, instance=self.instance, t_ns=time.time_ns(), pid=os.getpid(),
-            step=self.last_step))
-
-    def stats(self, final: bool = False) -> ServiceStats:
-        """A snapshot of the counters, as published (``final``: the last, at close)."""
-        p50, p99 = self._latency.percentiles()
-        with self._lock:
-            extra = {k: float(v) for k, v in self.extra.items()}
-            counts = (self.received, self.published, self.decode_errors, self.dropped)
-            ledger = self.ledger
-            losses, loss_streams = ledger.losses()
-            sequenced, unsequenced = ledger.sequenced, ledger.unsequenced
-            seen = ledger.seen()
-        extra["queued"] = float(len(self._inbox))
-        return ServiceStats(
-            camera_id=self.config.camera, service=self.name, instance=self.instance,
-            t_ns=time.time_ns(), uptime_s=time.monotonic() - self._started,
-            received=counts[0], published=counts[1], decode_errors=counts[2],
-            dropped=counts[3], last_step=self.last_step, latency_ms_p50=p50,
-            latency_ms_p99=p99, extra=extra, sequenced=sequenced, unsequenced=unsequenced,
-            losses=losses, loss_streams=loss_streams, final=final,
-            sent=self.stamper.sent(), seen=seen, subscribed=self.subscribed[:256])
-
-    def _publish_stats(self) -> None:
-        self._put(self._stats_key, self.stats())
-
-    def _publish_final_stats(self) -> None:
-        """The last counters, the ones that prove what this process received: reliably and
-        at once (periodic stats are best effort, batched, and a put just before the
-        session closes may not leave)."""
-        msg = self._stamped(self._stats_key, self.stats(final=True))
-        self.session.put(self._stats_key, codec.encode(msg),
-                         congestion_control=zenoh.CongestionControl.BLOCK,
-                         priority=zenoh.Priority.DATA_LOW, express=True)
