@@ -118,12 +118,35 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
     return lines
 
 
+def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str], list[str]]:
+    """Messages that reached a service but were never handled, per incarnation: (those a
+    full reliable queue refused: lost; those its droppable queues dropped by design, the
+    oldest first, and payloads that did not decode: noted, not counted as lost)."""
+    lost, noted = [], []
+    for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        who = f"{service}/{instance}"
+        overflow = int(s.extra.get("overflow", 0))
+        if overflow:
+            lost.append(f"{who}: {overflow} message(s) refused by a full reliable queue "
+                        "(overflow): never handled")
+        kinds = ", ".join(f"{name.removeprefix('dropped_')} {int(n)}"
+                          for name, n in sorted(s.extra.items())
+                          if name.startswith("dropped_") and n)
+        if kinds:
+            noted.append(f"{who}: dropped the oldest of its droppable queues by design "
+                         f"({kinds}): never handled")
+        if s.decode_errors:
+            noted.append(f"{who}: {s.decode_errors} payload(s) that did not decode, dropped")
+    return lost, noted
+
+
 def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
            ) -> tuple[list[str], list[str], int, list]:
     """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
     node was stopped, node id -> the pid of its last process, and the nodes that exited 0
-    by themselves: (lines of counted losses, lines of what is not known, messages
-    checked, re-initialised tracks)."""
+    by themselves: (lines of counted losses, lines of what is noted or not known, which
+    rule out "nothing lost" but not the exit status, messages checked, re-initialised
+    tracks)."""
     from stare.services.launcher_watch import recording_losses
 
     names = {}
@@ -135,11 +158,12 @@ def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
     progress.settle()  # the final step's TrackEnded may still be in flight
     stats = progress.stats
     ended = [names[node] for node in finished if node in names]
-    counted = [*loss_lines(stats), *tail_lines(stats, ended),
+    dropped, noted = dropped_lines(stats)
+    counted = [*loss_lines(stats), *tail_lines(stats, ended), *dropped,
                *recording_losses(progress.recorder_stats.values())]
     missing = set(unproven(stats, names.values()))
-    unknown = [f"{node}: no final counts (it did not stop cleanly): what it missed is not "
-               "known" for node, name in names.items() if name in missing]
+    unknown = noted + [f"{node}: no final counts (it did not stop cleanly): what it missed "
+                       "is not known" for node, name in names.items() if name in missing]
     return counted, unknown, checked_total(stats), progress.reinitialised_tracks()
 
 

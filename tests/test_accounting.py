@@ -82,3 +82,27 @@ def test_the_report_names_gaps_lost_tails_and_unproven_services():
     assert lr.tail_lines(stats, [("viewer", "viewer")]) == lr.tail_lines(stats)[:1]
     assert lr.unproven(stats, [("rec", "rec"), ("viewer", "viewer"), ("gone", "gone")]) == [
         ("gone", "gone"), ("viewer", "viewer")]
+
+
+def test_the_report_names_queue_drops_and_undecodable_payloads():
+    stats = dict([_stats("viewer", 1, dropped=3, decode_errors=2,
+                         extra={"dropped_preview": 2.0, "overflow": 1.0}),
+                  _stats("parser", 1)])
+    assert lr.dropped_lines(stats) == (
+        ["viewer/viewer: 1 message(s) refused by a full reliable queue (overflow): never "
+         "handled"],
+        ["viewer/viewer: dropped the oldest of its droppable queues by design (preview 2): "
+         "never handled", "viewer/viewer: 2 payload(s) that did not decode, dropped"])
+
+
+def test_a_silence_of_every_node_is_the_router_not_hangs():
+    from stare.services.launcher_watch import Silence
+
+    silence = Silence(limit_s=2.0)
+    assert silence.tick(10.0, newest=9.0, armed=3) is None and silence.others_beat(10.0, 9.0)
+    assert silence.tick(12.0, newest=9.0, armed=1) is None  # one node: it may just be hung
+    assert "the router is unreachable" in silence.tick(12.0, newest=9.0, armed=3)
+    assert not silence.others_beat(12.5, 9.0) and silence.spans(13.0) == [4.0]
+    assert silence.tick(14.0, newest=9.0, armed=3) is None  # still silent
+    assert "heartbeats are back after 6.0 s" in silence.tick(15.0, newest=14.9, armed=3)
+    assert silence.others_beat(15.0, 14.9) and silence.spans(20.0) == [6.0]
