@@ -38,6 +38,8 @@ security:
       belief: [parser]
       track_ended: [parser]
       beliefs_done: [parser]
+    roles: nodes  # each node sends only on its `writes:` keys and its own service's
+                  # heartbeat, stats and liveliness keys (only the parser: beliefs)
 
 nodes:
   - id: annotations
