@@ -121,7 +121,8 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
 def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str], list[str]]:
     """Messages that reached a service but were never handled, per incarnation: (those a
     full reliable queue refused: lost; those its droppable queues dropped by design, the
-    oldest first, and payloads that did not decode: noted, not counted as lost)."""
+    oldest first, payloads that did not decode and messages without an `Origin`, which
+    cannot be checked: noted, not counted as lost)."""
     lost, noted = [], []
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
         who = f"{service}/{instance}"
@@ -137,6 +138,9 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
                          f"({kinds}): never handled")
         if s.decode_errors:
             noted.append(f"{who}: {s.decode_errors} payload(s) that did not decode, dropped")
+        if s.unsequenced:
+            noted.append(f"{who}: {s.unsequenced} message(s) without a sequence number (not "
+                         "sent by a stare service): not checked")
     return lost, noted
 
 

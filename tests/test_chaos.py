@@ -11,7 +11,8 @@ only, a 2 s Zenoh lease, a 120-step synthetic clip), during which the test
   messages silently: "nothing lost", status 0).
 
 Then: the run ends with status 3 (finished, lost messages); the parser and the attention
-each report the two forged messages refused as foreign, by publisher; for every stream
+each report the two forged messages refused as foreign, by publisher (and, with the
+recorder and the detector, as two messages without a sequence number); for every stream
 and publisher, what the recording holds plus what the report says the recorder lost is
 exactly what a session of the test (never stalled) received; nothing else is reported
 lost; and the tracks' final results equal
@@ -125,8 +126,13 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     assert lost, ("the stall lost nothing: it was not past the lease", report)
     assert {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent} == sent, (
         report, got, sent)
-    others = [line for line in report if not line.startswith("recorder/recorder: ")
-              and "(foreign)" not in line]
+    unchecked = [line for line in report if "without a sequence number" in line]
+    assert sorted(line.split(":")[0] for line in unchecked) == [
+        "attention/attention-cam0", "parser/parser-cam0-0", "recorder/recorder",
+        "simdetector/simdetector-cam0"], report
+    assert all(": 2 message(s) without" in line for line in unchecked), report
+    others = [line for line in report if not line.startswith("recorder/recorder: missed")
+              and "(foreign)" not in line and line not in unchecked]
     assert others == [], report
     results = {t: (m.best, m.n_steps, m.n_observed) for t, m in ended.items()}
     assert results == _reference(clip_dir)
