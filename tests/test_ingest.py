@@ -8,6 +8,7 @@ import threading
 import time
 
 import cv2
+import msgspec
 import numpy as np
 import pytest
 import zenoh_fixtures
@@ -184,6 +185,13 @@ class _FakeService:
     def count(self, name: str, n: float = 1) -> None:
         self.counts[name] = self.counts.get(name, 0) + n
 
+    def stamp(self, key, msg):
+        from stare.services.runtime.accounting import Stamper
+
+        self.stamper = getattr(self, "stamper", Stamper("ingest/test"))
+        msgspec.structs.force_setattr(msg, "origin", self.stamper.stamp(key))
+        return msg
+
 
 def test_frames_go_to_shared_memory_and_fall_back_to_plain_when_the_pool_is_full():
     from zenoh.shm import ZShmMut
@@ -201,3 +209,5 @@ def test_frames_go_to_shared_memory_and_fall_back_to_plain_when_the_pool_is_full
     assert svc.counts == {"frames_shm": 2, "shm_fallbacks": 1, "frames_plain": 1}
     assert codec.decode(bytes(svc.puts[0]), Image).data == image.tobytes()
     assert codec.decode(svc.puts[2], Image) == codec.decode(codec.encode(msgs[2]), Image)
+    # every frame numbered, shared memory or not
+    assert [codec.decode(bytes(p), Image).origin.seq for p in svc.puts] == [0, 1, 2]
