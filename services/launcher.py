@@ -109,7 +109,7 @@ class Launcher:
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
         from stare.services.launcher_watch import Silence
 
-        self.silence = Silence(min(ALL_SILENT_S, hang_timeout / 2) if hang_timeout
+        self.silence = Silence(min(ALL_SILENT_S, hang_timeout * 0.75) if hang_timeout
                                else ALL_SILENT_S)
         self.router_port = 0
         self._closing = False
