@@ -96,3 +96,10 @@ def test_a_detector_cannot_forge_beliefs_nor_the_parsers_heartbeat(secured):
     finally:
         for session in (forger, parser, receiver):
             session.close()
+
+
+def test_roles_name_their_only_value():
+    from stare.services.runtime.security import SecurityError, parse_security
+
+    with pytest.raises(SecurityError, match=r"acl\.roles: the only value is `nodes`"):
+        parse_security({"acl": {"roles": "everyone", "subjects": {"a": {"usernames": ["a"]}}}})
