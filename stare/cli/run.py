@@ -8,11 +8,10 @@
               [--max-restarts N]
 
 ``run`` starts a router on a free loopback port (or uses ``--connect``) and every node of
-the pipeline file as its own process (see `stare.services.launcher`); it exits 0 when the
-source has played its clip with nothing lost, 3 when it did but a consumer counted lost
-messages (the final report says which, where and when). Bad settings (an unknown node or
-parameter in ``--set``, a bad value) print one ``stare run: error: ...`` line and exit 2.
-zenoh is imported only when a command runs.
+the pipeline file as its own process (see `stare.services.launcher`); it exits 0 when the source
+has played its clip. Bad settings (an unknown node or parameter in ``--set``, a bad value)
+print one ``stare run: error: ...`` line and exit 2. zenoh is imported only when a
+command runs.
 """
 
 from __future__ import annotations
