@@ -107,6 +107,7 @@ class Launcher:
         self.progress = None  # launcher_watch.Progress once the router is up
         self.outages: list[float] = []
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
+        self._started_ns = time.time_ns()  # this run's processes have later epochs
         from stare.services.launcher_watch import Silence
 
         self.silence = Silence(min(ALL_SILENT_S, hang_timeout * 0.75) if hang_timeout
@@ -261,7 +262,7 @@ class Launcher:
         from stare.services.runtime.session import SessionError
 
         try:
-            progress = Progress(config)
+            progress = Progress(config, self._started_ns)
         except SessionError as exc:
             self.say("launcher", f"no hang detection or lost-track report (cannot watch "
                                  f"heartbeats): {exc}")

@@ -48,7 +48,10 @@ class Progress:
     loop) reads them: no Python callback runs on Zenoh's threads, so none can be caught
     half-way by the interpreter's exit."""
 
-    def __init__(self, config: SessionConfig) -> None:
+    def __init__(self, config: SessionConfig, since_ns: int = 0) -> None:
+        # stats of processes started before `since_ns` (a replayed recording's, another
+        # run's on a shared router) are not this run's: left out
+        self._since_ns = since_ns
         self._beats: dict[int, Beat] = {}
         self.newest_beat: float | None = None  # monotonic arrival of the newest, any pid
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
@@ -90,6 +93,8 @@ class Progress:
             except codec.DecodeError:
                 continue
             epoch = stats.origin.epoch if stats.origin is not None else 0
+            if epoch < self._since_ns:
+                continue
             self.stats[(stats.service, stats.instance, epoch)] = stats
             if stats.service == "recorder":
                 self.recorder_stats[stats.instance] = stats
