@@ -125,6 +125,8 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
     cannot be checked: noted, not counted as lost)."""
     lost, noted = [], []
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        if service == "recorder":  # its own queues: `launcher_watch.recording_losses`
+            continue
         who = f"{service}/{instance}"
         overflow = int(s.extra.get("overflow", 0))
         if overflow:
