@@ -125,17 +125,17 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
     cannot be checked: noted, not counted as lost)."""
     lost, noted = [], []
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
-        if service == "recorder":  # its own queues: `launcher_watch.recording_losses`
-            continue
         who = f"{service}/{instance}"
-        overflow = int(s.extra.get("overflow", 0))
+        # the recorder's own queues are in `launcher_watch.recording_losses`
+        queues = service != "recorder"
+        overflow = int(s.extra.get("overflow", 0)) if queues else 0
         if overflow:
             lost.append(f"{who}: {overflow} message(s) refused by a full reliable queue "
                         "(overflow): never handled")
         kinds = ", ".join(f"{name.removeprefix('dropped_')} {int(n)}"
                           for name, n in sorted(s.extra.items())
                           if name.startswith("dropped_") and n)
-        if kinds:
+        if kinds and queues:
             noted.append(f"{who}: dropped the oldest of its droppable queues by design "
                          f"({kinds}): never handled")
         if s.decode_errors:

@@ -87,14 +87,19 @@ def test_the_report_names_gaps_lost_tails_and_unproven_services():
 def test_the_report_names_queue_drops_and_undecodable_payloads():
     stats = dict([_stats("viewer", 1, dropped=3, decode_errors=2, unsequenced=4,
                          extra={"dropped_preview": 2.0, "overflow": 1.0}),
-                  _stats("parser", 1)])
-    assert lr.dropped_lines(stats) == (
-        ["viewer/viewer: 1 message(s) refused by a full reliable queue (overflow): never "
-         "handled"],
-        ["viewer/viewer: dropped the oldest of its droppable queues by design (preview 2): "
-         "never handled", "viewer/viewer: 2 payload(s) that did not decode, dropped",
-         "viewer/viewer: 4 message(s) without a sequence number (not sent by a stare "
-         "service): not checked"])
+                  _stats("parser", 1),
+                  _stats("recorder", 1, unsequenced=1, extra={"overflow": 5.0})])
+    lost, noted = lr.dropped_lines(stats)
+    assert lost == ["viewer/viewer: 1 message(s) refused by a full reliable queue "
+                    "(overflow): never handled"]  # the recorder's: in recording_losses
+    unchecked = "message(s) without a sequence number (not sent by a stare service): " \
+                "not checked"
+    assert noted == [
+        f"recorder/recorder: 1 {unchecked}",
+        "viewer/viewer: dropped the oldest of its droppable queues by design (preview 2): "
+        "never handled",
+        "viewer/viewer: 2 payload(s) that did not decode, dropped",
+        f"viewer/viewer: 4 {unchecked}"]
 
 
 def test_a_silence_of_every_node_is_the_router_not_hangs():
