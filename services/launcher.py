@@ -20,8 +20,9 @@
   or not, see `stare.services.runtime.shell`) has not arrived for ``hang_timeout`` s is SIGKILLed
   and restarted like a crashed one (logged with its last step). The watch starts at the
   node's first heartbeat (start-up, such as loading a clip, is not timed) and pauses
-  while the router is down. A node is hung only while other nodes' heartbeats still
-  come: when none has come from any of two or more live nodes for ``ALL_SILENT_S`` (a
+  while the router is down. A node is hung only when other nodes' heartbeats kept coming
+  for ``hang_timeout`` s after its last (so a pipeline of one node is never taken for
+  hung): when none has come from any of two or more live nodes for ``ALL_SILENT_S`` (a
   frozen router, a cut network), the launcher says the router is unreachable, kills
   nobody, waits for heartbeats to come back and reports the silence.
 * At the end (every node stopped first, so that each sends its final counts) a report
@@ -321,8 +322,8 @@ class Launcher:
                 self._watch_from = now
 
     def _check_hung(self, name: str, run: _Running, now: float) -> None:
-        """SIGKILL a live node whose heartbeats stopped (it is then restarted) while
-        others' still come."""
+        """SIGKILL a live node whose heartbeats stopped while others' kept coming (it is
+        then restarted)."""
         router_down = self.router is not None and self.router.down_since is not None
         if (self.progress is None or router_down or run.proc is None
                 or not self.silence.others_beat(now, self.progress.newest_beat)):
@@ -330,11 +331,14 @@ class Launcher:
         beat = self.progress.beat(run.proc.pid)
         if beat is None:  # not armed before the first heartbeat: start-up is not timed
             return
-        silent = now - max(beat.at, self._watch_from)
+        # Silence on the clock of the others' heartbeats: while the router is frozen none
+        # comes, so no node's silence grows and none is taken for hung.
+        silent = self.progress.newest_beat - max(beat.at, self._watch_from)
         if silent > self.hang_timeout:
             run.hangs += 1
             step = "none yet" if beat.step is None else beat.step
-            self.say("launcher", f"{name} is alive but hung: no heartbeat for {silent:.1f} s "
+            self.say("launcher", f"{name} is alive but hung: no heartbeat for "
+                                 f"{now - beat.at:.1f} s while the others' kept coming "
                                  f"(last step {step}); killing it")
             _signal_group(run.proc, signal.SIGKILL)
 
