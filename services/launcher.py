@@ -20,9 +20,18 @@
   or not, see `stare.services.runtime.shell`) has not arrived for ``hang_timeout`` s is SIGKILLed
   and restarted like a crashed one (logged with its last step). The watch starts at the
   node's first heartbeat (start-up, such as loading a clip, is not timed) and pauses
-  while the router is down.
-* At the end a report says what was lost: restarts and hangs per node, router outages,
-  and the tracks that ended ``reinitialised`` (their parser state was lost).
+  while the router is down. A node is hung only when other nodes' heartbeats kept coming
+  for ``hang_timeout`` s after its last (so a pipeline of one node is never taken for
+  hung): when none has come from any of two or more live nodes for ``ALL_SILENT_S`` (a
+  frozen router, a cut network), the launcher says the router is unreachable, kills
+  nobody, waits for heartbeats to come back and reports the silence.
+* At the end (every node stopped first, so that each sends its final counts) a report
+  says what was lost: restarts and hangs per node, router outages and silences, every
+  consumer's missed, doubled and refused messages per stream and publisher, with when
+  and up to which step (`stare.services.launcher_report`), and the tracks that ended
+  ``reinitialised`` (their parser state was lost). "nothing lost" only when every node's
+  final counts prove it; a run that reached its end of stream but lost messages exits
+  with status 3 (``LOST_STATUS``).
 * SIGINT/SIGTERM (and any other way out) stop everything: SIGTERM to every process, then
   SIGKILL to whatever is still running 4 s later, the router last; status 128 + signal.
 
@@ -51,6 +60,10 @@ ROUTER_GRACE_S = 1.0
 HANG_TIMEOUT_S = 60.0
 WATCH_CONNECT_S = 3.0
 POLL_S = 0.05
+#: No heartbeat from any node for this long: the router is unreachable (`_outage_tick`).
+ALL_SILENT_S = 4.0
+#: The exit status of a run that reached its end of stream but lost messages.
+LOST_STATUS = 3
 
 
 def free_port() -> int:
@@ -95,6 +108,11 @@ class Launcher:
         self.progress = None  # launcher_watch.Progress once the router is up
         self.outages: list[float] = []
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
+        self._started_ns = time.time_ns()  # this run's processes have later epochs
+        from stare.services.launcher_watch import Silence
+
+        self.silence = Silence(min(ALL_SILENT_S, hang_timeout * 0.75) if hang_timeout
+                               else ALL_SILENT_S)
         self.router_port = 0
         self._closing = False
         self._watch_thread: threading.Thread | None = None
@@ -167,8 +185,13 @@ class Launcher:
                 self.nodes[node.id] = run
                 self._start(run)
             status = self._supervise()
-            self._report()
+            self._stop_nodes()  # each sends its final counts as it stops
+            lost = self._report()
             self._summary()
+            if lost and status == 0:
+                self.say("launcher", "exit status 3: the run finished but lost messages "
+                                     "(see the report)")
+                return LOST_STATUS
             return status
         finally:
             self._stop_all()
@@ -240,7 +263,7 @@ class Launcher:
         from stare.services.runtime.session import SessionError
 
         try:
-            progress = Progress(config)
+            progress = Progress(config, self._started_ns)
         except SessionError as exc:
             self.say("launcher", f"no hang detection or lost-track report (cannot watch "
                                  f"heartbeats): {exc}")
@@ -286,24 +309,43 @@ class Launcher:
         self.say("launcher", f"the router exited with {rc}; restart in {delay:g} s")
         return None
 
-    def _check_hung(self, name: str, run: _Running, now: float) -> None:
-        """SIGKILL a live node whose heartbeats stopped (it is then restarted)."""
-        router_down = self.router is not None and self.router.down_since is not None
-        if self.progress is None or router_down or run.proc is None:
+    def _outage_tick(self, now: float) -> None:
+        """`launcher_watch.Silence`: every node silent at once is the router gone."""
+        if self.progress is None:
             return
+        armed = sum(1 for r in self.nodes.values() if r.proc is not None
+                    and r.proc.poll() is None and self.progress.beat(r.proc.pid) is not None)
+        line = self.silence.tick(now, self.progress.newest_beat, armed)
+        if line is not None:
+            self.say("launcher", line)
+            if self.silence.since is None:  # it ended: hang checks count from now
+                self._watch_from = now
+
+    def _check_hung(self, name: str, run: _Running, now: float) -> None:
+        """SIGKILL a live node whose heartbeats stopped while others' kept coming (it is
+        then restarted)."""
+        router_down = self.router is not None and self.router.down_since is not None
+        if (self.progress is None or router_down or run.proc is None
+                or not self.silence.others_beat(now, self.progress.newest_beat)):
+            return  # nobody's heartbeats come: `_outage_tick` decides
         beat = self.progress.beat(run.proc.pid)
         if beat is None:  # not armed before the first heartbeat: start-up is not timed
             return
-        silent = now - max(beat.at, self._watch_from)
+        # Silence on the clock of the others' heartbeats: while the router is frozen none
+        # comes, so no node's silence grows and none is taken for hung.
+        silent = self.progress.newest_beat - max(beat.at, self._watch_from)
         if silent > self.hang_timeout:
             run.hangs += 1
             step = "none yet" if beat.step is None else beat.step
-            self.say("launcher", f"{name} is alive but hung: no heartbeat for {silent:.1f} s "
+            self.say("launcher", f"{name} is alive but hung: no heartbeat for "
+                                 f"{now - beat.at:.1f} s while the others' kept coming "
                                  f"(last step {step}); killing it")
             _signal_group(run.proc, signal.SIGKILL)
 
-    def _report(self) -> None:
-        """What was lost: restarts, hangs, router outages, re-initialised tracks."""
+    def _report(self) -> bool:
+        """What was lost (restarts, hangs, router outages, every consumer's counts of
+        missed, doubled and refused messages, re-initialised tracks); True if anything
+        counted was lost. "nothing lost" only when every node's final counts prove it."""
         lost = []
         for name, run in self.nodes.items():
             if run.restarts or run.exits:
@@ -314,23 +356,33 @@ class Launcher:
             lost.append(f"router: {len(self.outages)} restart(s), outage "
                         + ", ".join(f"{o:.1f} s" for o in self.outages)
                         + ": messages published meanwhile were lost")
-        if self.progress is not None:
-            from stare.services.launcher_watch import recording_losses
+        silences = self.silence.spans(time.monotonic())
+        if silences:
+            lost.append(f"router unreachable (no heartbeat from any node) {len(silences)} "
+                        "time(s), " + ", ".join(f"{o:.1f} s" for o in silences)
+                        + ": what it cost is in the counts below")
+        if self.progress is None:
+            counted, unknown, checked = [], ["no watch of the router: nothing was counted"], 0
+        else:
+            from stare.services.launcher_report import counts
 
-            # the final step's TrackEnded and the recorders' stats are still in flight
-            # (`_summary`, called next, reads the same)
-            self.progress.settle()
-            lost += recording_losses(self.progress.recorder_stats.values())
-            tracks = self.progress.reinitialised_tracks()
+            pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
+            finished = [n for n, r in self.nodes.items() if r.done]
+            counted, unknown, checked, tracks = counts(self.progress, pids, finished)
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
                             f"mid-track): {len(tracks)}: {ids}")
-        if not lost:
-            self.say("launcher", "report: nothing lost")
-            return
-        for line in lost:
+            unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
+                        for node in self.nodes if node not in pids
+                        or self.progress.beat(pids[node]) is None]
+        if not (lost or counted or unknown):
+            self.say("launcher", f"report: nothing lost ({checked} messages checked against "
+                                 "their publishers' sequence numbers)")
+            return False
+        for line in [*lost, *counted, *unknown]:
             self.say("launcher", f"report: {line}")
+        return bool(counted)
 
     def _summary(self) -> None:
         """What was recognised per track, and where the run's outputs are."""
@@ -355,6 +407,7 @@ class Launcher:
                 return status
             if self.progress is not None:
                 self.progress.poll()
+                self._outage_tick(now)
             for name, run in self.nodes.items():
                 if run.done:
                     continue
@@ -394,6 +447,10 @@ class Launcher:
             self.say("launcher", f"{signal.Signals(signum).name}: stopping")
             return 128 + signum
         return 0
+
+    def _stop_nodes(self) -> None:
+        """SIGTERM every node (SIGKILL 4 s later), the router left running."""
+        _terminate([r for r in self.nodes.values() if r.proc is not None], STOP_GRACE_S)
 
     def _stop_all(self) -> None:
         procs = [r for r in self.nodes.values() if r.proc is not None]

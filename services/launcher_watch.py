@@ -9,7 +9,10 @@ subscriptions:
   an old heartbeat from a live process means the loop is blocked: hung;
 * ``keys.kind_all(TRACK_ENDED)``: every track's final result, for the run's summary
   (`summary_lines`), and the tracks that ended ``reinitialised`` (a parser met them
-  without state: it was restarted, or missed their start), for the final report.
+  without state: it was restarted, or missed their start), for the final report;
+* ``keys.stats_all()``: the latest `ServiceStats` of every process incarnation (by
+  service, instance and the `Origin` epoch), whose loss counts make the final report
+  (`stare.services.launcher_report`).
 
 The session reconnects by itself after a router restart, like the services'.
 """
@@ -45,17 +48,23 @@ class Progress:
     loop) reads them: no Python callback runs on Zenoh's threads, so none can be caught
     half-way by the interpreter's exit."""
 
-    def __init__(self, config: SessionConfig) -> None:
+    def __init__(self, config: SessionConfig, since_ns: int = 0) -> None:
+        # stats of processes started before `since_ns` (a replayed recording's, another
+        # run's on a shared router) are not this run's: left out
+        self._since_ns = since_ns
         self._beats: dict[int, Beat] = {}
+        self.newest_beat: float | None = None  # monotonic arrival of the newest, any pid
         self.reinitialised: set[tuple[str, int]] = set()  # (camera, track)
         self.ended: dict[tuple[str, int], TrackEnded] = {}
         self.recorder_stats: dict[str, ServiceStats] = {}  # instance -> its latest
+        # (service, instance, epoch) -> the latest stats of that incarnation
+        self.stats: dict[tuple[str, str, int], ServiceStats] = {}
         self._session = open_session(config)
         try:
             self._beat_sub = self._session.declare_subscriber(keys.heartbeat_all())
             self._ended_sub = self._session.declare_subscriber(
                 keys.kind_all(keys.Kind.TRACK_ENDED))
-            self._stats_sub = self._session.declare_subscriber(keys.stats_all("recorder"))
+            self._stats_sub = self._session.declare_subscriber(keys.stats_all())
         except BaseException:
             self._session.close()
             raise
@@ -69,6 +78,7 @@ class Progress:
             except codec.DecodeError:
                 continue
             self._beats[msg.pid] = Beat(now, msg.step, msg.service, msg.instance)
+            self.newest_beat = now
         while (sample := self._ended_sub.try_recv()) is not None:
             try:
                 msg = codec.decode(sample.payload, TrackEnded)
@@ -82,18 +92,37 @@ class Progress:
                 stats = codec.decode(sample.payload, ServiceStats)
             except codec.DecodeError:
                 continue
-            self.recorder_stats[stats.instance] = stats
+            epoch = stats.origin.epoch if stats.origin is not None else 0
+            if epoch < self._since_ns:
+                continue
+            self.stats[(stats.service, stats.instance, epoch)] = stats
+            if stats.service == "recorder":
+                self.recorder_stats[stats.instance] = stats
 
     def settle(self, quiet_s: float = 0.2, limit_s: float = 1.0) -> None:
         """Poll until nothing new arrived for ``quiet_s`` (at most ``limit_s``): the last
         step's results are in flight when the source ends the run."""
         start = last = time.monotonic()
-        count = len(self.ended)
+        count = self._count()
         while (now := time.monotonic()) - last < quiet_s and now - start < limit_s:
             time.sleep(0.02)
             self.poll()
-            if len(self.ended) != count:
-                count, last = len(self.ended), time.monotonic()
+            if self._count() != count:
+                count, last = self._count(), time.monotonic()
+
+    def _count(self) -> tuple[int, int]:
+        return len(self.ended), sum(s.final for s in self.stats.values())
+
+    def wait_final(self, names: set[tuple[str, str]], limit_s: float = 3.0) -> None:
+        """Poll until a ``final`` `ServiceStats` of each (service, instance) in ``names``
+        arrived (they are sent as the processes stop), at most ``limit_s``."""
+        deadline = time.monotonic() + limit_s
+        while time.monotonic() < deadline:
+            self.poll()
+            have = {(s.service, s.instance) for s in self.stats.values() if s.final}
+            if names <= have:
+                return
+            time.sleep(0.02)
 
     def beat(self, pid: int) -> Beat | None:
         """The last heartbeat of process ``pid`` (as of the last `poll`); None before its
@@ -111,6 +140,43 @@ class Progress:
             except Exception:  # already gone with the session
                 pass
         self._session.close()
+
+
+class Silence:
+    """No heartbeat from any of two or more live nodes for ``limit_s``: the router (or the
+    network) is unreachable, not every node hung (a frozen router, a cut cable). The
+    launcher then pauses its hang checks and waits; `spans` are the silences, for the
+    report."""
+
+    def __init__(self, limit_s: float) -> None:
+        self.limit_s = limit_s
+        self.since: float | None = None  # silent since (monotonic), while it lasts
+        self._ended: list[float] = []
+
+    def others_beat(self, now: float, newest: float | None) -> bool:
+        """Whether heartbeats still come from someone (only then can one node be hung)."""
+        return self.since is None and newest is not None and now - newest <= self.limit_s
+
+    def tick(self, now: float, newest: float | None, armed: int) -> str | None:
+        """Update from the newest heartbeat's arrival; a line to say when a silence
+        starts or ends."""
+        if self.since is not None:
+            if newest is not None and newest > self.since:
+                silence, self.since = now - self.since, None
+                self._ended.append(silence)
+                return (f"heartbeats are back after {silence:.1f} s of silence from every "
+                        "node: resuming hang checks")
+            return None
+        if armed >= 2 and newest is not None and now - newest > self.limit_s:
+            self.since = newest
+            return (f"no heartbeat from any of {armed} nodes for {now - newest:.1f} s: the "
+                    "router is unreachable (frozen or cut off), not every node hung; "
+                    "waiting for it")
+        return None
+
+    def spans(self, now: float) -> list[float]:
+        """Every silence so far, in seconds (one still going on included)."""
+        return [*self._ended, *([now - self.since] if self.since is not None else [])]
 
 
 def summary_lines(ended: Iterable[TrackEnded], limit: int = 20) -> list[str]:

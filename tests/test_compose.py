@@ -67,7 +67,9 @@ def test_container_paths_exist_in_the_project():
     compose = yaml.safe_load((ROOT / "compose.yaml").read_text(encoding="utf-8"))
     for name, service in compose["services"].items():
         for arg in service.get("command", []):
-            if arg.startswith(CONTAINER_ROOT + "/"):
+            if arg.startswith(CONTAINER_ROOT + "/out/"):  # an output, on the ./out mount
+                assert "./out:/app/out" in service.get("volumes", []), name
+            elif arg.startswith(CONTAINER_ROOT + "/"):
                 local = ROOT / arg[len(CONTAINER_ROOT) + 1:]
                 assert local.exists() or local.with_name(local.name + ".viratdata.objects.txt") \
                     .exists(), f"{name}: {arg} is not in the project"

@@ -1,15 +1,15 @@
 """`Service`: one instance on the Zenoh network (behaviour: see the
 `stare.services.runtime.shell` docstring).
 
-The class alone fills this module; `stare.services.runtime.shell` re-exports it with the
-entry points.
+The class fills this module, its heartbeats, stats and accounting the mixin
+`stare.services.runtime.telemetry.Telemetry`; `stare.services.runtime.shell` re-exports it
+with the entry points.
 """
 
 from __future__ import annotations
 
 import collections
 import logging
-import os
 import signal
 import threading
 import time
@@ -19,7 +19,8 @@ from typing import Any
 import zenoh
 
 from stare.schemas import codec, keys
-from stare.schemas.messages import Heartbeat, Message, ServiceStats
+from stare.schemas.messages import Message
+from stare.services.runtime.accounting import Ledger, Stamper, checked
 from stare.services.runtime.config import ServiceConfig, describe
 from stare.services.runtime.loop import FAULT_ENV, Fault, Inbox, LatencyWindow, RateLimitedLog
 from stare.services.runtime.parts import (
@@ -32,6 +33,7 @@ from stare.services.runtime.parts import (
     _undeclare,
 )
 from stare.services.runtime.session import open_session, publisher_options
+from stare.services.runtime.telemetry import Telemetry
 
 log = logging.getLogger("stare.services.runtime")
 
@@ -42,7 +44,7 @@ MAX_PUBLISHERS = 256
 _LOG_EVERY_S = 10.0
 
 
-class Service:
+class Service(Telemetry):
     """One service instance on the Zenoh network; use as a context manager.
 
     ``session`` may be passed in (tests, embedding): it is then not closed here.
@@ -65,9 +67,9 @@ class Service:
         self._stop = threading.Event()
         self._inbox = Inbox()
         self._subs: list[_Subscription] = []
-        # key -> (publisher, type), least recently used first (see `_put`)
-        self._publishers: collections.OrderedDict[str, tuple[Any, type[Message] | None]] = (
-            collections.OrderedDict())
+        # key -> (publisher, type, stream), least recently used first (see `_put`)
+        self._publishers: collections.OrderedDict[
+            str, tuple[Any, type[Message] | None, str]] = collections.OrderedDict()
         self._track_options: dict[keys.Kind, dict[str, Any]] = {}
         self._token: Any = None
         self._timers: list[_Timer] = []
@@ -81,6 +83,10 @@ class Service:
         self._announced = False
         self._closed = False
         self._fault = Fault.from_env(name)
+        self.stamper = Stamper(f"{name}/{self.instance}")
+        self.ledger = Ledger()  # under self._lock
+        #: key expressions listened to (`subscribe`, and the recorder's own), for the stats
+        self.subscribed: list[str] = []
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -127,13 +133,13 @@ class Service:
                          self.name, self.instance, left)
             if self._session is not None and self._announced:
                 try:
-                    self._publish_stats()  # the final counters
+                    self._publish_final_stats()
                 except Exception as exc:  # closing must go on whatever happens
                     log.warning("final stats not sent: %s", exc)
             for sub in self._subs:
                 _undeclare(sub.subscriber)
             _undeclare(self._token)
-            for publisher, _ in self._publishers.values():
+            for publisher, *_ in self._publishers.values():
                 _undeclare(publisher)
         finally:
             try:
@@ -190,6 +196,7 @@ class Service:
         sub.subscriber = self.session.declare_subscriber(
             key_expr, lambda sample: self._on_sample(sub, sample))
         self._subs.append(sub)
+        self.subscribed.append(key_expr)
 
     def _on_sample(self, sub: _Subscription, sample: zenoh.Sample) -> None:
         """Zenoh callback thread: decode, queue, never block, never raise."""
@@ -214,6 +221,8 @@ class Service:
                 self._limited((key, reason), logging.WARNING, "%s/%s: dropped payload on %s "
                               "(%s): %s", self.name, self.instance, key, reason, exc)
                 return
+            if checked(key):
+                self.account(key, msg.origin, getattr(msg, "step", None))
             outcome = self._inbox.put(sub.queue, (sub, msg, arrived))
             if outcome == "dropped_oldest":
                 with self._lock:
@@ -260,15 +269,15 @@ class Service:
                 return
             expected = keys.message_type_for(key)
             publisher = self.session.declare_publisher(key, **publisher_options(key))
-            entry = self._publishers[key] = (publisher, expected)
+            entry = self._publishers[key] = (publisher, expected, keys.stream(key))
             while len(self._publishers) > MAX_PUBLISHERS:
                 _undeclare(self._publishers.popitem(last=False)[1][0])
         else:
             self._publishers.move_to_end(key)
-        publisher, expected = entry
+        publisher, expected, stream = entry
         if expected is not None and not isinstance(msg, expected):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
-        publisher.put(codec.encode(msg))
+        publisher.put(codec.encode(self._stamped(stream, msg)))
 
     def _put_per_track(self, key: str, kind: keys.Kind, msg: Message) -> None:
         expected = keys.MESSAGE_TYPE[kind]
@@ -279,7 +288,7 @@ class Service:
             options = publisher_options(key)
             options.pop("reliability")  # a put is reliable; not an option of Session.put
             self._track_options[kind] = options
-        self.session.put(key, codec.encode(msg), **options)
+        self.session.put(key, codec.encode(self._stamped(keys.stream(key), msg)), **options)
 
     def progress(self, step: int) -> None:
         """Record the last step handled (done automatically for messages with ``step``)."""
@@ -389,27 +398,3 @@ class Service:
         self._latency.add((time.monotonic() - arrived) * 1000.0)
         if self._fault is not None:
             self._fault_after_step()
-
-    # --- heartbeats and stats -----------------------------------------------------------
-
-    def _publish_heartbeat(self) -> None:
-        self._put(self._heartbeat_key, Heartbeat(
-            service=self.name, instance=self.instance, t_ns=time.time_ns(), pid=os.getpid(),
-            step=self.last_step))
-
-    def stats(self) -> ServiceStats:
-        """A snapshot of the counters, as published."""
-        p50, p99 = self._latency.percentiles()
-        with self._lock:
-            extra = {k: float(v) for k, v in self.extra.items()}
-            counts = (self.received, self.published, self.decode_errors, self.dropped)
-        extra["queued"] = float(len(self._inbox))
-        return ServiceStats(
-            camera_id=self.config.camera, service=self.name, instance=self.instance,
-            t_ns=time.time_ns(), uptime_s=time.monotonic() - self._started,
-            received=counts[0], published=counts[1], decode_errors=counts[2],
-            dropped=counts[3], last_step=self.last_step, latency_ms_p50=p50,
-            latency_ms_p99=p99, extra=extra)
-
-    def _publish_stats(self) -> None:
-        self._put(self._stats_key, self.stats())

@@ -1,0 +1,178 @@
+"""The launcher's account of a run: what each consumer missed, from its own counts.
+
+Every service reports, in its `ServiceStats`, the streams it lost messages of
+(`stare.schemas.messages.StreamLoss`: gaps in the publishers' sequence numbers, a late
+start, duplicates, messages it refused) and, in its last stats (``final``, sent as it
+stops), the counts that prove the rest arrived. `loss_lines` turns the latest stats of
+every process incarnation into report lines; `unproven` names the services whose last
+incarnation sent no final counts, so that "nothing lost" is said only when every count
+proves it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterable, Mapping
+
+from stare.schemas.messages import ServiceStats, StreamLoss
+
+Incarnation = tuple[str, str, int]  # (service, instance, epoch)
+
+
+def _clock(t_ns: int | None) -> str:
+    if t_ns is None:
+        return "?"
+    return time.strftime("%H:%M:%S", time.gmtime(t_ns / 1e9)) + f".{t_ns // 10**8 % 10}"
+
+
+def describe_loss(who: str, loss: StreamLoss) -> str:
+    """One line: who lost what of which publisher's stream, when, up to which step."""
+    parts = []
+    if loss.missed:
+        what = f"missed {loss.missed} message(s) in {loss.gaps} gap(s)"
+        if loss.joined_at is not None:
+            what += f" (the first it saw was seq {loss.joined_at})"
+        parts.append(what)
+    if loss.duplicates:
+        parts.append(f"{loss.duplicates} duplicate(s)")
+    if loss.refused:
+        parts.append("refused " + ", ".join(f"{n} ({reason})" for reason, n in
+                                            sorted(loss.refused.items())))
+    when = f"noticed {_clock(loss.first_t_ns)}"
+    if loss.last_t_ns != loss.first_t_ns:
+        when += f" to {_clock(loss.last_t_ns)}"
+    when += " UTC"
+    if loss.step is not None:
+        when += f", the last before step {loss.step}"
+    return f"{who}: {'; '.join(parts)} of {loss.stream} from {loss.publisher}, {when}"
+
+
+def loss_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
+    """A line per stream with losses in each incarnation's latest stats (restarted
+    processes: ``(incarnation k)``), in service order."""
+    lines = []
+    by_name: dict[tuple[str, str], list[int]] = {}
+    for service, instance, epoch in stats:
+        by_name.setdefault((service, instance), []).append(epoch)
+    for (service, instance), epochs in sorted(by_name.items()):
+        epochs.sort()
+        for k, epoch in enumerate(epochs):
+            s = stats[(service, instance, epoch)]
+            who = f"{service}/{instance}" + (f" (incarnation {k + 1})" if len(epochs) > 1
+                                             else "")
+            lines += [describe_loss(who, loss) for loss in s.losses]
+            if s.loss_streams > len(s.losses):
+                lines.append(f"{who}: and {s.loss_streams - len(s.losses)} more stream(s) "
+                             "with losses")
+    return lines
+
+
+def unproven(stats: Mapping[Incarnation, ServiceStats],
+             names: Iterable[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The (service, instance) of ``names`` whose newest incarnation sent no final stats
+    (or none at all): what they received is not proven."""
+    newest: dict[tuple[str, str], ServiceStats] = {}
+    for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        newest[(service, instance)] = s
+    return sorted(n for n in set(names) if n not in newest or not newest[n].final)
+
+
+def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
+    """``service/instance`` -> the stats of its newest incarnation."""
+    out: dict[str, ServiceStats] = {}
+    for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        out[f"{service}/{instance}"] = s
+    return out
+
+
+def tail_lines(stats: Mapping[Incarnation, ServiceStats],
+               finished: Iterable[tuple[str, str]] = ()) -> list[str]:
+    """What never reached a consumer at the end of a stream (no later message showed it
+    as a gap): for the newest incarnation of every consumer and of every publisher, each
+    stream the publisher sent on that the consumer subscribes to, against how far the
+    consumer got in it (`ServiceStats.sent`, ``seen``, ``subscribed``). Consumers in
+    ``finished`` (service, instance) ended by themselves (exit 0: their input was done)
+    and are not expected to have received what came after."""
+    from stare.services.pipeline import keys_intersect
+
+    newest = _newest(stats)
+    done = {f"{service}/{instance}" for service, instance in finished}
+    lines = []
+    for who, consumer in sorted(newest.items()):
+        if who in done:
+            continue
+        seen = {(x.stream, x.publisher): x for x in consumer.seen}
+        for publisher, sender in sorted(newest.items()):
+            if publisher == who or sender.origin is None:
+                continue
+            for stream, n in sorted(sender.sent.items()):
+                if not any(keys_intersect(sub, stream) for sub in consumer.subscribed):
+                    continue
+                got = seen.get((stream, publisher))
+                if got is None or got.epoch < sender.origin.epoch:
+                    lines.append(f"{who}: received none of the {n} message(s) of {stream} "
+                                 f"from {publisher}")
+                elif got.epoch == sender.origin.epoch and got.next_seq < n:
+                    lines.append(f"{who}: never received the last {n - got.next_seq} of "
+                                 f"{n} message(s) of {stream} from {publisher}")
+    return lines
+
+
+def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str], list[str]]:
+    """Messages that reached a service but were never handled, per incarnation: (those a
+    full reliable queue refused: lost; those its droppable queues dropped by design, the
+    oldest first, payloads that did not decode and messages without an `Origin`, which
+    cannot be checked: noted, not counted as lost)."""
+    lost, noted = [], []
+    for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
+        who = f"{service}/{instance}"
+        # the recorder's own queues are in `launcher_watch.recording_losses`
+        queues = service != "recorder"
+        overflow = int(s.extra.get("overflow", 0)) if queues else 0
+        if overflow:
+            lost.append(f"{who}: {overflow} message(s) refused by a full reliable queue "
+                        "(overflow): never handled")
+        kinds = ", ".join(f"{name.removeprefix('dropped_')} {int(n)}"
+                          for name, n in sorted(s.extra.items())
+                          if name.startswith("dropped_") and n)
+        if kinds and queues:
+            noted.append(f"{who}: dropped the oldest of its droppable queues by design "
+                         f"({kinds}): never handled")
+        if s.decode_errors:
+            noted.append(f"{who}: {s.decode_errors} payload(s) that did not decode, dropped")
+        if s.unsequenced:
+            noted.append(f"{who}: {s.unsequenced} message(s) without a sequence number (not "
+                         "sent by a stare service): not checked")
+    return lost, noted
+
+
+def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
+           ) -> tuple[list[str], list[str], int, list]:
+    """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
+    node was stopped, node id -> the pid of its last process, and the nodes that exited 0
+    by themselves: (lines of counted losses, lines of what is noted or not known, which
+    rule out "nothing lost" but not the exit status, messages checked, re-initialised
+    tracks)."""
+    from stare.services.launcher_watch import recording_losses
+
+    names = {}
+    for node, pid in pids.items():
+        beat = progress.beat(pid)
+        if beat is not None:
+            names[node] = (beat.service, beat.instance)
+    progress.wait_final(set(names.values()))
+    progress.settle()  # the final step's TrackEnded may still be in flight
+    stats = progress.stats
+    ended = [names[node] for node in finished if node in names]
+    dropped, noted = dropped_lines(stats)
+    counted = [*loss_lines(stats), *tail_lines(stats, ended), *dropped,
+               *recording_losses(progress.recorder_stats.values())]
+    missing = set(unproven(stats, names.values()))
+    unknown = noted + [f"{node}: no final counts (it did not stop cleanly): what it missed "
+                       "is not known" for node, name in names.items() if name in missing]
+    return counted, unknown, checked_total(stats), progress.reinitialised_tracks()
+
+
+def checked_total(stats: Mapping[Incarnation, ServiceStats]) -> int:
+    """Messages checked against their sequence numbers, over every incarnation."""
+    return sum(s.sequenced for s in stats.values())
