@@ -175,8 +175,8 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
         delta = np.zeros_like(comp)
         np.add.at(delta.reshape(-1), k * n + ints[hit, 1], vals[hit])
         if jumps is not None:
-            t, tx, mass = jumps
-            np.add.at(delta.reshape(-1), t * n + tx, mass)
+            t, mass = jumps
+            np.add.at(delta, t, mass)
             k = np.concatenate([k, t])
         comp += delta
         active = np.unique(k)
@@ -252,15 +252,15 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
     nd = wd[near]
     reach = int(wk[near].max()) if len(near) else -1
     cols = append(c.cols, pos, np.array([[c.steps + 1, c.n_store, c.n_nc, reach, c.n_leo]]))
-    leo_i, leo_f = leo_entries(g, c, pos, wk, wd, wg, near, seed is not None)
+    leo_i, leo_w = leo_entries(g, c, pos, wk, wd, wg, near, seed is not None)
     ints = append(c.ints, c.n_store, np.stack([np.full(len(wd), pos), wk, wd], axis=1))
     flts = append(c.flts, c.n_store, np.stack([wa, wg], axis=1))
     nci = append(c.nci, c.n_nc, np.stack([wk[near], g.dot_lhs[nd], g.dot_sym[nd]], axis=1))
     ncf = append(c.ncf, c.n_nc, wg[near].reshape(-1, 1))
     out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, n_store=c.n_store + len(wd),
                 nci=nci, ncf=ncf, n_nc=c.n_nc + len(near),
-                li=append(c.li, c.n_leo, leo_i), lf=append(c.lf, c.n_leo, leo_f.reshape(-1, 1)),
-                n_leo=c.n_leo + len(leo_f),
+                li=append(c.li, c.n_leo, leo_i), lw=append(c.lw, c.n_leo, leo_w),
+                n_leo=c.n_leo + len(leo_w),
                 t_k=k[term], t_d=t_d, t_a=t_a, t_g=gam[term],
                 b_b=b_b, b_k=b_k, b_la=b_la, b_lp=b_lp, b_m=b_m, next_mass=next_mass,
                 end=end, log_scale=log_scale, log_err=c.log_err, steps=c.steps + 1,

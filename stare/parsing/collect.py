@@ -39,8 +39,9 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     li = c.li.data[: c.n_leo]
     jumped = np.zeros((n_live, n), dtype=bool)
     jumped[li[:, 0], li[:, 1]] = True
-    target = np.zeros((n_live, n, 2), dtype=np.int64)
-    target[li[:, 0], li[:, 1]] = li[:, 2:]
+    entry = np.full((n_live, n), -1, dtype=np.int64)
+    entry[li[:, 0], li[:, 1]] = np.arange(len(li))
+    lw = c.lw.data[: c.n_leo]
     leo_start = c.cols.data[:n_live, COL_LEO]
     for p in range(cur, -1, -1):
         a, b = starts[p], ends[p]
@@ -60,9 +61,9 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
                 can[ints[live, 1], g.dot_lhs[ints[live, 2]]] = True
                 if (can[p] == before).all():
                     break
-        hops = np.flatnonzero(can[p] & jumped[p])
-        if len(hops):
-            can[target[p, hops, 0], target[p, hops, 1]] = True
+        hops = entry[p, can[p] & jumped[p]]
+        for e in hops:
+            can[li[e, 2]] |= lw[e] > 0
     alive = can.any(axis=1)
     alive[cur] = True
     gc_at = max(64, int(np.count_nonzero(alive) * 1.25) + 1)
@@ -88,7 +89,7 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     kept_li = li[leo_keep]
     kept_li[:, 0] = new_pos[kept_li[:, 0]]
     kept_li[:, 2] = new_pos[kept_li[:, 2]]
-    lf = c.lf.data[: c.n_leo][leo_keep]
+    lw = lw[leo_keep]
     cols = cols[alive]
     counts = np.bincount(kept[:, 0], minlength=len(cols))
     cols[:, COL_STORE] = np.cumsum(counts) - counts
@@ -103,5 +104,5 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
         cols=Buffer(cols, len(cols)), n_live=len(cols), ints=Buffer(kept, len(kept)),
         flts=Buffer(flts, len(flts)), n_store=len(kept), nci=Buffer(nci, len(nci)),
         ncf=Buffer(ncf, len(ncf)), n_nc=len(nci), li=Buffer(kept_li, len(kept_li)),
-        lf=Buffer(lf, len(lf)), n_leo=len(kept_li), t_k=new_pos[c.t_k], b_k=new_pos[c.b_k],
+        lw=Buffer(lw, len(lw)), n_leo=len(kept_li), t_k=new_pos[c.t_k], b_k=new_pos[c.b_k],
         gc_at=gc_at)

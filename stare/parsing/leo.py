@@ -7,21 +7,25 @@ earlier origin: a complete S with origin j completes the near-complete
 down to the first column. Each link only passes the completion on, so the
 chain can be jumped. Column q has a *Leo entry* for a nonterminal X when a
 complete X with origin q has no effect in column q except through
-near-complete states that all share one origin p and one left-hand side X':
-every waiting state of column q that a complete X advances (directly or
-through unit rules) is near-complete with that origin and left-hand side.
-Then a complete X with origin q and inner probability m is exactly a complete
-X' with origin p and inner probability ``m * f``, where f sums the gammas of
-those near-complete states (times the unit closure from X to what they wait
-for). If (p, X') has an entry itself the two compose, so the entry stores the
-chain's end (t, X_t) and the product of the factors: one jump instead of q - t
-completions, with the same sums (linear, in another order: equal to rounding).
+near-complete states that all share one origin p: every waiting state of
+column q that a complete X advances (directly or through unit rules) is
+near-complete with origin p. Then a complete X with origin q and inner
+probability m is exactly the complete states ``m * w[X']`` with origin p,
+where ``w[X']`` sums the gammas of those near-complete states with left-hand
+side X' (times the unit closure from X to what they wait for). If every X'
+with ``w[X'] > 0`` has an entry at p with one common target, the two
+compose (``w`` times the entries' vectors), so an entry stores the chain's end
+t and a vector over nonterminals: one jump instead of q - t rounds of
+completion, with the same sums (linear, in another order: equal to rounding).
+Leo's deterministic reduction paths are the case of one X' per link; the
+vector also covers chains that alternate through several nonterminals
+(``S -> B T``, ``T -> B S | S``).
 
 The condition is decided once, when column q is finished: its waiting
-states are final, and the entry of (p, X') is already known because p < q.
-A column whose completions are all jumped holds nothing the future needs, so
-`stare.parsing.collect` drops it, which is what keeps a right-recursive parse
-in a bounded chart.
+states are final, and the entries of column p are already known because
+p < q. A column whose completions are all jumped holds nothing the future
+needs, so `stare.parsing.collect` drops it, which is what keeps a
+right-recursive parse in a bounded chart.
 """
 
 from __future__ import annotations
@@ -49,12 +53,12 @@ def leo_entries(g: CompiledGrammar, c: Chart, pos: int, wk: np.ndarray, wd: np.n
     waiting states; ``near``: which of them are near-complete (indices);
     ``seeded``: the column holds the dummy start state (waiting for S, and
     not near-complete). ``c`` is the chart the column is added to (its Leo
-    table covers the earlier positions). Returns (rows of ``[pos, X, t,
-    X_t]``, factors), sorted by X.
+    table covers the earlier positions). Returns (rows of ``[pos, X, t]``,
+    vectors over nonterminals), sorted by X.
     """
-    if not len(near):
-        return EMPTY_I.reshape(0, 4), EMPTY_F
     n = g.n_nonterminals
+    if not len(near):
+        return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, n)
     waits = g.dot_sym[wd]
     reach = _dense_rows(g.unit_reach, waits) > 0
     # Consumers that are not near-complete rule an entry out; states of unit rules
@@ -68,35 +72,49 @@ def leo_entries(g: CompiledGrammar, c: Chart, pos: int, wk: np.ndarray, wd: np.n
     r_near = reach[near]
     cand = r_near.any(axis=0) & ~blocked
     if not cand.any():
-        return EMPTY_I.reshape(0, 4), EMPTY_F
-    key = wk[near] * n + g.dot_lhs[wd[near]]
-    lo = np.where(r_near, key[:, None], _NO_KEY).min(axis=0)
-    hi = np.where(r_near, key[:, None], -1).max(axis=0)
+        return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, n)
+    origin = wk[near]
+    lo = np.where(r_near, origin[:, None], _NO_KEY).min(axis=0)
+    hi = np.where(r_near, origin[:, None], -1).max(axis=0)
     xs = np.flatnonzero(cand & (lo == hi))
     if not len(xs):
-        return EMPTY_I.reshape(0, 4), EMPTY_F
-    lo = lo[xs]
-    f = wg[near] @ _dense_rows(g.unit_closure, waits[near])[:, xs]
-    t, tx = lo // n, lo % n
+        return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, n)
+    t = lo[xs]
+    # w[X, X'] = sum over the near-complete states e with lhs X' of gamma_e R_U[waits_e, X].
+    m = wg[near][:, None] * _dense_rows(g.unit_closure, waits[near])[:, xs]
+    onehot = np.zeros((len(near), n))
+    onehot[np.arange(len(near)), g.dot_lhs[wd[near]]] = 1.0
+    w = m.T @ onehot
     if c.n_leo:
-        li = c.li.data[: c.n_leo]
-        keys = li[:, 0] * n + li[:, 1]
-        j = np.minimum(np.searchsorted(keys, lo), c.n_leo - 1)
-        found = keys[j] == lo
-        if found.any():
-            j = j[found]
-            t[found], tx[found] = li[j, 2], li[j, 3]
-            f[found] *= c.lf.data[j, 0]
-    rows = np.stack([np.full(len(xs), pos), xs, t, tx], axis=1)
-    return rows, f
+        _compose(c, t, w)
+    return np.stack([np.full(len(xs), pos), xs, t], axis=1), w
+
+
+def _compose(c: Chart, t: np.ndarray, w: np.ndarray) -> None:
+    """Extend each entry (``t[i]``, ``w[i]``) by the entries of column ``t[i]`` where they
+    all jump to one place, in place."""
+    li = c.li.data[: c.n_leo]
+    for i in range(len(t)):
+        rows = np.flatnonzero(li[:, 0] == t[i])
+        if not len(rows):
+            continue
+        on = np.flatnonzero(w[i])
+        at = np.searchsorted(li[rows, 1], on)
+        if (at >= len(rows)).any():
+            continue
+        rows = rows[at]
+        if (li[rows, 1] != on).any() or (li[rows, 2] != li[rows[0], 2]).any():
+            continue
+        w[i] = w[i, on] @ c.lw.data[rows]
+        t[i] = li[rows[0], 2]
 
 
 def leo_jumps(c: Chart, comp: np.ndarray, delta: np.ndarray, active: np.ndarray,
               starts: np.ndarray, ends: np.ndarray):
     """Take the jumped completions out of ``delta`` (and ``comp``), rows ``active``.
 
-    Returns (target positions, target nonterminals, masses) to add at the
-    chains' ends, or None when nothing jumps.
+    Returns (target positions, the mass each adds there over nonterminals), or
+    None when nothing jumps.
     """
     idx = ranges(starts[active], ends[active])
     if not len(idx):
@@ -107,9 +125,8 @@ def leo_jumps(c: Chart, comp: np.ndarray, delta: np.ndarray, active: np.ndarray,
     if not len(hit):
         return None
     li = li[hit]
-    mass = m[hit] * c.lf.data[idx[hit], 0]
+    mass = m[hit, None] * c.lw.data[idx[hit]]
     # Its only effect is the jump, so the literal chain below is not run for it.
     delta[li[:, 0], li[:, 1]] = 0.0
     comp[li[:, 0], li[:, 1]] = 0.0
-    return li[:, 2], li[:, 3], mass
-
+    return li[:, 2], mass

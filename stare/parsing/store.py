@@ -71,9 +71,9 @@ class Chart:
     Store (per waiting state): column position, origin position, dot, alpha, gamma.
     Near-complete table (per state one symbol short of complete): origin
     position, left-hand side, next nonterminal, gamma.
-    Leo table (``li``/``lf``, stare.parsing.leo): per (position, nonterminal X)
-    whose completions only pass on down a deterministic chain, the position
-    and nonterminal at the chain's end and the product of the chain's gammas;
+    Leo table (``li``/``lw``, stare.parsing.leo): per (position, nonterminal X)
+    whose completions only pass on down a chain, the position at the chain's
+    end and what a unit of X completes there (a vector over nonterminals);
     sorted by (position, X).
     The current column's states waiting for a terminal are ``t_*``; its open
     blocks are ``b_*`` (block, origin position, log alpha at prediction, log
@@ -81,7 +81,7 @@ class Chart:
     """
 
     __slots__ = (
-        "cols", "n_live", "ints", "flts", "n_store", "nci", "ncf", "n_nc", "li", "lf", "n_leo",
+        "cols", "n_live", "ints", "flts", "n_store", "nci", "ncf", "n_nc", "li", "lw", "n_leo",
         "t_k", "t_d", "t_a", "t_g", "b_b", "b_k", "b_la", "b_lp", "b_m",
         "next_mass", "end", "log_scale", "log_err", "steps", "gc_at",
     )
@@ -117,7 +117,8 @@ def empty_chart(g: CompiledGrammar, **kw) -> Chart:
         cols=new_buffer(np.zeros((0, 5), dtype=np.int64), 5, np.int64), n_live=0,
         ints=new_buffer(EMPTY_I, 3, np.int64), flts=new_buffer(EMPTY_F, 2, float),
         n_store=0, nci=new_buffer(EMPTY_I, 3, np.int64), ncf=new_buffer(EMPTY_F, 1, float),
-        n_nc=0, li=new_buffer(EMPTY_I, 4, np.int64), lf=new_buffer(EMPTY_F, 1, float),
+        n_nc=0, li=new_buffer(EMPTY_I, 3, np.int64),
+        lw=new_buffer(EMPTY_F, g.n_nonterminals, float),
         n_leo=0, t_k=EMPTY_I, t_d=EMPTY_I, t_a=EMPTY_F, t_g=EMPTY_F,
         b_b=EMPTY_I, b_k=EMPTY_I, b_la=EMPTY_F, b_lp=EMPTY_F, b_m=EMPTY_I,
         next_mass=np.zeros(g.n_terminals), end=0.0, log_scale=0.0, log_err=0.0, steps=-1,

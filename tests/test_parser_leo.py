@@ -1,0 +1,140 @@
+"""Leo's right-recursion entries (stare.parsing.leo) change no number.
+
+Random grammars with right recursion (direct and through a second nonterminal),
+mixed with left recursion, unit rules and unit cycles, are parsed exactly and
+compared with the reference DPs on short inputs, and with the literal chain
+(the Leo entries switched off) on inputs long enough for collection to run.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from parser_helpers import check_against_reference
+from reference import g, random_grammar, random_likelihoods
+
+import stare.parsing.chart as chart
+from stare.grammar.model import SKIP, expectation_matrix, spectral_radius
+from stare.grammar.reader import parse_grammar
+from stare.parsing.earley import EarleyParser
+from stare.parsing.store import EMPTY_F, EMPTY_I
+
+ALPHABET = ("a", "b")
+RR = parse_grammar("S -> A S [0.9] | A [0.1]\nA -> a [0.5] | b [0.5]\n", "rr")
+
+# Candidate right-hand sides per nonterminal; each draw keeps a random subset
+# (always the first, which is productive) with Dirichlet weights.
+_CANDIDATES = {
+    "S": [("A",), ("A", "S"), ("A", "B", "S"), ("T",), ("B", "T"), ("a", "S"), ("S", "A"),
+          ("A", "A", "T")],
+    "T": [("b",), ("B", "S"), ("A", "T"), ("S",), ("T", "B"), (SKIP, "T"), ("S", "S")],
+    "A": [("a",), ("b",), ("A", "a"), (SKIP,), ("B",), ("a", "A")],
+    "B": [("b",), ("a", "b"), ("B", "B"), ("A",), ("b", "S")],
+}
+# Chains of one-step actions: right recursion through S and T (directly, mutually and
+# through the unit cycle S -> T -> S), several labels per step. Spans stay unambiguous,
+# which is where the entries apply: left recursion or actions of several lengths give
+# every origin its own hypothesis, which no construction can merge.
+_CHAINS = {
+    "S": [("A",), ("A", "S"), ("B", "T"), ("T",), ("a", "S")],
+    "T": [("b",), ("B", "S"), ("S",), ("A", "T"), ("a", "T")],
+    "A": [("a",), ("b",), (SKIP,)],
+    "B": [("b",), ("a",), ("A",)],
+}
+
+
+def right_recursive_grammar(rng, candidates=_CANDIDATES):
+    """A random consistent grammar over a, b whose S (and often T) recurse on the right."""
+    while True:
+        lines = []
+        for x, rhss in candidates.items():
+            keep = [rhss[0]] + [r for r in rhss[1:] if rng.random() < 0.45]
+            if x == "S" and ("A", "S") not in keep:
+                keep.append(("A", "S"))
+            for rhs, w in zip(keep, rng.dirichlet([2.0] + [1.0] * (len(keep) - 1)), strict=True):
+                lines.append(f"{x} -> {' '.join(rhs)} {float(w)!r}")
+        grammar = g(*lines, name="right")
+        used = {s for r in grammar.rules for s in r.rhs} | {"S"}
+        if {"T", "B"} - used:
+            continue
+        if spectral_radius(expectation_matrix(grammar)) < 0.95:
+            return grammar
+
+
+def _no_leo(monkeypatch):
+    monkeypatch.setattr(chart, "leo_entries", lambda g, *args: (
+        EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, g.n_nonterminals)))
+
+
+def _outputs(grammar, lik, prune=0.0, **kw):
+    parser = EarleyParser(grammar, ALPHABET, prune=prune, keep_history=False, **kw)
+    out, leo = [], 0
+    for row in lik:
+        parser.step(row)
+        nxt, end = parser.next_symbol_distribution()
+        out.append((parser.prefix_log_likelihood, parser.sentence_log_likelihood(), *nxt, end))
+        leo = max(leo, parser._chart.n_leo)
+    return np.array(out), leo, parser
+
+
+def test_right_recursive_grammars_equal_the_reference():
+    rng = np.random.default_rng(1991)
+    used = 0
+    for _ in range(40):
+        grammar = right_recursive_grammar(rng)
+        lik = random_likelihoods(rng, int(rng.integers(3, 8)), 2, zero_prob=0.1)
+        check_against_reference(grammar, ALPHABET, lik)
+        used += _outputs(grammar, lik)[1] > 0
+    assert used >= 10, used  # left recursion on S or T (S -> S A) rules the entries out
+
+
+def test_random_grammars_with_leo_equal_the_reference():
+    rng = np.random.default_rng(16)
+    for _ in range(30):
+        grammar = random_grammar(rng, int(rng.integers(2, 5)), ALPHABET, max_extra=3,
+                                 unit_cycle=None)
+        check_against_reference(grammar, ALPHABET, random_likelihoods(rng, 6, 2))
+
+
+def _close(a, b, rel):
+    finite = np.isfinite(a)
+    assert (finite == np.isfinite(b)).all() and (a[~finite] == b[~finite]).all()
+    assert np.allclose(a[finite], b[finite], rtol=rel, atol=1e-300), np.abs(a - b).max()
+
+
+@pytest.mark.parametrize("kw", [dict(), dict(prune=1e-6, max_states=4)])
+def test_leo_equals_the_literal_chain_on_long_inputs(monkeypatch, kw):
+    """100 steps: collection runs, Leo entries are composed and dropped; every output of
+    every step equals the literal chain's (with a beam too: it keeps the same states), and
+    the Leo chart holds fewer columns."""
+    rng = np.random.default_rng(5)
+    used = 0
+    for _ in range(5):
+        grammar = right_recursive_grammar(rng, _CHAINS)
+        lik = random_likelihoods(rng, 100, 2, zero_prob=0.0, missing_prob=0.05)
+        leo, n_leo, p_leo = _outputs(grammar, lik, **kw)
+        with monkeypatch.context() as m:
+            _no_leo(m)
+            literal, none, p_lit = _outputs(grammar, lik, **kw)
+        assert none == 0
+        _close(leo, literal, 1e-9)
+        assert p_leo.n_live_origins <= p_lit.n_live_origins
+        used += n_leo > 0
+    assert used == 5, used
+
+
+def test_right_recursion_stays_bounded_and_matches_the_closed_form():
+    """S -> A S | A on 400 soft steps: prefix (n-1) ln 0.9 + sum ln(0.5 (L_a + L_b)); the
+    literal chain would keep all 400 columns live."""
+    rng = np.random.default_rng(3)
+    lik = rng.uniform(0.01, 1.0, (400, 2))
+    parser = EarleyParser(RR, ALPHABET, keep_history=False)
+    live = []
+    for t, row in enumerate(lik, 1):
+        parser.step(row)
+        want = (t - 1) * math.log(0.9) + np.log(0.5 * lik[:t].sum(axis=1)).sum()
+        assert abs(parser.prefix_log_likelihood - want) <= 1e-12 * abs(want)
+        want_end = want + math.log(0.1)
+        assert abs(parser.sentence_log_likelihood() - want_end) <= 1e-12 * abs(want_end)
+        live.append(parser.n_live_origins)
+    assert max(live) <= 70 and parser._chart.n_store <= 200
