@@ -30,6 +30,9 @@ Cases (``--quick`` lengths in brackets):
 ``size/unit-chain-800``, ``size/unit-chain-2000``, ``size/alternatives-5000``
     Large generated grammars: load, compile, 20 parse steps, Viterbi, peak RSS,
     each repetition in a fresh process (`benchmarks.grammar_size` says how).
+``long/rr-10k``, ``long/rr-viterbi``, ``memory/...``
+    Right recursion on 10,000 steps and one track's memory over 100,000 steps, each
+    in a fresh process and only when named (`benchmarks.parser_long` says how).
 
 Noisy input (the thesis noise model): the true symbol's likelihood is drawn
 from N(0.85, 0.1), every other symbol's from N(0.15, 0.1), all clipped to
@@ -85,7 +88,7 @@ from typing import TextIO
 
 import numpy as np
 
-from benchmarks import grammar_size
+from benchmarks import grammar_size, parser_long
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.grammar.reader import load_grammar, parse_grammar
@@ -406,6 +409,8 @@ def format_report(report: dict) -> str:
         lines += _step_table(report)
     if report.get("sizes"):
         lines += ([""] if results else []) + grammar_size.format_rows(report["sizes"])
+    if report.get("long"):
+        lines += ([""] if len(lines) > 2 else []) + parser_long.format_rows(report["long"])
     return "\n".join(lines)
 
 
@@ -499,13 +504,20 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         raise ValueError(f"repeat must be at least 1, got {repeat}")
     if budget is not None and not budget > 0:
         raise ValueError(f"budget must be positive seconds, got {budget}")
-    # The size cases (names starting with "size") run apart: see benchmarks.grammar_size.
+    # The size cases (names starting with "size") run apart: see benchmarks.grammar_size;
+    # so do the long and memory ones, only when named (benchmarks.parser_long).
+    apart = ("size", "long", "memory")
     size_filters = None if cases is None else [f for f in cases if f.startswith("size")]
-    step_filters = None if cases is None else [f for f in cases if not f.startswith("size")]
+    long_filters = None if cases is None else [f for f in cases if f.startswith(apart[1:])]
+    step_filters = None if cases is None else [f for f in cases if not f.startswith(apart)]
     sizes = grammar_size.select(size_filters)
     if size_filters and not sizes:
         raise ValueError(f"no benchmark case matches {', '.join(map(repr, size_filters))}; "
                          f"the size cases are {', '.join(grammar_size.CASES)}")
+    longs = parser_long.select(long_filters)
+    if long_filters and not longs:
+        raise ValueError(f"no benchmark case matches {', '.join(map(repr, long_filters))}; "
+                         f"the long cases are {', '.join(parser_long.CASES)}")
     chosen = ([] if step_filters == [] else select_cases(define_cases(quick), step_filters))
     out = sys.stdout if out is None else out
     progress = sys.stderr if progress is None else progress
@@ -530,6 +542,14 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
                        f"{size_rows[-1]['peak_rss_mb']:.0f} MB peak RSS\n")
         progress.flush()
 
+    long_rows = []
+    for name in longs:
+        progress.write(f"{name}: running in a fresh process\n")
+        progress.flush()
+        long_rows.append(parser_long.measure(name, quick))
+        progress.write(parser_long.format_rows(long_rows[-1:])[0] + "\n")
+        progress.flush()
+
     by_name = {c.name: c for c in chosen}
     report = {
         "suite": "parser",
@@ -545,6 +565,7 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         "growth": _growth(results, by_name),
         "references": _references(results, by_name),
         "sizes": size_rows,
+        "long": long_rows,
     }
     if cases is None:
         report["viterbi"] = viterbi_timings(150 if quick else 450, repeat)

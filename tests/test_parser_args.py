@@ -40,7 +40,7 @@ def test_bad_likelihood_values(bad):
     with pytest.raises(ValueError, match="finite and non-negative"):
         parser.step(bad)
     assert_same_state(snapshot(parser), before)  # a rejected row changes nothing
-    assert len(parser._history) == 1
+    assert parser._n_history == 1
 
 
 @pytest.mark.parametrize("prune", [-1e-12, 1.0, 1.5, math.nan, math.inf, -math.inf])

@@ -18,12 +18,11 @@ from stare.parsing.collect import collect
 from stare.parsing.leo import leo_entries, leo_jumps
 from stare.parsing.store import (
     COL_LEO,
-    COL_NC,
-    COL_STORE,
     EMPTY_F,
     EMPTY_I,
     Chart,
     append,
+    append_columns,
     empty_chart,
     ranges,
 )
@@ -52,7 +51,9 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     if not math.isfinite(c.log_scale):
         return c.replace(steps=c.steps + 1)
     n = g.n_nonterminals
-    lik_ext = np.append(lik, lik.mean())  # the wildcard reads the mean
+    lik_ext = np.empty(len(lik) + 1)
+    lik_ext[:-1] = lik
+    lik_ext[-1] = lik.sum() / len(lik)  # the wildcard reads the mean
     # Scan: every state waiting for a terminal moves on.
     w = lik_ext[g.dot_sym[c.t_d]]
     a = c.t_a * w
@@ -97,13 +98,20 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     if len(rows):
         parts.append(_advance_waiting(g, c, rows, v))
     k, d, a, gam = (np.concatenate(x) for x in zip(*parts, strict=True))
-    if len(parts) > 1 and len(k):
+    if len(parts) > 1 and len(k) > 1:
+        # Merge the states reached twice (np.unique's sums, with fewer calls).
         key = k * g.n_dots + d
-        uniq, inv = np.unique(key, return_inverse=True)
-        if len(uniq) < len(key):
-            a = np.bincount(inv, a, len(uniq))
-            gam = np.bincount(inv, gam, len(uniq))
-            k, d = uniq // g.n_dots, uniq % g.n_dots
+        order = np.argsort(key, kind="stable")
+        ks = key[order]
+        new = np.empty(len(ks), dtype=bool)
+        new[0] = True
+        np.not_equal(ks[1:], ks[:-1], out=new[1:])
+        if not new.all():
+            group = np.cumsum(new) - 1
+            a = np.bincount(group, a[order])
+            gam = np.bincount(group, gam[order])
+            ks = ks[new]
+            k, d = ks // g.n_dots, ks % g.n_dots
     # Neumaier-compensated running sum: 100,000 log scales lose no digits.
     total = c.log_scale + log_mass
     if abs(c.log_scale) >= abs(log_mass):
@@ -116,17 +124,23 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     return out
 
 
+def _gather(keys: np.ndarray, want: np.ndarray):
+    """Indices of the entries of the sorted ``keys`` equal to each of ``want``, and for
+    each index which of ``want`` it matched."""
+    lo = np.searchsorted(keys, want, "left")
+    hi = np.searchsorted(keys, want, "right")
+    return ranges(lo, hi), np.repeat(np.arange(len(want)), hi - lo)
+
+
 def _advance_waiting(g: CompiledGrammar, c: Chart, rows: np.ndarray, v: np.ndarray):
     """Complete the waiting states of the columns ``rows`` with their complete mass ``v``."""
-    starts = c.cols.data[: c.n_live, COL_STORE]
-    ends = np.append(starts[1:], c.n_store)
-    idx = ranges(starts[rows], ends[rows])
+    r, y = np.nonzero(v)
+    idx, src = _gather(c.sk.data[: c.n_store, 0], rows[r] * (2 * g.n_nonterminals) + y)
     ints = c.ints.data[idx]
     flts = c.flts.data[idx]
-    row_of = np.searchsorted(rows, ints[:, 0])
-    f = v[row_of, g.dot_sym[ints[:, 2]]]
+    f = v[r[src], y[src]]
     nd = ints[:, 2] + 1
-    sel = np.flatnonzero((f > 0.0) & (g.dot_kind[nd] != END))
+    sel = np.flatnonzero(g.dot_kind[nd] != END)  # unit rules: R_U stands for them
     fs = f[sel]
     return ints[sel, 1], nd[sel], flts[sel, 0] * fs, flts[sel, 1] * fs
 
@@ -149,8 +163,6 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
         return
     n_live = c.n_live
     cols = c.cols.data[:n_live]
-    nc_start = cols[:, COL_NC]
-    nc_end = np.append(nc_start[1:], c.n_nc)
     leo_start = cols[:, COL_LEO]
     leo_end = np.append(leo_start[1:], c.n_leo)
     has_nc = cols[:, 3] >= 0
@@ -162,12 +174,12 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
     while len(active):
         jumps = leo_jumps(c, comp, delta, active, leo_start, leo_end) if c.n_leo else None
         chain = active[has_nc[active]]
-        idx = ranges(nc_start[chain], nc_end[chain])
-        ints = c.nci.data[idx]
-        src = np.repeat(np.arange(len(chain)), nc_end[chain] - nc_start[chain])
         rows = delta[chain]
         v = rows @ g.unit_closure.T if g.has_units else rows
-        vals = c.ncf.data[idx, 0] * v[src, ints[:, 2]]
+        r, y = np.nonzero(v)
+        idx, src = _gather(c.nk.data[: c.n_nc, 0], chain[r] * n + y)
+        ints = c.nci.data[idx]
+        vals = c.ncf.data[idx, 0] * v[r[src], y[src]]
         hit = np.flatnonzero(vals)
         if not len(hit) and jumps is None:
             return
@@ -248,17 +260,29 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
     next_mass = next_mass[:-1] + next_mass[-1] / g.n_terminals
     # This column's waiting states join the store; its near-complete ones, the nc table.
     wk, wd, wa, wg = k[wait], d[wait], a[wait], gam[wait]
-    near = np.flatnonzero(g.dot_near_complete[wd])
+    near_flag = g.dot_near_complete[wd]
+    skey = g.dot_sym[wd] + n * near_flag
+    if len(skey) > 1:
+        order = np.argsort(skey, kind="stable")
+        wk, wd, wa, wg, skey, near_flag = (x[order] for x in (wk, wd, wa, wg, skey, near_flag))
+    near = np.flatnonzero(near_flag)
     nd = wd[near]
     reach = int(wk[near].max()) if len(near) else -1
     cols = append(c.cols, pos, np.array([[c.steps + 1, c.n_store, c.n_nc, reach, c.n_leo]]))
     leo_i, leo_w = leo_entries(g, c, pos, wk, wd, wg, near, seed is not None)
-    ints = append(c.ints, c.n_store, np.stack([np.full(len(wd), pos), wk, wd], axis=1))
-    flts = append(c.flts, c.n_store, np.stack([wa, wg], axis=1))
-    nci = append(c.nci, c.n_nc, np.stack([wk[near], g.dot_lhs[nd], g.dot_sym[nd]], axis=1))
-    ncf = append(c.ncf, c.n_nc, wg[near].reshape(-1, 1))
-    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, n_store=c.n_store + len(wd),
-                nci=nci, ncf=ncf, n_nc=c.n_nc + len(near),
+    m = len(wd)
+    ints = append_columns(c.ints, c.n_store, m, pos, wk, wd)
+    flts = append_columns(c.flts, c.n_store, m, wa, wg)
+    sk = append_columns(c.sk, c.n_store, m, pos * 2 * n + skey)
+    if len(near):
+        nsym = g.dot_sym[nd]
+        nci = append_columns(c.nci, c.n_nc, len(nd), wk[near], g.dot_lhs[nd], nsym)
+        ncf = append_columns(c.ncf, c.n_nc, len(nd), wg[near])
+        nk = append_columns(c.nk, c.n_nc, len(nd), pos * n + nsym)
+    else:
+        nci, ncf, nk = c.nci, c.ncf, c.nk
+    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, sk=sk,
+                n_store=c.n_store + len(wd), nci=nci, ncf=ncf, nk=nk, n_nc=c.n_nc + len(near),
                 li=append(c.li, c.n_leo, leo_i), lw=append(c.lw, c.n_leo, leo_w),
                 n_leo=c.n_leo + len(leo_w),
                 t_k=k[term], t_d=t_d, t_a=t_a, t_g=gam[term],

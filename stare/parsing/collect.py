@@ -73,6 +73,7 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     new_pos = np.cumsum(alive) - 1
     keep = entry_live & alive[ints[:, 0]]
     kept = ints[keep]
+    sk = c.sk.data[: c.n_store][keep] % (2 * n) + 2 * n * new_pos[kept[:, :1]]
     kept[:, :2] = new_pos[kept[:, :2]]
     flts = c.flts.data[: c.n_store][keep]
     cols = c.cols.data[:n_live].copy()
@@ -86,6 +87,7 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     nci[:, 0] = new_pos[nci[:, 0]]
     ncf = c.ncf.data[: c.n_nc][nc_keep]
     nc_owner = new_pos[nc_owner[nc_keep]]
+    nk = (nc_owner * n + nci[:, 2]).reshape(-1, 1)
     kept_li = li[leo_keep]
     kept_li[:, 0] = new_pos[kept_li[:, 0]]
     kept_li[:, 2] = new_pos[kept_li[:, 2]]
@@ -102,7 +104,8 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     cols[:, COL_LEO] = np.cumsum(leo_counts) - leo_counts
     return c.replace(
         cols=Buffer(cols, len(cols)), n_live=len(cols), ints=Buffer(kept, len(kept)),
-        flts=Buffer(flts, len(flts)), n_store=len(kept), nci=Buffer(nci, len(nci)),
-        ncf=Buffer(ncf, len(ncf)), n_nc=len(nci), li=Buffer(kept_li, len(kept_li)),
+        flts=Buffer(flts, len(flts)), sk=Buffer(sk, len(sk)), n_store=len(kept),
+        nci=Buffer(nci, len(nci)), ncf=Buffer(ncf, len(ncf)), nk=Buffer(nk, len(nk)),
+        n_nc=len(nci), li=Buffer(kept_li, len(kept_li)),
         lw=Buffer(lw, len(lw)), n_leo=len(kept_li), t_k=new_pos[c.t_k], b_k=new_pos[c.b_k],
         gc_at=gc_at)

@@ -49,6 +49,7 @@ import numpy as np
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.parsing.chart import advance, initial_chart
+from stare.parsing.store import append, new_buffer
 
 
 class EarleyParser:
@@ -103,7 +104,10 @@ class EarleyParser:
         self.prune = float(prune)
         self.max_states = max_states
         self.keep_history = keep_history
-        self._history: list[np.ndarray] = []
+        # The observations as rows of a buffer shared with forks (stare.parsing.store):
+        # 8 bytes per terminal and step, and a fork copies nothing.
+        self._history = new_buffer(np.zeros(0), self._g.n_terminals, float)
+        self._n_history = 0
         self._chart = initial_chart(self._g, self.prune, self.max_states)
 
     # ------------------------------------------------------------------ API
@@ -149,7 +153,8 @@ class EarleyParser:
         """
         lik = self._check(likelihoods)
         if self.keep_history:
-            self._history.append(lik)
+            self._history = append(self._history, self._n_history, lik.reshape(1, -1))
+            self._n_history += 1
         self._chart = advance(self._g, self._chart, lik, self.prune, self.max_states)
         return self._chart.log_total
 
@@ -176,7 +181,6 @@ class EarleyParser:
         """A copy that can be stepped without touching this parser (O(1): charts are shared)."""
         other = object.__new__(EarleyParser)
         other.__dict__.update(self.__dict__)
-        other._history = list(self._history) if self.keep_history else []
         return other
 
     def viterbi(self):
@@ -190,8 +194,7 @@ class EarleyParser:
                                "keep_history=True")
         from stare.parsing.viterbi.search import viterbi_parse
 
-        obs = (np.array(self._history) if self._history
-               else np.zeros((0, self._g.n_terminals)))
+        obs = self._history.data[: self._n_history].copy()
         return viterbi_parse(self._g.grammar, self._g.alphabet, obs,
                              prune=self.prune, max_states=self.max_states)
 

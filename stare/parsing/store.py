@@ -38,6 +38,8 @@ class Buffer:
 def append(buf: Buffer, n: int, rows: np.ndarray) -> Buffer:
     """Rows ``[0, n)`` of ``buf`` followed by ``rows``, copying only when shared or full."""
     m = len(rows)
+    if m == 0:
+        return buf
     if buf.used == n and n + m <= len(buf.data):
         buf.data[n:n + m] = rows
         buf.used = n + m
@@ -46,6 +48,22 @@ def append(buf: Buffer, n: int, rows: np.ndarray) -> Buffer:
     data[:n] = buf.data[:n]
     data[n:n + m] = rows
     return Buffer(data, n + m)
+
+
+def append_columns(buf: Buffer, n: int, m: int, *cols) -> Buffer:
+    """`append` of ``m`` rows whose columns are ``cols`` (arrays of length m, or
+    scalars), written in place without building the rows first."""
+    if m == 0:
+        return buf
+    if buf.used != n or n + m > len(buf.data):
+        data = np.empty((max(2 * (n + m), 64), buf.data.shape[1]), dtype=buf.data.dtype)
+        data[:n] = buf.data[:n]
+        buf = Buffer(data, n)
+    out = buf.data[n:n + m]
+    for j, col in enumerate(cols):
+        out[:, j] = col
+    buf.used = n + m
+    return buf
 
 
 def new_buffer(rows: np.ndarray, width: int, dtype) -> Buffer:
@@ -71,6 +89,11 @@ class Chart:
     Store (per waiting state): column position, origin position, dot, alpha, gamma.
     Near-complete table (per state one symbol short of complete): origin
     position, left-hand side, next nonterminal, gamma.
+    Both are sorted by (column position, awaited nonterminal), with the sort
+    keys in ``sk`` (``position * 2n + Y``, plus n for a near-complete state,
+    which only the near-complete table advances) and ``nk`` (``position * n +
+    Y``): a completion gathers exactly the states waiting for what completed
+    (binary search), not every state of the column.
     Leo table (``li``/``lw``, stare.parsing.leo): per (position, nonterminal X)
     whose completions only pass on down a chain, the position at the chain's
     end and what a unit of X completes there (a vector over nonterminals);
@@ -81,7 +104,8 @@ class Chart:
     """
 
     __slots__ = (
-        "cols", "n_live", "ints", "flts", "n_store", "nci", "ncf", "n_nc", "li", "lw", "n_leo",
+        "cols", "n_live", "ints", "flts", "sk", "n_store", "nci", "ncf", "nk", "n_nc",
+        "li", "lw", "n_leo",
         "t_k", "t_d", "t_a", "t_g", "b_b", "b_k", "b_la", "b_lp", "b_m",
         "next_mass", "end", "log_scale", "log_err", "steps", "gc_at",
     )
@@ -116,9 +140,9 @@ def empty_chart(g: CompiledGrammar, **kw) -> Chart:
     values = dict(
         cols=new_buffer(np.zeros((0, 5), dtype=np.int64), 5, np.int64), n_live=0,
         ints=new_buffer(EMPTY_I, 3, np.int64), flts=new_buffer(EMPTY_F, 2, float),
-        n_store=0, nci=new_buffer(EMPTY_I, 3, np.int64), ncf=new_buffer(EMPTY_F, 1, float),
-        n_nc=0, li=new_buffer(EMPTY_I, 3, np.int64),
-        lw=new_buffer(EMPTY_F, g.n_nonterminals, float),
+        sk=new_buffer(EMPTY_I, 1, np.int64), n_store=0, nci=new_buffer(EMPTY_I, 3, np.int64),
+        ncf=new_buffer(EMPTY_F, 1, float), nk=new_buffer(EMPTY_I, 1, np.int64), n_nc=0,
+        li=new_buffer(EMPTY_I, 3, np.int64), lw=new_buffer(EMPTY_F, g.n_nonterminals, float),
         n_leo=0, t_k=EMPTY_I, t_d=EMPTY_I, t_a=EMPTY_F, t_g=EMPTY_F,
         b_b=EMPTY_I, b_k=EMPTY_I, b_la=EMPTY_F, b_lp=EMPTY_F, b_m=EMPTY_I,
         next_mass=np.zeros(g.n_terminals), end=0.0, log_scale=0.0, log_err=0.0, steps=-1,
