@@ -11,13 +11,20 @@ import math
 import numpy as np
 import pytest
 from parser_helpers import check_against_reference
-from reference import g, random_grammar, random_likelihoods
+from reference import (
+    derivation_log_prob,
+    g,
+    random_grammar,
+    random_likelihoods,
+    viterbi_brute,
+)
 
 import stare.parsing.chart as chart
 from stare.grammar.model import SKIP, expectation_matrix, spectral_radius
 from stare.grammar.reader import parse_grammar
 from stare.parsing.earley import EarleyParser
 from stare.parsing.store import EMPTY_F, EMPTY_I
+from stare.parsing.viterbi.search import viterbi_parse
 
 ALPHABET = ("a", "b")
 RR = parse_grammar("S -> A S [0.9] | A [0.1]\nA -> a [0.5] | b [0.5]\n", "rr")
@@ -59,6 +66,15 @@ def right_recursive_grammar(rng, candidates=_CANDIDATES):
             continue
         if spectral_radius(expectation_matrix(grammar)) < 0.95:
             return grammar
+
+
+def as_tuple(tree):
+    """ParseTree -> the reference's nested tuples (symbol, start, end, children)."""
+    out = {}
+    for node in reversed(list(tree._walk())):
+        out[id(node)] = (node.symbol, node.start, node.end,
+                         tuple(out[id(c)] for c in node.children))
+    return out[id(tree)]
 
 
 def _no_leo(monkeypatch):
@@ -138,3 +154,32 @@ def test_right_recursion_stays_bounded_and_matches_the_closed_form():
         assert abs(parser.sentence_log_likelihood() - want_end) <= 1e-12 * abs(want_end)
         live.append(parser.n_live_origins)
     assert max(live) <= 70 and parser._chart.n_store <= 200
+
+
+# ------------------------------------------------------------------- Viterbi jumps
+def test_viterbi_with_jumps_equals_the_reference_on_right_recursive_grammars():
+    """Best derivations (stare.parsing.viterbi.leo) against the max-product DP; the tree
+    rebuilt across the jumps is a derivation with the reported score."""
+    rng = np.random.default_rng(91)
+    for i in range(40):
+        grammar = right_recursive_grammar(rng, _CHAINS if i % 2 else _CANDIDATES)
+        lik = random_likelihoods(rng, int(rng.integers(1, 8)), 2, zero_prob=0.1)
+        result = viterbi_parse(grammar, ALPHABET, lik, prune=0.0)
+        score, _ = viterbi_brute(grammar, ALPHABET, lik)
+        assert math.isclose(result.log_probability, score, rel_tol=1e-9) or (
+            result.log_probability == score), (str(grammar), result.log_probability, score)
+        if result.tree is not None:
+            got = derivation_log_prob(grammar, ALPHABET, lik, as_tuple(result.tree))
+            assert math.isclose(got, score, rel_tol=1e-9)
+
+
+def test_viterbi_right_recursion_is_linear_and_exact():
+    """3,000 soft steps of S -> A S | A: the best parse is the closed form, and the tree
+    (3,000 nested S) is rebuilt from the jumps."""
+    lik = np.random.default_rng(7).uniform(0.01, 1.0, (3000, 2))
+    result = viterbi_parse(RR, ALPHABET, lik)
+    want = 2999 * math.log(0.9) + math.log(0.1) + np.log(0.5 * lik.max(axis=1)).sum()
+    assert result.log_probability == pytest.approx(want, rel=1e-12)
+    assert result.symbols == tuple(np.array(ALPHABET)[lik.argmax(axis=1)])
+    got = derivation_log_prob(RR, ALPHABET, lik, as_tuple(result.tree))
+    assert got == pytest.approx(want, rel=1e-12)

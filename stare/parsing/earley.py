@@ -13,10 +13,20 @@ nonterminal are also appended to a chart-wide *store*, kept for as long as
 their origin can still be completed. A step is then a handful of array
 operations: scanning is one multiply, prediction one matrix product with
 R_L, and completion one gather over the store rows of the columns that
-received complete states. Completions that end at the same step and
-complete further states (``X_k -> ... Y.`` done, so column k's states
-waiting for X advance) are pushed through in rounds over all positions at
-once; the number of rounds is the depth of such chains, not their count.
+received complete states (the store is sorted by column and awaited
+nonterminal, so the gather finds exactly the states a completion advances).
+Completions that end at the same step and complete further states
+(``X_k -> ... Y.`` done, so column k's states waiting for X advance) are
+pushed through in rounds over all positions at once; the number of rounds is
+the depth of such chains, not their count.
+
+Right recursion (stare.parsing.leo). In ``S -> A S | A`` every step completes
+one S per earlier origin, one link of a chain each. Leo's (1991) items,
+carried over to forward and inner probabilities: where a completion can only
+pass on down such a chain, the column records where the chain ends and what
+a unit of completion becomes there, so the chain is one jump and the columns
+inside it are dropped. A right-recursive parse then costs the same per step
+at step 10,000 as at step 100, with the literal chart's numbers.
 
 Blocks (stare.grammar.blocks). A nonterminal whose rules are exactly
 ``X -> X X [p]`` plus single-terminal leaves (the thesis's "an action lasts

@@ -12,6 +12,7 @@ import heapq
 import numpy as np
 
 from stare.grammar.model import SKIP
+from stare.parsing.viterbi.leo import LEO_BASE, jump, resolve
 from stare.parsing.viterbi.tables import _END, _NONTERM, _WILD, NEG_INF, _Tables
 from stare.parsing.viterbi.tree import ParseTree
 
@@ -60,6 +61,10 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
     waits: list[dict[int, list] | None] = []
     wait_origins: list[set[int] | None] = []
     caches: list[dict[int, list] | None] = []
+    # Right-recursion jumps per column (stare.parsing.viterbi.leo): the answers while
+    # the column lives, the links for rebuilding trees for good.
+    memo: list[dict | None] = []
+    links: list[dict[int, int]] = []
     refs: list[int] = []  # per column: how many live states / needed columns refer to it
     cur_prev: set[int] = set()
 
@@ -72,7 +77,7 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
                     refs[o] -= 1
                     if not refs[o]:
                         todo.append(o)
-            waits[j] = wait_origins[j] = caches[j] = None
+            waits[j] = wait_origins[j] = caches[j] = memo[j] = None
 
     # The states of the column being built: key -> [gamma, alpha, back-pointer or -1].
     cells: dict[int, list] = {tab.start_item: [0.0, 0.0, -1]}
@@ -136,6 +141,8 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
         waits.append(wait)
         wait_origins.append({e[2] // n_items for es in wait.values() for e in es})
         caches.append({})
+        memo.append({})
+        links.append({})
         # Keep only the back-pointers a tree can still reach: those of live
         # states and of the complete children that were used.
         bp: dict[int, int] = {}
@@ -188,7 +195,7 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
                     best = a
         scan = []
         if best == NEG_INF:
-            return bps, NEG_INF
+            return bps, links, NEG_INF
         threshold = best + log_prune
         cells = {key: [g, a, -1] for key, g, a in scanned if a >= threshold}
 
@@ -216,6 +223,29 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
                     best_c[y] = (gc_, c)
             for y, (gc_, c) in best_c.items():
                 used.append(c)
+                leap = jump(tab, j, y, waits, caches, memo, links, _waiting_for)
+                if leap is not None:
+                    top, lg, la, lm = leap
+                    if gc_ + lm < threshold:
+                        continue
+                    g, a = gc_ + lg, gc_ + la
+                    cell = cells.get(top)
+                    if cell is None:
+                        cells[top] = [g, a, LEO_BASE + c]
+                        o = top // n_items
+                        bucket = buckets.get(o)
+                        if bucket is None:
+                            buckets[o] = [top]
+                            heapq.heappush(heap, -o)
+                        else:
+                            bucket.append(top)
+                    else:
+                        if g > cell[0]:
+                            cell[0] = g
+                            cell[2] = LEO_BASE + c
+                        if a > cell[1]:
+                            cell[1] = a
+                    continue
                 parents = cache_j.get(y)
                 if parents is None:
                     parents = cache_j[y] = _waiting_for(tab, y, waits[j])
@@ -243,10 +273,10 @@ def _chart(tab: _Tables, log_l: list, log_skip: list, log_prune: float, max_stat
         live = [key for key, v in cells.items()
                 if v[1] >= threshold and kind[key % n_items] != _END]
     final = cells.get(final_key)
-    return bps, final[0] if final is not None else NEG_INF
+    return bps, links, final[0] if final is not None else NEG_INF
 
 
-def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet,
+def _build_tree(tab: _Tables, bps, links, n: int, obs: np.ndarray, alphabet,
                 renames: dict[str, str]) -> ParseTree:
     """Rebuild the best tree from the back-pointers, iteratively."""
     kind, sym, lhs, names = tab.kind, tab.sym, tab.lhs, tab.names
@@ -265,7 +295,7 @@ def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet,
             nodes.append([names[z], start, end, []])
         return head, len(nodes) - 1
 
-    c = bps[n][tab.start_item + 1]
+    c = resolve(bps[n], tab.start_item + 1, links, tab)
     root, node = chain(sym[tab.start_item], lhs[c % n_items], 0, n)
     stack = [(node, c, n)]  # (node id, key of its complete state, its column)
     while stack:
@@ -278,7 +308,7 @@ def _build_tree(tab: _Tables, bps, n: int, obs: np.ndarray, alphabet,
             before = item - 1
             kd = kind[before]
             if kd == _NONTERM:
-                c = bps[col][key]
+                c = resolve(bps[col], key, links, tab)
                 j = c // n_items
                 head, y_node = chain(sym[before], lhs[c % n_items], j, col)
                 kids.append(head)

@@ -143,13 +143,14 @@ def viterbi_parse(
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        bps, score = _chart(tab, log_l.tolist(), log_skip.tolist(), log_prune, max_states)
+        bps, links, score = _chart(tab, log_l.tolist(), log_skip.tolist(), log_prune,
+                                   max_states)
     finally:
         if gc_was_enabled:
             gc.enable()
     if score == NEG_INF:
         return ViterbiResult(NEG_INF, None, (), ())
-    tree = _build_tree(tab, bps, n, obs, alphabet, renames)
+    tree = _build_tree(tab, bps, links, n, obs, alphabet, renames)
     symbols: list[str] = []
     skipped: list[bool] = []
     stack = [tree]
