@@ -14,8 +14,8 @@ Cases (``--quick`` lengths in brackets):
     most 10 s in all, end / start <= 1.5, error <= 1e-9.
 ``long/rr-viterbi``
     The Viterbi parse (`stare.parsing.viterbi.search`) of the same grammar and input at
-    500, 1,000 and 2,000 [250, 500] steps: seconds per whole-track parse and the growth
-    of the process's peak RSS.
+    1,000 and 10,000 [500, 1,000] steps: seconds per whole-track parse (wall and CPU) and
+    the growth of the process's peak RSS.
 ``memory/shipped/G``, ``memory/durations/G``, ``memory/rr``
     One track stepped 100,000 [10,000] times: the shipped grammars
     (pipelines/virat/grammars, -durations) on the benchmark's noisy Delivery script at
@@ -116,12 +116,13 @@ def _rr_viterbi(quick: bool) -> dict:
 
     grammar = parse_grammar(RR_GRAMMAR, "rr")
     rows = []
-    for n in ((250, 500) if quick else (500, 1000, 2000)):
+    for n in ((500, 1000) if quick else (1000, 10000)):
         lik = rr_input(n)
         before = _peak_mb()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = viterbi_parse(grammar, RR_ALPHABET, lik)
         rows.append({"steps": n, "seconds": time.perf_counter() - t0,
+                     "cpu_s": time.process_time() - c0,
                      "peak_growth_mb": _peak_mb() - before,
                      "log_probability": result.log_probability})
     return {"viterbi": rows, "peak_rss_mb": _peak_mb(), "ok": None}
@@ -188,8 +189,8 @@ def format_rows(rows: list[dict]) -> list[str]:
                 f"closed form, {r['live_origins']} live columns; targets <= {TARGET_S:g} s, "
                 f"<= {TARGET_RATIO:g}, <= {TARGET_ERR:g}: {'ok' if r['ok'] else 'OVER'}")
         elif r["case"] == "long/rr-viterbi":
-            parts = [f"{v['steps']:,} steps {v['seconds']:.2f} s (+{v['peak_growth_mb']:.0f} MB)"
-                     for v in r["viterbi"]]
+            parts = [f"{v['steps']:,} steps {v['seconds']:.2f} s ({v['cpu_s']:.2f} s CPU, peak RSS "
+                     f"+{v['peak_growth_mb']:.0f} MB)" for v in r["viterbi"]]
             lines.append(f"{r['case']}: " + ", ".join(parts))
         else:
             lines.append(

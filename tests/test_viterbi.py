@@ -225,8 +225,8 @@ def test_ten_thousand_steps_left_recursive():
 
 
 def test_long_right_recursive_input_with_skip():
-    # Right recursion keeps every origin open, so each step completes a chain
-    # back to the start: O(n^2) work (Earley without Leo's items); n is smaller.
+    # Right recursion keeps every origin open: each step would complete a chain
+    # back to the start (O(n^2) without the Leo jumps of stare.parsing.viterbi.leo).
     grammar = g("S -> SKIP S 0.8", "S -> a 0.2")
     n = 1500
     obs = np.full((n, 2), 0.25)

@@ -53,7 +53,9 @@ linear in the input length (10,000 steps: 13 s at 1e-12). A random, highly
 ambiguous 20-nonterminal grammar: about 2.5 s per 1000 steps. Memory grows
 with the steps times the live states per column (about 150 kB per step on
 the activity grammar at 1e-12, half that at 1e-6). Right-recursive chains
-(``S -> SKIP S``) keep every origin open and cost O(n^2) (no Leo items).
+(``S -> SKIP S``, ``S -> A S``) would keep every origin open and cost O(n^2);
+their deterministic links are crossed in one jump instead
+(`stare.parsing.viterbi.leo`, Leo's items), so they cost O(n).
 The cyclic garbage collector is paused during the chart (it allocates many
 small objects and no cycles) and restored afterwards.
 
