@@ -100,3 +100,20 @@ def test_size_case_plumbing(bench):
     assert "size/unit-chain-800" in out.getvalue() and "peak MB" in out.getvalue()
     with pytest.raises(ValueError, match="the size cases are"):
         bench.run(quick=True, cases=["size/nope"], out=io.StringIO(), progress=io.StringIO())
+
+
+def test_long_case_plumbing(bench):
+    """The right-recursion case in a fresh process: exact against its closed form, and
+    the long and memory cases run only when named."""
+    out = io.StringIO()
+    report = bench.run(quick=True, cases=["long/rr-10k"], out=out, progress=io.StringIO())
+    assert report["cases"] == [] and report["sizes"] == []
+    (row,) = report["long"]
+    assert row["case"] == "long/rr-10k" and row["steps"] == 2000
+    assert row["max_rel_err"] <= 1e-9 and row["live_origins"] < 200
+    assert row["ratio"] == pytest.approx(row["us_end"] / row["us_start"])
+    assert "long/rr-10k: 2,000 steps" in out.getvalue()
+    assert bench.parser_long.select(None) == []
+    assert "memory/rr" in bench.parser_long.select(["memory"])
+    with pytest.raises(ValueError, match="the long cases are"):
+        bench.run(quick=True, cases=["memory/nope"], out=io.StringIO(), progress=io.StringIO())
