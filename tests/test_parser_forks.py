@@ -122,6 +122,7 @@ def test_fork_of_dead_parser_and_history():
     p = EarleyParser(ROOM, ROOM_ALPHABET)
     p.step([1.0, 0.1, 0.1])
     f = p.fork()
+    assert f._history is p._history  # shared until one of them steps: a fork copies nothing
     for r in one_hot(ROOM_ALPHABET, "meet exit".split()):
         f.step(r)
     for r in one_hot(ROOM_ALPHABET, "enter meet exit exit".split()):
