@@ -30,12 +30,26 @@ right-recursive parse in a bounded chart.
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from stare.grammar.compiled import END, CompiledGrammar
 from stare.parsing.store import EMPTY_F, EMPTY_I, Chart, ranges
 
 _NO_KEY = np.iinfo(np.int64).max
+_HEADS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _chain_heads(g: CompiledGrammar) -> np.ndarray:
+    """The nonterminals that can head a chain link: left-hand sides of rules whose last
+    symbol is a nonterminal (a chain's completions arrive as those). Only they get
+    entries, so a grammar with thousands of nonterminals makes a few entries a column."""
+    heads = _HEADS.get(g)
+    if heads is None:
+        heads = np.unique(g.dot_lhs[g.dot_near_complete])
+        _HEADS[g] = heads
+    return heads
 
 
 def _dense_rows(m, rows: np.ndarray) -> np.ndarray:
@@ -60,26 +74,30 @@ def leo_entries(g: CompiledGrammar, c: Chart, pos: int, wk: np.ndarray, wd: np.n
     if not len(near):
         return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, n)
     waits = g.dot_sym[wd]
-    reach = _dense_rows(g.unit_reach, waits) > 0
     # Consumers that are not near-complete rule an entry out; states of unit rules
     # (X -> . Y) are not consumers, the unit closure stands in for their completion.
+    # One product over what they wait for, not a row per state (a column of a large
+    # grammar can hold thousands).
     other = np.ones(len(wd), dtype=bool)
     other[near] = False
     other &= g.dot_kind[wd + 1] != END
-    blocked = reach[other].any(axis=0)
+    awaited = np.bincount(waits[other], minlength=n).astype(float)
     if seeded:
-        blocked |= _dense_rows(g.unit_reach, np.array([g.start]))[0] > 0
-    r_near = reach[near]
+        awaited[g.start] += 1.0
+    heads = _chain_heads(g)
+    blocked = np.asarray(awaited @ g.unit_reach).reshape(-1)[heads] > 0
+    r_near = _dense_rows(g.unit_reach, waits[near])[:, heads] > 0
     cand = r_near.any(axis=0) & ~blocked
     if not cand.any():
         return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, n)
     origin = wk[near]
     lo = np.where(r_near, origin[:, None], _NO_KEY).min(axis=0)
     hi = np.where(r_near, origin[:, None], -1).max(axis=0)
-    xs = np.flatnonzero(cand & (lo == hi))
-    if not len(xs):
+    ok = np.flatnonzero(cand & (lo == hi))
+    if not len(ok):
         return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, n)
-    t = lo[xs]
+    xs = heads[ok]
+    t = lo[ok]
     # w[X, X'] = sum over the near-complete states e with lhs X' of gamma_e R_U[waits_e, X].
     m = wg[near][:, None] * _dense_rows(g.unit_closure, waits[near])[:, xs]
     onehot = np.zeros((len(near), n))
