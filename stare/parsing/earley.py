@@ -7,8 +7,8 @@ the alphabet instead of one symbol. States carry forward (alpha) and inner
 are summed in closed form through R_L = (I - P_L)^-1 and R_U = (I - P_U)^-1,
 so left recursion (``X -> X X``) and unit cycles are exact.
 
-How a column is held (stare.parsing.chart). The states of one column are parallel
-arrays (origin position, dotted rule, alpha, gamma); states waiting for a
+How a column is held (stare.parsing.chart, stare.parsing.store). The states
+of one column are parallel arrays (origin position, dotted rule, alpha, gamma); states waiting for a
 nonterminal are also appended to a chart-wide *store*, kept for as long as
 their origin can still be completed. A step is then a handful of array
 operations: scanning is one multiply, prediction one matrix product with
