@@ -118,7 +118,7 @@ def _compose(c: Chart, t: np.ndarray, w: np.ndarray) -> None:
             continue
         on = np.flatnonzero(w[i])
         at = np.searchsorted(li[rows, 1], on)
-        if (at >= len(rows)).any():
+        if not len(on) or (at >= len(rows)).any():
             continue
         rows = rows[at]
         if (li[rows, 1] != on).any() or (li[rows, 2] != li[rows[0], 2]).any():
