@@ -15,6 +15,7 @@ import numpy as np
 
 from stare.grammar.compiled import END, NONTERM, CompiledGrammar
 from stare.parsing.collect import collect
+from stare.parsing.lengths import log_pmf, log_surv
 from stare.parsing.leo import leo_entries, leo_jumps
 from stare.parsing.store import (
     COL_LEO,
@@ -65,8 +66,7 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
         with np.errstate(divide="ignore"):
             log_leaf = np.log(leaf)
         b_lp = c.b_lp + log_leaf[b_b]
-        g.lengths.ensure(int(b_m.max()))
-        scanned = np.exp(c.b_la + g.lengths.log_surv[b_b, b_m - 1] + b_lp)
+        scanned = np.exp(c.b_la + log_surv(g, b_b, b_m - 1) + b_lp)
         mass += float(scanned.sum())
     else:
         b_lp = c.b_lp
@@ -84,7 +84,7 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     if len(b_b):
         b_lp = b_lp - log_mass
         # Each block ends here with probability P(M = m): a complete state.
-        ends = np.exp(g.lengths.log_pmf[b_b, b_m] + b_lp)
+        ends = np.exp(log_pmf(g, b_b, b_m) + b_lp)
         np.add.at(flat, b_k * n + g.block_nt[b_b], ends)
         first = np.concatenate([k[done], b_k])
     else:
@@ -233,8 +233,7 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
             b_la = np.concatenate([b_la, np.log(pb[new])])
             b_lp = np.concatenate([b_lp, np.zeros(len(new))])
             b_m = np.concatenate([b_m, np.zeros(len(new), dtype=np.int64)])
-        g.lengths.ensure(int(b_m.max()) if len(b_m) else 0)
-        b_a = np.exp(b_la + g.lengths.log_surv[b_b, b_m] + b_lp)  # alpha of "still open"
+        b_a = np.exp(b_la + log_surv(g, b_b, b_m) + b_lp)  # alpha of "still open"
     else:
         b_a = EMPTY_F
     # Beam over states and open blocks together.
