@@ -7,16 +7,26 @@ the alphabet instead of one symbol. States carry forward (alpha) and inner
 are summed in closed form through R_L = (I - P_L)^-1 and R_U = (I - P_U)^-1,
 so left recursion (``X -> X X``) and unit cycles are exact.
 
-How a column is held (stare.parsing.chart). The states of one column are parallel
-arrays (origin position, dotted rule, alpha, gamma); states waiting for a
+How a column is held (stare.parsing.chart, stare.parsing.store). The states
+of one column are parallel arrays (origin position, dotted rule, alpha, gamma); states waiting for a
 nonterminal are also appended to a chart-wide *store*, kept for as long as
 their origin can still be completed. A step is then a handful of array
 operations: scanning is one multiply, prediction one matrix product with
 R_L, and completion one gather over the store rows of the columns that
-received complete states. Completions that end at the same step and
-complete further states (``X_k -> ... Y.`` done, so column k's states
-waiting for X advance) are pushed through in rounds over all positions at
-once; the number of rounds is the depth of such chains, not their count.
+received complete states (the store is sorted by column and awaited
+nonterminal, so the gather finds exactly the states a completion advances).
+Completions that end at the same step and complete further states
+(``X_k -> ... Y.`` done, so column k's states waiting for X advance) are
+pushed through in rounds over all positions at once; the number of rounds is
+the depth of such chains, not their count.
+
+Right recursion (stare.parsing.leo). In ``S -> A S | A`` every step completes
+one S per earlier origin, one link of a chain each. Leo's (1991) items,
+carried over to forward and inner probabilities: where a completion can only
+pass on down such a chain, the column records where the chain ends and what
+a unit of completion becomes there, so the chain is one jump and the columns
+inside it are dropped. A right-recursive parse then costs the same per step
+at step 10,000 as at step 100, with the literal chart's numbers.
 
 Blocks (stare.grammar.blocks). A nonterminal whose rules are exactly
 ``X -> X X [p]`` plus single-terminal leaves (the thesis's "an action lasts
@@ -49,6 +59,7 @@ import numpy as np
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.parsing.chart import advance, initial_chart
+from stare.parsing.store import append, new_buffer
 
 
 class EarleyParser:
@@ -103,7 +114,10 @@ class EarleyParser:
         self.prune = float(prune)
         self.max_states = max_states
         self.keep_history = keep_history
-        self._history: list[np.ndarray] = []
+        # The observations as rows of a buffer shared with forks (stare.parsing.store):
+        # 8 bytes per terminal and step, and a fork copies nothing.
+        self._history = new_buffer(np.zeros(0), self._g.n_terminals, float)
+        self._n_history = 0
         self._chart = initial_chart(self._g, self.prune, self.max_states)
 
     # ------------------------------------------------------------------ API
@@ -149,7 +163,8 @@ class EarleyParser:
         """
         lik = self._check(likelihoods)
         if self.keep_history:
-            self._history.append(lik)
+            self._history = append(self._history, self._n_history, lik.reshape(1, -1))
+            self._n_history += 1
         self._chart = advance(self._g, self._chart, lik, self.prune, self.max_states)
         return self._chart.log_total
 
@@ -192,7 +207,6 @@ class EarleyParser:
         """A copy that can be stepped without touching this parser (O(1): charts are shared)."""
         other = object.__new__(EarleyParser)
         other.__dict__.update(self.__dict__)
-        other._history = list(self._history) if self.keep_history else []
         return other
 
     def viterbi(self):
@@ -206,8 +220,7 @@ class EarleyParser:
                                "keep_history=True")
         from stare.parsing.viterbi.search import viterbi_parse
 
-        obs = (np.array(self._history) if self._history
-               else np.zeros((0, self._g.n_terminals)))
+        obs = self._history.data[: self._n_history].copy()
         return viterbi_parse(self._g.grammar, self._g.alphabet, obs,
                              prune=self.prune, max_states=self.max_states)
 
