@@ -7,7 +7,7 @@ import pytest
 from parser_helpers import GRAMMAR_DIR, NEG_INF, VIRAT_ALPHABET, feed, random_case
 
 from stare.grammar.compiled import CompiledGrammar
-from stare.grammar.reader import load_grammar
+from stare.grammar.reader import load_grammar, parse_grammar
 from stare.parsing.earley import EarleyParser
 
 
@@ -50,3 +50,30 @@ def test_max_states_caps_origins_per_dotted_rule(cap):
     assert most <= bound
     assert most_free > bound
 
+
+
+# --------------------------------------------------------------------- recovery
+def test_the_beam_keeps_a_hypothesis_that_wins_later():
+    """The group beam keeps an unlikely hypothesis that later observations favour.
+
+    ``B`` explains a run of x at 0.9 a step, ``A`` at 0.5, so after 60 x the
+    ``A`` hypothesis is e^-35 below ``B`` (under a beam of 1e-12 = e^-27.6 of
+    the column's best), but only ``A`` can read the final z. A beam relative
+    to the column's best dropped ``A`` and found the input impossible; the
+    beam relative to each dotted rule's best keeps ``A``'s states (no other
+    state shares their dotted rules) and agrees with exact parsing.
+    """
+    grammar = parse_grammar("""
+        S -> A [0.5] | B [0.5]
+        A -> x A [0.5] | z [0.5]
+        B -> x B [0.9] | x [0.1]
+        """, "recover")
+    rows = [[1.0, 0.0]] * 60 + [[0.0, 1.0]]
+    exact = EarleyParser(grammar, ("x", "z"), prune=0.0)
+    beam = EarleyParser(grammar, ("x", "z"))
+    for row in rows:
+        ex, be = exact.step(row), beam.step(row)
+        assert be == pytest.approx(ex, rel=1e-12, abs=1e-12)
+    assert math.isfinite(beam.prefix_log_likelihood)
+    assert beam.sentence_log_likelihood() == pytest.approx(exact.sentence_log_likelihood(),
+                                                           rel=1e-12)

@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from stare.grammar.compiled import END, NONTERM, CompiledGrammar
+from stare.parsing.beam import group_beam, log_prune
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 _EMPTY_F = np.zeros(0)
@@ -259,17 +260,6 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
         active = active[has_nc[active]]
 
 
-def _top_per_group(group: np.ndarray, a: np.ndarray, m: int) -> np.ndarray:
-    """Mask of the ``m`` largest values of ``a`` within each group."""
-    order = np.lexsort((-a, group))
-    gs = group[order]
-    first = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
-    rank = np.arange(len(group)) - np.repeat(first, np.diff(np.r_[first, len(group)]))
-    keep = np.zeros(len(group), dtype=bool)
-    keep[order[rank < m]] = True
-    return keep
-
-
 def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_m, *, end,
             log_scale, prune, max_states, seed=None) -> Chart:
     """Predict, prune and store a new column built from its states and open blocks."""
@@ -298,22 +288,18 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
             b_lp = np.concatenate([b_lp, np.zeros(len(new))])
             b_m = np.concatenate([b_m, np.zeros(len(new), dtype=np.int64)])
         g.lengths.ensure(int(b_m.max()) if len(b_m) else 0)
-        b_a = np.exp(b_la + g.lengths.log_surv[b_b, b_m] + b_lp)  # alpha of "still open"
+        b_log_a = b_la + g.lengths.log_surv[b_b, b_m] + b_lp
+        b_a = np.exp(b_log_a)  # alpha of "still open"
     else:
-        b_a = _EMPTY_F
-    # Beam over states and open blocks together.
-    if len(a) or len(b_a):
-        top = max(a.max() if len(a) else 0.0, b_a.max() if len(b_a) else 0.0)
-        keep = a > prune * top
-        if max_states is not None and np.count_nonzero(keep) > max_states:
-            keep &= _top_per_group(d, a, max_states)
-        if not keep.all():
-            k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
-        keep = b_a > prune * top
-        if max_states is not None and np.count_nonzero(keep) > max_states:
-            keep &= _top_per_group(b_b, b_a, max_states)
-        if not keep.all():
-            b_b, b_k, b_la, b_lp, b_m, b_a = (x[keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
+        b_a = b_log_a = _EMPTY_F
+    # Beam (stare.parsing.beam): relative to each dotted rule's and each block's best.
+    lp = log_prune(prune)
+    keep = group_beam(d, a, g.n_dots, lp, max_states, log=False)
+    if keep is not None:
+        k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
+    keep = group_beam(b_b, b_log_a, g.n_blocks, lp, max_states, log=True)
+    if keep is not None:
+        b_b, b_k, b_la, b_lp, b_m, b_a = (x[keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
     term = g.dot_kind[d] != NONTERM
     wait = ~term
     t_d, t_a = d[term], a[term]
