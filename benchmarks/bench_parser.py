@@ -27,6 +27,10 @@ Cases (``--quick`` lengths in brackets):
     The thesis ROOM grammar on the 201-step noisy input enter^100 meet
     exit^100. Reference: the C++ implementation takes about 0.08 ms per step;
     the target is within 3x.
+``beam-1k``, ``beam-10k``
+    Posterior and log-likelihood error and time per step of each beam setting
+    on the 1,000- and 10,000-step inputs, three thesis grammars (only when named:
+    `benchmarks.beam_error` says how).
 ``size/unit-chain-800``, ``size/unit-chain-2000``, ``size/alternatives-5000``
     Large generated grammars: load, compile, 20 parse steps, Viterbi, peak RSS,
     each repetition in a fresh process (`benchmarks.grammar_size` says how).
@@ -85,7 +89,7 @@ from typing import TextIO
 
 import numpy as np
 
-from benchmarks import grammar_size
+from benchmarks import beam_error, grammar_size
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.grammar.reader import load_grammar, parse_grammar
@@ -406,6 +410,8 @@ def format_report(report: dict) -> str:
         lines += _step_table(report)
     if report.get("sizes"):
         lines += ([""] if results else []) + grammar_size.format_rows(report["sizes"])
+    if report.get("beam"):
+        lines += ([""] if len(lines) > 2 else []) + beam_error.format_rows(report["beam"])
     return "\n".join(lines)
 
 
@@ -501,11 +507,18 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         raise ValueError(f"budget must be positive seconds, got {budget}")
     # The size cases (names starting with "size") run apart: see benchmarks.grammar_size.
     size_filters = None if cases is None else [f for f in cases if f.startswith("size")]
-    step_filters = None if cases is None else [f for f in cases if not f.startswith("size")]
+    # The beam cases (names starting with "beam") only run when named: benchmarks.beam_error.
+    beam_filters = [f for f in cases or () if f.startswith("beam")]
+    step_filters = None if cases is None else [f for f in cases
+                                               if not f.startswith(("size", "beam"))]
+    beams = beam_error.select(beam_filters)
     sizes = grammar_size.select(size_filters)
     if size_filters and not sizes:
         raise ValueError(f"no benchmark case matches {', '.join(map(repr, size_filters))}; "
                          f"the size cases are {', '.join(grammar_size.CASES)}")
+    if beam_filters and len(beams) < len(beam_filters):
+        raise ValueError(f"no benchmark case matches {', '.join(map(repr, beam_filters))}; "
+                         f"the beam cases are {', '.join(beam_error.CASES)}")
     chosen = ([] if step_filters == [] else select_cases(define_cases(quick), step_filters))
     out = sys.stdout if out is None else out
     progress = sys.stderr if progress is None else progress
@@ -530,6 +543,18 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
                        f"{size_rows[-1]['peak_rss_mb']:.0f} MB peak RSS\n")
         progress.flush()
 
+    beam_rows = []
+    for name in beams:
+        n = (200 if quick else 1000) if name == "beam-1k" else (1000 if quick else 10000)
+
+        def note(text: str, name: str = name) -> None:
+            progress.write(f"{name}: {text}\n")
+            progress.flush()
+
+        beam_rows += beam_error.measure(name, {g: _virat(g) for g in VIRAT_NAMES},
+                                        VIRAT_ALPHABET, delivery_input(n),
+                                        budget or 300.0, note)
+
     by_name = {c.name: c for c in chosen}
     report = {
         "suite": "parser",
@@ -545,6 +570,7 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         "growth": _growth(results, by_name),
         "references": _references(results, by_name),
         "sizes": size_rows,
+        "beam": beam_rows,
     }
     if cases is None:
         report["viterbi"] = viterbi_timings(150 if quick else 450, repeat)

@@ -54,14 +54,14 @@ def test_max_states_caps_origins_per_dotted_rule(cap):
 
 # --------------------------------------------------------------------- recovery
 def test_the_beam_keeps_a_hypothesis_that_wins_later():
-    """The group beam keeps an unlikely hypothesis that later observations favour.
+    """The beam keeps an unlikely hypothesis that later observations favour.
 
     ``B`` explains a run of x at 0.9 a step, ``A`` at 0.5, so after 60 x the
     ``A`` hypothesis is e^-35 below ``B`` (under a beam of 1e-12 = e^-27.6 of
-    the column's best), but only ``A`` can read the final z. A beam relative
-    to the column's best dropped ``A`` and found the input impossible; the
-    beam relative to each dotted rule's best keeps ``A``'s states (no other
-    state shares their dotted rules) and agrees with exact parsing.
+    the column's best), but only ``A`` can read the final z. The beam of the
+    column's best alone dropped ``A`` and found the input impossible (-inf);
+    keeping each dotted rule's best keeps ``A``'s states (no state of ``B``
+    shares their dotted rules), so the parse agrees with exact parsing.
     """
     grammar = parse_grammar("""
         S -> A [0.5] | B [0.5]

@@ -1,24 +1,32 @@
 """The parser's beam: which states and open blocks of a new column are kept.
 
-A column's states are grouped by dotted rule, its open blocks by block.
-Within a group the members differ only in their origin, i.e. in where the
-hypothesis the group stands for began; across groups they stand for
-structurally different hypotheses (another rule, another point in it).
+A column's states are grouped by dotted rule and its open blocks by block.
+Members of one group differ only in their origin, i.e. in where the
+hypothesis the group stands for began; different groups stand for
+structurally different hypotheses (another rule, another point in a rule).
 
-The beam is relative to each group's own best, not to the column's: a state
-is dropped when its forward probability is below ``prune`` times the best
-of its group, and ``max_states`` keeps at most that many members per group.
-So a hypothesis that is currently far less likely than the column's best
-(a person who got out of the car at step 0 and whose first 80 observations
-were noise, against one who wandered first) keeps its best boundary and can
-win again when later observations favour it; with the column-relative rule
-it fell under the beam early and could never come back. What the group
-beam drops are alternative boundaries of a hypothesis that are far less
-likely than its best one, which is the mass that cannot come back.
+A state or open block is kept when
 
-Open blocks are compared in the log domain (their forward probability is
-held as a log), so a block far below the column's best, even below the
-smallest float, survives as long as it is near its group's best.
+* its forward probability is at least ``prune`` times the column's largest
+  (the classic beam), or
+* it is the most probable member of its group (nonzero).
+
+The second rule is what lets a hypothesis recover. With the first alone,
+a hypothesis that is currently far less likely than the column's best (in
+the thesis Delivery grammar: the person got out of the car at step 0 and the
+first 80 wanders were noise, against "got out briefly, then wandered") falls
+under the beam early and can never come back, however strongly later
+observations favour it: on the 1,000-step benchmark input the prefix
+log-likelihood then ends up 135 nats below the exact one. Keeping each
+group's best costs at most one state per dotted rule and per block, and
+keeps the best boundary of every structurally different hypothesis alive;
+what is dropped are boundaries that are both far below the column's best
+and not the best of their own group.
+
+``max_states`` then keeps at most that many members (the most probable) per
+group. Open blocks are compared in the log domain (their forward
+probability is held as a log), so a block far below the column's best, even
+below the smallest float, can still be its group's best and stay.
 """
 
 from __future__ import annotations
@@ -28,26 +36,35 @@ import math
 import numpy as np
 
 
-def group_beam(group: np.ndarray, value: np.ndarray, n_groups: int, log_threshold: float,
-               max_states: int | None, *, log: bool) -> np.ndarray | None:
-    """Mask of the members of ``value`` the beam keeps, or None when it keeps them all.
+def beam_masks(d: np.ndarray, a: np.ndarray, b_b: np.ndarray, b_log_a: np.ndarray,
+               n_dots: int, n_blocks: int, prune: float, max_states: int | None
+               ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Masks of the states and open blocks the beam keeps (None where it keeps them all).
 
-    ``group`` numbers each member's group (in ``[0, n_groups)``); ``value`` is
-    its forward probability (``log=False``) or the log of it (``log=True``).
-    A member is kept when it is nonzero (finite in the log domain), within
-    ``log_threshold`` (log of the relative beam, ``-inf`` for none) of its
-    group's best, and among the ``max_states`` best of its group.
+    States are given by dotted rule ``d`` and forward probability ``a``;
+    open blocks by block ``b_b`` and log forward probability ``b_log_a``.
+    ``prune = 0`` keeps every state with a nonzero forward probability and
+    every block with a finite one (up to ``max_states``).
     """
+    a_top = float(a.max()) if len(a) else 0.0
+    log_top = max(math.log(a_top) if a_top > 0.0 else -math.inf,
+                  float(b_log_a.max()) if len(b_log_a) else -math.inf)
+    floor = log_top + math.log(prune) if prune > 0.0 else -math.inf
+    keep = _kept(d, a, n_dots, math.exp(floor), 0.0, max_states)
+    b_keep = _kept(b_b, b_log_a, n_blocks, floor, -math.inf, max_states)
+    return keep, b_keep
+
+
+def _kept(group: np.ndarray, value: np.ndarray, n_groups: int, floor: float, zero: float,
+          max_states: int | None) -> np.ndarray | None:
+    """Members above ``floor`` or best of their group (and above ``zero``), capped per group."""
     if not len(value):
         return None
-    if log:
-        best = np.full(n_groups, -math.inf)
+    keep = value > floor
+    if not keep.all():
+        best = np.full(n_groups, zero)
         np.maximum.at(best, group, value)
-        keep = value > best[group] + log_threshold
-    else:
-        best = np.zeros(n_groups)
-        np.maximum.at(best, group, value)
-        keep = value > best[group] * math.exp(log_threshold)
+        keep |= (value == best[group]) & (value > zero)
     if max_states is not None and np.count_nonzero(keep) > max_states:
         keep &= top_per_group(group, value, max_states)
     return None if keep.all() else keep
@@ -62,8 +79,3 @@ def top_per_group(group: np.ndarray, value: np.ndarray, m: int) -> np.ndarray:
     keep = np.zeros(len(group), dtype=bool)
     keep[order[rank < m]] = True
     return keep
-
-
-def log_prune(prune: float) -> float:
-    """log(prune), ``-inf`` for exact parsing (prune = 0)."""
-    return math.log(prune) if prune > 0.0 else -math.inf

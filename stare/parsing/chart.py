@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from stare.grammar.compiled import END, NONTERM, CompiledGrammar
-from stare.parsing.beam import group_beam, log_prune
+from stare.parsing.beam import beam_masks
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 _EMPTY_F = np.zeros(0)
@@ -292,14 +292,12 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
         b_a = np.exp(b_log_a)  # alpha of "still open"
     else:
         b_a = b_log_a = _EMPTY_F
-    # Beam (stare.parsing.beam): relative to each dotted rule's and each block's best.
-    lp = log_prune(prune)
-    keep = group_beam(d, a, g.n_dots, lp, max_states, log=False)
+    # Beam (stare.parsing.beam): the column's best, and the best of each group.
+    keep, b_keep = beam_masks(d, a, b_b, b_log_a, g.n_dots, g.n_blocks, prune, max_states)
     if keep is not None:
         k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
-    keep = group_beam(b_b, b_log_a, g.n_blocks, lp, max_states, log=True)
-    if keep is not None:
-        b_b, b_k, b_la, b_lp, b_m, b_a = (x[keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
+    if b_keep is not None:
+        b_b, b_k, b_la, b_lp, b_m, b_a = (x[b_keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
     term = g.dot_kind[d] != NONTERM
     wait = ~term
     t_d, t_a = d[term], a[term]
