@@ -81,11 +81,12 @@ def _posterior(logl: np.ndarray) -> np.ndarray:
 
 
 def measure(case: str, grammars: dict[str, Callable], alphabet, obs: np.ndarray,
-            budget: float, note: Callable[[str], None]) -> list[dict]:
-    """One row per setting of ``case`` (see the module docstring)."""
+            budget: float, note: Callable[[str], None], settings=None) -> list[dict]:
+    """One row per setting of ``case`` (see the module docstring; ``settings``
+    replaces the case's list of (label, prune, max_states), reference first)."""
     compiled = {name: CompiledGrammar(make(), alphabet) for name, make in grammars.items()}
     runs = []
-    for label, prune, cap in SETTINGS[case]:
+    for label, prune, cap in settings or SETTINGS[case]:
         started = time.perf_counter()
         per = [_parse(c, obs, prune, cap, time.perf_counter() + budget)
                for c in compiled.values()]

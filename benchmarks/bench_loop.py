@@ -2,11 +2,12 @@
 
 This prints figures; it is not a test and asserts nothing about speed.
 
-For each track count N (``--tracks``, default 10, 100, 500) a synthetic clip with N
+For each track count N (``--tracks``, default 10, 100, 500, 1000) a synthetic clip with N
 people at once is written (`stare.synth.annotations.make_annotation_set`, 30 fps, 15 frames per
 step, as long as ``--steps`` steps), then a router (``stare router`` on a free
 127.0.0.1 port) and the four services start as separate processes: one parser shard
-with the three VIRAT grammars, attention with policy mmia and budget 1, the simulated
+with the three learnt-duration VIRAT grammars (pipelines/virat/grammars-durations, the
+pipelines' grammars; default beam), attention with policy mmia and budget 1, the simulated
 detector and the annotation source in lockstep. A client session of this process
 subscribes to the beliefs, the BeliefsDone markers and the decisions and stamps each
 sample on arrival (``time.monotonic_ns``; payloads are decoded after the run).
@@ -53,11 +54,12 @@ from typing import TextIO
 from stare.services.launcher import free_port, port_accepts
 
 ROOT = Path(__file__).resolve().parents[1]
-GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
+# The learnt-duration grammars: what the pipelines run (pipelines/*.yaml).
+GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-durations"
 CAMERA = "bench-loop"
 FPS = 30
 STEP_FRAMES = 15
-DEFAULT_TRACKS = (10, 100, 500)
+DEFAULT_TRACKS = (10, 100, 500, 1000)
 STOP_GRACE_S = 5.0
 
 
@@ -350,7 +352,7 @@ def format_table(report: dict) -> str:
     lines += ["", "* stopped short of the planned steps (budget or step time-out)",
               "parser CPU s: whole process incl. start-up; ms/step: from the first step on",
               "decision latency: last belief/BeliefsDone of step t -> AttentionDecision of "
-              "t + 1; 3 grammars, mmia, budget 1, lockstep; parser CPU summed over shards",
+              "t + 1; 3 duration grammars, mmia, budget 1, lockstep; parser CPU summed over shards",
               f"machine: {m.get('cpu_model', m['machine'])}, {m['cpus']} CPU(s), "
               f"{m['platform']}, Python {m['python']}, zenoh {m['zenoh']}"]
     return "\n".join(lines) + "\n"

@@ -100,3 +100,23 @@ def test_size_case_plumbing(bench):
     assert "size/unit-chain-800" in out.getvalue() and "peak MB" in out.getvalue()
     with pytest.raises(ValueError, match="the size cases are"):
         bench.run(quick=True, cases=["size/nope"], out=io.StringIO(), progress=io.StringIO())
+
+
+def test_beam_case_plumbing(bench):
+    """The beam table: each setting against the reference on a short input (tiny settings)."""
+    from benchmarks import beam_error
+    from benchmarks.bench_parser import VIRAT_ALPHABET, _virat, delivery_input
+
+    settings = [("ref", 0.0, None), ("wide", 1e-12, None), ("one", 1e-3, 1)]
+    rows = beam_error.measure("beam-1k", {"delivery": _virat("delivery"), "other": _virat("other")},
+                              VIRAT_ALPHABET, delivery_input(16), 60.0, lambda _: None,
+                              settings=settings)
+    assert [r["setting"] for r in rows] == ["ref", "wide", "one"]
+    assert rows[0]["max_posterior_error"] == 0 and rows[0]["same_best"]
+    assert all(r["steps"] == 16 and r["us_end"] > 0 for r in rows)
+    # A beam of one origin per dotted rule loses mass: its error shows.
+    assert rows[2]["max_loglik_error"] > rows[1]["max_loglik_error"] >= 0
+    lines = beam_error.format_rows(rows)
+    assert any(line.startswith("beam-1k  one") for line in lines)
+    with pytest.raises(ValueError, match="the beam cases are"):
+        bench.run(quick=True, cases=["beam-2k"], out=io.StringIO(), progress=io.StringIO())
