@@ -135,3 +135,19 @@ def test_fork_of_dead_parser_and_history():
     with pytest.raises(RuntimeError, match="keep_history"):
         quiet.fork().viterbi()
 
+
+
+def test_parsers_of_one_grammar_share_column_0_and_stay_independent():
+    """Every parser of a compiled grammar starts from one shared chart (built once); parsers
+    stepped in turn with different inputs give what parsers of separate compilations give."""
+    compiled = CompiledGrammar(ROOM, ROOM_ALPHABET)
+    a, b = EarleyParser(compiled), EarleyParser(compiled)
+    assert a._chart is b._chart
+    assert EarleyParser(compiled, prune=0.0)._chart is not a._chart
+    alone = [EarleyParser(CompiledGrammar(ROOM, ROOM_ALPHABET)) for _ in range(2)]
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        rows = rng.uniform(0.05, 1.0, (2, 3))
+        for shared, own, row in zip((a, b), alone, rows, strict=True):
+            assert shared.step(row) == own.step(row)
+            assert_same_state(snapshot(shared), snapshot(own))

@@ -29,26 +29,45 @@ Numerics. Each column is divided by its scanned probability mass and the
 logs of those scales are summed, so alpha values stay near 1 however long
 the input is; all probabilities leave the parser as natural logs.
 
-Pruning. A state (or open block) whose forward probability is below
-``prune`` times the largest in its column is dropped, and with
-``max_states`` at most that many origins are kept per dotted rule (and per
-block) in each column. Several origins of one dotted rule are alternative
-boundaries of the same hypothesis, so the cap thins boundaries and never
-drops a hypothesis outright. Dropping states only removes derivations, so
-the prefix likelihood becomes a lower bound; tests/test_parser_pruning.py
-measures the posterior error against exact parsing (docs/parser.md quotes it).
+Pruning (stare.parsing.beam). A state (or open block) is kept when its
+forward probability is at least ``prune`` times the largest in its column,
+or when it is the most probable state of its dotted rule (block) in the
+column: so every structurally different hypothesis keeps its best boundary
+and can win again later, however unlikely it is now. With ``max_states`` at
+most that many origins are kept per dotted rule (and per block) in each
+column. Several origins of one dotted rule are alternative boundaries of
+the same hypothesis, so the cap thins boundaries and never drops a
+hypothesis outright. Dropping states only removes derivations, so the
+prefix likelihood becomes a lower bound; tests/test_parser_pruning.py and
+``stare bench parser --case beam-1k`` measure the error against exact
+parsing (docs/parser.md quotes them).
 """
 
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
 
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
-from stare.parsing.chart import advance, initial_chart
+from stare.parsing.chart import Chart, advance, initial_chart
+
+# Column 0 depends only on the grammar and the beam, so every parser of a grammar starts
+# from one shared chart (charts are immutable snapshots, shared the way forks share them);
+# a loop opening hundreds of tracks then builds it once per grammar, not once per track.
+_INITIAL: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, Chart]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _initial_chart(g: CompiledGrammar, prune: float, max_states: int | None) -> Chart:
+    charts = _INITIAL.setdefault(g, {})
+    chart = charts.get((prune, max_states))
+    if chart is None:
+        chart = charts[prune, max_states] = initial_chart(g, prune, max_states)
+    return chart
 
 
 class EarleyParser:
@@ -63,7 +82,8 @@ class EarleyParser:
         Every terminal of the grammar must be in it.
     prune:
         Beam: states with forward probability below ``prune`` times the
-        column's largest are dropped. 0 parses exactly. Default 1e-12.
+        column's largest are dropped, unless they are the most probable of
+        their dotted rule (or block). 0 parses exactly. Default 1e-12.
     max_states:
         Optional cap: in each column keep at most this many origins (the most
         probable) per dotted rule and per block. None keeps all.
@@ -104,7 +124,7 @@ class EarleyParser:
         self.max_states = max_states
         self.keep_history = keep_history
         self._history: list[np.ndarray] = []
-        self._chart = initial_chart(self._g, self.prune, self.max_states)
+        self._chart = _initial_chart(self._g, self.prune, self.max_states)
 
     # ------------------------------------------------------------------ API
     @property
