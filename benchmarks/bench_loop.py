@@ -30,8 +30,9 @@ processes share the tracks by id hash and the source waits for all S BeliefsDone
 
 Default steps: 50, but 20 for 500 or more tracks (the clip has to be generated and
 loaded twice, and one step of 500 tracks takes the single parser process a while);
-``--steps`` sets all, ``--quick`` 10. A run still going after ``budget`` seconds
-(default 300; --quick 60) is stopped and reported on the steps it reached (``*``).
+``--steps`` sets all, ``--quick`` 10. A run still going ``budget`` seconds after its
+clip is written (default 300; --quick 60) is stopped and reported on the steps it
+reached (``*``).
 Every process is stopped with SIGTERM, then SIGKILL after 5 s.
 """
 
@@ -224,7 +225,8 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
     started = time.monotonic()
     make_annotation_set(clip_dir, 1, people_at_once=tracks,
                         seconds=steps * STEP_FRAMES / FPS, fps=FPS, seed=0)
-    progress.write(f"  clip written in {time.monotonic() - started:.1f} s\n")
+    written = time.monotonic()
+    progress.write(f"  clip written in {written - started:.1f} s\n")
     progress.flush()
     py = sys.executable
     router, endpoint = start_router(case_dir / "router.log")
@@ -252,7 +254,8 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
                  "--step-frames", str(STEP_FRAMES), "--lockstep", "--parser-shards", str(shards),
                  "--start-timeout", "120", "--step-timeout", "120"],
                 case_dir / "annotations.log")
-            deadline = started + budget
+            # The budget is the loop's: writing a 1,000-person clip alone takes minutes.
+            deadline = written + budget
             source = procs["annotations"]
             truncated = False
             parser_cpu_at_first = None
