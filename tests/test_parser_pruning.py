@@ -14,16 +14,22 @@ the parser applies it per dotted rule (and per action block), not per column.
 The asserted bounds are the observed maxima with a margin (x5 to x10), and the
 default beam (prune=1e-12) must change the posterior by less than 1e-6.
 
-Measured (2026-12-13, the chart rewrite with action blocks)::
+Measured (2026-12-16, the beam that also keeps each dotted rule's and block's best)::
 
     beam                      max |d posterior|  max |d log-lik|
     prune=0 (exact)                           0                0
-    prune=1e-12 (default)              5.94e-10         5.35e-09
-    prune=1e-8                         4.24e-06         3.72e-05
-    prune=1e-6                          0.00145           0.0141
-    max_states=16                       0.00899            0.947
-    max_states=64                       0.00287           0.0247
+    prune=1e-12 (default)              8.50e-12         8.29e-08
+    prune=1e-8                         7.63e-08         8.87e-04
+    prune=1e-6                         1.26e-05            0.347
+    max_states=16                        0.0229             3.07
+    max_states=64                       0.00851            0.237
     max_states=256                            0                0
+
+The table this replaces (2026-12-13) had been overtaken by later changes: run side by
+side on 2026-12-16, the max_states=16 trajectories of the old and new beam are
+identical (prune=0, so the group's best adds nothing) yet differ from that table, and
+the new beam's prune=1e-6 prefix log-likelihoods are at or above the old beam's at
+every step (it only keeps more). The bounds below are unchanged.
 
 The posterior error is largest on the "other" sequences, where the three
 grammars stay close; on delivery and collection the posterior saturates and
