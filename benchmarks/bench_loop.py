@@ -2,11 +2,12 @@
 
 This prints figures; it is not a test and asserts nothing about speed.
 
-For each track count N (``--tracks``, default 10, 100, 500) a synthetic clip with N
+For each track count N (``--tracks``, default 10, 100, 500, 1000) a synthetic clip with N
 people at once is written (`stare.synth.annotations.make_annotation_set`, 30 fps, 15 frames per
 step, as long as ``--steps`` steps), then a router (``stare router`` on a free
 127.0.0.1 port) and the four services start as separate processes: one parser shard
-with the three VIRAT grammars, attention with policy mmia and budget 1, the simulated
+with the three learnt-duration VIRAT grammars (pipelines/virat/grammars-durations, the
+pipelines' grammars; default beam), attention with policy mmia and budget 1, the simulated
 detector and the annotation source in lockstep. A client session of this process
 subscribes to the beliefs, the BeliefsDone markers and the decisions and stamps each
 sample on arrival (``time.monotonic_ns``; payloads are decoded after the run).
@@ -29,8 +30,9 @@ processes share the tracks by id hash and the source waits for all S BeliefsDone
 
 Default steps: 50, but 20 for 500 or more tracks (the clip has to be generated and
 loaded twice, and one step of 500 tracks takes the single parser process a while);
-``--steps`` sets all, ``--quick`` 10. A run still going after ``budget`` seconds
-(default 300; --quick 60) is stopped and reported on the steps it reached (``*``).
+``--steps`` sets all, ``--quick`` 10. A run still going ``budget`` seconds after its
+clip is written (default 300; --quick 60) is stopped and reported on the steps it
+reached (``*``).
 Every process is stopped with SIGTERM, then SIGKILL after 5 s.
 """
 
@@ -53,11 +55,12 @@ from typing import TextIO
 from stare.services.launcher import free_port, port_accepts
 
 ROOT = Path(__file__).resolve().parents[1]
-GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"
+# The learnt-duration grammars: what the pipelines run (pipelines/*.yaml).
+GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-durations"
 CAMERA = "bench-loop"
 FPS = 30
 STEP_FRAMES = 15
-DEFAULT_TRACKS = (10, 100, 500)
+DEFAULT_TRACKS = (10, 100, 500, 1000)
 STOP_GRACE_S = 5.0
 
 
@@ -222,7 +225,8 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
     started = time.monotonic()
     make_annotation_set(clip_dir, 1, people_at_once=tracks,
                         seconds=steps * STEP_FRAMES / FPS, fps=FPS, seed=0)
-    progress.write(f"  clip written in {time.monotonic() - started:.1f} s\n")
+    written = time.monotonic()
+    progress.write(f"  clip written in {written - started:.1f} s\n")
     progress.flush()
     py = sys.executable
     router, endpoint = start_router(case_dir / "router.log")
@@ -250,7 +254,8 @@ def run_case(tracks: int, steps: int, work: Path, budget: float,
                  "--step-frames", str(STEP_FRAMES), "--lockstep", "--parser-shards", str(shards),
                  "--start-timeout", "120", "--step-timeout", "120"],
                 case_dir / "annotations.log")
-            deadline = started + budget
+            # The budget is the loop's: writing a 1,000-person clip alone takes minutes.
+            deadline = written + budget
             source = procs["annotations"]
             truncated = False
             parser_cpu_at_first = None
@@ -350,7 +355,7 @@ def format_table(report: dict) -> str:
     lines += ["", "* stopped short of the planned steps (budget or step time-out)",
               "parser CPU s: whole process incl. start-up; ms/step: from the first step on",
               "decision latency: last belief/BeliefsDone of step t -> AttentionDecision of "
-              "t + 1; 3 grammars, mmia, budget 1, lockstep; parser CPU summed over shards",
+              "t + 1; 3 duration grammars, mmia, budget 1, lockstep; parser CPU summed over shards",
               f"machine: {m.get('cpu_model', m['machine'])}, {m['cpus']} CPU(s), "
               f"{m['platform']}, Python {m['python']}, zenoh {m['zenoh']}"]
     return "\n".join(lines) + "\n"

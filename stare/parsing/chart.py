@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from stare.grammar.compiled import END, NONTERM, CompiledGrammar
+from stare.parsing.beam import beam_masks
 from stare.parsing.collect import collect
 from stare.parsing.lengths import log_pmf, log_surv
 from stare.parsing.leo import leo_entries, leo_jumps
@@ -195,17 +196,6 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
         active = active[has[active]]
 
 
-def _top_per_group(group: np.ndarray, a: np.ndarray, m: int) -> np.ndarray:
-    """Mask of the ``m`` largest values of ``a`` within each group."""
-    order = np.lexsort((-a, group))
-    gs = group[order]
-    first = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
-    rank = np.arange(len(group)) - np.repeat(first, np.diff(np.r_[first, len(group)]))
-    keep = np.zeros(len(group), dtype=bool)
-    keep[order[rank < m]] = True
-    return keep
-
-
 def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_m, *, end,
             log_scale, prune, max_states, seed=None) -> Chart:
     """Predict, prune and store a new column built from its states and open blocks."""
@@ -233,22 +223,16 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
             b_la = np.concatenate([b_la, np.log(pb[new])])
             b_lp = np.concatenate([b_lp, np.zeros(len(new))])
             b_m = np.concatenate([b_m, np.zeros(len(new), dtype=np.int64)])
-        b_a = np.exp(b_la + log_surv(g, b_b, b_m) + b_lp)  # alpha of "still open"
+        b_log_a = b_la + log_surv(g, b_b, b_m) + b_lp
+        b_a = np.exp(b_log_a)  # alpha of "still open"
     else:
-        b_a = EMPTY_F
-    # Beam over states and open blocks together.
-    if len(a) or len(b_a):
-        top = max(a.max() if len(a) else 0.0, b_a.max() if len(b_a) else 0.0)
-        keep = a > prune * top
-        if max_states is not None and np.count_nonzero(keep) > max_states:
-            keep &= _top_per_group(d, a, max_states)
-        if not keep.all():
-            k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
-        keep = b_a > prune * top
-        if max_states is not None and np.count_nonzero(keep) > max_states:
-            keep &= _top_per_group(b_b, b_a, max_states)
-        if not keep.all():
-            b_b, b_k, b_la, b_lp, b_m, b_a = (x[keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
+        b_a = b_log_a = EMPTY_F
+    # Beam (stare.parsing.beam): the column's best, and the best of each group.
+    keep, b_keep = beam_masks(d, a, b_b, b_log_a, g.n_dots, g.n_blocks, prune, max_states)
+    if keep is not None:
+        k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
+    if b_keep is not None:
+        b_b, b_k, b_la, b_lp, b_m, b_a = (x[b_keep] for x in (b_b, b_k, b_la, b_lp, b_m, b_a))
     term = g.dot_kind[d] != NONTERM
     wait = ~term
     t_d, t_a = d[term], a[term]

@@ -1,0 +1,81 @@
+"""The parser's beam: which states and open blocks of a new column are kept.
+
+A column's states are grouped by dotted rule and its open blocks by block.
+Members of one group differ only in their origin, i.e. in where the
+hypothesis the group stands for began; different groups stand for
+structurally different hypotheses (another rule, another point in a rule).
+
+A state or open block is kept when
+
+* its forward probability is at least ``prune`` times the column's largest
+  (the classic beam), or
+* it is the most probable member of its group (nonzero).
+
+The second rule is what lets a hypothesis recover. With the first alone,
+a hypothesis that is currently far less likely than the column's best (in
+the thesis Delivery grammar: the person got out of the car at step 0 and the
+first 80 wanders were noise, against "got out briefly, then wandered") falls
+under the beam early and can never come back, however strongly later
+observations favour it: on the 1,000-step benchmark input the prefix
+log-likelihood then ends up 135 nats below the exact one. Keeping each
+group's best costs at most one state per dotted rule and per block, and
+keeps the best boundary of every structurally different hypothesis alive;
+what is dropped are boundaries that are both far below the column's best
+and not the best of their own group.
+
+``max_states`` then keeps at most that many members (the most probable) per
+group. Open blocks are compared in the log domain (their forward
+probability is held as a log), so a block far below the column's best, even
+below the smallest float, can still be its group's best and stay.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def beam_masks(d: np.ndarray, a: np.ndarray, b_b: np.ndarray, b_log_a: np.ndarray,
+               n_dots: int, n_blocks: int, prune: float, max_states: int | None
+               ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Masks of the states and open blocks the beam keeps (None where it keeps them all).
+
+    States are given by dotted rule ``d`` and forward probability ``a``;
+    open blocks by block ``b_b`` and log forward probability ``b_log_a``.
+    ``prune = 0`` keeps every state with a nonzero forward probability and
+    every block with a finite one (up to ``max_states``).
+    """
+    a_top = float(a.max()) if len(a) else 0.0
+    log_top = max(math.log(a_top) if a_top > 0.0 else -math.inf,
+                  float(b_log_a.max()) if len(b_log_a) else -math.inf)
+    floor = log_top + math.log(prune) if prune > 0.0 else -math.inf
+    keep = _kept(d, a, n_dots, math.exp(floor), 0.0, max_states)
+    b_keep = _kept(b_b, b_log_a, n_blocks, floor, -math.inf, max_states)
+    return keep, b_keep
+
+
+def _kept(group: np.ndarray, value: np.ndarray, n_groups: int, floor: float, zero: float,
+          max_states: int | None) -> np.ndarray | None:
+    """Members above ``floor`` or best of their group (and above ``zero``), capped per group."""
+    if not len(value):
+        return None
+    keep = value > floor
+    if not keep.all():
+        best = np.full(n_groups, zero)
+        np.maximum.at(best, group, value)
+        keep |= (value == best[group]) & (value > zero)
+    if max_states is not None and np.count_nonzero(keep) > max_states:
+        keep &= top_per_group(group, value, max_states)
+    return None if keep.all() else keep
+
+
+def top_per_group(group: np.ndarray, value: np.ndarray, m: int) -> np.ndarray:
+    """Mask of the ``m`` largest values of ``value`` within each group (ties: the first)."""
+    order = np.lexsort((-value, group))
+    gs = group[order]
+    first = np.flatnonzero(np.r_[True, gs[1:] != gs[:-1]])
+    rank = np.arange(len(group)) - np.repeat(first, np.diff(np.r_[first, len(group)]))
+    keep = np.zeros(len(group), dtype=bool)
+    keep[order[rank < m]] = True
+    return keep
