@@ -39,8 +39,10 @@ much slower), and writes
     macro average, pooled over seeds.
 
 It prints the table of means and the run time, with a tqdm progress bar on
-stderr. Bad input prints one ``stare eval: error: ...`` line and exits with
-status 2.
+stderr (after a line saying how many runs and steps on how many processes; the bar's
+time left is the ETA). ``--jobs N`` runs the policy x seed x clip runs in N processes
+(default: every core; `stare.evaluation.parallel`, the same report as one). Bad input
+prints one ``stare eval: error: ...`` line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -94,6 +96,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--substitution-rate", type=non_negative, default=None, metavar="R",
                         help="simulated detector's substitution rate (default 0.2)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--jobs", type=positive_int, default=None, metavar="N",
+                        help="--annotations and --recording: processes running the policy x "
+                             "seed x clip runs at once (default: every core this process may "
+                             "use; the report is the same as with 1)")
     parser.add_argument("--via-zenoh", action="store_true",
                         help="run every clip, policy and seed through the service processes "
                              "over a Zenoh router on 127.0.0.1 (same report, slower)")
@@ -167,6 +173,12 @@ def run(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return 2
         extra["phase_weight"] = args.phase_weight
+    if args.jobs is not None and args.via_zenoh:
+        print(f"{PROG}: error: --jobs is an option of the in-process evaluations "
+              "(--annotations, --recording; not --via-zenoh)", file=sys.stderr)
+        return 2
+    if not args.via_zenoh:
+        extra["jobs"] = args.jobs
     if args.camera and not args.recording:
         print(f"{PROG}: error: --camera is an option of --recording", file=sys.stderr)
         return 2
@@ -250,7 +262,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
                     "VIRAT annotation files)")
     for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
                         ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
-                        ("--substitution-rate", args.substitution_rate)):
+                        ("--substitution-rate", args.substitution_rate),
+                        ("--jobs", args.jobs)):
         if value not in (None, False):
             return fail(f"{flag} is not an option of --clips (the detector is the trained "
                         "model; the truth comes from each clip's annotation files)")

@@ -58,6 +58,7 @@ from stare.evaluation.inputs import (
     check_observation,
     check_run_arguments,
 )
+from stare.evaluation.parallel import check_jobs, describe, run_units
 from stare.evaluation.scores import (
     TrackResult,
     run_settings,
@@ -70,7 +71,8 @@ from stare.loop.inputs import load_clips, load_grammars
 from stare.loop.simdetector import SimulatedDetector, derived_seed, detector_confusion
 from stare.virat import Clip
 
-__all__ = ["CONFIDENT", "clip_summary", "evaluate", "run_clip", "run_steps", "zero_clock"]
+__all__ = ["CONFIDENT", "assemble", "clip_summary", "evaluate", "run_clip", "run_steps",
+           "run_with_progress", "zero_clock"]
 
 CONFIDENT = 0.9
 
@@ -186,6 +188,7 @@ def evaluate(
     progress: bool = True,
     phase_weight: float = 0.0,
     observation: str = "soft",
+    jobs: int | None = 1,
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -198,7 +201,10 @@ def evaluate(
     information (`stare.attention.policies.MmiaPolicy`; 0, the default, is the thesis's MMIA).
     ``observation``: how the detector's outputs update the beliefs, ``"soft"`` (the
     thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
+    ``jobs``: processes running the policy x seed x clip runs at once (None: every
+    core; `stare.evaluation.parallel`, the same report as 1).
     """
+    jobs = check_jobs(jobs)
     check_observation(observation, confusion)
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
@@ -225,37 +231,15 @@ def evaluate(
 
     unscored = sorted({a for c in clip_list for a in c.activity_labels().values()} - set(names))
     clips_summary = [clip_summary(c, step_frames) for c in clip_list]
-    total_steps = sum(s["n_steps"] for s in clips_summary) * len(policies) * len(seed_list)
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=total_steps, unit="step", desc="stare eval", file=sys.stderr,
-               disable=not progress, leave=False, dynamic_ncols=True)
-    report_policies: dict[str, dict] = {}
-    try:
-        for policy in policies:
-            bar.set_postfix_str(policy)
-            per_seed = []
-            for seed in seed_list:
-                tracks: list[TrackResult] = []
-                counts = Counter()
-                for k, clip in enumerate(clip_list):
-                    found, c = run_clip(
-                        clip, k, compiled, policy, seed, budget=budget, min_mi=min_mi,
-                        step_frames=step_frames, detector=settings_detector, confusion=matrix,
-                        priors=priors, prune=prune, max_states=max_states, confident=confident,
-                        on_step=lambda: bar.update(1), phase_weight=phase_weight,
-                        observation=observation)
-                    tracks += found
-                    counts.update(c)
-                scored = score_tracks(tracks, names, counts)
-                scored["seed"] = seed
-                scored["tracks"] = [t.as_dict() for t in tracks]
-                per_seed.append(scored)
-            mean, std = summarise_seeds(per_seed, names)
-            report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
-    finally:
-        bar.close()
+    units = [(p, s, k) for p in policies for s in seed_list for k in range(len(clip_list))]
+    options = dict(budget=budget, min_mi=min_mi, step_frames=step_frames,
+                   detector=settings_detector, confusion=matrix, priors=priors, prune=prune,
+                   max_states=max_states, confident=confident, phase_weight=phase_weight,
+                   observation=observation)
+    sizes = [s["n_steps"] for s in clips_summary]
+    results = run_with_progress(units, clip_list, compiled, options, jobs=jobs, sizes=sizes,
+                                progress=progress)
+    report_policies = assemble(units, results, policies, seed_list, names)
 
     report = {
         "settings": run_settings(
@@ -268,6 +252,48 @@ def evaluate(
         "policies": report_policies,
     }
     return report
+
+
+def run_with_progress(units, clips, compiled, options, *, jobs: int, sizes, progress: bool,
+                      steps=None) -> list:
+    """`stare.evaluation.parallel.run_units` under a tqdm bar (its time left is the ETA),
+    after one line on stderr saying how much work there is on how many processes."""
+    from tqdm import tqdm
+
+    total = sum(sizes[k] for _, _, k in units)
+    if progress:
+        print(describe(len(units), total, jobs), file=sys.stderr)
+    bar = tqdm(total=total, unit="step", desc="stare eval", file=sys.stderr,
+               disable=not progress, leave=False, dynamic_ncols=True)
+    try:
+        return run_units(units, clips, compiled, options, jobs=jobs, steps=steps, sizes=sizes,
+                         on_steps=bar.update)
+    finally:
+        bar.close()
+
+
+def assemble(units, results, policies, seed_list, names) -> dict[str, dict]:
+    """The report's ``policies`` part from the runs' results (units: (policy, seed, clip)),
+    clips in order within a seed, exactly as a serial loop over them builds it."""
+    by_unit = dict(zip(units, results, strict=True))
+    n_clips = 1 + max((k for _, _, k in units), default=-1)
+    out: dict[str, dict] = {}
+    for policy in policies:
+        per_seed = []
+        for seed in seed_list:
+            tracks: list[TrackResult] = []
+            counts: Counter = Counter()
+            for k in range(n_clips):
+                found, c = by_unit[(policy, seed, k)]
+                tracks += found
+                counts.update(c)
+            scored = score_tracks(tracks, names, counts)
+            scored["seed"] = seed
+            scored["tracks"] = [t.as_dict() for t in tracks]
+            per_seed.append(scored)
+        mean, std = summarise_seeds(per_seed, names)
+        out[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
+    return out
 
 
 def clip_summary(clip: Clip, step_frames: int) -> dict:

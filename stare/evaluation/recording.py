@@ -24,16 +24,20 @@ and hands its messages to `collect_tracks`, so the library never loads mcap.
 
 from __future__ import annotations
 
-import sys
-from collections import Counter
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import msgspec
 
-from stare.evaluation.annotations import CONFIDENT, clip_summary, run_clip
+from stare.evaluation.annotations import (
+    CONFIDENT,
+    assemble,
+    clip_summary,
+    run_with_progress,
+)
 from stare.evaluation.inputs import EvaluationError, check_observation, check_run_arguments
-from stare.evaluation.scores import TrackResult, run_settings, score_tracks, summarise_seeds
+from stare.evaluation.parallel import check_jobs
+from stare.evaluation.scores import run_settings
 from stare.loop.inputs import load_clips, load_grammars
 from stare.loop.simdetector import detector_confusion
 from stare.schemas import codec, keys
@@ -135,11 +139,13 @@ def evaluate_recording(
     confident: float = CONFIDENT,
     progress: bool = True,
     observation: str = "soft",
+    jobs: int | None = 1,
 ) -> dict:
     """`stare.evaluation.annotations.evaluate`'s report for the ``recorded`` tracks, the
     truth from ``clips`` (exactly one clip); the report adds ``"recording"``. ``recorded``
     may be a function that reads them (`stare.services.recording.read_tracks`), called once
     the other arguments are checked so that their errors come first."""
+    jobs = check_jobs(jobs)
     clip_list = load_clips(clips)
     if len(clip_list) != 1:
         raise EvaluationError(f"--recording needs the one clip it was recorded from as "
@@ -158,30 +164,14 @@ def evaluate_recording(
         recorded = recorded()
     check_against(recorded, clip, step_frames)
 
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(recorded.steps) * len(policies) * len(seed_list), unit="step",
-               desc="stare eval", file=sys.stderr, disable=not progress, leave=False)
-    report_policies: dict[str, dict] = {}
-    try:
-        for policy in policies:
-            per_seed = []
-            for seed in seed_list:
-                tracks, counts = run_clip(
-                    clip, 0, compiled, policy, seed, budget=budget, min_mi=min_mi,
-                    step_frames=step_frames, detector=settings_detector, confusion=matrix,
-                    priors=priors, prune=prune, max_states=max_states, confident=confident,
-                    on_step=lambda: bar.update(1), steps=recorded.steps,
-                    observation=observation)
-                found: list[TrackResult] = tracks
-                scored = score_tracks(found, names, Counter(counts))
-                scored["seed"] = seed
-                scored["tracks"] = [t.as_dict() for t in found]
-                per_seed.append(scored)
-            mean, std = summarise_seeds(per_seed, names)
-            report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
-    finally:
-        bar.close()
+    units = [(p, s, 0) for p in policies for s in seed_list]
+    options = dict(budget=budget, min_mi=min_mi, step_frames=step_frames,
+                   detector=settings_detector, confusion=matrix, priors=priors, prune=prune,
+                   max_states=max_states, confident=confident, observation=observation)
+    results = run_with_progress(units, [clip], compiled, options, jobs=jobs,
+                                sizes=[len(recorded.steps)], progress=progress,
+                                steps=[recorded.steps])
+    report_policies = assemble(units, results, policies, seed_list, names)
     unscored = sorted(set(clip.activity_labels().values()) - set(names))
     return {
         "settings": run_settings(
