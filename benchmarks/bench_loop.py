@@ -19,6 +19,8 @@ Figures per track count:
   the last arrival of a belief or the BeliefsDone of step t (so it covers the source
   seeing BeliefsDone(t), publishing StepTracks(t + 1) and attention deciding), p50 and
   p99 over the run;
+* decision cost (`benchmarks/decision_cost.py`): each policy's attention decision alone,
+  in process, median µs and the ratio to mmia's;
 * parser CPU: user + system time of the parser process from ``/proc/PID/stat`` just
   before it is stopped (total seconds, start-up included), and per step from the
   first BeliefsDone on (start-up left out; sampled every 10 ms, so about).
@@ -382,7 +384,10 @@ def run(*, tracks: Sequence[int] | None = None, steps: int | None = None, quick:
                            f"{planned} steps: running\n")
             progress.flush()
             report["cases"].append(run_case(n, planned, Path(work), budget, progress, s))
-    out.write(format_table(report))
+    from benchmarks.decision_cost import decision_costs, format_decisions
+
+    report["decision_cost"] = decision_costs(tracks)
+    out.write(format_table(report) + format_decisions(report["decision_cost"]))
     out.flush()
     if json_path is not None:
         Path(json_path).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")

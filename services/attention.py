@@ -2,7 +2,8 @@
 
 ::
 
-    python -m stare.services.attention [--policy mmia|mea|all|random|round-robin] [--budget 1]
+    python -m stare.services.attention [--policy mmia|mea|all|random|round-robin|revisit]
+        [--budget 1]
         [--min-mi 0] [--seed 0] [--clip-index 0] [--connect ...]
     stare service attention ...
 
@@ -36,7 +37,8 @@ from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit,
 log = logging.getLogger("stare.services.attention")
 
 NAME = "attention"
-POLICIES = ("mmia", "mea", "all", "random", "round-robin")  # = stare.attention.policies.POLICIES
+# = stare.attention.policies.POLICIES
+POLICIES = ("mmia", "mea", "all", "random", "round-robin", "revisit")
 
 
 @dataclass(frozen=True, kw_only=True)

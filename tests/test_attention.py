@@ -178,7 +178,7 @@ def test_argument_errors(call, message):
 
 
 def test_every_policy_by_name():
-    assert POLICIES == ("mmia", "mea", "all", "random", "round-robin")
+    assert POLICIES == ("mmia", "mea", "all", "random", "round-robin", "revisit")
     for name in POLICIES:
         policy = make_policy(name, seed=2)
         assert policy.name == name

@@ -175,3 +175,36 @@ def test_synth_annotations_only_is_the_annotation_generator(tmp_path):
             name = f"{clip.name}.viratdata.{kind}.txt"
             assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "api" / name).read_bytes()
     assert not list((tmp_path / "cli").glob("*.mp4"))
+
+
+def test_heavy_tail_is_a_two_geometric_mixture_when_the_runs_need_one():
+    # Wanders that mostly end within seconds, and a few loiters of a hundred steps.
+    rng = np.random.default_rng(3)
+    short = (5 + rng.geometric(1 / 4, 60)).tolist()
+    long = (5 + rng.geometric(1 / 120, 30)).tolist()
+    model = DurationModel.fit(short + long, max_steps=4, tail_components=2)
+    assert 2 < model.tail_mean < 8 and 70 < model.long_mean < 200
+    assert 0.2 < model.long_weight < 0.5
+    plain = DurationModel.fit(short, max_steps=4, tail_components=2)  # no loiters: one tail
+    assert plain.long_weight == 0.0
+    with pytest.raises(DurationError, match="tail_components must be 1 or 2"):
+        DurationModel.fit(short, tail_components=3)
+    # The chain gives exactly that mixture, with both components parsed in closed form.
+    grammar = parse_grammar("S -> A [1]\nA -> a A [0.72] | SKIP A [0.08] | a [0.18] | "
+                            "SKIP [0.02]\n", "g")
+    again = parse_grammar(grammar_text(with_durations(grammar, {"a": model})[0]), "g")
+    assert {"A_TS", "A_TL"} <= set(find_geometric_blocks(again))
+    compiled = CompiledGrammar(again, ("a",))
+    for d in (3, 6, 40):
+        belief = ActivityBelief([compiled], ("a",))
+        for _ in range(d):
+            belief.step([1.0])
+        got = math.exp(belief.final(viterbi=False)["sentence_log_likelihood"]["g"])
+        if d <= 4:
+            want = model.pmf[d - 1]
+        else:
+            want = model.tail * sum(
+                w / m * (1 - 1 / m) ** (d - 5)
+                for w, m in ((1 - model.long_weight, model.tail_mean),
+                             (model.long_weight, model.long_mean)))
+        assert got == pytest.approx(want, rel=1e-9), d

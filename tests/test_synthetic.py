@@ -115,6 +115,8 @@ def test_action_sequences_are_sentences_of_their_grammar():
         ({"action_seconds": (3, 1)}, "action_seconds must satisfy"),
         ({"wander_probability": 2}, "wander_probability"),
         ({"seconds": 0.5}, "shorter than one segment"),
+        ({"loiter_probability": 1.5}, "loiter_probability must be in"),
+        ({"loiter_seconds": (0, 10)}, "loiter_seconds must satisfy"),
     ],
 )
 def test_bad_arguments(tmp_path, kwargs, message):
@@ -130,3 +132,18 @@ def test_activity_weights(tmp_path):
         people = [p for p in made.people if p.car_id == car]
         assert {p.activity for p in people[:-1]} == {"delivery"}
         assert people[-1].activity == "delivery" or people[-1].actions == (WANDER,)
+
+
+def test_loitering_gives_heavy_tailed_wanders_and_leaves_the_default_clips_alone(tmp_path):
+    from stare.grammar.durations import run_lengths
+    from stare.virat import load_clip
+
+    plain = make_clip(tmp_path / "P", people_at_once=4, seconds=240, seed=8)
+    again = make_clip(tmp_path / "Q", people_at_once=4, seconds=240, seed=8,
+                      loiter_probability=0.0)
+    assert plain.files.objects.read_bytes() == again.files.objects.read_bytes()
+    loiter = make_clip(tmp_path / "L", people_at_once=4, seconds=240, seed=8,
+                       loiter_probability=0.5)
+    short = run_lengths([load_clip(plain.prefix)])[WANDER]
+    long = run_lengths([load_clip(loiter.prefix)])[WANDER]
+    assert max(short) <= 17 and max(long) > 40  # 2-8 s wanders; loiters of 20 s and more

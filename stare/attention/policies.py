@@ -34,6 +34,10 @@ A policy picks at most ``budget`` of them (`Choice.chosen_ids`):
     first offered, ties by track id): each step continues after the track it
     chose last, skipping tracks that are gone. It keeps that cursor between
     calls, so use one `RoundRobinPolicy` per camera.
+``revisit``
+    MI plus the value of looking later: ``w`` x the entropy x the share of a
+    round-robin cycle the track has gone unchosen (`stare.attention.revisit`); it
+    keeps each track's age between calls, one object per camera.
 
 Rules shared by all policies:
 
@@ -87,7 +91,7 @@ __all__ = [
 ]
 
 #: The policy names, in the order reports list them.
-POLICIES: tuple[str, ...] = ("mmia", "mea", "all", "random", "round-robin")
+POLICIES: tuple[str, ...] = ("mmia", "mea", "all", "random", "round-robin", "revisit")
 
 NEW_TRACK = "new-track"
 BELOW_MIN_MI = "below-min-mi"
@@ -445,7 +449,13 @@ _CLASSES: dict[str, type[Policy]] = {
 
 def make_policy(name: str, *, seed: int = 0, phase_weight: float = 0.0) -> Policy:
     """A fresh policy by name (one of `POLICIES`); ``seed`` is used by ``random`` only,
-    ``phase_weight`` by ``mmia`` only (see `MmiaPolicy`)."""
+    ``phase_weight`` by ``mmia`` only (see `MmiaPolicy`); ``revisit`` is
+    `stare.attention.revisit.RevisitPolicy`."""
+    if name == "revisit":
+        from stare.attention.revisit import RevisitPolicy
+
+        _track_id(seed, "seed")
+        return RevisitPolicy()
     cls = _CLASSES.get(name) if isinstance(name, str) else None
     if cls is None:
         raise AttentionError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
@@ -478,10 +488,11 @@ def choose(
                                  "RandomPolicy object instead)")
         chosen = policy
     else:
-        if policy == "round-robin":
+        if policy in ("round-robin", "revisit"):
             raise AttentionError(
-                "round-robin keeps a cursor between steps: create it once with "
-                "make_policy('round-robin') and call its select() every step")
+                f"{policy} keeps {'a cursor' if policy == 'round-robin' else 'ages'} between "
+                "steps: create it once with "
+                f"make_policy({policy!r}) and call its select() every step")
         if rng is not None and policy != "random":
             raise AttentionError(f"rng is only used by the random policy, not {policy!r}")
         chosen = make_policy(policy, seed=0 if rng is None else rng)

@@ -45,6 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default 0.5)")
     parser.add_argument("--min-runs", type=positive_int, default=5, metavar="N",
                         help="runs a terminal needs for a model (default 5)")
+    parser.add_argument("--tail-components", type=int, choices=(1, 2), default=1,
+                        metavar="C",
+                        help="geometric lengths mixed in the tail beyond K: 2 gives a heavy "
+                             "tail where the runs support it (BIC), e.g. loitering (default 1)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,7 +77,8 @@ def run(args: argparse.Namespace) -> int:
         clips = load_clips(args.annotations)
         found = run_lengths(clips, args.step_frames)
         models = fit_durations(clips, args.step_frames, max_steps=args.max_steps,
-                               smoothing=args.smoothing, min_runs=args.min_runs)
+                               smoothing=args.smoothing, min_runs=args.min_runs,
+                               tail_components=args.tail_components)
         grammars = [load_grammar(f) for f in files]
     except (InputError, GrammarError, DurationError, FileNotFoundError,
             NotADirectoryError, ValueError) as error:
@@ -81,11 +86,12 @@ def run(args: argparse.Namespace) -> int:
     if not models:
         return fail(f"no terminal has {args.min_runs} uncensored runs in the clips: give "
                     "more (or longer) annotated clips")
-    print(f"{'terminal':10s} {'runs':>5s} {'mean':>6s} {'median':>6s} {'P(D>K)':>7s}")
+    print(f"{'terminal':10s} {'runs':>5s} {'mean':>6s} {'median':>6s} {'P(D>K)':>7s}  tail")
     for symbol in sorted(found):
         lengths = found[symbol]
         model = models.get(symbol)
-        learnt = f"{model.tail:7.3f}" if model else "  (kept geometric: too few runs)"
+        learnt = f"{model.tail:7.3f}  {tail_text(model)}" if model else \
+            "  (kept geometric: too few runs)"
         print(f"{symbol:10s} {len(lengths):5d} {statistics.fmean(lengths):6.2f} "
               f"{statistics.median(lengths):6.1f} {learnt}")
     def header(path: Path) -> list[str]:
@@ -94,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
             f"From {path} with durations learnt from the {len(clips)} annotated clip(s) "
             f"{', '.join(c.name for c in clips)},",
             f"step_frames {args.step_frames}, max_steps {args.max_steps}, smoothing "
-            f"{args.smoothing:g}, min_runs {args.min_runs}. Lengths are in steps.",
+            f"{args.smoothing:g}, min_runs {args.min_runs}"
+            + (f", tail_components {args.tail_components}" if args.tail_components > 1
+               else "") + ". Lengths are in steps.",
         ]
 
     texts = {}
@@ -112,3 +120,11 @@ def run(args: argparse.Namespace) -> int:
         (out / name).write_text(text)
         print(f"wrote {out / name}: duration chains for {', '.join(blocks) or 'no block'}")
     return 0
+
+
+def tail_text(model) -> str:
+    """The tail beyond K: its mean excess, or the two components of a heavy tail."""
+    if model.long_weight > 0:
+        return (f"mean {model.tail_mean:.1f} ({1 - model.long_weight:.0%}) or "
+                f"{model.long_mean:.1f} ({model.long_weight:.0%}) steps more")
+    return f"mean {model.tail_mean:.1f} steps more"

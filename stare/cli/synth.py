@@ -85,6 +85,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--annotations-only", action="store_true",
                         help="no video: annotation files of the annotation-level generator "
                              "with --people + --walkers people at once")
+    parser.add_argument("--loiter", type=non_negative, default=0.0, metavar="P",
+                        help="--annotations-only: each wander is, with probability P, a "
+                             "loiter of 20-240 s (log-uniform: heavy-tailed, like real "
+                             "people's; default 0)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -100,6 +104,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.annotations_only:
         return write_annotations(args)
+    if args.loiter:
+        print(f"{PROG}: error: --loiter is an option of --annotations-only (the rendered "
+              "scenes do not loiter)", file=sys.stderr)
+        return 2
     warmup = (max(0.0, min(DEFAULT_WARMUP_SECONDS, args.seconds / 4, args.seconds - 1))
               if args.warmup is None else args.warmup)
     specs = []
@@ -155,7 +163,8 @@ def write_annotations(args: argparse.Namespace) -> int:
         return 2
     try:
         clips = make_annotation_set(out, args.clips, people_at_once=args.people + args.walkers,
-                                    seconds=args.seconds, fps=args.fps, seed=args.seed)
+                                    seconds=args.seconds, fps=args.fps, seed=args.seed,
+                                    loiter_probability=args.loiter)
     except (OSError, ValueError) as error:
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 2

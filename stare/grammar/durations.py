@@ -74,18 +74,31 @@ class DurationModel:
 
     ``pmf[d - 1]`` = P(D = d) for d <= K; ``tail`` = P(D > K); ``tail_mean`` = E[D - K |
     D > K] (>= 1). ``runs`` is the number of runs it was learnt from.
+
+    A heavy tail: with ``long_weight`` > 0 the excess D - K is a mixture of two
+    geometric lengths, mean ``tail_mean`` with weight 1 - ``long_weight`` and mean
+    ``long_mean`` with weight ``long_weight``. Its hazard falls with the time already
+    spent, as real loitering's does: after a minute of it, another minute is likely,
+    while most wanders still end within seconds. One geometric tail has to choose
+    between the two and gets both wrong.
     """
 
     pmf: tuple[float, ...]
     tail: float
     tail_mean: float
     runs: int
+    long_mean: float = 0.0
+    long_weight: float = 0.0
 
     @classmethod
-    def fit(cls, lengths: Sequence[int], max_steps: int = 6,
-            smoothing: float = 0.5) -> DurationModel:
+    def fit(cls, lengths: Sequence[int], max_steps: int = 6, smoothing: float = 0.5,
+            tail_components: int = 1) -> DurationModel:
         """Learn from run ``lengths`` (positive ints); ``max_steps`` = K, ``smoothing``
-        pseudo-counts per length 1..K and for the tail."""
+        pseudo-counts per length 1..K and for the tail. ``tail_components`` 2 fits the
+        excess lengths with a mixture of two geometric lengths (EM) when the data
+        support it (BIC), else one."""
+        if tail_components not in (1, 2):
+            raise DurationError(f"tail_components must be 1 or 2, got {tail_components!r}")
         if isinstance(max_steps, bool) or not isinstance(max_steps, int) or max_steps < 1:
             raise DurationError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         if not (isinstance(smoothing, int | float) and math.isfinite(smoothing)
@@ -105,6 +118,11 @@ class DurationModel:
         pmf = tuple((c + smoothing) / total for c in counts)
         tail = (len(excess) + smoothing) / total
         tail_mean = max(1.0, math.fsum(excess) / len(excess)) if excess else float(max_steps)
+        if tail_components == 2:
+            mixture = _two_geometrics(excess)
+            if mixture is not None:
+                short, long, weight = mixture
+                return cls(pmf, tail, short, len(lengths), long, weight)
         return cls(pmf, tail, tail_mean, len(lengths))
 
     @property
@@ -114,7 +132,8 @@ class DurationModel:
     def mean(self) -> float:
         """E[D] in steps."""
         head = math.fsum(d * p for d, p in enumerate(self.pmf, start=1))
-        return head + self.tail * (self.max_steps + self.tail_mean)
+        excess = (1 - self.long_weight) * self.tail_mean + self.long_weight * self.long_mean
+        return head + self.tail * (self.max_steps + excess)
 
     def stop_probabilities(self) -> list[float]:
         """P(D = d | D >= d) for d = 1..K, then the tail's constant 1 / tail_mean."""
@@ -126,20 +145,82 @@ class DurationModel:
         return out
 
 
+def _geometric_log_likelihood(excess: Sequence[int], mean: float) -> list[float]:
+    stop = 1.0 / mean
+    return [math.log(stop) + (e - 1) * math.log1p(-stop) if stop < 1 else
+            (0.0 if e == 1 else -math.inf) for e in excess]
+
+
+def _two_geometrics(excess: Sequence[int], rounds: int = 200):
+    """``(short mean, long mean, long weight)`` of a two-geometric mixture fitted to
+    ``excess`` (lengths >= 1) by EM, or None when one geometric is as good by BIC (two
+    more parameters) or there are too few lengths to tell."""
+    if len(excess) < 6:
+        return None
+    ranked = sorted(excess)
+    half = len(ranked) // 2
+    means = [max(1.0, math.fsum(ranked[:half]) / half),
+             max(1.0, math.fsum(ranked[half:]) / (len(ranked) - half))]
+    weights = [0.5, 0.5]
+    for _ in range(rounds):
+        logs = [[math.log(w) + ll for ll in _geometric_log_likelihood(excess, m)]
+                for w, m in zip(weights, means, strict=True)]
+        resp = []
+        for a, b in zip(*logs, strict=True):
+            top = max(a, b)
+            ea, eb = math.exp(a - top), math.exp(b - top)
+            resp.append(eb / (ea + eb))
+        total_long = math.fsum(resp)
+        if total_long < 1e-9 or total_long > len(excess) - 1e-9:
+            return None
+        weights = [1 - total_long / len(excess), total_long / len(excess)]
+        means = [max(1.0, math.fsum((1 - r) * e for r, e in zip(resp, excess, strict=True))
+                     / (len(excess) - total_long)),
+                 max(1.0, math.fsum(r * e for r, e in zip(resp, excess, strict=True))
+                     / total_long)]
+    one = math.fsum(_geometric_log_likelihood(excess, math.fsum(excess) / len(excess)))
+    mixed = 0.0
+    for e in excess:
+        parts = [math.log(w) + _geometric_log_likelihood([e], m)[0]
+                 for w, m in zip(weights, means, strict=True)]
+        top = max(parts)
+        mixed += top + math.log(math.fsum(math.exp(x - top) for x in parts))
+    if mixed - one <= math.log(len(excess)):  # BIC: 2 more parameters, 0.5 log n each
+        return None
+    short, long = sorted(range(2), key=lambda j: means[j])
+    return means[short], means[long], weights[long]
+
+
 def fit_durations(clips: Iterable, step_frames: int = 15, *, max_steps: int = 6,
-                  smoothing: float = 0.5, min_runs: int = 5) -> dict[str, DurationModel]:
+                  smoothing: float = 0.5, min_runs: int = 5,
+                  tail_components: int = 1) -> dict[str, DurationModel]:
     """A `DurationModel` per terminal with at least ``min_runs`` uncensored runs."""
     found = run_lengths(clips, step_frames)
-    return {symbol: DurationModel.fit(lengths, max_steps, smoothing)
+    return {symbol: DurationModel.fit(lengths, max_steps, smoothing, tail_components)
             for symbol, lengths in sorted(found.items()) if len(lengths) >= min_runs}
+
+
+def _chain_names(name: str, model: DurationModel) -> list[str]:
+    names = [name] + [f"{name}_{d}" for d in range(2, model.max_steps + 1)] + [f"{name}_T"]
+    if model.long_weight > 0:
+        names += [f"{name}_TS", f"{name}_TL"]
+    return names
 
 
 def _chain(name: str, mix: Sequence[tuple[str, float]], model: DurationModel) -> list[Rule]:
     stops = model.stop_probabilities()
-    names = [name] + [f"{name}_{d}" for d in range(2, model.max_steps + 1)] + [f"{name}_T"]
+    names = _chain_names(name, model)
+    tail = names[model.max_steps]
     rules = []
-    for d, (here, stop) in enumerate(zip(names, stops, strict=True)):
-        following = names[min(d + 1, len(names) - 1)]
+    blocks = list(zip(names[:model.max_steps + 1], stops, strict=True))
+    if model.long_weight > 0:
+        # The tail picks its component once, on entry; each is a geometric block.
+        short, long = names[-2:]
+        rules += [Rule(tail, (short,), 1.0 - model.long_weight),
+                  Rule(tail, (long,), model.long_weight)]
+        blocks = blocks[:-1] + [(short, 1.0 / model.tail_mean), (long, 1.0 / model.long_mean)]
+    for d, (here, stop) in enumerate(blocks):
+        following = here if d >= model.max_steps else names[d + 1]
         for leaf, weight in mix:
             if stop < 1.0:
                 rules.append(Rule(here, (leaf, following), weight * (1.0 - stop)))
@@ -167,7 +248,7 @@ def with_durations(grammar: Grammar, models: Mapping[str, DurationModel]) -> tup
         if len(terminals) != 1 or terminals[0] not in models:
             continue
         model = models[terminals[0]]
-        new = [f"{name}_{d}" for d in range(2, model.max_steps + 1)] + [f"{name}_T"]
+        new = _chain_names(name, model)[1:]
         clash = [n for n in new if n in taken]
         if clash:
             raise DurationError(

@@ -24,9 +24,13 @@ shipped grammars (pipelines/virat/grammars):
 
 Each action lasts ``action_seconds`` (uniform in the range), each wander
 ``wander_seconds``; at 30 fps and 15-frame steps the defaults give 3-10 steps
-per action and 4-16 per wander. The last person of a slot is shrunk (every
-segment scaled down, none below ``min_segment_seconds``) to end with the clip;
-if even that does not fit it only wanders.
+per action and 4-16 per wander. Real people also loiter: with
+``loiter_probability`` (default 0) a wander is a loiter instead, log-uniform in
+``loiter_seconds`` (20-240 s: 40-480 steps, a heavy tail like VIRAT's 375-step
+wander), so that durations learnt from the clips have the tails of real ones.
+The last person of a slot is shrunk (every segment scaled down, none below
+``min_segment_seconds``) to end with the clip; if even that does not fit it only
+wanders.
 
 Annotation: persons (type 1) and cars (type 2) have a box in every frame they
 exist; every action is one event (types 1-6) whose events-file lines give the
@@ -217,13 +221,16 @@ def make_clip(
     action_seconds: Sequence[float] = (1.5, 5.0),
     wander_seconds: Sequence[float] = (2.0, 8.0),
     min_segment_seconds: float = 1.0,
+    loiter_probability: float = 0.0,
+    loiter_seconds: Sequence[float] = (20.0, 240.0),
 ) -> SyntheticClip:
     """Generate and write one clip at ``prefix`` (its directory must exist); see the module
     docstring. ``seed`` may be an int or a sequence of ints (a SeedSequence entropy)."""
     slots = _check_positive_int("people_at_once", people_at_once)
     opts = plan_options(seconds=seconds, fps=fps, activity_weights=activity_weights,
                         wander_probability=wander_probability, action_seconds=action_seconds,
-                        wander_seconds=wander_seconds, min_segment_seconds=min_segment_seconds)
+                        wander_seconds=wander_seconds, min_segment_seconds=min_segment_seconds,
+                        loiter_probability=loiter_probability, loiter_seconds=loiter_seconds)
     n_frames = opts.n_frames
     rng = clip_rng(seed)
     cars = [_car_box(k, slots) for k in range(slots)]

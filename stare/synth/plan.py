@@ -93,11 +93,19 @@ def sample_actions(activity: str, rng: np.random.Generator,
     return tuple(out)
 
 
-def _durations(rng, actions, fps, action_seconds, wander_seconds) -> list[int]:
+def _durations(rng, actions, fps, action_seconds, wander_seconds, loiter_probability=0.0,
+               loiter_seconds=(20.0, 240.0)) -> list[int]:
+    """Per action its frames: uniform in its range; a wander is, with ``loiter_probability``,
+    a loiter instead, log-uniform in ``loiter_seconds`` (a heavy tail: as many loiters of
+    20-40 s as of 120-240 s). No loiter draw at all when the probability is 0, so the
+    default clips are the ones generated before loitering existed."""
     out = []
     for a in actions:
         lo, hi = wander_seconds if a == WANDER else action_seconds
-        out.append(int(round(rng.uniform(lo, hi) * fps)))
+        seconds = rng.uniform(lo, hi)
+        if a == WANDER and loiter_probability > 0 and rng.random() < loiter_probability:
+            seconds = math.exp(rng.uniform(*np.log(loiter_seconds)))
+        out.append(int(round(seconds * fps)))
     return out
 
 
@@ -158,6 +166,8 @@ class PlanOptions:
     action_range: tuple[float, float]
     wander_range: tuple[float, float]
     minimum: int
+    loiter_probability: float = 0.0
+    loiter_range: tuple[float, float] = (20.0, 240.0)
 
 
 def plan_options(
@@ -169,6 +179,8 @@ def plan_options(
     action_seconds: Sequence[float] = (1.5, 5.0),
     wander_seconds: Sequence[float] = (2.0, 8.0),
     min_segment_seconds: float = 1.0,
+    loiter_probability: float = 0.0,
+    loiter_seconds: Sequence[float] = (20.0, 240.0),
 ) -> PlanOptions:
     """Check the planning arguments of `make_clip` (ValueError naming the bad one)."""
     fps = _check_positive_int("fps", fps)
@@ -177,6 +189,9 @@ def plan_options(
         raise ValueError(f"seconds must be a positive number, got {seconds!r}")
     if not 0.0 <= float(wander_probability) <= 1.0:
         raise ValueError(f"wander_probability must be in [0, 1], got {wander_probability!r}")
+    if not 0.0 <= float(loiter_probability) <= 1.0:
+        raise ValueError(f"loiter_probability must be in [0, 1], got {loiter_probability!r}")
+    loiter_range = _check_range("loiter_seconds", loiter_seconds)
     action_range = _check_range("action_seconds", action_seconds)
     wander_range = _check_range("wander_seconds", wander_seconds)
     weights = dict(activity_weights or {a: 1.0 for a in ACTIVITIES})
@@ -194,7 +209,8 @@ def plan_options(
         raise ValueError(
             f"the clip ({n_frames} frames) is shorter than one segment ({minimum} frames)")
     return PlanOptions(n_frames, fps, tuple(names), p, float(wander_probability),
-                       action_range, wander_range, minimum)
+                       action_range, wander_range, minimum, float(loiter_probability),
+                       loiter_range)
 
 
 def clip_rng(seed) -> np.random.Generator:
@@ -217,7 +233,8 @@ def schedule_slots(
             remaining = n_frames - t
             activity = names[int(rng.choice(len(names), p=opts.p))]
             actions = sample_actions(activity, rng, opts.wander_probability)
-            durations = _durations(rng, actions, opts.fps, opts.action_range, opts.wander_range)
+            durations = _durations(rng, actions, opts.fps, opts.action_range, opts.wander_range,
+                                   opts.loiter_probability, opts.loiter_range)
             durations = [max(minimum, d) for d in durations]
             if sum(durations) > remaining:
                 if len(actions) * minimum <= remaining:
