@@ -46,14 +46,16 @@ test: $(STAMP)
 
 # The grammars with learnt action durations (pipelines/virat/grammars-durations): the
 # shipped grammars' structure, durations counted on a generated training set (seed 5;
-# the evaluation sets use other seeds). tests/test_durations.py checks they are current.
+# the evaluation sets use other seeds) in which one wander in five is a loiter of 20-240 s
+# (heavy-tailed, as real people's are), learnt with a two-component tail.
+# tests/test_durations.py checks they are current.
 DURATIONS_TRAIN := out/durations-train
 
 grammars: $(STAMP)
 	rm -rf $(DURATIONS_TRAIN)
-	$(BIN)/stare synth --annotations-only --out $(DURATIONS_TRAIN) --clips 4 --seconds 120 \
-		--seed 5
-	$(BIN)/stare fit-durations --annotations $(DURATIONS_TRAIN) \
+	$(BIN)/stare synth --annotations-only --out $(DURATIONS_TRAIN) --clips 4 --seconds 300 \
+		--seed 5 --loiter 0.2
+	$(BIN)/stare fit-durations --annotations $(DURATIONS_TRAIN) --tail-components 2 \
 		--grammars pipelines/virat/grammars --out pipelines/virat/grammars-durations
 
 # The tracker's person-window model (models/person-windows): trained on four generated

@@ -118,12 +118,13 @@ def test_make_grammars_output_is_current(tmp_path):
     train = tmp_path / "train"
     run = [sys.executable, "-m", "stare"]
     subprocess.run([*run, "synth", "--annotations-only", "--out", str(train), "--clips", "4",
-                    "--seconds", "120", "--seed", "5"], cwd=ROOT, check=True,
-                   capture_output=True)
+                    "--seconds", "300", "--seed", "5", "--loiter", "0.2"], cwd=ROOT,
+                   check=True, capture_output=True)
     out = tmp_path / "g"
     done = subprocess.run([*run, "fit-durations", "--annotations", str(train), "--grammars",
-                           "pipelines/virat/grammars", "--out", str(out)], cwd=ROOT,
-                          capture_output=True, text=True)
+                           "pipelines/virat/grammars", "--out", str(out),
+                           "--tail-components", "2"], cwd=ROOT, capture_output=True,
+                          text=True)
     assert done.returncode == 0, done.stderr
     assert "unload" in done.stdout and "wrote" in done.stdout
     for path in sorted(LEARNT.glob("*.scfg")):

@@ -61,7 +61,7 @@ def test_stare_eval_via_zenoh_writes_the_same_report(clip_dir, tmp_path):
     from stare.cli.main import main
 
     common = ["eval", "--annotations", str(clip_dir), "--grammars", str(GRAMMARS),
-              "--policies", "round-robin", "--seeds", "1", "--no-progress",
+              "--policies", "round-robin,revisit", "--seeds", "1", "--no-progress",
               "--observation", "report"]  # through the parser service's --observation
     assert main([*common, "--out", str(tmp_path / "in")]) == 0
     assert main([*common, "--out", str(tmp_path / "zenoh"), "--via-zenoh"]) == 0

@@ -3,7 +3,7 @@
 ::
 
     stare eval --annotations DIR [--annotations DIR ...] --grammars pipelines/virat/grammars
-               --policies mmia,mea,all,random,round-robin --budget 1 --seeds 5 --out OUT
+               --policies mmia,mea,all,random,round-robin,revisit --budget 1 --seeds 5 --out OUT
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
                [--observation soft|report] [--via-zenoh]
@@ -65,8 +65,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grammars", default=None, metavar="DIR",
                         help="directory of activity grammars (*.scfg); each is named after its "
                              "file stem, which is the activity label it scores")
-    parser.add_argument("--policies", default="mmia,mea,all,random,round-robin",
-                        metavar="P,P,...", help="comma-separated policies (default: all five)")
+    parser.add_argument("--policies", default="mmia,mea,all,random,round-robin,revisit",
+                        metavar="P,P,...", help="comma-separated policies (default: all six)")
     parser.add_argument("--budget", type=positive_int, default=None, metavar="B",
                         help="tracks observed per step (default 1; 'all' ignores it)")
     parser.add_argument("--seeds", type=positive_int, default=5, metavar="N",
