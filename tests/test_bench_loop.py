@@ -51,6 +51,9 @@ def test_quick_structure(bench, tmp_path):
     table = out.getvalue()
     assert "steps/s" in table and "p99 ms" in table and "parser CPU" in table
     assert "machine:" in table
+    costs = report["decision_cost"][0]  # each policy's decision alone, against mmia's
+    assert costs["tracks"] == 3 and costs["ratio_to_mmia"]["mmia"] == 1.0
+    assert costs["median_us"]["revisit"] > 0 and "revisit µs (x mmia)" in table
     assert "3 tracks, 2 parser shard(s)" in progress.getvalue()
 
 

@@ -46,7 +46,13 @@ def test_results_come_back_in_the_order_of_the_units(two_clips):
     options = dict(max_states=8)
     alone = [run_units([u], clips, compiled, options)[0] for u in units]
     together = run_units(units, clips, compiled, options, jobs=2, sizes=[5, 50])
-    assert together == alone
+
+    def untimed(results):  # the decisions' wall-clock time is the one thing that varies
+        return [(tracks, {k: v for k, v in counts.items() if k != "decide_ns"})
+                for tracks, counts in results]
+
+    assert untimed(together) == untimed(alone)
+    assert all(counts["decisions"] == counts["steps"] for _, counts in together)
 
 
 def test_the_cli_says_how_much_work_on_how_many_processes(two_clips, tmp_path, capsys):

@@ -177,8 +177,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{PROG}: error: --jobs is an option of the in-process evaluations "
               "(--annotations, --recording; not --via-zenoh)", file=sys.stderr)
         return 2
+    timing: dict[str, float] = {}
     if not args.via_zenoh:
         extra["jobs"] = args.jobs
+        extra["timing"] = timing
     if args.camera and not args.recording:
         print(f"{PROG}: error: --camera is an option of --recording", file=sys.stderr)
         return 2
@@ -213,8 +215,19 @@ def run(args: argparse.Namespace) -> int:
     except failures as error:  # a run over Zenoh failed
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 1
-    write_report(report, Path(args.out), time.perf_counter() - started, format_table(report))
+    tables = [format_table(report)]
+    if timing:
+        tables.append(timing_line(timing))
+    write_report(report, Path(args.out), time.perf_counter() - started, *tables)
     return 0
+
+
+def timing_line(timing: dict[str, float]) -> str:
+    """Each policy's mean wall-clock µs per attention decision, and its ratio to mmia's."""
+    base = timing.get("mmia")
+    parts = [f"{p} {us:,.0f}" + (f" (x{us / base:.2f})" if base else "")
+             for p, us in timing.items()]
+    return "decision cost, µs per step (wall clock, not in report.json): " + ", ".join(parts)
 
 
 def show_annotation_issues(annotations) -> None:

@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -71,7 +72,8 @@ from stare.loop.inputs import load_clips, load_grammars
 from stare.loop.simdetector import SimulatedDetector, derived_seed, detector_confusion
 from stare.virat import Clip
 
-__all__ = ["CONFIDENT", "assemble", "clip_summary", "evaluate", "run_clip", "run_steps",
+__all__ = ["CONFIDENT", "assemble", "clip_summary", "decision_costs", "evaluate", "run_clip",
+           "run_steps",
            "run_with_progress", "zero_clock"]
 
 CONFIDENT = 0.9
@@ -111,16 +113,45 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            priors=priors, confusion=confusion, observation=observation,
                            viterbi=False, clock=zero_clock)
-    attention = AttentionHandler(
+    attention = _TimedAttention(AttentionHandler(
         make_policy(policy, seed=derived_seed(seed, clip_index, 1),
                     phase_weight=phase_weight if policy == "mmia" else 0.0),
-        budget, min_mi, camera_id=camera, clock=zero_clock)
+        budget, min_mi, camera_id=camera, clock=zero_clock))
     results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
                                      attention, det, source.activities, clip.name,
                                      confident=confident, on_step=on_step)
     counts = {"detector_calls": det.calls, "track_steps": track_steps,
-              "steps": source.n_steps}
+              "steps": source.n_steps, "decide_ns": attention.ns,
+              "decisions": attention.decisions}
     return results, counts
+
+
+class _TimedAttention:
+    """An `AttentionHandler` whose decisions are timed (wall clock, ``ns``): the decision
+    cost `decision_costs` reports. Timings never enter the report."""
+
+    def __init__(self, handler) -> None:
+        self.handler, self.ns, self.decisions = handler, 0, 0
+
+    def __getattr__(self, name):
+        return getattr(self.handler, name)
+
+    def decide(self, step):
+        started = time.perf_counter_ns()
+        decision = self.handler.decide(step)
+        self.ns += time.perf_counter_ns() - started
+        self.decisions += 1
+        return decision
+
+
+def decision_costs(units, results) -> dict[str, float]:
+    """Per policy, the mean wall-clock µs of one attention decision over its runs."""
+    total: Counter = Counter()
+    count: Counter = Counter()
+    for (policy, _, _), (_, counts) in zip(units, results, strict=True):
+        total[policy] += counts.get("decide_ns", 0)
+        count[policy] += counts.get("decisions", 0)
+    return {p: total[p] / count[p] / 1e3 for p in total if count[p]}
 
 
 def run_steps(steps, parser, attention, detector, activities: Mapping[int, str], clip: str, *,
@@ -189,6 +220,7 @@ def evaluate(
     phase_weight: float = 0.0,
     observation: str = "soft",
     jobs: int | None = 1,
+    timing: dict | None = None,
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -202,7 +234,8 @@ def evaluate(
     ``observation``: how the detector's outputs update the beliefs, ``"soft"`` (the
     thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
     ``jobs``: processes running the policy x seed x clip runs at once (None: every
-    core; `stare.evaluation.parallel`, the same report as 1).
+    core; `stare.evaluation.parallel`, the same report as 1). ``timing``: a dict to fill
+    with each policy's mean µs per attention decision (wall clock, so not in the report).
     """
     jobs = check_jobs(jobs)
     check_observation(observation, confusion)
@@ -240,6 +273,8 @@ def evaluate(
     results = run_with_progress(units, clip_list, compiled, options, jobs=jobs, sizes=sizes,
                                 progress=progress)
     report_policies = assemble(units, results, policies, seed_list, names)
+    if timing is not None:
+        timing.update(decision_costs(units, results))
 
     report = {
         "settings": run_settings(

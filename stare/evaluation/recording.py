@@ -33,6 +33,7 @@ from stare.evaluation.annotations import (
     CONFIDENT,
     assemble,
     clip_summary,
+    decision_costs,
     run_with_progress,
 )
 from stare.evaluation.inputs import EvaluationError, check_observation, check_run_arguments
@@ -140,6 +141,7 @@ def evaluate_recording(
     progress: bool = True,
     observation: str = "soft",
     jobs: int | None = 1,
+    timing: dict | None = None,
 ) -> dict:
     """`stare.evaluation.annotations.evaluate`'s report for the ``recorded`` tracks, the
     truth from ``clips`` (exactly one clip); the report adds ``"recording"``. ``recorded``
@@ -172,6 +174,8 @@ def evaluate_recording(
                                 sizes=[len(recorded.steps)], progress=progress,
                                 steps=[recorded.steps])
     report_policies = assemble(units, results, policies, seed_list, names)
+    if timing is not None:
+        timing.update(decision_costs(units, results))
     unscored = sorted(set(clip.activity_labels().values()) - set(names))
     return {
         "settings": run_settings(
