@@ -55,13 +55,15 @@ def test_results_come_back_in_the_order_of_the_units(two_clips):
     assert all(counts["decisions"] == counts["steps"] for _, counts in together)
 
 
-def test_the_cli_says_how_much_work_on_how_many_processes(two_clips, tmp_path, capsys):
+def test_the_cli_says_the_work_the_processes_and_the_decision_cost(two_clips, tmp_path, capsys):
     code = main(["eval", "--annotations", str(two_clips), "--grammars", str(GRAMMARS),
                  "--policies", "random", "--seeds", "2", "--max-states", "8", "--jobs", "2",
                  "--out", str(tmp_path / "out")])
     assert code == 0
-    err = capsys.readouterr().err
-    assert "stare eval: 4 run(s)" in err and "on 2 processes" in err
+    captured = capsys.readouterr()
+    assert "stare eval: 4 run(s)" in captured.err and "on 2 processes" in captured.err
+    assert "decision cost, µs per step (wall clock, not in report.json): random " in (
+        captured.out)
 
 
 def test_bad_jobs_are_refused(two_clips, tmp_path, capsys):
