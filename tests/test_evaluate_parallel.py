@@ -62,8 +62,7 @@ def test_the_cli_says_the_work_the_processes_and_the_decision_cost(two_clips, tm
     assert code == 0
     captured = capsys.readouterr()
     assert "stare eval: 4 run(s)" in captured.err and "on 2 processes" in captured.err
-    assert "decision cost, µs per step (wall clock, not in report.json): random " in (
-        captured.out)
+    assert "decision cost, CPU µs per step (not in report.json): random " in captured.out
 
 
 def test_bad_jobs_are_refused(two_clips, tmp_path, capsys):

@@ -223,11 +223,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def timing_line(timing: dict[str, float]) -> str:
-    """Each policy's mean wall-clock µs per attention decision, and its ratio to mmia's."""
+    """Each policy's mean CPU µs per attention decision, and its ratio to mmia's."""
     base = timing.get("mmia")
     parts = [f"{p} {us:,.0f}" + (f" (x{us / base:.2f})" if base else "")
              for p, us in timing.items()]
-    return "decision cost, µs per step (wall clock, not in report.json): " + ", ".join(parts)
+    return "decision cost, CPU µs per step (not in report.json): " + ", ".join(parts)
 
 
 def show_annotation_issues(annotations) -> None:

@@ -127,8 +127,9 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
 
 
 class _TimedAttention:
-    """An `AttentionHandler` whose decisions are timed (wall clock, ``ns``): the decision
-    cost `decision_costs` reports. Timings never enter the report."""
+    """An `AttentionHandler` whose decisions are timed (``ns`` of this thread's CPU time,
+    so other processes' load does not count): the decision cost `decision_costs`
+    reports. Timings never enter the report."""
 
     def __init__(self, handler) -> None:
         self.handler, self.ns, self.decisions = handler, 0, 0
@@ -137,15 +138,15 @@ class _TimedAttention:
         return getattr(self.handler, name)
 
     def decide(self, step):
-        started = time.perf_counter_ns()
+        started = time.thread_time_ns()
         decision = self.handler.decide(step)
-        self.ns += time.perf_counter_ns() - started
+        self.ns += time.thread_time_ns() - started
         self.decisions += 1
         return decision
 
 
 def decision_costs(units, results) -> dict[str, float]:
-    """Per policy, the mean wall-clock µs of one attention decision over its runs."""
+    """Per policy, the mean CPU µs of one attention decision over its runs."""
     total: Counter = Counter()
     count: Counter = Counter()
     for (policy, _, _), (_, counts) in zip(units, results, strict=True):
@@ -235,7 +236,7 @@ def evaluate(
     thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
     ``jobs``: processes running the policy x seed x clip runs at once (None: every
     core; `stare.evaluation.parallel`, the same report as 1). ``timing``: a dict to fill
-    with each policy's mean µs per attention decision (wall clock, so not in the report).
+    with each policy's mean CPU µs per attention decision (a timing, so not in the report).
     """
     jobs = check_jobs(jobs)
     check_observation(observation, confusion)
