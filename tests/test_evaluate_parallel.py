@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from stare.cli.main import main
-from stare.evaluation.annotations import evaluate
+from stare.evaluation.annotations import evaluate, run_clip
 from stare.evaluation.parallel import check_jobs, describe, run_units
 from stare.synth.annotations import make_annotation_set
 
@@ -44,8 +44,8 @@ def test_results_come_back_in_the_order_of_the_units(two_clips):
     clips, compiled = load_clips(two_clips), load_grammars(GRAMMARS)
     units = [("random", 1, 1), ("random", 0, 0), ("random", 1, 0)]
     options = dict(max_states=8)
-    alone = [run_units([u], clips, compiled, options)[0] for u in units]
-    together = run_units(units, clips, compiled, options, jobs=2, sizes=[5, 50])
+    alone = [run_units(run_clip, [u], clips, compiled, options)[0] for u in units]
+    together = run_units(run_clip, units, clips, compiled, options, jobs=2, sizes=[5, 50])
 
     def untimed(results):  # the decisions' wall-clock time is the one thing that varies
         return [(tracks, {k: v for k, v in counts.items() if k != "decide_ns"})

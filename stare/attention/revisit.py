@@ -28,7 +28,7 @@ between calls: use one `RevisitPolicy` per camera, like round-robin.
 
 from __future__ import annotations
 
-from stare.attention.policies import Policy, Score, _bits
+from stare.attention.base import Policy, Score, _bits
 
 __all__ = ["DEFAULT_WEIGHT", "RevisitPolicy"]
 

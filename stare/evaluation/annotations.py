@@ -302,8 +302,8 @@ def run_with_progress(units, clips, compiled, options, *, jobs: int, sizes, prog
     bar = tqdm(total=total, unit="step", desc="stare eval", file=sys.stderr,
                disable=not progress, leave=False, dynamic_ncols=True)
     try:
-        return run_units(units, clips, compiled, options, jobs=jobs, steps=steps, sizes=sizes,
-                         on_steps=bar.update)
+        return run_units(run_clip, units, clips, compiled, options, jobs=jobs, steps=steps,
+                         sizes=sizes, on_steps=bar.update)
     finally:
         bar.close()
 

@@ -1,11 +1,11 @@
 """The policy x seed x clip runs of an evaluation, serially or across processes.
 
 `run_units` plays every unit ``(policy, seed, clip index)`` through
-`stare.evaluation.annotations.run_clip` and returns the results in the order of the units,
-whatever order they finished in. Every run is a pure function of its arguments (its
-detector and random-policy seeds are derived from the seed and the clip index, publish
-times come from a clock fixed at 0), so ``jobs=4`` returns exactly what ``jobs=1`` does,
-number for number; tests/test_evaluate_parallel.py checks it.
+`stare.evaluation.annotations.run_clip` (the function it is given) and returns the
+results in the order of the units, whatever order they finished in. Every run is a pure
+function of its arguments (its detector and random-policy seeds are derived from the seed
+and the clip index, publish times come from a clock fixed at 0), so ``jobs=4`` returns
+exactly what ``jobs=1`` does, number for number; tests/test_evaluate_parallel.py checks it.
 
 Processes, not threads: the parser is pure Python and holds the GIL. The workers are
 forked where the platform allows it (they inherit the loaded clips and compiled grammars
@@ -61,12 +61,10 @@ def describe(n_units: int, steps: int, jobs: int) -> str:
 
 
 def _run(unit: Unit, on_step: Callable[[], None] | None):
-    from stare.evaluation.annotations import run_clip
-
     policy, seed, k = unit
     ctx = _context
-    return run_clip(ctx["clips"][k], k, ctx["compiled"], policy, seed,
-                    steps=ctx["steps"][k], on_step=on_step, **ctx["options"])
+    return ctx["run"](ctx["clips"][k], k, ctx["compiled"], policy, seed,
+                      steps=ctx["steps"][k], on_step=on_step, **ctx["options"])
 
 
 def _init(context: dict, progress) -> None:
@@ -92,10 +90,12 @@ def _worker(unit: Unit):
             progress.put(pending[0])
 
 
-def run_units(units: Sequence[Unit], clips: Sequence, compiled: Sequence, options: dict, *,
-              jobs: int = 1, steps: Sequence | None = None, sizes: Sequence[int] | None = None,
+def run_units(run: Callable, units: Sequence[Unit], clips: Sequence, compiled: Sequence,
+              options: dict, *, jobs: int = 1, steps: Sequence | None = None,
+              sizes: Sequence[int] | None = None,
               on_steps: Callable[[int], None] | None = None) -> list:
-    """``run_clip``'s ``(tracks, counts)`` for every unit, in the order of ``units``.
+    """``run``'s ``(tracks, counts)`` for every unit, in the order of ``units``; ``run`` is
+    `stare.evaluation.annotations.run_clip` (given, so that this module needs none of it).
 
     ``clips``/``compiled``: what run_clip is given (indexed by each unit's clip index);
     ``options``: its keyword arguments (budget, detector, beam, ...); ``steps``: per clip
@@ -104,7 +104,8 @@ def run_units(units: Sequence[Unit], clips: Sequence, compiled: Sequence, option
     called as steps are done (the progress bar).
     """
     jobs = check_jobs(jobs)
-    context = {"clips": list(clips), "compiled": list(compiled), "options": dict(options),
+    context = {"run": run, "clips": list(clips), "compiled": list(compiled),
+               "options": dict(options),
                "steps": list(steps) if steps is not None else [None] * len(clips)}
     if jobs == 1 or len(units) <= 1:
         _init(context, None)
