@@ -6,7 +6,7 @@
                 [--people P] [--walkers M] [--warmup S] [--figure-boxes] [--no-noise]
                 [--no-progress]
     stare synth --annotations-only --out DIR [--clips N] [--seconds S] [--fps F]
-                [--seed K] [--people P] [--walkers M]
+                [--seed K] [--people P] [--walkers M] [--loiter P]
 
 Clip ``i`` is written as ``DIR/SYNTH_{K}_{i:03d}.mp4`` plus its
 ``.viratdata.{objects,events,mapping}.txt`` files (`stare.virat.load_clip` reads
@@ -23,7 +23,9 @@ the whole drawn figure, legs hidden behind a car included).
 ``--annotations-only`` writes no video, only the annotation files of the
 annotation-level generator (`stare.synth.annotations.make_annotation_set`, the sets
 ``stare eval --annotations`` and ``stare fit-durations`` read) with ``--people`` plus
-``--walkers`` people at once, for the same names and seeds.
+``--walkers`` people at once, for the same names and seeds; ``--loiter P`` makes each
+wander, with probability P, a heavy-tailed loiter of 20-240 s (off by default: the
+default clips are unchanged).
 """
 
 from __future__ import annotations
