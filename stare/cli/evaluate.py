@@ -3,7 +3,7 @@
 ::
 
     stare eval --annotations DIR [--annotations DIR ...] --grammars pipelines/virat/grammars
-               --policies mmia,mea,all,random,round-robin --budget 1 --seeds 5 --out OUT
+               --policies mmia,mea,all,random,round-robin,revisit --budget 1 --seeds 5 --out OUT
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
                [--observation soft|report] [--via-zenoh]
@@ -47,8 +47,10 @@ estimate; the three run in process (``--annotations``), not with ``--recording``
 ``--via-zenoh`` or ``--clips``.
 
 It prints the table of means and the run time, with a tqdm progress bar on
-stderr. Bad input prints one ``stare eval: error: ...`` line and exits with
-status 2.
+stderr (after a line saying how many runs and steps on how many processes; the bar's
+time left is the ETA). ``--jobs N`` runs the policy x seed x clip runs in N processes
+(default: every core; `stare.evaluation.parallel`, the same report as one). Bad input
+prints one ``stare eval: error: ...`` line and exits with status 2.
 """
 
 from __future__ import annotations
@@ -71,8 +73,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grammars", default=None, metavar="DIR",
                         help="directory of activity grammars (*.scfg); each is named after its "
                              "file stem, which is the activity label it scores")
-    parser.add_argument("--policies", default="mmia,mea,all,random,round-robin",
-                        metavar="P,P,...", help="comma-separated policies (default: all five)")
+    parser.add_argument("--policies", default="mmia,mea,all,random,round-robin,revisit",
+                        metavar="P,P,...", help="comma-separated policies (default: all six)")
     parser.add_argument("--budget", type=positive_int, default=None, metavar="B",
                         help="tracks observed per step (default 1; 'all' ignores it)")
     parser.add_argument("--seeds", type=positive_int, default=5, metavar="N",
@@ -109,6 +111,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="only these grammars of --grammars (by file stem), e.g. the "
                              "thesis's delivery,collection")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--jobs", type=positive_int, default=None, metavar="N",
+                        help="--annotations and --recording: processes running the policy x "
+                             "seed x clip runs at once (default: every core this process may "
+                             "use; the report is the same as with 1)")
     parser.add_argument("--via-zenoh", action="store_true",
                         help="run every clip, policy and seed through the service processes "
                              "over a Zenoh router on 127.0.0.1 (same report, slower)")
@@ -189,6 +195,14 @@ def run(args: argparse.Namespace) -> int:
                   file=sys.stderr)
             return 2
         extra["phase_weight"] = args.phase_weight
+    if args.jobs is not None and args.via_zenoh:
+        print(f"{PROG}: error: --jobs is an option of the in-process evaluations "
+              "(--annotations, --recording; not --via-zenoh)", file=sys.stderr)
+        return 2
+    timing: dict[str, float] = {}
+    if not args.via_zenoh:
+        extra["jobs"] = args.jobs
+        extra["timing"] = timing
     if args.camera and not args.recording:
         print(f"{PROG}: error: --camera is an option of --recording", file=sys.stderr)
         return 2
@@ -230,8 +244,19 @@ def run(args: argparse.Namespace) -> int:
     except failures as error:  # a run over Zenoh failed
         print(f"{PROG}: error: {error}", file=sys.stderr)
         return 1
-    write_report(report, Path(args.out), time.perf_counter() - started, format_table(report))
+    tables = [format_table(report)]
+    if timing:
+        tables.append(timing_line(timing))
+    write_report(report, Path(args.out), time.perf_counter() - started, *tables)
     return 0
+
+
+def timing_line(timing: dict[str, float]) -> str:
+    """Each policy's mean CPU µs per attention decision, and its ratio to mmia's."""
+    base = timing.get("mmia")
+    parts = [f"{p} {us:,.0f}" + (f" (x{us / base:.2f})" if base else "")
+             for p, us in timing.items()]
+    return "decision cost, CPU µs per step (not in report.json): " + ", ".join(parts)
 
 
 def show_annotation_issues(annotations) -> None:
@@ -284,7 +309,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
                     "VIRAT annotation files)")
     for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
                         ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
-                        ("--substitution-rate", args.substitution_rate)):
+                        ("--substitution-rate", args.substitution_rate),
+                        ("--jobs", args.jobs)):
         if value not in (None, False):
             return fail(f"{flag} is not an option of --clips (the detector is the trained "
                         "model; the truth comes from each clip's annotation files)")

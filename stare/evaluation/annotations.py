@@ -45,6 +45,7 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -58,6 +59,7 @@ from stare.evaluation.inputs import (
     check_observation,
     check_run_arguments,
 )
+from stare.evaluation.parallel import check_jobs, describe, run_units
 from stare.evaluation.scores import (
     TrackResult,
     check_score,
@@ -73,7 +75,9 @@ from stare.loop.inputs import load_clips, load_grammars
 from stare.loop.simdetector import SimulatedDetector, derived_seed, detector_confusion
 from stare.virat import Clip
 
-__all__ = ["CONFIDENT", "clip_summary", "evaluate", "run_clip", "run_steps", "zero_clock"]
+__all__ = ["CONFIDENT", "assemble", "clip_summary", "decision_costs", "evaluate", "run_clip",
+           "run_steps",
+           "run_with_progress", "zero_clock"]
 
 CONFIDENT = 0.9
 
@@ -116,13 +120,44 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
                            priors=priors, confusion=confusion, observation=observation,
                            viterbi=score == "thesis", information=chooser.information,
                            clock=zero_clock)
-    attention = AttentionHandler(chooser, budget, min_mi, camera_id=camera, clock=zero_clock)
+    attention = _TimedAttention(AttentionHandler(chooser, budget, min_mi, camera_id=camera,
+                                                 clock=zero_clock))
     results, track_steps = run_steps(source.steps() if steps is None else steps, parser,
                                      attention, det, source.activities, clip.name,
                                      confident=confident, on_step=on_step, score=score)
     counts = {"detector_calls": det.calls, "track_steps": track_steps,
-              "steps": source.n_steps}
+              "steps": source.n_steps, "decide_ns": attention.ns,
+              "decisions": attention.decisions}
     return results, counts
+
+
+class _TimedAttention:
+    """An `AttentionHandler` whose decisions are timed (``ns`` of this thread's CPU time,
+    so other processes' load does not count): the decision cost `decision_costs`
+    reports. Timings never enter the report."""
+
+    def __init__(self, handler) -> None:
+        self.handler, self.ns, self.decisions = handler, 0, 0
+
+    def __getattr__(self, name):
+        return getattr(self.handler, name)
+
+    def decide(self, step):
+        started = time.thread_time_ns()
+        decision = self.handler.decide(step)
+        self.ns += time.thread_time_ns() - started
+        self.decisions += 1
+        return decision
+
+
+def decision_costs(units, results) -> dict[str, float]:
+    """Per policy, the mean CPU µs of one attention decision over its runs."""
+    total: Counter = Counter()
+    count: Counter = Counter()
+    for (policy, _, _), (_, counts) in zip(units, results, strict=True):
+        total[policy] += counts.get("decide_ns", 0)
+        count[policy] += counts.get("decisions", 0)
+    return {p: total[p] / count[p] / 1e3 for p in total if count[p]}
 
 
 def run_steps(steps, parser, attention, detector, activities: Mapping[int, str], clip: str, *,
@@ -193,6 +228,8 @@ def evaluate(
     phase_weight: float = 0.0,
     observation: str = "soft",
     score: str = "sentence",
+    jobs: int | None = 1,
+    timing: dict | None = None,
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -207,7 +244,11 @@ def evaluate(
     thesis) or ``"report"`` (`stare.belief.ActivityBelief`; needs a confusion).
     ``score``: the tracks' final scores, ``"sentence"`` or ``"thesis"`` (`SCORES`; the
     thesis's also scores only the tracks whose activity has a grammar).
+    ``jobs``: processes running the policy x seed x clip runs at once (None: every
+    core; `stare.evaluation.parallel`, the same report as 1). ``timing``: a dict to fill
+    with each policy's mean CPU µs per attention decision (a timing, so not in the report).
     """
+    jobs = check_jobs(jobs)
     check_observation(observation, confusion)
     check_score(score)
     clip_list = load_clips(clips)
@@ -235,38 +276,17 @@ def evaluate(
 
     unscored = sorted({a for c in clip_list for a in c.activity_labels().values()} - set(names))
     clips_summary = [clip_summary(c, step_frames) for c in clip_list]
-    total_steps = sum(s["n_steps"] for s in clips_summary) * len(policies) * len(seed_list)
-
-    from tqdm import tqdm
-
-    bar = tqdm(total=total_steps, unit="step", desc="stare eval", file=sys.stderr,
-               disable=not progress, leave=False, dynamic_ncols=True)
-    report_policies: dict[str, dict] = {}
-    try:
-        for policy in policies:
-            bar.set_postfix_str(policy)
-            per_seed = []
-            for seed in seed_list:
-                tracks: list[TrackResult] = []
-                counts = Counter()
-                for k, clip in enumerate(clip_list):
-                    found, c = run_clip(
-                        clip, k, compiled, policy, seed, budget=budget, min_mi=min_mi,
-                        step_frames=step_frames, detector=settings_detector, confusion=matrix,
-                        priors=priors, prune=prune, max_states=max_states, confident=confident,
-                        on_step=lambda: bar.update(1), phase_weight=phase_weight,
-                        observation=observation, score=score)
-                    tracks += found
-                    counts.update(c)
-                tracks = scored_tracks(tracks, names, score)
-                scored = score_tracks(tracks, names, counts)
-                scored["seed"] = seed
-                scored["tracks"] = [t.as_dict() for t in tracks]
-                per_seed.append(scored)
-            mean, std = summarise_seeds(per_seed, names)
-            report_policies[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
-    finally:
-        bar.close()
+    units = [(p, s, k) for p in policies for s in seed_list for k in range(len(clip_list))]
+    options = dict(budget=budget, min_mi=min_mi, step_frames=step_frames,
+                   detector=settings_detector, confusion=matrix, priors=priors, prune=prune,
+                   max_states=max_states, confident=confident, phase_weight=phase_weight,
+                   observation=observation, score=score)
+    sizes = [s["n_steps"] for s in clips_summary]
+    results = run_with_progress(units, clip_list, compiled, options, jobs=jobs, sizes=sizes,
+                                progress=progress)
+    report_policies = assemble(units, results, policies, seed_list, names, score)
+    if timing is not None:
+        timing.update(decision_costs(units, results))
 
     report = {
         "settings": run_settings(
@@ -279,6 +299,51 @@ def evaluate(
         "policies": report_policies,
     }
     return report
+
+
+def run_with_progress(units, clips, compiled, options, *, jobs: int, sizes, progress: bool,
+                      steps=None) -> list:
+    """`stare.evaluation.parallel.run_units` under a tqdm bar (its time left is the ETA),
+    after one line on stderr saying how much work there is on how many processes."""
+    from tqdm import tqdm
+
+    total = sum(sizes[k] for _, _, k in units)
+    if progress:
+        print(describe(len(units), total, jobs), file=sys.stderr)
+    bar = tqdm(total=total, unit="step", desc="stare eval", file=sys.stderr,
+               disable=not progress, leave=False, dynamic_ncols=True)
+    try:
+        return run_units(run_clip, units, clips, compiled, options, jobs=jobs, steps=steps,
+                         sizes=sizes, on_steps=bar.update)
+    finally:
+        bar.close()
+
+
+def assemble(units, results, policies, seed_list, names,
+             score: str = "sentence") -> dict[str, dict]:
+    """The report's ``policies`` part from the runs' results (units: (policy, seed, clip)),
+    clips in order within a seed, exactly as a serial loop over them builds it; ``score``
+    as `evaluate`'s (the thesis's scores only the tracks whose activity has a grammar)."""
+    by_unit = dict(zip(units, results, strict=True))
+    n_clips = 1 + max((k for _, _, k in units), default=-1)
+    out: dict[str, dict] = {}
+    for policy in policies:
+        per_seed = []
+        for seed in seed_list:
+            tracks: list[TrackResult] = []
+            counts: Counter = Counter()
+            for k in range(n_clips):
+                found, c = by_unit[(policy, seed, k)]
+                tracks += found
+                counts.update(c)
+            tracks = scored_tracks(tracks, names, score)
+            scored = score_tracks(tracks, names, counts)
+            scored["seed"] = seed
+            scored["tracks"] = [t.as_dict() for t in tracks]
+            per_seed.append(scored)
+        mean, std = summarise_seeds(per_seed, names)
+        out[policy] = {"mean": mean, "std": std, "per_seed": per_seed}
+    return out
 
 
 def clip_summary(clip: Clip, step_frames: int) -> dict:
