@@ -22,7 +22,7 @@ stare/cam0/frames``) or its tracks would be published twice.
 
 Timing: ``--speed X`` replays at X times the recorded pace (the messages' receive times,
 ``log_time``; default 1), ``--speed max`` as fast as the network takes them.
-``--lockstep`` waits, before the first message of a later step, until every parser
+``--lockstep`` waits, before the tracks of a later step, until every parser
 shard's ``BeliefsDone`` of the step just replayed is in (or ``--step-timeout`` s, logged
 and counted): the loop's own lockstep (`stare.services.annotations`), with the recording as
 the source. In every mode the replay first waits for the ``--wait-for`` services (as the
@@ -57,7 +57,7 @@ from typing import Any
 import zenoh
 
 from stare.schemas import codec, keys
-from stare.schemas.messages import BeliefsDone
+from stare.schemas.messages import BeliefsDone, StepTracks
 from stare.services.runtime.config import setting
 from stare.services.runtime.shell import (
     Service,
@@ -292,7 +292,10 @@ class Replayer:
             log.warning("%s: not sent: a payload on %s does not decode: %s", NAME, topic, exc)
             return False
         step = getattr(msg, "step", None)
-        if self.config.lockstep and isinstance(step, int):
+        # Only the tracks pace a lockstep replay, as the tracker paces the live loop: the
+        # frames and previews of the next steps were recorded before this step's tracks
+        # (the ingest runs ahead) and are sent in that order, without waiting.
+        if self.config.lockstep and isinstance(msg, StepTracks):
             if self._pending is not None and step != self._pending:
                 self._await_done(self._pending)
             self._pending = step

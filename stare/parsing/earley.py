@@ -64,6 +64,7 @@ import numpy as np
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.parsing.chart import Chart, advance, initial_chart
+from stare.parsing.lengths import log_surv
 from stare.parsing.store import append, new_buffer
 
 # Column 0 depends only on the grammar and the beam, so every parser of a grammar starts
@@ -211,8 +212,7 @@ class EarleyParser:
             return -math.inf
         best = max(float(c.t_a.max()) if len(c.t_a) else 0.0, float(c.end))
         if len(c.b_b):
-            self._g.lengths.ensure(int(c.b_m.max()))
-            blocks = c.b_la + self._g.lengths.log_surv[c.b_b, c.b_m] + c.b_lp
+            blocks = c.b_la + log_surv(self._g, c.b_b, c.b_m) + c.b_lp
             best = max(best, float(np.exp(blocks.max())))
         return c.log_total + math.log(best) if best > 0.0 else -math.inf
 
