@@ -38,6 +38,7 @@ def journeys() -> list[tuple[str, str]]:
 def test_the_journeys_are_found():
     titles = [title for title, _ in journeys()]
     assert titles == ["Compare attention policies on a recording",
+                      "From video: record the pixel pipeline, replay it",
                       "A long session: the services as separate processes",
                       "Watch it in rerun"], titles
 
@@ -63,6 +64,23 @@ def test_compare_policies_on_a_recording(scripts):
     assert "summary:" in (ROOT / "out" / "demo" / "run.log").read_text()
     assert (ROOT / "out" / "eval-demo" / "report.json").is_file()
     assert re.search(r"^mmia\s", done.stdout, re.M), done.stdout[-2000:]
+
+
+def test_record_the_pixel_pipeline_and_replay_it(scripts):
+    shutil.rmtree(ROOT / "out" / "video", ignore_errors=True)
+    done = _run(scripts["From video: record the pixel pipeline, replay it"], 600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    runs = done.stdout.split("replay finished: end of stream")
+    assert len(runs) == 2, done.stdout[-3000:]
+
+    def summary(text: str) -> list[str]:
+        return [line.split("|", 1)[1] for line in text.splitlines()
+                if line.startswith("launcher") and "summary:" in line]
+
+    live = summary(runs[0].split("tracker finished: end of stream", 1)[1])
+    assert live and summary(runs[1]) == live, done.stdout[-3000:]
+    assert re.search(r"replay: sent \d+ messages \(frames \d+, preview \d+, tracks \d+;.*"
+                     r"dropped 0 .*step timeouts 0", done.stdout), done.stdout[-3000:]
 
 
 def test_a_long_session_of_separate_services(scripts):
