@@ -109,17 +109,8 @@ def tracker_stages(video: Path) -> dict:
     tracker = LiveTracker(LiveTrackerConfig(preview_scale=items[0][2]))
     spent = {"blobs": 0.0, "persons": 0.0}
 
-    def timed(name, method):
-        def call(*args, **kwargs):
-            started = time.process_time()
-            try:
-                return method(*args, **kwargs)
-            finally:
-                spent[name] += time.process_time() - started
-        return call
-
-    tracker.blobs.detect = timed("blobs", tracker.blobs.detect)
-    tracker.persons.find = timed("persons", tracker.persons.find)
+    tracker.blobs.detect = frontend_real.cpu_timed(spent, "blobs", tracker.blobs.detect)
+    tracker.persons.find = frontend_real.cpu_timed(spent, "persons", tracker.persons.find)
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:

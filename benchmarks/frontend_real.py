@@ -21,6 +21,18 @@ import tempfile
 import time
 from pathlib import Path
 
+
+def cpu_timed(spent: dict[str, float], name: str, method):
+    """``method``, adding the process CPU seconds of each call to ``spent[name]``."""
+    def call(*args, **kwargs):
+        started = time.process_time()
+        try:
+            return method(*args, **kwargs)
+        finally:
+            spent[name] += time.process_time() - started
+    return call
+
+
 SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot15" \
     / "TUD-Stadtmitte"
 #: (width, height, camera fps, detector every k-th frame, preview scale)
@@ -63,17 +75,8 @@ def stages(video: Path, every: int, scale: float) -> dict:
                                                        ssd=SsdConfig(every=every)))
     spent = dict.fromkeys(PARTS, 0.0)
 
-    def timed(name, method):
-        def call(*args, **kwargs):
-            started = time.process_time()
-            try:
-                return method(*args, **kwargs)
-            finally:
-                spent[name] += time.process_time() - started
-        return call
-
-    tracker.blobs.detect = timed("blobs", tracker.blobs.detect)
-    tracker.people.find = timed("detector", tracker.people.find)
+    tracker.blobs.detect = cpu_timed(spent, "blobs", tracker.blobs.detect)
+    tracker.people.find = cpu_timed(spent, "detector", tracker.people.find)
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     n = 0
