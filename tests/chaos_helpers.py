@@ -25,13 +25,17 @@ LEASE = "{ transport: { link: { tx: { lease: 2000, keep_alive: 4 } } } }\n"
 NODES = ("annotations", "attention", "simdetector", "parser", "recorder")
 
 
-def pipeline(tmp: Path, clip_dir: Path, *, step_timeout: float = 20.0) -> Path:
+def pipeline(tmp: Path, clip_dir: Path, *, step_timeout: float = 20.0,
+             wait_also: tuple[str, ...] = ()) -> Path:
     """pipelines/virat-annotations.yaml with absolute paths, a recorder the source waits
-    for, and long step time-outs (a stall delays the loop; it does not change it)."""
+    for (and the ``wait_also`` names: a test's observer session declaring a liveliness
+    token, so that it sees step 0), and long step time-outs (a stall delays the loop; it
+    does not change it)."""
     data = yaml.safe_load((ROOT / "pipelines" / "virat-annotations.yaml").read_text())
     params = {n["id"]: n["parameters"] for n in data["nodes"]}
     params["annotations"].update(annotations=str(clip_dir), step_timeout=step_timeout,
-                                 start_timeout=60.0, wait_for=list(NODES[1:]))
+                                 start_timeout=60.0,
+                                 wait_for=[*NODES[1:], *wait_also])
     params["parser"].update(grammars=str(ROOT / "pipelines" / "virat" / "grammars"),
                             step_timeout=step_timeout * 0.75)
     data["nodes"].append({"id": "recorder", "service": "recorder",

@@ -79,10 +79,12 @@ def _reference(clip_dir: Path) -> dict[int, tuple[str, int, int]]:
 
 def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
         clip_dir, tmp_path):
+    from stare.services.annotations import instance_for
     from stare.services.runtime.config import SessionConfig
     from stare.services.runtime.session import open_session
 
-    run = Run(tmp_path, pipeline(tmp_path, clip_dir), "--hang-timeout", "0")
+    run = Run(tmp_path, pipeline(tmp_path, clip_dir, wait_also=("observer",)),
+              "--hang-timeout", "0")
     done: set[int] = set()
     ended: dict[int, TrackEnded] = {}
     truth: list = []  # (key, message) of every data message, as a healthy consumer got it
@@ -96,6 +98,9 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
                         codec.decode(x.payload, TrackEnded))),
                     s.declare_subscriber(keys.camera_all(CAMERA), lambda x: truth.append(
                         (str(x.key_expr), codec.decode_for_key(str(x.key_expr), x.payload))))]
+            # the source waits for this token: the observer is subscribed before step 0
+            token = s.liveliness().declare_token(
+                keys.liveliness("observer", instance_for("observer", CAMERA)))
             wait_for(lambda: max(done, default=-1) >= 5, 90, "the BeliefsDone of step 5")
             s.put(keys.tracks(CAMERA), _forged(100_000))
             s.put(keys.tracks(CAMERA), _forged(0))
@@ -107,6 +112,7 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
             finally:
                 os.kill(recorder, signal.SIGCONT)
             rc = run.wait(120)
+            token.undeclare()
             for sub in subs:
                 sub.undeclare()
     finally:
@@ -122,17 +128,28 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     got, unsequenced = count_origins(recorded(tmp_path / "rec"))
     sent, _ = count_origins(truth)
     lost = reported_lost(report, "recorder/recorder")
-    assert unsequenced == 2  # the forged messages, recorded as they came
-    assert lost, ("the stall lost nothing: it was not past the lease", report)
-    assert {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent} == sent, (
-        report, got, sent)
+    # How far the stalled recorder gets depends on the machine's speed: its session may
+    # be back before the run ends (it reports the gap, "missed", and its final counts) or
+    # not (the lost tail, "never received the last", or no final counts, which the report
+    # must say). Whatever happened, the report may overstate the loss, never hide it:
+    # for every stream, recorded + reported lost covers what a healthy observer got.
+    unknown = [line for line in report if line.startswith("recorder: no final counts")]
+    assert lost or unknown, ("the stall lost nothing: it was not past the lease", report)
+    total = {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent}
+    assert all(total[pair] >= n for pair, n in sent.items()) or unknown, (report, got, sent)
+    if not unknown:
+        assert total == sent, (report, got, sent)
+    assert unsequenced <= 2  # the forged messages, recorded as they came (if before the stall)
     unchecked = [line for line in report if "without a sequence number" in line]
-    assert sorted(line.split(":")[0] for line in unchecked) == [
-        "attention/attention-cam0", "parser/parser-cam0-0", "recorder/recorder",
-        "simdetector/simdetector-cam0"], report
+    named = sorted(line.split(":")[0] for line in unchecked)
+    assert [n for n in named if n != "recorder/recorder"] == [
+        "attention/attention-cam0", "parser/parser-cam0-0", "simdetector/simdetector-cam0"
+    ], report
     assert all(": 2 message(s) without" in line for line in unchecked), report
-    others = [line for line in report if not line.startswith("recorder/recorder: missed")
-              and "(foreign)" not in line and line not in unchecked]
+    others = [line for line in report if not line.startswith((
+                  "recorder/recorder: missed", "recorder/recorder: never received",
+                  "recorder/recorder: received none"))
+              and "(foreign)" not in line and line not in unchecked and line not in unknown]
     assert others == [], report
     results = {t: (m.best, m.n_steps, m.n_observed) for t, m in ended.items()}
     assert results == _reference(clip_dir)
