@@ -34,7 +34,8 @@ def run_service(args: argparse.Namespace) -> int:
     """Run one service process; it joins the local `stare router` unless told otherwise.
 
     The services: annotations, ingest, tracker, eptz, detector, simdetector, parser,
-    attention, recorder, viewer (``stare service NAME --help`` lists its settings)."""
+    attention, recorder, viewer, replay (``stare service NAME --help`` lists its
+    settings)."""
     import importlib
 
     from stare.services.pipeline import SERVICES
