@@ -119,15 +119,7 @@ class Choice:
 
 
 def _check_budget(budget: object) -> int:
-    if isinstance(budget, bool):
-        raise AttentionError(f"budget must be a non-negative integer, got {budget!r}")
-    try:
-        number = operator.index(budget)  # type: ignore[arg-type]
-    except TypeError:
-        raise AttentionError(f"budget must be a non-negative integer, got {budget!r}") from None
-    if number < 0:
-        raise AttentionError(f"budget must be a non-negative integer, got {number}")
-    return number
+    return _track_id(budget, "budget")
 
 
 def _check_candidates(candidates) -> list[Candidate]:

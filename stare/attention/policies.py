@@ -244,9 +244,6 @@ def make_policy(name: str, *, seed: int = 0, phase_weight: float = 0.0) -> Polic
     """A fresh policy by name (one of `POLICIES`); ``seed`` is used by ``random`` only,
     ``phase_weight`` by ``mmia`` only (see `MmiaPolicy`); ``revisit`` is
     `stare.attention.revisit.RevisitPolicy`."""
-    if name == "revisit":
-        _track_id(seed, "seed")
-        return RevisitPolicy()
     cls = _CLASSES.get(name) if isinstance(name, str) else None
     if cls is None:
         raise AttentionError(
