@@ -134,28 +134,31 @@ def log_recording(rec, paths: Sequence[str | Path], camera: str) -> ViewSummary:
     return summary
 
 
-def _serve_until_stopped() -> None:
-    """Sleep until Ctrl-C or SIGTERM (treated alike, so the web viewer child is stopped
-    and the stream closed either way)."""
+def _serve_until_stopped(announce) -> None:
+    """Call ``announce`` and sleep until Ctrl-C or SIGTERM (treated alike, so the web viewer
+    child is stopped and the stream closed either way). The handlers go in before the
+    announcement: a signal sent the moment "serving" is read must not find Python's default
+    SIGINT handler, whose KeyboardInterrupt would escape the wait."""
     import signal
+    import threading
 
-    def interrupt(signum, frame):
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, interrupt)
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        with contextlib.suppress(KeyboardInterrupt):
-            while True:
-                time.sleep(3600)
+        announce()
+        while not stop.wait(3600):
+            pass
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: bool = False,
          spawn: bool = False, camera: str | None = None, grpc_port: int = 9876,
          web_port: int = 9090, bind: str = "127.0.0.1", on_ready=print) -> ViewSummary:
     """Show ``paths`` in rerun: saved to ``save``, served, or in a spawned viewer (exactly
-    one). ``--serve`` blocks until KeyboardInterrupt; ``on_ready`` gets the lines to print
+    one). ``--serve`` blocks until Ctrl-C or SIGTERM; ``on_ready`` gets the lines to print
     (the URLs) once the data is available."""
     import rerun as rr
 
@@ -191,8 +194,7 @@ def view(paths: Sequence[str | Path], *, save: str | Path | None = None, serve: 
         for url in served.urls() if served else []:
             on_ready(f"view: {url}")
         if served:
-            on_ready("view: serving until Ctrl-C")
-            _serve_until_stopped()
+            _serve_until_stopped(lambda: on_ready("view: serving until Ctrl-C"))
     finally:
         rec.disconnect()  # the .rrd footer
         if served:
