@@ -40,7 +40,7 @@ def test_the_origin_travels_in_the_message_and_old_messages_have_none():
 def test_the_ledger_counts_gaps_late_joins_duplicates_restarts_and_refusals():
     ledger = Ledger()
     s = "stare/c/tracks"
-    missing = [ledger.check(s, _o(n), step=n) for n in (2, 3, 7, 7, 5, 8)]
+    missing = [ledger.check(s, _o(n), step=n) for n in (2, 3, 7, 7, 3, 8)]
     assert missing == [2, 0, 3, 0, 0, 0]
     assert ledger.check(s, _o(0, epoch=2)) == 0  # restarted: its own stream from 0
     assert ledger.check(s, _o(9, epoch=1)) == 0  # a straggler of the old epoch
@@ -53,6 +53,22 @@ def test_the_ledger_counts_gaps_late_joins_duplicates_restarts_and_refusals():
             loss.duplicates, loss.step) == (s, "annotations/a", 6, 3, 2, 3, 7)
     assert (unknown.publisher, unknown.refused, unknown.step) == ("unknown", {"foreign": 1}, 100)
     assert ledger.seen() == [StreamSeen(s, "annotations/a", 2, 3)]
+
+
+def test_a_late_arrival_fills_its_gap_so_missed_is_exactly_what_never_came():
+    ledger = Ledger()
+    s = "stare/c/tracks"
+    # joined at 3; then 4, a jump to 9; then 1, 6, 5 and 7 of the old session, late; 6 again
+    for n in (3, 4, 9, 1, 6, 5, 7, 6):
+        ledger.check(s, _o(n))
+    (loss,), _ = ledger.losses()
+    never = {0, 2, 8}  # of 0..9
+    assert (loss.missed, loss.gaps, loss.joined_at, loss.duplicates) == (len(never), 3, 1, 1)
+    for n in (0, 2, 8):
+        ledger.check(s, _o(n))
+    (loss,), _ = ledger.losses()
+    assert (loss.missed, loss.gaps, loss.joined_at, loss.duplicates) == (0, 0, None, 1)
+    assert ledger.seen() == [StreamSeen(s, "annotations/a", 1, 10)]
 
 
 def _stats(service: str, epoch: int, **fields) -> tuple[tuple, ServiceStats]:

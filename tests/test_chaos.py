@@ -14,8 +14,8 @@ Then: the run ends with status 3 (finished, lost messages); the parser and the a
 each report the two forged messages refused as foreign, by publisher (and, with the
 recorder and the detector, as two messages without a sequence number); for every stream
 and publisher, what the recording holds plus what the report says the recorder lost is
-exactly what a session of the test (never stalled) received; nothing else is reported
-lost; and the tracks' final results equal
+exactly what a session of the test (never stalled) received (unless the recorder could
+not send its final counts, which the report then says); nothing else is reported lost; and the tracks' final results equal
 those of the in-process loop on the same clip (`stare.evaluation.annotations.run_clip`,
 the reference `stare eval` uses): the forgeries changed nothing.
 """
@@ -130,15 +130,16 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     lost = reported_lost(report, "recorder/recorder")
     # How far the stalled recorder gets depends on the machine's speed: its session may
     # be back before the run ends (it reports the gap, "missed", and its final counts) or
-    # not (the lost tail, "never received the last", or no final counts, which the report
-    # must say). Whatever happened, the report may overstate the loss, never hide it:
-    # for every stream, recorded + reported lost covers what a healthy observer got.
+    # not (the lost tail, "never received the last"), or, when it is back too late to send
+    # its final counts, the report must say that what it missed is not known.
     unknown = [line for line in report if line.startswith("recorder: no final counts")]
     assert lost or unknown, ("the stall lost nothing: it was not past the lease", report)
-    # (A recorder whose session comes back only as the run ends can be reported as missing
-    # a tail it then recorded: an overstatement, issue 17's open item.)
-    total = {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent}
-    assert all(total[pair] >= n for pair, n in sent.items()) or unknown, (report, got, sent)
+    if unknown:
+        assert all(got.get(pair, 0) <= n for pair, n in sent.items()), (report, got, sent)
+    else:  # the truth is known: for every stream, recorded + reported lost is exactly it
+        total = {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent}
+        assert total == sent, (report, got, sent)
+        assert set(lost) <= set(sent), (report, sent)
     assert unsequenced <= 2  # the forged messages, recorded as they came (if before the stall)
     unchecked = [line for line in report if "without a sequence number" in line]
     named = sorted(line.split(":")[0] for line in unchecked)

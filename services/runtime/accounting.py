@@ -11,7 +11,10 @@ and counts what does not fit:
   earlier ones are ``missed``;
 * a new ``epoch``: the publisher restarted; its new stream starts at 0 and anything
   before the first one seen is ``missed``; a message of an older epoch is a duplicate;
-* a ``seq`` at or behind the last one seen: a duplicate;
+* a ``seq`` behind the expected one that falls in a gap counted before: a late arrival
+  (the old session's last bytes read after the new session's first message, say): it
+  fills its place in the gap, so ``missed`` stays exactly the numbers never received;
+* any other ``seq`` at or behind the last one seen: a duplicate;
 * `Ledger.refuse`: a message the consumer received but would not take (a step far ahead
   or behind its stream's clock, a foreign source), counted by reason.
 
@@ -36,6 +39,10 @@ MAX_STREAMS = 4096
 MAX_LISTED = 64
 #: Streams listed in `ServiceStats.seen` and ``sent`` (the rest are left out).
 MAX_SEEN = 256
+#: Gaps remembered per stream for late arrivals to fill; past this many the oldest is
+#: forgotten (a message arriving late into it then counts as a duplicate: the loss is
+#: overstated by that one, never hidden).
+MAX_GAPS = 64
 _SERVICE_LEVEL = f"{keys.PREFIX}/@"
 
 
@@ -56,6 +63,35 @@ class _Stream:
     first_t_ns: int | None = None
     last_t_ns: int | None = None
     step: int | None = None
+    holes: list[list[int]] | None = None  # [lo, hi) ranges of missed seqs, oldest first
+
+    def hole(self, lo: int, hi: int) -> None:
+        """Remember the missed ``seq`` range [lo, hi)."""
+        if self.holes is None:
+            self.holes = []
+        self.holes.append([lo, hi])
+        if len(self.holes) > MAX_GAPS:
+            del self.holes[0]
+
+    def fill(self, seq: int) -> bool:
+        """Whether ``seq`` was missed (it arrived late): taken out of its gap."""
+        for i, (lo, hi) in enumerate(self.holes or ()):
+            if lo <= seq < hi:
+                if hi - lo == 1:
+                    del self.holes[i]
+                    self.gaps -= 1
+                elif seq == lo:
+                    self.holes[i][0] = seq + 1
+                elif seq == hi - 1:
+                    self.holes[i][1] = seq
+                else:  # one gap becomes two
+                    self.holes[i:i + 1] = [[lo, seq], [seq + 1, hi]]
+                    self.gaps += 1
+                self.missed -= 1
+                if self.joined_at is not None and seq < self.joined_at:
+                    self.joined_at = seq or None  # the first it has is earlier now
+                return True
+        return False
 
     def noticed(self, step: int | None) -> None:
         now = time.time_ns()
@@ -98,6 +134,7 @@ class Ledger:
             st = self._streams[pair] = _Stream(origin.epoch, seq + 1)
             if seq:
                 st.joined_at, st.missed, st.gaps = seq, seq, 1
+                st.hole(0, seq)
                 st.noticed(step)
             return seq
         if origin.epoch != st.epoch:
@@ -106,16 +143,19 @@ class Ledger:
                 st.noticed(None)
                 return 0
             st.epoch, st.expect = origin.epoch, 0  # restarted: a stream of its own
+            st.holes = None  # the old epoch's gaps stay counted; they cannot be filled now
         if seq == st.expect:
             st.expect = seq + 1
             return 0
         if seq < st.expect:
-            st.duplicates += 1
-            st.noticed(None)
+            if not st.fill(seq):
+                st.duplicates += 1
+                st.noticed(None)
             return 0
         missing = seq - st.expect
         st.missed += missing
         st.gaps += 1
+        st.hole(st.expect, seq)
         st.expect = seq + 1
         st.noticed(step)
         return missing

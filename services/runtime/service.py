@@ -41,6 +41,9 @@ log = logging.getLogger("stare.services.runtime")
 _TICK_S = 0.05
 #: Publishers kept declared (least recently used ones are undeclared beyond this).
 MAX_PUBLISHERS = 256
+#: How long a closing client waits for its router (a session still reconnecting after a
+#: stall past the lease) before it sends its final stats: within the launcher's 4 s grace.
+FINAL_WAIT_S = 2.0
 _LOG_EVERY_S = 10.0
 
 
@@ -133,6 +136,7 @@ class Service(Telemetry):
                          self.name, self.instance, left)
             if self._session is not None and self._announced:
                 try:
+                    self._await_router()
                     self._publish_final_stats()
                 except Exception as exc:  # closing must go on whatever happens
                     log.warning("final stats not sent: %s", exc)
@@ -147,6 +151,20 @@ class Service(Telemetry):
                     self._session.close()
             finally:
                 self._restore_signals()
+
+    def _await_router(self) -> None:
+        """Wait (at most `FINAL_WAIT_S`) for a client session to be connected: final stats
+        put while it is still reconnecting would go nowhere, and what the service received
+        would not be known."""
+        if self.config.session_mode != "client":
+            return
+        deadline = time.monotonic() + FINAL_WAIT_S
+        while not any(True for _ in self.session.info.routers_zid()):
+            if time.monotonic() >= deadline:
+                log.warning("%s/%s: no router to send the final stats to", self.name,
+                            self.instance)
+                return
+            time.sleep(0.05)
 
     def _install_signals(self) -> None:
         if not self._want_signals or threading.current_thread() is not threading.main_thread():
