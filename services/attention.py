@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from stare.loop.base import StepClock, source_of
+from stare.loop.base import StepClock, seq_of, source_of
 from stare.loop.simdetector import derived_seed
 from stare.schemas import keys
 from stare.schemas.messages import ActivityBelief, StepTracks
@@ -82,7 +82,7 @@ class AttentionShell:
 
     def on_tracks(self, msg: StepTracks) -> None:
         verdict = self.clock.take(msg.step, start=msg.start, final=msg.final,
-                                  source=source_of(msg))
+                                  source=source_of(msg), seq=seq_of(msg))
         if verdict == "new":
             log.info("%s: a new stream at step %d", NAME, msg.step)
             self.handler = self._new_handler()

@@ -372,7 +372,8 @@ class Launcher:
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
-                            f"mid-track): {len(tracks)}: {ids}")
+                            f"mid-track, or steps that never reached the parser: their "
+                            f"beliefs are not a clean run's): {len(tracks)}: {ids}")
             unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
                         for node in self.nodes if node not in pids
                         or self.progress.beat(pids[node]) is None]

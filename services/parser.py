@@ -24,7 +24,12 @@ another source than the stream's without ``start``, is refused, counted
 (``future_tracks``, ``behind_tracks``, ``foreign_tracks``, and per publisher in the
 stats' losses) and logged (`stare.loop.base.StepClock`): one forged message must not
 make every later step look late nor wipe the beliefs; a step at or before the last
-finished one is counted in ``late_tracks`` and logged.
+finished one is counted in ``late_tracks`` and logged. A far step of the stream's own
+source whose sequence number moved as far is taken (the parser is back from a stall past
+the lease); steps that never came are counted in ``skipped_steps``, and the tracks the
+parser knew are stepped over them without observations and marked ``reinitialised``
+(`stare.loop.parser.ParserHandler`), so the report names every track whose belief they
+touched.
 
 ``--confusion detector`` (default) models the simulated detector's substitutions with
 ``--substitution-rate`` in the beliefs' predictions, as ``stare eval`` does;
@@ -40,7 +45,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from stare.loop.base import StepClock, source_of
+from stare.loop.base import StepClock, seq_of, source_of
 from stare.schemas import keys
 from stare.schemas.messages import (
     ActionLikelihoods,
@@ -138,7 +143,7 @@ class ParserShell:
 
     def on_tracks(self, msg: StepTracks) -> None:
         verdict = self.clock.take(msg.step, start=msg.start, final=msg.final,
-                                  source=source_of(msg))
+                                  source=source_of(msg), seq=seq_of(msg))
         if verdict == "new":
             log.info("%s: a new stream at step %d, fresh beliefs", NAME, msg.step)
             self.handler = self._new_handler()
@@ -154,7 +159,14 @@ class ParserShell:
             log.warning("%s: dropped the tracks of step %d: step %d is already finished",
                         NAME, msg.step, self.finished)
             return
+        skipped = self.handler.skipped_steps
         self.handler.on_tracks(msg)
+        if self.handler.skipped_steps > skipped:
+            step, missed, tracks = self.handler.last_gap
+            self.svc.count("skipped_steps", missed)
+            log.warning("%s: steps %d..%d never came (a gap in the tracks stream, a stall "
+                        "past the lease): tracks %s stepped over them without observations "
+                        "and marked re-initialised", NAME, step - missed, step - 1, tracks)
         self.tracks[msg.step] = (msg, time.monotonic())
         self.try_finish()
 

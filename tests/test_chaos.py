@@ -15,9 +15,10 @@ each report the two forged messages refused as foreign, by publisher (and, with 
 recorder and the detector, as two messages without a sequence number); for every stream
 and publisher, what the recording holds plus what the report says the recorder lost is
 exactly what a session of the test (never stalled) received (unless the recorder could
-not send its final counts, which the report then says); nothing else is reported lost; and the tracks' final results equal
-those of the in-process loop on the same clip (`stare.evaluation.annotations.run_clip`,
-the reference `stare eval` uses): the forgeries changed nothing.
+not send its final counts, which the report then says); nothing else is reported lost;
+and the tracks' final results equal those of the in-process loop on the same clip
+(`stare.evaluation.annotations.run_clip`, the reference `stare eval` uses): the
+forgeries changed nothing.
 """
 
 from __future__ import annotations

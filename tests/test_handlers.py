@@ -226,6 +226,30 @@ def test_restarted_parser_marks_tracks_reinitialised(source, compiled):
     assert ended[1].reinitialised and not ended[3].reinitialised
 
 
+def test_a_gap_in_the_tracks_resynchronises_and_marks_the_known_tracks(source, compiled):
+    """Steps 2 and 3 never reach the parser (the end of track 2 was in step 3's message):
+    the tracks it knew are marked, stepped over the lost steps (no observations here, so
+    track 1 ends exactly as in a clean run) and track 2 is ended."""
+    msgs = list(source.steps())
+
+    def play(steps):
+        parser, out = ParserHandler(compiled, TERMINALS, CAM, clock=_zero), []
+        for tracks in steps:
+            parser.on_tracks(tracks)
+            out += parser.finish_step(tracks.step)
+        return parser, {m.track_id: m for m in out if isinstance(m, TrackEnded)}, out
+
+    _, clean, _ = play(msgs)
+    parser, ended, out = play(msgs[:2] + msgs[4:])
+    assert parser.stats()["skipped_steps"] == 2
+    assert sorted(ended) == [1, 2, 3] and all(m.reinitialised for m in ended.values())
+    assert (ended[2].step, ended[2].n_steps) == (1, 2)  # the last step it was seen in
+    assert ended[1].n_steps == clean[1].n_steps == 6
+    assert ended[1].final_posterior == pytest.approx(clean[1].final_posterior, abs=1e-12)
+    flags = {(m.track_id, m.step): m.reinitialised for m in out if isinstance(m, ActivityBelief)}
+    assert not flags[(1, 1)] and flags[(1, 4)] and flags[(3, 4)]
+
+
 def test_parser_observation_handling(source, compiled):
     parser = ParserHandler(compiled, TERMINALS, CAM, n_shards=2, shard=1, clock=_zero)
     tracks = source.step_message(0)

@@ -366,6 +366,28 @@ def test_the_step_clock_verdicts():
                         "ok"]
 
 
+def test_a_parser_back_from_a_long_stall_takes_the_stream_again_and_resynchronises():
+    """100 steps lost (more than the clock's 64): the source's sequence numbers show that
+    it really sent them, so the next step is taken (not refused as "future"), and the
+    track the parser knew is stepped over the lost steps and marked."""
+    from stare.schemas.messages import Origin, TrackEnded
+
+    svc, shell = _shell()
+    for step in (0, 1, 102, 103):
+        shell.on_tracks(_tracks(step, [1], final=step == 103,
+                                origin=Origin("annotations/a", 1, step)))
+        shell.on_decision(_decision(step, []))
+    assert _done_steps(svc) == [0, 1, 102, 103] and not getattr(svc, "refused", [])
+    (ended,) = [m for _, m in svc.published if isinstance(m, TrackEnded)]
+    assert ended.reinitialised and ended.n_steps == 104
+    assert svc.counts == {"skipped_steps": 100}
+    # a far step whose number did not move as far is still refused
+    svc, shell = _shell()
+    for step, seq in ((0, 0), (1, 1), (500, 2)):
+        shell.on_tracks(_tracks(step, [1], origin=Origin("annotations/a", 1, seq)))
+    assert svc.refused == [("stare/c/tracks", 500, "future")]
+
+
 def test_the_attention_refuses_a_far_future_step_too():
     from stare.services.attention import AttentionConfig, AttentionShell
 

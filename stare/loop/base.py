@@ -41,6 +41,12 @@ class _Counters:
                 "dropped": self.dropped, "last_step": self.last_step}
 
 
+def seq_of(msg: object) -> int | None:
+    """The sequence number of a message's ``origin`` header, None when it has none."""
+    origin = getattr(msg, "origin", None)
+    return None if origin is None else origin.seq
+
+
 def source_of(msg: object) -> tuple[str, int] | None:
     """The identity of a message's source: (publisher, epoch) of its ``origin`` header, or
     None when it has none (see `stare.schemas.messages.Origin`)."""
@@ -61,7 +67,10 @@ class StepClock:
       step): forget the old one, fresh state; its source becomes the stream's;
     * ``"future"``: more than ``max_ahead`` past the newest step taken: refused, since
       adopting it would make every later real step look late (one forged or corrupted
-      message would stall the loop);
+      message would stall the loop), unless its sequence number ``seq`` (its `Origin`'s)
+      shows that the stream's own source really sent that many messages since (a
+      consumer back from a long stall: one ``StepTracks`` per step, so a jump of ``d``
+      steps comes with at least ``d`` numbers): that is taken, ``"ok"``;
     * ``"behind"``: more than ``max_ahead`` behind the newest: refused (a stray step 0
       mid-stream must not wipe every belief: a restart is said with ``start``);
     * ``"foreign"``: from another source than the stream's, without ``start``: refused.
@@ -75,23 +84,27 @@ class StepClock:
             raise ValueError(f"max_ahead must be a positive integer, got {max_ahead!r}")
         self.max_ahead = max_ahead
         self.newest: int | None = None
+        self.newest_seq: int | None = None  # the sequence number of the newest step's
         self.source: Hashable | None = None
         self.ended = False
 
     def take(self, step: int, *, start: bool = False, final: bool = False,
-             source: Hashable | None = None) -> str:
+             source: Hashable | None = None, seq: int | None = None) -> str:
         """The verdict on one ``StepTracks`` (see the class docstring)."""
         if start or self.newest is None or (self.ended and step == 0):
             verdict = "ok" if self.newest is None else "new"
-            self.newest, self.source, self.ended = step, source, final
+            self.newest, self.newest_seq, self.source, self.ended = step, seq, source, final
             return verdict
         if source != self.source:
             return "foreign"
-        if step > self.newest + self.max_ahead:
+        if step > self.newest + self.max_ahead and not (
+                source is not None and seq is not None and self.newest_seq is not None
+                and seq - self.newest_seq >= step - self.newest):
             return "future"
         if step + self.max_ahead < self.newest:
             return "behind"
-        self.newest = max(self.newest, step)
+        if step >= self.newest:
+            self.newest, self.newest_seq = step, seq
         self.ended = self.ended or final
         return "ok"
 
@@ -102,5 +115,6 @@ class StepClock:
     def restart(self) -> None:
         """Forget the stream's clock (the next step is taken as the first)."""
         self.newest = None
+        self.newest_seq = None
         self.source = None
         self.ended = False

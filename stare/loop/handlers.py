@@ -56,6 +56,10 @@ belief. The track is new (first step) if the parser handled the previous
 step's ``StepTracks`` and the track was not in it, or the step is 0;
 otherwise the parser cannot know what it missed and marks every
 ``ActivityBelief`` and the ``TrackEnded`` of that track ``reinitialised``.
+Steps that never reach a parser (its ``StepTracks`` jump from ``t`` to
+``t + 1 + k``) are stepped over for every track it knew, without observations,
+so that their beliefs keep the stream's time; those tracks are marked
+``reinitialised`` too, and one gone by ``t + 1 + k`` is ended then.
 
 Errors. Programming errors in the loop order (finishing a step twice, a
 decision for a step whose tracks never arrived, a decision choosing a track

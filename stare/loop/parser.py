@@ -95,6 +95,10 @@ class ParserHandler:
         self._observations: dict[int, dict[int, np.ndarray]] = {}  # step -> track -> lik
         self._last_tracks_step: int | None = None
         self._previous_live: set[int] = set()
+        # step -> (steps missed just before it, the known tracks it resynchronises)
+        self._skips: dict[int, tuple[int, set[int]]] = {}
+        self.skipped_steps = 0
+        self.last_gap: tuple[int, int, list[int]] | None = None  # (step, missed, tracks)
         self._finished: int | None = None
         self.counters = _Counters()
 
@@ -113,6 +117,9 @@ class ParserHandler:
             return []
         live = {t.track_id for t in msg.tracks if self.owns(t.track_id)}
         saw_previous = self._last_tracks_step == msg.step - 1
+        last = self._last_tracks_step
+        if last is not None and msg.step > last + 1 and self._tracks:
+            self._resynchronise(msg.step, msg.step - last - 1)
         for track_id in sorted(live - self._tracks.keys()):
             fresh = msg.step == 0 or (saw_previous and track_id not in self._previous_live)
             self._tracks[track_id] = _TrackState(
@@ -122,6 +129,18 @@ class ParserHandler:
         self._last_tracks_step = msg.step
         self._previous_live = live
         return []
+
+    def _resynchronise(self, step: int, missed: int) -> None:
+        """The ``missed`` steps before ``step`` never came (a gap in the tracks stream, a
+        stall past the lease): every track known before them is marked ``reinitialised``
+        (its belief is not the one a clean run would have), is stepped over them with
+        missing observations when ``step`` is finished, so that its belief keeps the
+        stream's time; one that is gone by ``step`` ended in a lost step and is ended then."""
+        self.skipped_steps += missed
+        for state in self._tracks.values():
+            state.reinitialised = True
+        self._skips[step] = (missed, set(self._tracks))
+        self.last_gap = (step, missed, sorted(self._tracks))
 
     def on_actions(self, msg: ActionLikelihoods) -> list[Message]:
         """Buffer one observation for its step. Publishes nothing."""
@@ -164,14 +183,22 @@ class ParserHandler:
             self.counters.dropped += len(self._observations.pop(old))
         now = self._clock()
         out: list[Message] = []
-        for track_id in msg.ended_track_ids:
+        live = sorted({t.track_id for t in msg.tracks if self.owns(t.track_id)})
+        missed, known = self._skips.pop(step, (0, set()))
+        for old in [s for s in self._skips if s < step]:
+            del self._skips[old]
+        gone = known.difference(live)  # ended in a step that never came
+        for track_id in [*msg.ended_track_ids, *sorted(gone.difference(msg.ended_track_ids))]:
             state = self._tracks.pop(track_id, None)
             if state is not None:
                 out.append(self._ended(track_id, state, now))
-        live = sorted({t.track_id for t in msg.tracks if self.owns(t.track_id)})
         beliefs = []
         for track_id in live:
             state = self._tracks[track_id]
+            if track_id in known:
+                for _ in range(missed):
+                    state.belief.step(None)
+                state.n_steps += missed
             lik = observations.pop(track_id, None)
             s = with_information(state.belief, state.belief.step(lik), self.information)
             state.n_steps += 1
@@ -229,7 +256,8 @@ class ParserHandler:
             reinitialised=state.reinitialised)
 
     def stats(self) -> dict[str, int | None]:
-        return {**self.counters.as_dict(), "live_tracks": len(self._tracks)}
+        return {**self.counters.as_dict(), "live_tracks": len(self._tracks),
+                "skipped_steps": self.skipped_steps}
 
 
 def _distribution(p) -> list[float]:
