@@ -32,7 +32,7 @@ services:
   ingest:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "stare.services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--wait-for", "recorder", "--start-timeout", "60.0", "--max-ahead", "2", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.ingest", "--connect", "tcp/router:7447", "--source", "synth:seed=2,seconds=60,size=1280x720,fps=30", "--rate", "realtime", "--step-frames", "15", "--preview-every", "2", "--preview-quality", "95", "--frames", "shm", "--frames-every", "1", "--wait-for", "tracker", "--wait-for", "eptz", "--wait-for", "detector", "--wait-for", "parser", "--wait-for", "attention", "--wait-for", "recorder", "--start-timeout", "60.0", "--max-ahead", "2", "--lossless", "preview", "--camera", "cam0"]
 
   tracker:
     <<: *service
@@ -48,7 +48,7 @@ services:
   eptz:
     <<: *service
     ipc: "service:router"
-    command: ["python", "-m", "stare.services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--max-buffer-frames", "64", "--frame-queue", "64", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.eptz", "--connect", "tcp/router:7447", "--crop-size", "128x128", "--crop-encoding", "jpeg", "--crop-every", "1", "--max-buffer-frames", "64", "--frame-queue", "64", "--lossless", "crops", "--camera", "cam0"]
 
   detector:
     <<: *service
@@ -72,7 +72,7 @@ services:
     <<: *service
     volumes:
       - ./out:/app/out
-    command: ["python", "-m", "stare.services.recorder", "--connect", "tcp/router:7447", "--out", "/app/out/pixels", "--instance", "recorder-cam0", "--keys", "stare/cam0/tracks", "--keys", "stare/cam0/attention", "--keys", "stare/cam0/actions/*", "--keys", "stare/cam0/belief/*", "--keys", "stare/cam0/ended", "--keys", "stare/cam0/beliefs-done", "--keys", "stare/cam0/preview", "--keys", "stare/cam0/crops/*", "--keys", "stare/@stats/*/*", "--keys", "stare/@heartbeat/*/*", "--queue-droppable", "1024", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.recorder", "--connect", "tcp/router:7447", "--out", "/app/out/pixels", "--instance", "recorder-cam0", "--keys", "stare/cam0/tracks", "--keys", "stare/cam0/attention", "--keys", "stare/cam0/actions/*", "--keys", "stare/cam0/belief/*", "--keys", "stare/cam0/ended", "--keys", "stare/cam0/beliefs-done", "--keys", "stare/cam0/preview", "--keys", "stare/cam0/crops/*", "--keys", "stare/@stats/*/*", "--keys", "stare/@heartbeat/*/*", "--queue-droppable", "1024", "--lossless", "preview", "--lossless", "crops", "--camera", "cam0"]
 
   viewer:  # the pipeline's optional viewer node, serving here (profile "viewer")
     <<: *service

@@ -44,6 +44,7 @@ nodes:
       wait_for: [tracker, eptz, detector, parser, attention, recorder]
       start_timeout: 60.0
       max_ahead: 2
+      lossless: [preview]  # for the recorder: reliable, blocking (see the recorder node)
     writes:
       - stare/cam0/preview
       - stare/cam0/frames
@@ -83,6 +84,7 @@ nodes:
       crop_every: 1
       max_buffer_frames: 64
       frame_queue: 64
+      lossless: [crops]  # for the recorder: reliable, blocking (see the recorder node)
     reads:
       - stare/cam0/tracks
       - stare/cam0/attention
@@ -155,9 +157,13 @@ nodes:
       - stare/cam0/crops/*
 
   # Everything but the full frames (83 MB/s of raw pixels): the previews and crops are
-  # what a replay feeds the tracker and the detector. Every message is numbered by its
-  # publisher, so the recorder's last stats and the launcher's report say exactly which
-  # previews, crops or decisions the recording misses, if any (docs/operations.md).
+  # what a replay feeds the tracker and the detector. Lossless by construction: the
+  # ingest and the cropper send previews and crops reliably with blocking congestion
+  # control (their `lossless`), and the recorder's queues of them wait for room instead
+  # of dropping, so a recorder that falls behind slows the loop down rather than lose
+  # any. Every message is numbered by its publisher: should anything be lost all the
+  # same (a stall past the lease), the launcher's report says exactly what
+  # (docs/operations.md).
   - id: recorder
     service: recorder
     parameters:
@@ -168,6 +174,7 @@ nodes:
              stare/cam0/preview, stare/cam0/crops/*, "stare/@stats/*/*",
              "stare/@heartbeat/*/*"]
       queue_droppable: 1024
+      lossless: [preview, crops]
     reads:
       - stare/cam0/preview
       - stare/cam0/crops/*

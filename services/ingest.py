@@ -149,7 +149,7 @@ class FramePublisher:
         self.mode = config.frames
         self.pool_frames = config.shm_pool_frames
         self.provider: Any = None
-        options = publisher_options(self.key)
+        options = publisher_options(self.key, config.lossless)
         if config.max_ahead:  # paced: few frames in flight, so wait for the link, never drop
             import zenoh
 
@@ -325,7 +325,8 @@ def _send_end(svc: Service, config: IngestConfig, n_frames: int, size: tuple[int
                      (keys.stats(NAME, svc.instance), None)):
         publisher = svc.session.declare_publisher(key, **reliable)
         try:
-            publisher.put(codec.encode(msg or svc.stats()))
+            # the marker is numbered like every preview, so consumers' counts include it
+            publisher.put(codec.encode(svc.stamp(key, msg) if msg else svc.stats()))
         finally:
             publisher.undeclare()
     svc.poll(0.2)  # let them leave before the session closes

@@ -396,6 +396,11 @@ class Launcher:
             if node.service == "recorder" and node.parameters.get("out"):
                 self.say("launcher", f"recording: {node.parameters['out']} (stare recording "
                                      "info | stare replay | stare view)")
+        if self.progress is not None:
+            from stare.services.launcher_report import recorded_lines
+
+            for line in recorded_lines(self.progress.stats):
+                self.say("launcher", f"recorded (received of sent): {line}")
             if node.service == "viewer" and node.parameters.get("save"):
                 self.say("launcher", f"rerun view: {node.parameters['save']} (rerun FILE)")
 

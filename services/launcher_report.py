@@ -118,6 +118,40 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
     return lines
 
 
+def recorded_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
+    """Per recorder (its newest incarnation), what it received of each stream it records
+    against what the publishers sent (`ServiceStats.sent`, newest incarnations): ``stream
+    got of sent``, summed over publishers. Received is one past the last ``seq`` less the
+    numbers it missed (`Ledger`: exact, late arrivals included)."""
+    from stare.services.pipeline import keys_intersect
+
+    newest = _newest(stats)
+    lines = []
+    for who, rec in sorted(newest.items()):
+        if rec.service != "recorder":
+            continue
+        seen = {(x.stream, x.publisher): x for x in rec.seen}
+        missed = {(x.stream, x.publisher): x.missed for x in rec.losses}
+        totals: dict[str, list[int]] = {}
+        for publisher, sender in sorted(newest.items()):
+            if publisher == who or sender.origin is None:
+                continue
+            for stream, n in sender.sent.items():
+                if not any(keys_intersect(sub, stream) for sub in rec.subscribed):
+                    continue
+                got = seen.get((stream, publisher))
+                k = 0
+                if got is not None and got.epoch == sender.origin.epoch:
+                    k = min(n, got.next_seq) - missed.get((stream, publisher), 0)
+                total = totals.setdefault(stream, [0, 0])
+                total[0] += max(0, k)
+                total[1] += n
+        if totals:
+            lines.append(f"{who}: " + ", ".join(f"{stream} {got} of {n}" for stream, (got, n)
+                                                 in sorted(totals.items())))
+    return lines
+
+
 def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str], list[str]]:
     """Messages that reached a service but were never handled, per incarnation: (those a
     full reliable queue refused: lost; those its droppable queues dropped by design, the

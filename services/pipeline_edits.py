@@ -4,7 +4,8 @@ and ``--without NODE``.
 `without_nodes` drops nodes (an optional viewer, a recorder) and whatever waited for them.
 
 The replay takes the place of the pipeline's source side, the nodes whose messages the
-replay publishes by default (tracks, previews and frames: `SOURCE_SERVICES`), and
+replay publishes by default (tracks, previews and frames: `SOURCE_SERVICES`; and the
+cropper, whose crops it then publishes, when the recording has crops but no frames), and
 everything else runs live, so another policy, detector or grammar set can be tried on
 the same input. What the replay node needs is read off the pipeline rather than asked
 for:
@@ -27,6 +28,7 @@ import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
+from stare.schemas import keys
 from stare.services.pipeline import Node, Pipeline, PipelineError, config_class
 
 #: The services whose output the replay publishes (its default ``--keys``).
@@ -42,7 +44,9 @@ def replay_into(pipeline: Pipeline, recordings: Sequence[str | Path]) -> Pipelin
     already has a node called ``replay``."""
     if not recordings:
         raise PipelineError("--replay: give at least one recording")
-    replaced = [n for n in pipeline.nodes if n.service in SOURCE_SERVICES]
+    crops = _crops_without_frames(recordings)
+    stand_in = SOURCE_SERVICES | ({"eptz"} if crops else set())
+    replaced = [n for n in pipeline.nodes if n.service in stand_in]
     if not replaced:
         raise PipelineError(f"{pipeline.path}: --replay replaces the source side (nodes of "
                             f"service {', '.join(sorted(SOURCE_SERVICES))}); this pipeline "
@@ -60,9 +64,33 @@ def replay_into(pipeline: Pipeline, recordings: Sequence[str | Path]) -> Pipelin
         "wait_for": sorted({n.service for n in kept}),
         "start_timeout": source.parameters.get("start_timeout", 60.0),
         "step_timeout": source.parameters.get("step_timeout", 10.0),
+        **({"keys": [keys.kind_all(k) for k in (keys.Kind.TRACKS, keys.Kind.PREVIEW,
+                                                keys.Kind.CROPS)]}
+           if any(n.service == "eptz" for n in replaced) else {}),
     }, writes=tuple(w for n in replaced for w in n.writes))
     return dataclasses.replace(pipeline, nodes=(replay, *kept), source=REPLAY_ID,
                                security=_security(pipeline, source))
+
+
+def _crops_without_frames(recordings: Sequence[str | Path]) -> bool:
+    """Whether the recordings hold crops but no full frames (a pixel recording by default:
+    83 MB/s of frames are left out). A live cropper would then have nothing to crop, so the
+    replay stands in for it too and publishes the recorded crops: the detector and the
+    parsers see what they saw live, and the decisions are the live ones."""
+    from stare.services.recording import info
+
+    found = set()
+    for path in recordings:
+        try:
+            channels = info(path).channels
+        except OSError:
+            return False  # the replay itself says what is wrong with the file
+        for channel in channels:
+            try:
+                found.add(keys.parse(channel.topic).kind)
+            except ValueError:
+                continue
+    return keys.Kind.CROPS in found and keys.Kind.FRAMES not in found
 
 
 def without_nodes(pipeline: Pipeline, node_ids: Sequence[str]) -> Pipeline:

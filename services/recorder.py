@@ -12,11 +12,14 @@ Writes: ``DIR/stare-YYYYmmddTHHMMSSZ.mcap`` (the file's start time, UTC; ``_001`
 
 Raw payloads: `Service.subscribe` always hands decoded objects to its handlers, so the
 recorder declares plain Zenoh subscribers on `Service.session` and queues
-``(key, payload bytes, receive time)`` in its own `Inbox` (the runtime's non-blocking
-bounded queues: one per kind of key, droppable kinds drop their oldest item, reliable kinds
-refuse new ones, both counted). Nothing is added to the runtime. Payloads are written as
-received; they are decoded only far enough to read ``t_ns`` (a payload that does not
-decode is still written, and counted in ``undecodable``).
+``(key, payload bytes, receive time)`` in its own `Inbox` (the runtime's bounded queues:
+one per kind of key, droppable kinds drop their oldest item, reliable kinds refuse new
+ones, both counted). The kinds in ``--lossless`` (preview, crops, frames) are never
+dropped: their queue waits for room (counted in ``waited_<kind>``), which holds up the
+recorder's Zenoh session and, through the router, a publisher that sends those kinds
+losslessly too (the same ``lossless`` setting: reliable, blocking congestion control).
+Payloads are written as received; they are decoded only far enough to read ``t_ns`` (a
+payload that does not decode is still written, and counted in ``undecodable``).
 
 MCAP layout: one channel per key (topic = the key), message encoding ``msgpack``, the
 key's message type registered as the channel schema (``schemas/json/{Type}.json``,
@@ -283,7 +286,8 @@ class Recorder:
                     drop = kind != "other" and keys.QOS[keys.Kind(kind)].droppable
                     size = (self.config.queue_droppable if drop
                             else self.config.queue_reliable)
-                    queue = self._queues[kind] = self.inbox.queue(kind, size, drop)
+                    queue = self._queues[kind] = self.inbox.queue(
+                        kind, size, drop, blocking=kind in self.config.lossless)
         return queue
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
@@ -300,6 +304,8 @@ class Recorder:
                 self.svc.count(f"dropped_{queue.name}")
             elif outcome == "overflow":
                 self.svc.count("overflow")
+            elif outcome == "waited":  # a lossless kind's full queue held Zenoh back
+                self.svc.count(f"waited_{queue.name}")
         except Exception:  # must not escape into Zenoh's thread
             log.exception("%s: error in subscriber callback", NAME)
 
@@ -423,6 +429,7 @@ class Recorder:
 
     def close(self) -> None:
         """Stop listening, write what is queued, finish the file."""
+        self.inbox.release()  # a callback waiting for room must not hold up the undeclare
         for sub in self._subscribers:
             try:
                 sub.undeclare()

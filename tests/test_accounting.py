@@ -100,6 +100,19 @@ def test_the_report_names_gaps_lost_tails_and_unproven_services():
         ("gone", "gone"), ("viewer", "viewer")]
 
 
+def test_the_report_gives_what_each_recorder_got_of_what_was_sent():
+    ledger = Ledger()
+    for n in (0, 1, 4, 2):  # 3 never came; 2 came late
+        ledger.check("stare/c/preview", _o(n, publisher="ingest/ingest"))
+    losses, n = ledger.losses()
+    stats = dict([
+        _stats("ingest", 1, sent={"stare/c/preview": 6, "stare/c/frames": 9}, final=True),
+        _stats("recorder", 1, losses=losses, loss_streams=n, seen=ledger.seen(),
+               subscribed=["stare/c/preview"], final=True),
+    ])
+    assert lr.recorded_lines(stats) == ["recorder/recorder: stare/c/preview 4 of 6"]
+
+
 def test_the_report_names_queue_drops_and_undecodable_payloads():
     stats = dict([_stats("viewer", 1, dropped=3, decode_errors=2, unsequenced=4,
                          extra={"dropped_preview": 2.0, "overflow": 1.0}),

@@ -49,6 +49,37 @@ def test_the_pixel_source_side_is_replaced_whole(tmp_path):
         assert not {"ingest", "tracker"} & set(node.parameters.get("wait_for") or ())
 
 
+def _recording(path: Path, *kinds: str) -> Path:
+    """A tiny recording with one message on each of ``kinds`` (crops, frames) of cam0."""
+    from stare.schemas import codec, keys
+    from stare.schemas.messages import Image
+    from stare.services.recorder import McapFile
+
+    out = McapFile(path, 1024 * 1024)
+    for kind in kinds:
+        key = keys.crops("cam0", 1) if kind == "crops" else keys.frames("cam0")
+        msg = Image(camera_id="cam0", step=0, t_ns=1, frame_index=0,
+                    region_xywh_px=(0.0, 0.0, 8.0, 8.0), width_px=8, height_px=8,
+                    encoding="jpeg", data=b"x")
+        out.write(key, codec.encode(msg), 1, 1)
+    out.finish()
+    return path
+
+
+def test_a_recording_with_crops_but_no_frames_replays_the_crops_in_the_croppers_place(
+        tmp_path):
+    pixels = apply_sets(load_pipeline(PIPELINES / "virat-synthetic.yaml"), [])
+    crops = replay_into(pixels, [_recording(tmp_path / "crops.mcap", "crops")])
+    assert "eptz" not in [n.service for n in crops.nodes]
+    replay = crops.node(REPLAY_ID)
+    assert replay.parameters["keys"] == ["stare/*/tracks", "stare/*/preview", "stare/*/crops/*"]
+    assert "eptz" not in replay.parameters["wait_for"]
+    check_parameters(crops)
+    frames = replay_into(pixels, [_recording(tmp_path / "all.mcap", "crops", "frames")])
+    assert "eptz" in [n.service for n in frames.nodes]  # it crops the replayed frames live
+    assert "keys" not in frames.node(REPLAY_ID).parameters
+
+
 def test_the_replay_logs_in_as_the_source_it_replaces(tmp_path):
     pipeline = replay_into(load_pipeline(PIPELINES / "secure-example.yaml"),
                            [tmp_path / "a.mcap"])

@@ -289,6 +289,26 @@ def test_inbox_keeps_arrival_order_across_queues_and_closes():
         inbox.queue("c", 0, True)
 
 
+def test_a_blocking_queue_waits_for_room_and_release_ends_the_wait():
+    inbox = Inbox()
+    crops = inbox.queue("crops", 1, droppable=True, blocking=True)
+    assert inbox.put(crops, 0) == "queued"
+    outcomes: list[str] = []
+    waiter = threading.Thread(target=lambda: outcomes.append(inbox.put(crops, 1)))
+    waiter.start()
+    deadline = time.monotonic() + 10
+    while not inbox._space._waiters and time.monotonic() < deadline:  # it is waiting
+        time.sleep(0.001)
+    assert inbox._space._waiters and not outcomes
+    # the waiter holds until the consumer takes the first item; nothing is dropped
+    assert inbox.get(timeout=2.0)[1] == 0
+    waiter.join(10)
+    assert outcomes == ["waited"] and inbox.get()[1] == 1
+    inbox.put(crops, 2)
+    inbox.release()  # at close: no more waiting, items past the capacity are kept
+    assert inbox.put(crops, 3) == "waited" and len(inbox) == 2
+
+
 def test_latency_window_percentiles():
     window = LatencyWindow(size=100)
     assert window.percentiles() == (None, None)

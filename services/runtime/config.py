@@ -155,6 +155,10 @@ class SessionConfig:
         return self.mode or ("client" if self.endpoints else "peer")
 
 
+#: The droppable kinds of bulk data `ServiceConfig.lossless` may make lossless.
+LOSSLESS_KINDS = ("preview", "crops", "frames")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ServiceConfig(SessionConfig):
     """Settings every service has; a service's own config derives from this.
@@ -181,6 +185,11 @@ class ServiceConfig(SessionConfig):
     queue_reliable: int = setting(
         10_000, "queue length per reliable subscription (newest dropped, loudly, when full)",
         min=1, max=10_000_000)
+    lossless: tuple[str, ...] = setting(
+        (), "kinds of bulk data sent reliably, blocking under congestion instead of dropped "
+            "(a slow subscriber slows the publisher down); the recorder's queues of these "
+            "kinds wait instead of dropping: a lossless recording (repeatable)",
+        choices=LOSSLESS_KINDS)
 
 
 # --- field introspection ----------------------------------------------------------------

@@ -11,6 +11,9 @@ bounded queue and ``put`` never waits:
   *new* item is refused (the queued ones are older and due first), counted in ``dropped``
   and in ``overflow``, and logged loudly: the service is not keeping up and its output is
   now incomplete.
+* blocking queues (the recorder's lossless kinds only): when full, ``put`` waits for room,
+  so the back-pressure reaches the publisher through Zenoh's blocking congestion control
+  instead of anything being dropped (`Inbox.release` ends the waits, at close).
 
 One consumer (the service thread) takes items across all queues in arrival order.
 
@@ -32,7 +35,7 @@ from typing import Any, Literal
 
 from stare.services.runtime.config import ConfigError
 
-Outcome = Literal["queued", "dropped_oldest", "overflow", "closed"]
+Outcome = Literal["queued", "waited", "dropped_oldest", "overflow", "closed"]
 FAULT_ENV = "STARE_FAULT"
 log = logging.getLogger("stare.services.runtime")
 
@@ -45,39 +48,60 @@ class Queue:
     capacity: int
     droppable: bool
     items: collections.deque = field(default_factory=collections.deque)
+    blocking: bool = False
 
 
 class Inbox:
     """Per-subscription bounded queues drained by one consumer in arrival order."""
 
     def __init__(self) -> None:
-        self._cond = threading.Condition(threading.Lock())
+        lock = threading.Lock()
+        self._cond = threading.Condition(lock)  # items came
+        self._space = threading.Condition(lock)  # a blocking queue has room
         self._queues: list[Queue] = []
         self._seq = itertools.count()
         self._closed = False
+        self._released = False
 
-    def queue(self, name: str, capacity: int, droppable: bool) -> Queue:
+    def queue(self, name: str, capacity: int, droppable: bool, blocking: bool = False
+              ) -> Queue:
+        """A new queue; ``blocking``: `put` waits for room when it is full."""
         if capacity < 1:
             raise ValueError(f"queue capacity must be >= 1, got {capacity}")
-        q = Queue(name, capacity, droppable)
+        q = Queue(name, capacity, droppable and not blocking, blocking=blocking)
         with self._cond:
             self._queues.append(q)
         return q
 
     def put(self, q: Queue, item: Any) -> Outcome:
-        """Queue ``item`` without ever blocking; say what happened (see the module doc)."""
+        """Queue ``item``; say what happened (see the module doc). Only a blocking queue
+        waits (``"waited"``), until there is room or `release` or `close`."""
         with self._cond:
             if self._closed:
                 return "closed"
             outcome: Outcome = "queued"
             if len(q.items) >= q.capacity:
-                if not q.droppable:
+                if q.blocking:
+                    while len(q.items) >= q.capacity and not (self._closed or self._released):
+                        self._space.wait()
+                    if self._closed:
+                        return "closed"
+                    outcome = "waited"
+                elif not q.droppable:
                     return "overflow"
-                q.items.popleft()
-                outcome = "dropped_oldest"
+                else:
+                    q.items.popleft()
+                    outcome = "dropped_oldest"
             q.items.append((next(self._seq), item))
             self._cond.notify()
             return outcome
+
+    def release(self) -> None:
+        """End every wait of `put` for good: blocking queues take items past their
+        capacity from now on (a closing consumer drains them)."""
+        with self._cond:
+            self._released = True
+            self._space.notify_all()
 
     def get(self, timeout: float = 0.0) -> tuple[Queue, Any] | None:
         """The oldest item of any queue, waiting up to ``timeout`` s; None if none came."""
@@ -90,6 +114,8 @@ class Inbox:
                     best = q
             if best is None:
                 return None
+            if best.blocking:
+                self._space.notify_all()
             return best, best.items.popleft()[1]
 
     def close(self) -> int:
@@ -100,6 +126,7 @@ class Inbox:
             for q in self._queues:
                 q.items.clear()
             self._cond.notify_all()
+            self._space.notify_all()
             return left
 
     def __len__(self) -> int:

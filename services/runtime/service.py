@@ -88,6 +88,7 @@ class Service(Telemetry):
         self._fault = Fault.from_env(name)
         self.stamper = Stamper(f"{name}/{self.instance}")
         self.ledger = Ledger()  # under self._lock
+        self._lossless = tuple(getattr(config, "lossless", ()))
         #: key expressions listened to (`subscribe`, and the recorder's own), for the stats
         self.subscribed: list[str] = []
 
@@ -286,7 +287,8 @@ class Service(Telemetry):
                 self._put_per_track(key, parsed.kind, msg)
                 return
             expected = keys.message_type_for(key)
-            publisher = self.session.declare_publisher(key, **publisher_options(key))
+            publisher = self.session.declare_publisher(
+                key, **publisher_options(key, self._lossless))
             entry = self._publishers[key] = (publisher, expected, keys.stream(key))
             while len(self._publishers) > MAX_PUBLISHERS:
                 _undeclare(self._publishers.popitem(last=False)[1][0])
@@ -303,7 +305,7 @@ class Service(Telemetry):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
         options = self._track_options.get(kind)
         if options is None:
-            options = publisher_options(key)
+            options = publisher_options(key, self._lossless)
             options.pop("reliability")  # a put is reliable; not an option of Session.put
             self._track_options[kind] = options
         self.session.put(key, codec.encode(self._stamped(keys.stream(key), msg)), **options)

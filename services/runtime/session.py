@@ -29,6 +29,7 @@ with an open session and callback subscribers hangs at exit.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from typing import Any
 
 import zenoh
@@ -152,19 +153,23 @@ def _first_line(exc: BaseException) -> str:
     return text[:cut].rstrip() if cut > 0 else text
 
 
-def publisher_options(key: str) -> dict[str, Any]:
+def publisher_options(key: str, lossless: Sequence[str] = ()) -> dict[str, Any]:
     """``declare_publisher`` keyword arguments for ``key`` from `stare.schemas.keys.QOS`.
 
     Droppable kinds use CongestionControl.DROP (a slow subscriber loses samples instead of
     stalling the publisher and everything else it sends), the rest BLOCK; reliability,
-    priority and express follow the table.
+    priority and express follow the table. Kinds named in ``lossless``
+    (`ServiceConfig.lossless`) are sent reliably and BLOCK like the loop's messages.
     """
-    qos = keys.qos_for(key)
+    kind = keys.parse(key).kind
+    qos = keys.QOS[kind]
+    lossless_kind = kind.value in lossless
     return {
         "priority": getattr(zenoh.Priority, qos.priority.upper()),
-        "congestion_control": (zenoh.CongestionControl.DROP if qos.droppable
+        "congestion_control": (zenoh.CongestionControl.DROP
+                               if qos.droppable and not lossless_kind
                                else zenoh.CongestionControl.BLOCK),
         "express": qos.express,
-        "reliability": (zenoh.Reliability.RELIABLE if qos.reliable
+        "reliability": (zenoh.Reliability.RELIABLE if qos.reliable or lossless_kind
                         else zenoh.Reliability.BEST_EFFORT),
     }
