@@ -121,7 +121,10 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
     video, annotations, n_frames = clip
     source = AnnotationSourceHandler(annotations, CAMERA, STEP_FRAMES)
     inbox = Inbox(zsession)
-    eptz = _start("stare.services.eptz", router, tmp_path / "eptz.log", "--frame-queue", "64")
+    # crops and previews lossless (reliable, blocking): a test process slow to read them
+    # on a loaded machine holds the publishers back instead of losing any
+    eptz = _start("stare.services.eptz", router, tmp_path / "eptz.log", "--frame-queue", "64",
+                  "--lossless", "crops")
     ingest = None
     try:
         wait_for(lambda: inbox.extra("eptz", "frames_buffered") is not None, 20,
@@ -131,7 +134,8 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
         ingest = _start("stare.services.ingest", router, tmp_path / "ingest.log", "--source",
                         str(video), "--rate", "max", "--frames", "shm", "--step-frames",
                         str(STEP_FRAMES), "--preview-scale", "0.25", "--frames-every",
-                        str(CROP_EVERY), "--wait-for", "eptz", "--max-ahead", "2")
+                        str(CROP_EVERY), "--wait-for", "eptz", "--max-ahead", "2",
+                        "--lossless", "preview")
 
         def ingest_live() -> bool:
             replies = zsession.liveliness().get(
@@ -161,9 +165,11 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
         assert ingest.wait(60) == 0, (tmp_path / "ingest.log").read_text()
         assert len({t for t, _ in expected}) >= 2, "the clip should show two people"
         wait_for(lambda: {(c.track_id, c.frame_index) for c in list(inbox.crops)} >= expected,
-                 15, "the crops of every chosen track and frame")
-        wait_for(lambda: inbox.extra("eptz", "crops") == len(expected), 5,
+                 60, "the crops of every chosen track and frame")
+        wait_for(lambda: inbox.extra("eptz", "crops") == len(expected), 30,
                  "the eptz stats after the last crop")
+        wait_for(lambda: any(p.final for p in list(inbox.previews)), 30,
+                 "the final preview marker (after every preview)")
     finally:
         for proc in (ingest, eptz):
             if proc is not None:
@@ -196,7 +202,7 @@ def test_crops_only_for_chosen_tracks_and_they_contain_the_person(router, zsessi
     final = [p for p in previews if p.final]
     assert len(final) == 1 and final[0].frame_index == n_frames and final[0].data == b""
     frames = [p for p in previews if not p.final]
-    assert len(frames) >= n_frames * 0.8  # best effort, but loopback loses next to nothing
+    assert sorted(p.frame_index for p in frames) == list(range(n_frames))  # none lost
     assert {(p.width_px, p.height_px, p.zoom) for p in frames} == {(160, 90, 0.25)}
     assert all(p.region_xywh_px == (0, 0, 640, 360) for p in frames)
     assert len(inbox.frames_shm) >= n_frames // CROP_EVERY * 0.8 and all(inbox.frames_shm)
