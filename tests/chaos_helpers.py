@@ -48,14 +48,16 @@ def pipeline(tmp: Path, clip_dir: Path, *, step_timeout: float = 20.0,
 class Run:
     """``stare run PIPELINE`` as a subprocess, its output collected line by line."""
 
-    def __init__(self, tmp: Path, path: Path, *args: str) -> None:
+    def __init__(self, tmp: Path, path: Path, *args: str, file_limit: int | None = None
+                 ) -> None:
         lease = tmp / "lease.json5"
         lease.write_text(LEASE)
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stare", "run", str(path), *args], cwd=ROOT,
             env=child_env(STARE_ZENOH_CONFIG=str(lease)), stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True)
+            stderr=subprocess.STDOUT, text=True,
+            preexec_fn=None if file_limit is None else _limit_files(file_limit))
         self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout),
                                         daemon=True)
         self._reader.start()
@@ -89,6 +91,20 @@ class Run:
     def report(self) -> list[str]:
         return [line.split("report: ", 1)[1].rstrip() for line in self.lines
                 if line.startswith("launcher") and "report: " in line]
+
+
+def _limit_files(limit: int):
+    """For the run and every process it starts: a file may grow to ``limit`` bytes, and a
+    write past it fails with EFBIG (SIGXFSZ ignored), as on a full disk. Only the recorder
+    writes files (the others' output goes to the launcher's pipes)."""
+    def apply() -> None:
+        import resource
+        import signal
+
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return apply
 
 
 _LOST = (

@@ -24,6 +24,7 @@ forgeries changed nothing.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 from pathlib import Path
@@ -157,15 +158,19 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     assert results == _reference(clip_dir)
 
 
-def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_clip, tmp_path):
-    """The router SIGSTOPped past both the lease and the hang timeout, then SIGCONTed: the
-    launcher says the router is unreachable and kills nobody; the sessions come back and
-    the run goes on to its end of stream (into the same recording); the report gives the
-    silence and what the consumers counted lost."""
+def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(short_clip, tmp_path):
+    """The recorder's disk takes no more after 32 KB (a file-size limit: EFBIG, as a full
+    disk's ENOSPC): it stops recording, says how many messages its file holds (what the
+    file gives back) and goes on; then the router SIGSTOPped past both the lease and the
+    hang timeout, then SIGCONTed: the launcher says the router is unreachable and kills
+    nobody; the sessions come back and the run goes on to its end of stream (nothing
+    restarted: one recording); the report gives the silence, the recorder's unrecorded
+    messages and what the consumers counted lost."""
     from stare.services.runtime.config import SessionConfig
     from stare.services.runtime.session import open_session
 
-    run = Run(tmp_path, pipeline(tmp_path, short_clip, step_timeout=3.0), "--hang-timeout", "3")
+    run = Run(tmp_path, pipeline(tmp_path, short_clip, step_timeout=3.0), "--hang-timeout", "3",
+              file_limit=32 * 1024)
     done: set[int] = set()
     try:
         endpoint = run.endpoint()
@@ -174,6 +179,8 @@ def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_cl
                 codec.decode(x.payload, BeliefsDone).step))
             wait_for(lambda: max(done, default=-1) >= 10, 90, "the BeliefsDone of step 10")
             sub.undeclare()
+        stopped = wait_for(lambda: re.search(r"recording stopped after (\d+) message",
+                                             run.text), 60, "the recorder's full disk")
         router = run.pid("router")
         os.kill(router, signal.SIGSTOP)
         try:
@@ -192,6 +199,10 @@ def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_cl
     assert "annotations finished: end of stream" in text, text
     silence = [line for line in report if line.startswith("router unreachable")]
     assert len(silence) == 1 and "1 time(s)" in silence[0], report
-    assert len(list((tmp_path / "rec").glob("*.mcap"))) == 1  # no restart, no second file
-    lost = [line for line in report if " missed " in line or "received" in line]
-    assert (rc == 3) == bool(lost), (rc, report)
+    files = list((tmp_path / "rec").glob("*.mcap"))
+    assert len(files) == 1  # no restart, no second file
+    assert "recorder exited" not in text, text  # it failed alone
+    assert len(recorded(tmp_path / "rec")) == int(stopped[1])  # what it said the file holds
+    unrecorded = [line for line in report if line.startswith("recorder recorder: ")]
+    assert len(unrecorded) == 1 and " unrecorded" in unrecorded[0], report
+    assert rc == 3, (rc, report)
