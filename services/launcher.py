@@ -368,7 +368,10 @@ class Launcher:
 
             pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
             finished = [n for n, r in self.nodes.items() if r.done]
-            counted, unknown, checked, tracks = counts(self.progress, pids, finished)
+            outs = {n.id: n.parameters["out"] for n in self.pipeline.nodes
+                    if n.service == "recorder" and n.parameters.get("out")}
+            counted, unknown, checked, tracks = counts(self.progress, pids, finished, outs,
+                                                       self._started_ns)
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "

@@ -77,7 +77,7 @@ def unproven(stats: Mapping[Incarnation, ServiceStats],
     return sorted(n for n in set(names) if n not in newest or not newest[n].final)
 
 
-def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
+def newest_stats(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
     """``service/instance`` -> the stats of its newest incarnation."""
     out: dict[str, ServiceStats] = {}
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
@@ -95,7 +95,7 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
     and are not expected to have received what came after."""
     from stare.services.pipeline import keys_intersect
 
-    newest = _newest(stats)
+    newest = newest_stats(stats)
     done = {f"{service}/{instance}" for service, instance in finished}
     lines = []
     for who, consumer in sorted(newest.items()):
@@ -125,7 +125,7 @@ def recorded_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
     numbers it missed (`Ledger`: exact, late arrivals included)."""
     from stare.services.pipeline import keys_intersect
 
-    newest = _newest(stats)
+    newest = newest_stats(stats)
     lines = []
     for who, rec in sorted(newest.items()):
         if rec.service != "recorder":
@@ -180,13 +180,17 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
     return lost, noted
 
 
-def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
+def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = (),
+           recordings: Mapping[str, str] = {}, since_ns: int = 0
            ) -> tuple[list[str], list[str], int, list]:
     """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
-    node was stopped, node id -> the pid of its last process, and the nodes that exited 0
-    by themselves: (lines of counted losses, lines of what is noted or not known, which
-    rule out "nothing lost" but not the exit status, messages checked, re-initialised
-    tracks)."""
+    node was stopped, node id -> the pid of its last process, the nodes that exited 0
+    by themselves, and recorder node id -> its output directory: (lines of counted
+    losses, lines of what is noted or not known, which rule out "nothing lost" but not
+    the exit status, messages checked, re-initialised tracks). A recorder whose final
+    counts never came is accounted from its files instead
+    (`stare.services.launcher_readback`)."""
+    from stare.services.launcher_readback import readback_lines
     from stare.services.launcher_watch import recording_losses
 
     names = {}
@@ -202,6 +206,13 @@ def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
     counted = [*loss_lines(stats), *tail_lines(stats, ended), *dropped,
                *recording_losses(progress.recorder_stats.values())]
     missing = set(unproven(stats, names.values()))
+    for node, out in recordings.items():
+        if names.get(node) in missing:
+            who = "/".join(names[node])
+            counted = [line for line in counted if not line.startswith((f"{who}:",
+                                                                        f"{who} ("))]
+            counted += readback_lines(who, out, stats, since_ns)
+            missing.discard(names[node])
     unknown = noted + [f"{node}: no final counts (it did not stop cleanly): what it missed "
                        "is not known" for node, name in names.items() if name in missing]
     return counted, unknown, checked_total(stats), progress.reinitialised_tracks()

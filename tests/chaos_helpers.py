@@ -114,12 +114,15 @@ _LOST = (
                r"(?P<stream>\S+) from (?P<pub>\S+)$"),
     re.compile(r"^(?P<who>\S+): received none of the (?P<n>\d+) message\(s\) of "
                r"(?P<stream>\S+) from (?P<pub>\S+)$"),
+    re.compile(r"^(?P<who>\S+): the recording misses (?P<n>\d+) of \d+ message\(s\) of "
+               r"(?P<stream>\S+) from (?P<pub>\S+) \(read back"),
 )
 
 
 def reported_lost(report: list[str], who: str) -> dict[tuple[str, str], int]:
     """(stream, publisher) -> messages ``who`` (service/instance) was reported to have
-    missed, gaps and lost tails together."""
+    missed, gaps and lost tails together (or, for a recorder whose final counts never
+    came, what the launcher found its files miss)."""
     out: dict[tuple[str, str], int] = defaultdict(int)
     for line in report:
         for pattern in _LOST:

@@ -113,6 +113,51 @@ def test_the_report_gives_what_each_recorder_got_of_what_was_sent():
     assert lr.recorded_lines(stats) == ["recorder/recorder: stare/c/preview 4 of 6"]
 
 
+def test_a_recorder_without_final_counts_is_accounted_from_its_files(tmp_path):
+    from stare.services.launcher_readback import readback_lines
+    from stare.services.recorder import McapFile
+
+    out = McapFile(tmp_path / "a.mcap", 1024 * 1024)
+    for seq, epoch in ((0, 1), (1, 1), (3, 1), (3, 1), (5, 0)):  # 2 and 4 missing; epoch 0
+        msg = StepTracks(camera_id="c", step=seq, t_ns=1, frame_start=0, frame_end=1,
+                         tracks=[], origin=_o(seq, epoch, "src/src"))  # is another run's
+        out.write("stare/c/tracks", codec.encode(msg), 1, 1)
+    out.finish()
+    stats = dict([_stats("src", 1, sent={"stare/c/tracks": 5}, final=True),
+                  _stats("rec", 1, subscribed=["stare/**"])])  # no final stats
+    assert readback_lines("rec/rec", tmp_path, stats) == [
+        f"rec/rec: the recording misses 2 of 5 message(s) of stare/c/tracks from src/src "
+        f"(read back from 1 file(s) in {tmp_path}: its final counts never came)"]
+    stats[("src", "src", 1)] = _stats("src", 1, sent={"stare/c/tracks": 2}, final=True)[1]
+    assert readback_lines("rec/rec", tmp_path, stats) == []  # it holds all there was
+    # in the launcher's report: the files' account replaces the recorder's stale counts
+    stats[("src", "src", 1)] = _stats("src", 1, sent={"stare/c/tracks": 5}, final=True)[1]
+    stale = Ledger()
+    stale.check("stare/c/tracks", _o(1, publisher="src/src"))
+    losses, n = stale.losses()
+    stats[("rec", "rec", 1)] = _stats("rec", 1, subscribed=["stare/**"], losses=losses,
+                                      loss_streams=n, seen=stale.seen())[1]
+
+    class Watch:
+        def __init__(self):
+            self.stats, self.recorder_stats = stats, {}
+
+        def beat(self, pid):
+            from stare.services.launcher_watch import Beat
+
+            return Beat(0.0, None, *{1: ("src", "src"), 2: ("rec", "rec")}[pid])
+
+        def wait_final(self, names): pass
+        def settle(self): pass
+        def reinitialised_tracks(self): return []
+
+    counted, unknown, _, _ = lr.counts(Watch(), {"src": 1, "rec": 2}, (),
+                                       {"rec": str(tmp_path)})
+    assert counted == readback_lines("rec/rec", tmp_path, stats) and unknown == []
+    counted, unknown, _, _ = lr.counts(Watch(), {"src": 1, "rec": 2})
+    assert counted[0].startswith("rec/rec: missed 1 ") and "no final counts" in unknown[0]
+
+
 def test_the_report_names_queue_drops_and_undecodable_payloads():
     stats = dict([_stats("viewer", 1, dropped=3, decode_errors=2, unsequenced=4,
                          extra={"dropped_preview": 2.0, "overflow": 1.0}),

@@ -14,8 +14,8 @@ Then: the run ends with status 3 (finished, lost messages); the parser and the a
 each report the two forged messages refused as foreign, by publisher (and, with the
 recorder and the detector, as two messages without a sequence number); for every stream
 and publisher, what the recording holds plus what the report says the recorder lost is
-exactly what a session of the test (never stalled) received (unless the recorder could
-not send its final counts, which the report then says); nothing else is reported lost;
+exactly what a session of the test (never stalled) received (from the recorder's final
+counts or, when they never came, from its files read back); nothing else is reported lost;
 and the tracks' final results equal those of the in-process loop on the same clip
 (`stare.evaluation.annotations.run_clip`, the reference `stare eval` uses): the
 forgeries changed nothing.
@@ -133,26 +133,26 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     # How far the stalled recorder gets depends on the machine's speed: its session may
     # be back before the run ends (it reports the gap, "missed", and its final counts) or
     # not (the lost tail, "never received the last"), or, when it is back too late to send
-    # its final counts, the report must say that what it missed is not known.
-    unknown = [line for line in report if line.startswith("recorder: no final counts")]
-    assert lost or unknown, ("the stall lost nothing: it was not past the lease", report)
-    if unknown:
-        assert all(got.get(pair, 0) <= n for pair, n in sent.items()), (report, got, sent)
-    else:  # the truth is known: for every stream, recorded + reported lost is exactly it
-        total = {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent}
-        assert total == sent, (report, got, sent)
-        assert set(lost) <= set(sent), (report, sent)
+    # its final counts, the launcher reads its files back ("the recording misses").
+    # Whichever: for every stream, recorded + reported lost is exactly what was sent.
+    assert lost, ("the stall lost nothing: it was not past the lease", report)
+    assert not [line for line in report if "no final counts" in line], report
+    total = {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent}
+    assert total == sent, (report, got, sent)
+    assert set(lost) <= set(sent), (report, sent)
     assert unsequenced <= 2  # the forged messages, recorded as they came (if before the stall)
     unchecked = [line for line in report if "without a sequence number" in line]
     named = sorted(line.split(":")[0] for line in unchecked)
     assert [n for n in named if n != "recorder/recorder"] == [
         "attention/attention-cam0", "parser/parser-cam0-0", "simdetector/simdetector-cam0"
     ], report
-    assert all(": 2 message(s) without" in line for line in unchecked), report
+    # (the recorder's own count is its last stats': the final ones, or older ones)
+    assert all(": 2 message(s) without" in line for line in unchecked
+               if not line.startswith("recorder/")), report
     others = [line for line in report if not line.startswith((
                   "recorder/recorder: missed", "recorder/recorder: never received",
-                  "recorder/recorder: received none"))
-              and "(foreign)" not in line and line not in unchecked and line not in unknown]
+                  "recorder/recorder: received none", "recorder/recorder: the recording"))
+              and "(foreign)" not in line and line not in unchecked]
     assert others == [], report
     results = {t: (m.best, m.n_steps, m.n_observed) for t, m in ended.items()}
     assert results == _reference(clip_dir)
