@@ -18,8 +18,15 @@ from pathlib import Path
 
 from stare.schemas import keys
 from stare.schemas.messages import ServiceStats
-from stare.services.launcher_report import Incarnation, newest_stats
 from stare.services.runtime.accounting import checked
+
+Incarnation = tuple[str, str, int]  # (service, instance, epoch), as in launcher_report
+
+
+def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
+    """``service/instance`` -> the stats of its newest incarnation."""
+    return {f"{service}/{instance}": s for (service, instance, _epoch), s
+            in sorted(stats.items(), key=lambda kv: kv[0])}
 
 
 def _recorded(out: Path, epochs: Mapping[str, int], since_ns: int
@@ -51,7 +58,7 @@ def readback_lines(who: str, out: str | Path, stats: Mapping[Incarnation, Servic
     misses. Empty when it misses none."""
     from stare.services.pipeline import keys_intersect
 
-    newest = newest_stats(stats)
+    newest = _newest(stats)
     senders = {p: s for p, s in newest.items() if p != who and s.origin is not None}
     subscribed = newest[who].subscribed if who in newest else []
     seqs, n_files = _recorded(Path(out), {p: s.origin.epoch for p, s in senders.items()},

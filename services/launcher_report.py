@@ -77,7 +77,7 @@ def unproven(stats: Mapping[Incarnation, ServiceStats],
     return sorted(n for n in set(names) if n not in newest or not newest[n].final)
 
 
-def newest_stats(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
+def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
     """``service/instance`` -> the stats of its newest incarnation."""
     out: dict[str, ServiceStats] = {}
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
@@ -95,7 +95,7 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
     and are not expected to have received what came after."""
     from stare.services.pipeline import keys_intersect
 
-    newest = newest_stats(stats)
+    newest = _newest(stats)
     done = {f"{service}/{instance}" for service, instance in finished}
     lines = []
     for who, consumer in sorted(newest.items()):
@@ -125,7 +125,7 @@ def recorded_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
     numbers it missed (`Ledger`: exact, late arrivals included)."""
     from stare.services.pipeline import keys_intersect
 
-    newest = newest_stats(stats)
+    newest = _newest(stats)
     lines = []
     for who, rec in sorted(newest.items()):
         if rec.service != "recorder":
