@@ -119,16 +119,17 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
 
 
 def recorded_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
-    """Per recorder (its newest incarnation), what it received of each stream it records
-    against what the publishers sent (`ServiceStats.sent`, newest incarnations): ``stream
-    got of sent``, summed over publishers. Received is one past the last ``seq`` less the
+    """Per recorder (its newest incarnation, when its final counts came: otherwise the
+    report's lines read back from its files say it), what it received of each stream it
+    records against what the publishers sent (`ServiceStats.sent`, newest incarnations):
+    ``stream got of sent``, summed over publishers. Received is one past the last ``seq`` less the
     numbers it missed (`Ledger`: exact, late arrivals included)."""
     from stare.services.pipeline import keys_intersect
 
     newest = _newest(stats)
     lines = []
     for who, rec in sorted(newest.items()):
-        if rec.service != "recorder":
+        if rec.service != "recorder" or not rec.final:  # no final counts: read back instead
             continue
         seen = {(x.stream, x.publisher): x for x in rec.seen}
         missed = {(x.stream, x.publisher): x.missed for x in rec.losses}
