@@ -248,6 +248,16 @@ def test_a_gap_in_the_tracks_resynchronises_and_marks_the_known_tracks(source, c
     assert ended[1].final_posterior == pytest.approx(clean[1].final_posterior, abs=1e-12)
     flags = {(m.track_id, m.step): m.reinitialised for m in out if isinstance(m, ActivityBelief)}
     assert not flags[(1, 1)] and flags[(1, 4)] and flags[(3, 4)]
+    # a gap longer than MAX_RESYNC_STEPS: fresh beliefs instead of stepping that far
+    import msgspec
+
+    import stare.loop.parser as parser_module
+
+    long_gap = [msgs[0], msgs[1]] + [
+        msgspec.structs.replace(m, step=m.step + parser_module.MAX_RESYNC_STEPS)
+        for m in msgs[4:]]
+    _, far, _ = play(long_gap)
+    assert far[1].reinitialised and far[1].n_steps == 2  # a fresh belief at the gap's end
 
 
 def test_parser_observation_handling(source, compiled):

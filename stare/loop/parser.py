@@ -27,6 +27,10 @@ from stare.schemas.messages import (
 )
 from stare.schemas.types import log_to_wire
 
+#: Lost steps a parser steps its tracks over (missing observations) after a gap; a longer
+#: gap re-initialises them instead.
+MAX_RESYNC_STEPS = 1000
+
 
 @dataclass
 class _TrackState:
@@ -135,11 +139,15 @@ class ParserHandler:
         stall past the lease): every track known before them is marked ``reinitialised``
         (its belief is not the one a clean run would have), is stepped over them with
         missing observations when ``step`` is finished, so that its belief keeps the
-        stream's time; one that is gone by ``step`` ended in a lost step and is ended then."""
+        stream's time (past `MAX_RESYNC_STEPS` it gets a fresh belief instead); one that
+        is gone by ``step`` ended in a lost step and is ended then."""
         self.skipped_steps += missed
         for state in self._tracks.values():
             state.reinitialised = True
-        self._skips[step] = (missed, set(self._tracks))
+            if missed > MAX_RESYNC_STEPS:  # stepping that far would stall the shard
+                state.belief = Belief(self.compiled, self.alphabet, **self._options)
+                state.first_step, state.n_steps, state.n_observed = step, 0, 0
+        self._skips[step] = (0 if missed > MAX_RESYNC_STEPS else missed, set(self._tracks))
         self.last_gap = (step, missed, sorted(self._tracks))
 
     def on_actions(self, msg: ActionLikelihoods) -> list[Message]:
