@@ -368,11 +368,15 @@ class Launcher:
 
             pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
             finished = [n for n, r in self.nodes.items() if r.done]
-            counted, unknown, checked, tracks = counts(self.progress, pids, finished)
+            outs = {n.id: n.parameters["out"] for n in self.pipeline.nodes
+                    if n.service == "recorder" and n.parameters.get("out")}
+            counted, unknown, checked, tracks = counts(self.progress, pids, finished, outs,
+                                                       self._started_ns)
             if tracks:
                 ids = ", ".join(f"{c}/{t}" for c, t in tracks)
                 lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
-                            f"mid-track): {len(tracks)}: {ids}")
+                            f"mid-track, or steps that never reached the parser: their "
+                            f"beliefs are not a clean run's): {len(tracks)}: {ids}")
             unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
                         for node in self.nodes if node not in pids
                         or self.progress.beat(pids[node]) is None]
@@ -395,6 +399,11 @@ class Launcher:
             if node.service == "recorder" and node.parameters.get("out"):
                 self.say("launcher", f"recording: {node.parameters['out']} (stare recording "
                                      "info | stare replay | stare view)")
+        if self.progress is not None:
+            from stare.services.launcher_report import recorded_lines
+
+            for line in recorded_lines(self.progress.stats):
+                self.say("launcher", f"recorded (received of sent): {line}")
             if node.service == "viewer" and node.parameters.get("save"):
                 self.say("launcher", f"rerun view: {node.parameters['save']} (rerun FILE)")
 

@@ -118,6 +118,41 @@ def tail_lines(stats: Mapping[Incarnation, ServiceStats],
     return lines
 
 
+def recorded_lines(stats: Mapping[Incarnation, ServiceStats]) -> list[str]:
+    """Per recorder (its newest incarnation, when its final counts came: otherwise the
+    report's lines read back from its files say it), what it received of each stream it
+    records against what the publishers sent (`ServiceStats.sent`, newest incarnations):
+    ``stream got of sent``, summed over publishers. Received is one past the last ``seq`` less the
+    numbers it missed (`Ledger`: exact, late arrivals included)."""
+    from stare.services.pipeline import keys_intersect
+
+    newest = _newest(stats)
+    lines = []
+    for who, rec in sorted(newest.items()):
+        if rec.service != "recorder" or not rec.final:  # no final counts: read back instead
+            continue
+        seen = {(x.stream, x.publisher): x for x in rec.seen}
+        missed = {(x.stream, x.publisher): x.missed for x in rec.losses}
+        totals: dict[str, list[int]] = {}
+        for publisher, sender in sorted(newest.items()):
+            if publisher == who or sender.origin is None:
+                continue
+            for stream, n in sender.sent.items():
+                if not any(keys_intersect(sub, stream) for sub in rec.subscribed):
+                    continue
+                got = seen.get((stream, publisher))
+                k = 0
+                if got is not None and got.epoch == sender.origin.epoch:
+                    k = min(n, got.next_seq) - missed.get((stream, publisher), 0)
+                total = totals.setdefault(stream, [0, 0])
+                total[0] += max(0, k)
+                total[1] += n
+        if totals:
+            lines.append(f"{who}: " + ", ".join(f"{stream} {got} of {n}" for stream, (got, n)
+                                                 in sorted(totals.items())))
+    return lines
+
+
 def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str], list[str]]:
     """Messages that reached a service but were never handled, per incarnation: (those a
     full reliable queue refused: lost; those its droppable queues dropped by design, the
@@ -146,13 +181,17 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
     return lost, noted
 
 
-def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
+def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = (),
+           recordings: Mapping[str, str] = {}, since_ns: int = 0
            ) -> tuple[list[str], list[str], int, list]:
     """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
-    node was stopped, node id -> the pid of its last process, and the nodes that exited 0
-    by themselves: (lines of counted losses, lines of what is noted or not known, which
-    rule out "nothing lost" but not the exit status, messages checked, re-initialised
-    tracks)."""
+    node was stopped, node id -> the pid of its last process, the nodes that exited 0
+    by themselves, and recorder node id -> its output directory: (lines of counted
+    losses, lines of what is noted or not known, which rule out "nothing lost" but not
+    the exit status, messages checked, re-initialised tracks). A recorder whose final
+    counts never came is accounted from its files instead
+    (`stare.services.launcher_readback`)."""
+    from stare.services.launcher_readback import readback_lines
     from stare.services.launcher_watch import recording_losses
 
     names = {}
@@ -168,6 +207,13 @@ def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = ()
     counted = [*loss_lines(stats), *tail_lines(stats, ended), *dropped,
                *recording_losses(progress.recorder_stats.values())]
     missing = set(unproven(stats, names.values()))
+    for node, out in recordings.items():
+        if names.get(node) in missing:
+            who = "/".join(names[node])
+            counted = [line for line in counted if not line.startswith((f"{who}:",
+                                                                        f"{who} ("))]
+            counted += readback_lines(who, out, stats, since_ns)
+            missing.discard(names[node])
     unknown = noted + [f"{node}: no final counts (it did not stop cleanly): what it missed "
                        "is not known" for node, name in names.items() if name in missing]
     return counted, unknown, checked_total(stats), progress.reinitialised_tracks()

@@ -48,14 +48,16 @@ def pipeline(tmp: Path, clip_dir: Path, *, step_timeout: float = 20.0,
 class Run:
     """``stare run PIPELINE`` as a subprocess, its output collected line by line."""
 
-    def __init__(self, tmp: Path, path: Path, *args: str) -> None:
+    def __init__(self, tmp: Path, path: Path, *args: str, file_limit: int | None = None
+                 ) -> None:
         lease = tmp / "lease.json5"
         lease.write_text(LEASE)
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stare", "run", str(path), *args], cwd=ROOT,
             env=child_env(STARE_ZENOH_CONFIG=str(lease)), stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, text=True)
+            stderr=subprocess.STDOUT, text=True,
+            preexec_fn=None if file_limit is None else _limit_files(file_limit))
         self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout),
                                         daemon=True)
         self._reader.start()
@@ -91,6 +93,20 @@ class Run:
                 if line.startswith("launcher") and "report: " in line]
 
 
+def _limit_files(limit: int):
+    """For the run and every process it starts: a file may grow to ``limit`` bytes, and a
+    write past it fails with EFBIG (SIGXFSZ ignored), as on a full disk. Only the recorder
+    writes files (the others' output goes to the launcher's pipes)."""
+    def apply() -> None:
+        import resource
+        import signal
+
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    return apply
+
+
 _LOST = (
     re.compile(r"^(?P<who>\S+?)(?: \(incarnation \d+\))?: missed (?P<n>\d+) message\(s\)"
                r".* of (?P<stream>\S+) from (?P<pub>\S+),"),
@@ -98,12 +114,15 @@ _LOST = (
                r"(?P<stream>\S+) from (?P<pub>\S+)$"),
     re.compile(r"^(?P<who>\S+): received none of the (?P<n>\d+) message\(s\) of "
                r"(?P<stream>\S+) from (?P<pub>\S+)$"),
+    re.compile(r"^(?P<who>\S+): the recording misses (?P<n>\d+) of \d+ message\(s\) of "
+               r"(?P<stream>\S+) from (?P<pub>\S+) \(read back"),
 )
 
 
 def reported_lost(report: list[str], who: str) -> dict[tuple[str, str], int]:
     """(stream, publisher) -> messages ``who`` (service/instance) was reported to have
-    missed, gaps and lost tails together."""
+    missed, gaps and lost tails together (or, for a recorder whose final counts never
+    came, what the launcher found its files miss)."""
     out: dict[tuple[str, str], int] = defaultdict(int)
     for line in report:
         for pattern in _LOST:

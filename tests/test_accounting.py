@@ -40,7 +40,7 @@ def test_the_origin_travels_in_the_message_and_old_messages_have_none():
 def test_the_ledger_counts_gaps_late_joins_duplicates_restarts_and_refusals():
     ledger = Ledger()
     s = "stare/c/tracks"
-    missing = [ledger.check(s, _o(n), step=n) for n in (2, 3, 7, 7, 5, 8)]
+    missing = [ledger.check(s, _o(n), step=n) for n in (2, 3, 7, 7, 3, 8)]
     assert missing == [2, 0, 3, 0, 0, 0]
     assert ledger.check(s, _o(0, epoch=2)) == 0  # restarted: its own stream from 0
     assert ledger.check(s, _o(9, epoch=1)) == 0  # a straggler of the old epoch
@@ -53,6 +53,22 @@ def test_the_ledger_counts_gaps_late_joins_duplicates_restarts_and_refusals():
             loss.duplicates, loss.step) == (s, "annotations/a", 6, 3, 2, 3, 7)
     assert (unknown.publisher, unknown.refused, unknown.step) == ("unknown", {"foreign": 1}, 100)
     assert ledger.seen() == [StreamSeen(s, "annotations/a", 2, 3)]
+
+
+def test_a_late_arrival_fills_its_gap_so_missed_is_exactly_what_never_came():
+    ledger = Ledger()
+    s = "stare/c/tracks"
+    # joined at 3; then 4, a jump to 9; then 1, 6, 5 and 7 of the old session, late; 6 again
+    for n in (3, 4, 9, 1, 6, 5, 7, 6):
+        ledger.check(s, _o(n))
+    (loss,), _ = ledger.losses()
+    never = {0, 2, 8}  # of 0..9
+    assert (loss.missed, loss.gaps, loss.joined_at, loss.duplicates) == (len(never), 3, 1, 1)
+    for n in (0, 2, 8):
+        ledger.check(s, _o(n))
+    (loss,), _ = ledger.losses()
+    assert (loss.missed, loss.gaps, loss.joined_at, loss.duplicates) == (0, 0, None, 1)
+    assert ledger.seen() == [StreamSeen(s, "annotations/a", 1, 10)]
 
 
 def _stats(service: str, epoch: int, **fields) -> tuple[tuple, ServiceStats]:
@@ -82,6 +98,64 @@ def test_the_report_names_gaps_lost_tails_and_unproven_services():
     assert lr.tail_lines(stats, [("viewer", "viewer")]) == lr.tail_lines(stats)[:1]
     assert lr.unproven(stats, [("rec", "rec"), ("viewer", "viewer"), ("gone", "gone")]) == [
         ("gone", "gone"), ("viewer", "viewer")]
+
+
+def test_the_report_gives_what_each_recorder_got_of_what_was_sent():
+    ledger = Ledger()
+    for n in (0, 1, 4, 2):  # 3 never came; 2 came late
+        ledger.check("stare/c/preview", _o(n, publisher="ingest/ingest"))
+    losses, n = ledger.losses()
+    stats = dict([
+        _stats("ingest", 1, sent={"stare/c/preview": 6, "stare/c/frames": 9}, final=True),
+        _stats("recorder", 1, losses=losses, loss_streams=n, seen=ledger.seen(),
+               subscribed=["stare/c/preview"], final=True),
+    ])
+    assert lr.recorded_lines(stats) == ["recorder/recorder: stare/c/preview 4 of 6"]
+
+
+def test_a_recorder_without_final_counts_is_accounted_from_its_files(tmp_path):
+    from stare.services.launcher_readback import readback_lines
+    from stare.services.recorder import McapFile
+
+    out = McapFile(tmp_path / "a.mcap", 1024 * 1024)
+    for seq, epoch in ((0, 1), (1, 1), (3, 1), (3, 1), (5, 0)):  # 2 and 4 missing; epoch 0
+        msg = StepTracks(camera_id="c", step=seq, t_ns=1, frame_start=0, frame_end=1,
+                         tracks=[], origin=_o(seq, epoch, "src/src"))  # is another run's
+        out.write("stare/c/tracks", codec.encode(msg), 1, 1)
+    out.finish()
+    stats = dict([_stats("src", 1, sent={"stare/c/tracks": 5}, final=True),
+                  _stats("rec", 1, subscribed=["stare/**"])])  # no final stats
+    assert readback_lines("rec/rec", tmp_path, stats) == [
+        f"rec/rec: the recording misses 2 of 5 message(s) of stare/c/tracks from src/src "
+        f"(read back from 1 file(s) in {tmp_path}: its final counts never came)"]
+    stats[("src", "src", 1)] = _stats("src", 1, sent={"stare/c/tracks": 2}, final=True)[1]
+    assert readback_lines("rec/rec", tmp_path, stats) == []  # it holds all there was
+    # in the launcher's report: the files' account replaces the recorder's stale counts
+    stats[("src", "src", 1)] = _stats("src", 1, sent={"stare/c/tracks": 5}, final=True)[1]
+    stale = Ledger()
+    stale.check("stare/c/tracks", _o(1, publisher="src/src"))
+    losses, n = stale.losses()
+    stats[("rec", "rec", 1)] = _stats("rec", 1, subscribed=["stare/**"], losses=losses,
+                                      loss_streams=n, seen=stale.seen())[1]
+
+    class Watch:
+        def __init__(self):
+            self.stats, self.recorder_stats = stats, {}
+
+        def beat(self, pid):
+            from stare.services.launcher_watch import Beat
+
+            return Beat(0.0, None, *{1: ("src", "src"), 2: ("rec", "rec")}[pid])
+
+        def wait_final(self, names): pass
+        def settle(self): pass
+        def reinitialised_tracks(self): return []
+
+    counted, unknown, _, _ = lr.counts(Watch(), {"src": 1, "rec": 2}, (),
+                                       {"rec": str(tmp_path)})
+    assert counted == readback_lines("rec/rec", tmp_path, stats) and unknown == []
+    counted, unknown, _, _ = lr.counts(Watch(), {"src": 1, "rec": 2})
+    assert counted[0].startswith("rec/rec: missed 1 ") and "no final counts" in unknown[0]
 
 
 def test_the_report_names_queue_drops_and_undecodable_payloads():

@@ -14,15 +14,17 @@ Then: the run ends with status 3 (finished, lost messages); the parser and the a
 each report the two forged messages refused as foreign, by publisher (and, with the
 recorder and the detector, as two messages without a sequence number); for every stream
 and publisher, what the recording holds plus what the report says the recorder lost is
-exactly what a session of the test (never stalled) received; nothing else is reported
-lost; and the tracks' final results equal
-those of the in-process loop on the same clip (`stare.evaluation.annotations.run_clip`,
-the reference `stare eval` uses): the forgeries changed nothing.
+exactly what a session of the test (never stalled) received (from the recorder's final
+counts or, when they never came, from its files read back); nothing else is reported lost;
+and the tracks' final results equal those of the in-process loop on the same clip
+(`stare.evaluation.annotations.run_clip`, the reference `stare eval` uses): the
+forgeries changed nothing.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 from pathlib import Path
@@ -130,40 +132,45 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     lost = reported_lost(report, "recorder/recorder")
     # How far the stalled recorder gets depends on the machine's speed: its session may
     # be back before the run ends (it reports the gap, "missed", and its final counts) or
-    # not (the lost tail, "never received the last", or no final counts, which the report
-    # must say). Whatever happened, the report may overstate the loss, never hide it:
-    # for every stream, recorded + reported lost covers what a healthy observer got.
-    unknown = [line for line in report if line.startswith("recorder: no final counts")]
-    assert lost or unknown, ("the stall lost nothing: it was not past the lease", report)
-    # (A recorder whose session comes back only as the run ends can be reported as missing
-    # a tail it then recorded: an overstatement, issue 17's open item.)
+    # not (the lost tail, "never received the last"), or, when it is back too late to send
+    # its final counts, the launcher reads its files back ("the recording misses").
+    # Whichever: for every stream, recorded + reported lost is exactly what was sent.
+    assert lost, ("the stall lost nothing: it was not past the lease", report)
+    assert not [line for line in report if "no final counts" in line], report
     total = {pair: got.get(pair, 0) + lost.get(pair, 0) for pair in sent}
-    assert all(total[pair] >= n for pair, n in sent.items()) or unknown, (report, got, sent)
+    assert total == sent, (report, got, sent)
+    assert set(lost) <= set(sent), (report, sent)
     assert unsequenced <= 2  # the forged messages, recorded as they came (if before the stall)
     unchecked = [line for line in report if "without a sequence number" in line]
     named = sorted(line.split(":")[0] for line in unchecked)
     assert [n for n in named if n != "recorder/recorder"] == [
         "attention/attention-cam0", "parser/parser-cam0-0", "simdetector/simdetector-cam0"
     ], report
-    assert all(": 2 message(s) without" in line for line in unchecked), report
+    # (the recorder's own count is its last stats': the final ones, or older ones)
+    assert all(": 2 message(s) without" in line for line in unchecked
+               if not line.startswith("recorder/")), report
     others = [line for line in report if not line.startswith((
                   "recorder/recorder: missed", "recorder/recorder: never received",
-                  "recorder/recorder: received none"))
-              and "(foreign)" not in line and line not in unchecked and line not in unknown]
+                  "recorder/recorder: received none", "recorder/recorder: the recording"))
+              and "(foreign)" not in line and line not in unchecked]
     assert others == [], report
     results = {t: (m.best, m.n_steps, m.n_observed) for t, m in ended.items()}
     assert results == _reference(clip_dir)
 
 
-def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_clip, tmp_path):
-    """The router SIGSTOPped past both the lease and the hang timeout, then SIGCONTed: the
-    launcher says the router is unreachable and kills nobody; the sessions come back and
-    the run goes on to its end of stream (into the same recording); the report gives the
-    silence and what the consumers counted lost."""
+def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(short_clip, tmp_path):
+    """The recorder's disk takes no more after 32 KB (a file-size limit: EFBIG, as a full
+    disk's ENOSPC): it stops recording, says how many messages its file holds (what the
+    file gives back) and goes on; then the router SIGSTOPped past both the lease and the
+    hang timeout, then SIGCONTed: the launcher says the router is unreachable and kills
+    nobody; the sessions come back and the run goes on to its end of stream (nothing
+    restarted: one recording); the report gives the silence, the recorder's unrecorded
+    messages and what the consumers counted lost."""
     from stare.services.runtime.config import SessionConfig
     from stare.services.runtime.session import open_session
 
-    run = Run(tmp_path, pipeline(tmp_path, short_clip, step_timeout=3.0), "--hang-timeout", "3")
+    run = Run(tmp_path, pipeline(tmp_path, short_clip, step_timeout=3.0), "--hang-timeout", "3",
+              file_limit=32 * 1024)
     done: set[int] = set()
     try:
         endpoint = run.endpoint()
@@ -172,6 +179,8 @@ def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_cl
                 codec.decode(x.payload, BeliefsDone).step))
             wait_for(lambda: max(done, default=-1) >= 10, 90, "the BeliefsDone of step 10")
             sub.undeclare()
+        stopped = wait_for(lambda: re.search(r"recording stopped after (\d+) message",
+                                             run.text), 60, "the recorder's full disk")
         router = run.pid("router")
         os.kill(router, signal.SIGSTOP)
         try:
@@ -190,6 +199,10 @@ def test_a_frozen_router_is_waited_for_not_taken_for_every_node_hanging(short_cl
     assert "annotations finished: end of stream" in text, text
     silence = [line for line in report if line.startswith("router unreachable")]
     assert len(silence) == 1 and "1 time(s)" in silence[0], report
-    assert len(list((tmp_path / "rec").glob("*.mcap"))) == 1  # no restart, no second file
-    lost = [line for line in report if " missed " in line or "received" in line]
-    assert (rc == 3) == bool(lost), (rc, report)
+    files = list((tmp_path / "rec").glob("*.mcap"))
+    assert len(files) == 1  # no restart, no second file
+    assert "recorder exited" not in text, text  # it failed alone
+    assert len(recorded(tmp_path / "rec")) == int(stopped[1])  # what it said the file holds
+    unrecorded = [line for line in report if line.startswith("recorder recorder: ")]
+    assert len(unrecorded) == 1 and " unrecorded" in unrecorded[0], report
+    assert rc == 3, (rc, report)

@@ -41,6 +41,9 @@ log = logging.getLogger("stare.services.runtime")
 _TICK_S = 0.05
 #: Publishers kept declared (least recently used ones are undeclared beyond this).
 MAX_PUBLISHERS = 256
+#: How long a closing client waits for its router (a session still reconnecting after a
+#: stall past the lease) before it sends its final stats: within the launcher's 4 s grace.
+FINAL_WAIT_S = 2.0
 _LOG_EVERY_S = 10.0
 
 
@@ -85,6 +88,7 @@ class Service(Telemetry):
         self._fault = Fault.from_env(name)
         self.stamper = Stamper(f"{name}/{self.instance}")
         self.ledger = Ledger()  # under self._lock
+        self._lossless = tuple(getattr(config, "lossless", ()))
         #: key expressions listened to (`subscribe`, and the recorder's own), for the stats
         self.subscribed: list[str] = []
 
@@ -133,6 +137,7 @@ class Service(Telemetry):
                          self.name, self.instance, left)
             if self._session is not None and self._announced:
                 try:
+                    self._await_router()
                     self._publish_final_stats()
                 except Exception as exc:  # closing must go on whatever happens
                     log.warning("final stats not sent: %s", exc)
@@ -147,6 +152,20 @@ class Service(Telemetry):
                     self._session.close()
             finally:
                 self._restore_signals()
+
+    def _await_router(self) -> None:
+        """Wait (at most `FINAL_WAIT_S`) for a client session to be connected: final stats
+        put while it is still reconnecting would go nowhere, and what the service received
+        would not be known."""
+        if self.config.session_mode != "client":
+            return
+        deadline = time.monotonic() + FINAL_WAIT_S
+        while not any(True for _ in self.session.info.routers_zid()):
+            if time.monotonic() >= deadline:
+                log.warning("%s/%s: no router to send the final stats to", self.name,
+                            self.instance)
+                return
+            time.sleep(0.05)
 
     def _install_signals(self) -> None:
         if not self._want_signals or threading.current_thread() is not threading.main_thread():
@@ -268,7 +287,8 @@ class Service(Telemetry):
                 self._put_per_track(key, parsed.kind, msg)
                 return
             expected = keys.message_type_for(key)
-            publisher = self.session.declare_publisher(key, **publisher_options(key))
+            publisher = self.session.declare_publisher(
+                key, **publisher_options(key, self._lossless))
             entry = self._publishers[key] = (publisher, expected, keys.stream(key))
             while len(self._publishers) > MAX_PUBLISHERS:
                 _undeclare(self._publishers.popitem(last=False)[1][0])
@@ -285,7 +305,7 @@ class Service(Telemetry):
             raise TypeError(f"{key} carries {expected.__name__}, not {type(msg).__name__}")
         options = self._track_options.get(kind)
         if options is None:
-            options = publisher_options(key)
+            options = publisher_options(key, self._lossless)
             options.pop("reliability")  # a put is reliable; not an option of Session.put
             self._track_options[kind] = options
         self.session.put(key, codec.encode(self._stamped(keys.stream(key), msg)), **options)
