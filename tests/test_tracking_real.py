@@ -3,7 +3,7 @@ footage: TUD-Stadtmitte (MOTChallenge 2015, ``../shared/data/mot15``; skipped wh
 folder is absent).
 
 The thresholds sit a little below what was measured (docs/tracking.md, 16 Dec: MOTA
-0.740, IDF1 0.725, precision 0.976, recall 0.768, 11 ID switches, 9 track ids for 10
+0.798, IDF1 0.733, precision 0.958, recall 0.845, 11 ID switches, 9 track ids for 10
 people): they catch a tracker that stops finding people or starts tracking clutter.
 """
 
@@ -34,15 +34,15 @@ def stadtmitte():
 def test_most_people_are_found_with_few_false_boxes(stadtmitte):
     run, scores = stadtmitte
     assert scores.frames == 179 and scores.unique_objects == 10
-    assert scores.recall >= 0.70
-    assert scores.precision >= 0.92
-    assert scores.mota >= 0.68
+    assert scores.recall >= 0.80
+    assert scores.precision >= 0.93
+    assert scores.mota >= 0.76
 
 
 def test_few_false_or_broken_tracks(stadtmitte):
     run, scores = stadtmitte
-    assert scores.idf1 >= 0.65
+    assert scores.idf1 >= 0.70
     # 10 people: a tracker that breaks each person into many ids, or tracks static
     # clutter (shop windows, posters, parked bicycles), makes far more
-    assert run["track_ids"] <= 14
-    assert scores.id_switches <= 16
+    assert run["track_ids"] <= 12
+    assert scores.id_switches <= 14

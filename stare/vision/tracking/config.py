@@ -93,6 +93,12 @@ class LiveTrackerConfig:
     regions (`hog.HogPeople`, every ``hog.every``-th tracked frame, the filters coasting
     without a miss in between) instead of the person windows or blobs; None: off.
     ``ssd``: the same with the SSDLite pedestrian network (`ssd.SsdPeople`).
+    ``occluded_cover`` (0 = off) and ``occluded_report_frames``: a confirmed track that
+    missed while at least that share of its predicted box lies inside the box of a
+    person detected in the same frame and nearer the camera (`cover.occluded`) is
+    reported at its prediction for up to that many missed frames: people walk on
+    behind others. ``confirm_at_start``: the tracks born on the first frame with
+    detections are confirmed at once (nobody entered: they were there already).
 
     The defaults are the best found on the default ``stare synth`` scene
     (docs/tracking.md): with person windows, doors, lids and merged blobs no longer come out as
@@ -136,6 +142,9 @@ class LiveTrackerConfig:
     reid_size: float = 1.5
     hog: HogConfig | None = None
     ssd: SsdConfig | None = None
+    occluded_cover: float = 0.0
+    occluded_report_frames: int = 0
+    confirm_at_start: bool = False
 
     @classmethod
     def for_detector(cls, detector: str, person_model: str = "",
@@ -185,11 +194,16 @@ class LiveTrackerConfig:
         detections here, not one blob), the wide re-identification (in a crowd it hands
         a lost track to a neighbour) and reporting a coasting track (its box drifts off
         the person); the look weighs less in the association cost (0.5: anything in
-        0.25-1 scored the same, 1.5 a little worse).
+        0.25-1 scored the same, 1.5 a little worse). Two rules for people among
+        people: a track that misses while 70 % of it is behind a person detected
+        nearer the camera is reported at its prediction for up to 10 missed frames
+        (it walks on behind them), and the people of the first frame are confirmed
+        at once (they did not enter: the video started with them there).
         """
         settings = {"person_model": None, "ssd": SsdConfig(), "min_hits": 2,
                     "birth_max_overlap": 0.5, "merge_overlap": 1.0, "reid_distance": 0.0,
-                    "look_weight": 0.5, "coast_report_frames": 0,
+                    "look_weight": 0.5, "coast_report_frames": 0, "occluded_cover": 0.7,
+                    "occluded_report_frames": 10, "confirm_at_start": True,
                     "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
         return cls(**{**settings, **changes})
 
@@ -216,6 +230,9 @@ class LiveTrackerConfig:
         if self.confirm_window and self.confirm_window < self.min_hits:
             raise ValueError(f"confirm_window must be 0 or >= min_hits ({self.min_hits}), "
                              f"got {self.confirm_window!r}")
+        if not isinstance(self.confirm_at_start, bool):
+            raise ValueError(f"confirm_at_start must be True or False, "
+                             f"got {self.confirm_at_start!r}")
         if self.hog is not None and self.ssd is not None:
             raise ValueError("hog and ssd are two detectors: set at most one of them")
         if self.person_model is not None and (not isinstance(self.person_model, str)
@@ -235,7 +252,8 @@ class LiveTrackerConfig:
         if not 0 <= self.person_overlap < 1:
             raise ValueError(f"person_overlap must be in [0, 1), got {self.person_overlap!r}")
         for name in ("min_hits", "max_misses", "tentative_max_misses", "max_misses_still",
-                     "coast_report_frames", "slim_hits", "confirm_window"):
+                     "coast_report_frames", "slim_hits", "confirm_window",
+                     "occluded_report_frames"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0 \
                     or (name == "min_hits" and value < 1):
@@ -244,7 +262,7 @@ class LiveTrackerConfig:
         if not (math.isfinite(self.fit_ratio) and self.fit_ratio >= 1):
             raise ValueError(f"fit_ratio must be >= 1 (1: never fit), got {self.fit_ratio!r}")
         for name in ("min_iou", "merge_overlap", "birth_max_overlap", "fit_min_fill",
-                     "still_weight"):
+                     "still_weight", "occluded_cover"):
             value = getattr(self, name)
             if not 0 <= value <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")

@@ -46,7 +46,8 @@ pixels). Per frame:
    tracks without such a fit count a miss per frame elapsed (and, with
    ``hold_size_on_miss``, stop changing size);
 6. birth: an unmatched detection lying mostly outside every track's box starts a
-   tentative track; it is confirmed after ``min_hits`` consecutive hits;
+   tentative track; it is confirmed after ``min_hits`` consecutive hits (with
+   ``confirm_at_start``, at once on the first frame with detections);
 7. reporting: a confirmed track is reported (and given the next id, 1, 2, ...) once its
    centre has moved ``min_travel`` box heights from where it was born. Car doors, trunk
    lids and "ghosts" (where a person stood when the background was learnt) make blobs
@@ -56,8 +57,10 @@ pixels). Per frame:
    no gaps from such blobs or from noise. A track flatter than ``report_min_aspect``
    (height / width) is not reported (nor given an id) while it is: people stand
    upright. A reported track that missed this frame is still returned (at its
-   prediction) while it is standing (speed below ``still_speed_px``) or for
-   ``coast_report_frames`` frames;
+   prediction) while it is standing (speed below ``still_speed_px``), for
+   ``coast_report_frames`` frames, or for ``occluded_report_frames`` while it is
+   hidden behind a person detected nearer the camera (``occluded_cover``,
+   `cover.occluded`);
 8. death: a tentative track after more than ``tentative_max_misses`` missed frames, a
    confirmed one after more than ``max_misses`` (``max_misses_still`` while standing:
    a person standing still fades into the background model and stops being detected
@@ -74,6 +77,7 @@ import numpy as np
 from stare.vision.tracking.assignment import as_boxes, associate, iou_matrix
 from stare.vision.tracking.blobs import BlobDetector, fit_box, mask_integral
 from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale
+from stare.vision.tracking.cover import foreground_share, inside_fraction, occluded
 from stare.vision.tracking.hog import HogPeople
 from stare.vision.tracking.kalman import BoxKalman, KalmanNoise
 from stare.vision.tracking.looks import FrameLooks
@@ -85,7 +89,7 @@ __all__ = ["LiveTracker", "LiveTrackerConfig", "TrackState"]
 
 class _Track:
     __slots__ = ("kf", "track_id", "confirmed", "hits", "misses", "origin",
-                 "travelled", "size", "look", "strange", "recent")
+                 "travelled", "size", "look", "strange", "recent", "occluded")
 
     def __init__(self, box, noise: KalmanNoise) -> None:
         self.kf = BoxKalman(box, noise)
@@ -99,6 +103,7 @@ class _Track:
         self.look: np.ndarray | None = None  # running mean of `appearance.appearance`
         self.strange = 0  # frames in a row its detection looked like someone else
         self.recent = [True]  # hit or miss on each detection frame, newest last
+        self.occluded = False  # missed behind a person nearer the camera (`cover.occluded`)
 
     def state(self, frame_index: int) -> TrackState:
         return TrackState(
@@ -138,6 +143,7 @@ class LiveTracker:
         self.last_detections = np.zeros((0, 4))
         self._fit: tuple[np.ndarray, float] | None = None
         self._frame = None  # (preview, mask, scale) for the appearance gate
+        self._steps = 0  # frames with detections handled, for confirm_at_start
 
     @property
     def last_frame_index(self) -> int | None:
@@ -220,7 +226,7 @@ class LiveTracker:
         people = hog.find(frame, blobs, s, tracks=tracks)
         if not len(people) or hog.config.min_foreground <= 0:
             return people
-        fill = _foreground_share(mask_integral(self.blobs.mask), people)
+        fill = foreground_share(mask_integral(self.blobs.mask), people)
         near = iou_matrix(people, tracks).max(axis=1) >= 0.3 if len(tracks) \
             else np.zeros(len(people), bool)
         return people[(fill >= hog.config.min_foreground) | near]
@@ -232,7 +238,8 @@ class LiveTracker:
         index = self._last_frame or 0
         out = [t.state(index) for t in self._tracks
                if include_hidden or (t.track_id is not None and self._upright(t) and (
-                   t.misses <= c.coast_report_frames or t.still(c.still_speed_px)))]
+                   t.misses <= c.coast_report_frames or t.still(c.still_speed_px)
+                   or (t.occluded and t.misses <= c.occluded_report_frames)))]
         return sorted(out, key=lambda st: (st.track_id < 0, st.track_id))
 
     # --- one frame ----------------------------------------------------------------------
@@ -242,6 +249,7 @@ class LiveTracker:
         confirmed = [i for i, t in enumerate(self._tracks) if t.confirmed]
         tentative = [i for i, t in enumerate(self._tracks) if not t.confirmed]
         predicted = np.array([t.kf.box_xywh for t in self._tracks]).reshape(-1, 4)
+        self._steps += 1
         merged_tracks, merged_dets = self._merges(predicted, confirmed, boxes)
         free = [j for j in range(len(boxes)) if j not in merged_dets]
         looks = FrameLooks(c, self._frame, boxes)
@@ -290,10 +298,28 @@ class LiveTracker:
                 if c.hold_size_on_miss:
                     t.kf.hold_size()
             self._promote(t)
+        self._occlusions(c.occluded_cover)
         for i in replaced:  # its person is gone: it dies now, and frees its place
             self._tracks[i].misses = max(self._tracks[i].misses, c.max_misses + 1)
         self._births(boxes[free], skip=replaced)
         self._deaths()
+
+    def _occlusions(self, cover: float) -> None:
+        """Mark the confirmed tracks that missed this frame behind a person detected in
+        it (`cover.occluded`; ``cover`` 0: off): they are reported at their
+        prediction for ``occluded_report_frames``."""
+        for t in self._tracks:
+            t.occluded = False
+        if cover <= 0:
+            return
+        seen = [t for t in self._tracks if t.confirmed and t.misses == 0]
+        hidden = [t for t in self._tracks if t.confirmed and t.misses > 0]
+        if not seen or not hidden:
+            return
+        flags = occluded(np.array([t.kf.box_xywh for t in hidden]),
+                         np.array([t.kf.box_xywh for t in seen]), cover)
+        for t, flag in zip(hidden, flags, strict=True):
+            t.occluded = bool(flag)
 
     def _fitted(self, t: _Track):
         """`blobs.fit_box` around the track's predicted centre with the size of its last
@@ -332,7 +358,7 @@ class LiveTracker:
         """(track indices, detection indices) in merges (module docstring, step 3)."""
         if len(confirmed) < 2 or not len(boxes):
             return set(), set()
-        cover = _inside_fraction(predicted[confirmed], boxes)  # of each track's box
+        cover = inside_fraction(predicted[confirmed], boxes)  # of each track's box
         tracks: set[int] = set()
         dets: set[int] = set()
         for j in range(len(boxes)):
@@ -349,12 +375,14 @@ class LiveTracker:
         others = [t for i, t in enumerate(self._tracks) if i not in skip]
         if others:
             current = np.array([t.kf.box_xywh for t in others])
-            inside = _inside_fraction(boxes, current).max(axis=1)  # of each detection
+            inside = inside_fraction(boxes, current).max(axis=1)  # of each detection
         else:
             inside = np.zeros(len(boxes))
         for box, frac in zip(boxes, inside, strict=True):
             if frac <= self.config.birth_max_overlap:
                 t = _Track(box, self.config.noise)
+                # nobody entered: whoever the first frame shows was there already
+                t.confirmed = self.config.confirm_at_start and self._steps == 1
                 self._promote(t)
                 self._tracks.append(t)
 
@@ -387,25 +415,3 @@ class LiveTracker:
 def _larger(box: np.ndarray, size: np.ndarray, ratio: float) -> bool:
     """``box`` has more than ``ratio`` times the area of a ``size`` (w, h) box."""
     return bool(box[2] * box[3] > ratio * size[0] * size[1])
-
-
-def _inside_fraction(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``(len(a), len(b))``: the fraction of each box of ``a``'s area inside each of ``b``."""
-    ax2, ay2 = a[:, 0] + a[:, 2], a[:, 1] + a[:, 3]
-    bx2, by2 = b[:, 0] + b[:, 2], b[:, 1] + b[:, 3]
-    iw = np.minimum(ax2[:, None], bx2[None, :]) - np.maximum(a[:, None, 0], b[None, :, 0])
-    ih = np.minimum(ay2[:, None], by2[None, :]) - np.maximum(a[:, None, 1], b[None, :, 1])
-    inter = np.clip(iw, 0, None) * np.clip(ih, 0, None)
-    return inter / (a[:, 2] * a[:, 3])[:, None]
-
-
-def _foreground_share(integral: np.ndarray, boxes: np.ndarray) -> np.ndarray:
-    """The share of foreground pixels in each box (``integral``: `blobs.mask_integral`)."""
-    H, W = integral.shape[0] - 1, integral.shape[1] - 1
-    x0 = np.clip(boxes[:, 0].round().astype(int), 0, W)
-    y0 = np.clip(boxes[:, 1].round().astype(int), 0, H)
-    x1 = np.clip((boxes[:, 0] + boxes[:, 2]).round().astype(int), 0, W)
-    y1 = np.clip((boxes[:, 1] + boxes[:, 3]).round().astype(int), 0, H)
-    area = np.maximum((x1 - x0) * (y1 - y0), 1)
-    inside = integral[y1, x1] - integral[y0, x1] - integral[y1, x0] + integral[y0, x0]
-    return inside / area

@@ -1,0 +1,72 @@
+"""People among people (`LiveTrackerConfig.occluded_cover`, ``confirm_at_start``): a
+track hidden behind a nearer person is reported at its prediction for a while, one that
+vanishes in the open is not; the first frame's people are confirmed at once."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stare.vision.tracking import LiveTracker, LiveTrackerConfig
+from stare.vision.tracking.cover import occluded
+
+SETTINGS = dict(person_model=None, min_hits=2, coast_report_frames=0, merge_overlap=1.0,
+                birth_max_overlap=0.5, occluded_cover=0.7, occluded_report_frames=3)
+
+
+def test_a_box_is_occluded_only_by_a_nearer_box_covering_enough_of_it():
+    behind = np.array([[100.0, 100.0, 40.0, 100.0]])  # bottom at 200
+    nearer = np.array([[95.0, 110.0, 50.0, 110.0]])  # bottom at 220, covers all of it
+    farther = np.array([[95.0, 80.0, 50.0, 110.0]])  # bottom at 190
+    beside = np.array([[130.0, 110.0, 50.0, 110.0]])  # nearer, covers a quarter
+    assert occluded(behind, nearer, 0.7).tolist() == [True]
+    assert occluded(behind, farther, 0.7).tolist() == [False]
+    assert occluded(behind, beside, 0.7).tolist() == [False]
+    assert occluded(behind, beside, 0.2).tolist() == [True]
+    assert occluded(behind, np.zeros((0, 4)), 0.7).tolist() == [False]
+
+
+def _walk(hidden_by_front: bool, frames: int = 10) -> list[list[int]]:
+    """Person 1 walks right, far (bottom 200); person 2 stands nearer (bottom 230) where
+    1 passes behind them, or away from 1's path. Person 1 is not detected from frame 4."""
+    tracker = LiveTracker(LiveTrackerConfig(**SETTINGS))
+    front = (130.0, 115.0, 70.0, 115.0) if hidden_by_front else (400.0, 115.0, 70.0, 115.0)
+    out = []
+    for f in range(frames):
+        walker = (120.0 + 4 * f, 100.0, 40.0, 100.0)
+        detections = [front] + ([walker] if f < 4 else [])
+        out.append(sorted(s.track_id for s in tracker.update(detections, f)))
+    return out
+
+
+def test_a_track_hidden_behind_a_nearer_person_is_reported_for_a_while():
+    ids = _walk(hidden_by_front=True)
+    # confirmed on frame 1; missed from frame 4, reported for 3 missed frames, then not
+    assert ids[1] == [1, 2] and ids[3] == [1, 2]
+    assert ids[4:7] == [[1, 2]] * 3
+    assert ids[7:] == [[1]] * 3
+
+
+def test_a_track_lost_in_the_open_is_not_reported():
+    ids = _walk(hidden_by_front=False)
+    assert ids[3] == [1, 2]
+    assert ids[4:] == [[1]] * 6
+
+
+def test_the_first_frames_people_are_confirmed_at_once_later_ones_are_not():
+    tracker = LiveTracker(LiveTrackerConfig(**SETTINGS, confirm_at_start=True))
+    first = tracker.update([(10.0, 10.0, 30.0, 80.0), (200.0, 10.0, 30.0, 80.0)], 0)
+    assert [s.track_id for s in first] == [1, 2]
+    later = [(10.0, 10.0, 30.0, 80.0), (200.0, 10.0, 30.0, 80.0), (400.0, 10.0, 30.0, 80.0)]
+    assert [s.track_id for s in tracker.update(later, 1)] == [1, 2]
+    assert [s.track_id for s in tracker.update(later, 2)] == [1, 2, 3]
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(occluded_cover=1.5), "occluded_cover"),
+    (dict(occluded_report_frames=-1), "occluded_report_frames"),
+    (dict(confirm_at_start=1), "confirm_at_start"),
+])
+def test_bad_settings_are_refused(changes, match):
+    with pytest.raises(ValueError, match=match):
+        LiveTrackerConfig(person_model=None, **changes)
