@@ -70,3 +70,19 @@ def test_the_first_frames_people_are_confirmed_at_once_later_ones_are_not():
 def test_bad_settings_are_refused(changes, match):
     with pytest.raises(ValueError, match=match):
         LiveTrackerConfig(person_model=None, **changes)
+
+
+def test_the_foreground_model_can_wait_for_the_detectors_frames():
+    from stare.vision.tracking.ssd import SsdConfig
+
+    frame = np.zeros((48, 64, 3), np.uint8)
+    seen = {}
+    for flag in (False, True):
+        config = LiveTrackerConfig.ssd_people(ssd=SsdConfig(every=3),
+                                              foreground_with_detector=flag)
+        tracker = LiveTracker(config)
+        tracker.people.find = lambda *args, **kwargs: np.zeros((0, 4))  # no network needed
+        for f in range(7):
+            tracker.update(frame, f)
+        seen[flag] = tracker.blobs.frames_seen
+    assert seen == {False: 7, True: 3}  # frames 0, 3 and 6

@@ -99,6 +99,9 @@ class LiveTrackerConfig:
     reported at its prediction for up to that many missed frames: people walk on
     behind others. ``confirm_at_start``: the tracks born on the first frame with
     detections are confirmed at once (nobody entered: they were there already).
+    ``foreground_with_detector``: with ``hog`` or ``ssd``, the foreground model
+    (`BlobDetector`) sees only the frames the detector runs on, learning at the same
+    pace per second (its ``frames``): in between, only the Kalman filters predict.
 
     The defaults are the best found on the default ``stare synth`` scene
     (docs/tracking.md): with person windows, doors, lids and merged blobs no longer come out as
@@ -145,6 +148,7 @@ class LiveTrackerConfig:
     occluded_cover: float = 0.0
     occluded_report_frames: int = 0
     confirm_at_start: bool = False
+    foreground_with_detector: bool = False
 
     @classmethod
     def for_detector(cls, detector: str, person_model: str = "",
@@ -198,12 +202,16 @@ class LiveTrackerConfig:
         people: a track that misses while 70 % of it is behind a person detected
         nearer the camera is reported at its prediction for up to 10 missed frames
         (it walks on behind them), and the people of the first frame are confirmed
-        at once (they did not enter: the video started with them there).
+        at once (they did not enter: the video started with them there). The
+        foreground model runs only on the network's frames (it only picks the tiles and
+        vets the detections: the same scores on both sequences, for a third less CPU
+        per frame at 1280 x 720).
         """
         settings = {"person_model": None, "ssd": SsdConfig(), "min_hits": 2,
                     "birth_max_overlap": 0.5, "merge_overlap": 1.0, "reid_distance": 0.0,
                     "look_weight": 0.5, "coast_report_frames": 0, "occluded_cover": 0.7,
                     "occluded_report_frames": 10, "confirm_at_start": True,
+                    "foreground_with_detector": True,
                     "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
         return cls(**{**settings, **changes})
 
@@ -230,9 +238,9 @@ class LiveTrackerConfig:
         if self.confirm_window and self.confirm_window < self.min_hits:
             raise ValueError(f"confirm_window must be 0 or >= min_hits ({self.min_hits}), "
                              f"got {self.confirm_window!r}")
-        if not isinstance(self.confirm_at_start, bool):
-            raise ValueError(f"confirm_at_start must be True or False, "
-                             f"got {self.confirm_at_start!r}")
+        for name in ("confirm_at_start", "foreground_with_detector"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if self.hog is not None and self.ssd is not None:
             raise ValueError("hog and ssd are two detectors: set at most one of them")
         if self.person_model is not None and (not isinstance(self.person_model, str)

@@ -144,6 +144,7 @@ class LiveTracker:
         self._fit: tuple[np.ndarray, float] | None = None
         self._frame = None  # (preview, mask, scale) for the appearance gate
         self._steps = 0  # frames with detections handled, for confirm_at_start
+        self._blob_frame: int | None = None  # the last frame the foreground model saw
 
     @property
     def last_frame_index(self) -> int | None:
@@ -179,12 +180,17 @@ class LiveTracker:
             frame = frame_or_detections
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
-            boxes = self.blobs.detect(frame, protect=protect, frames=dt)
+            detecting = self.people is None or self._tracked % self.people.config.every == 0
+            if detecting or not self.config.foreground_with_detector:
+                since = frame_index - self._blob_frame if self._blob_frame is not None else 1
+                boxes = self.blobs.detect(frame, protect=protect, frames=since)
+                self._blob_frame = frame_index
             if self.people is not None:
                 self._tracked += 1
-                if (self._tracked - 1) % self.people.config.every:
+                if not detecting:
                     # no detection this frame: the tracks coast on their prediction and
-                    # count no miss (the foreground model has still learnt the frame)
+                    # count no miss (the foreground model has learnt the frame, unless
+                    # foreground_with_detector: then it waits for the next detection's)
                     self._last_frame = frame_index
                     self.last_detections = np.zeros((0, 4))
                     if self.frame_size_wh is None:
