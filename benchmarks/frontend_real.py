@@ -8,7 +8,8 @@ Then, in this process with one OpenCV and one BLAS thread (one core): decode
 (`VideoFileSource`, one FFmpeg thread), the preview (`previews.preview_of`: shrunk to the
 preview scale, JPEG-encoded and decoded at quality 95 as on the wire) and `LiveTracker`
 with the SSDLite detector (`LiveTrackerConfig.ssd_people`, the network every
-``every``-th frame), split into the blob maps (MOG2), the detector (`SsdPeople.find`)
+``every``-th frame; the foreground model on those frames only, or, in the ``fg all``
+comparison case, on every frame), split into the blob maps (MOG2), the detector (`SsdPeople.find`)
 and the rest (association, filters). ``cameras/core`` = 1000 / (the camera's fps x the
 CPU ms one frame costs): how many such cameras one core keeps up with (>= 1: real
 time). Prints figures, asserts nothing.
@@ -35,9 +36,13 @@ def cpu_timed(spent: dict[str, float], name: str, method):
 
 SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot15" \
     / "TUD-Stadtmitte"
-#: (width, height, camera fps, detector every k-th frame, preview scale)
-CASES = ((768, 576, 10, 1, 0.5), (768, 576, 10, 2, 0.5), (1280, 720, 30, 3, 0.5),
-         (1280, 720, 30, 4, 0.5), (1280, 720, 30, 6, 0.5), (1280, 720, 30, 4, 0.4))
+#: (width, height, camera fps, detector every k-th frame, preview scale, the foreground
+#: model on the network's frames only: the shipped setting; False, on every frame, is
+#: the comparison)
+CASES = ((768, 576, 10, 1, 0.5, True), (768, 576, 10, 2, 0.5, True),
+         (1280, 720, 30, 3, 0.5, True), (1280, 720, 30, 3, 0.5, False),
+         (1280, 720, 30, 4, 0.5, True), (1280, 720, 30, 6, 0.5, True),
+         (1280, 720, 30, 4, 0.4, True))
 #: the previews travel as JPEG at the pipeline's quality (pipelines/virat-synthetic.yaml)
 JPEG_QUALITY = 95
 PARTS = ("decode", "preview", "blobs", "detector", "tracks")
@@ -61,7 +66,7 @@ def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | Non
     return out
 
 
-def stages(video: Path, every: int, scale: float) -> dict:
+def stages(video: Path, every: int, scale: float, sparse: bool = True) -> dict:
     """CPU ms per frame of each of `PARTS` on ``video``, and the frames."""
     import cv2
     from threadpoolctl import threadpool_limits
@@ -71,8 +76,8 @@ def stages(video: Path, every: int, scale: float) -> dict:
     from stare.vision.tracking.ssd import SsdConfig
     from stare.vision.video import VideoFileSource
 
-    tracker = LiveTracker(LiveTrackerConfig.ssd_people(preview_scale=scale,
-                                                       ssd=SsdConfig(every=every)))
+    tracker = LiveTracker(LiveTrackerConfig.ssd_people(
+        preview_scale=scale, ssd=SsdConfig(every=every), foreground_with_detector=sparse))
     spent = dict.fromkeys(PARTS, 0.0)
 
     tracker.blobs.detect = cpu_timed(spent, "blobs", tracker.blobs.detect)
@@ -109,11 +114,12 @@ def run(quick: bool = False) -> list[dict]:
         return []
     rows = []
     with tempfile.TemporaryDirectory(prefix="stare-bench-real-") as tmp:
-        for width, height, fps, every, scale in CASES:
+        for width, height, fps, every, scale, sparse in CASES:
             video = _resized_video((width, height), fps, Path(tmp) / f"{width}x{height}.mp4",
                                    60 if quick else None)
             row = {"size": f"{width}x{height}", "fps": fps, "every": every, "scale": scale,
-                   **stages(video, every, scale)}
+                   "foreground": "det" if sparse else "all",
+                   **stages(video, every, scale, sparse)}
             row["total_ms"] = sum(row[f"{p}_ms"] for p in PARTS)
             row["cameras_per_core"] = 1000 / (fps * row["total_ms"])
             rows.append(row)
@@ -122,12 +128,13 @@ def run(quick: bool = False) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
-    head = (f"{'real footage':<10} {'fps':>4} {'every':>5} {'scale':>5} "
+    head = (f"{'real footage':<10} {'fps':>4} {'every':>5} {'scale':>5} {'fg':>3} "
             + " ".join(f"{p:>8}" for p in PARTS) + f" {'total':>7} {'cameras/core':>12}")
     lines = ["real-footage front end (TUD-Stadtmitte resized; CPU ms per frame, one thread)",
              head]
     for r in rows:
         lines.append(f"{r['size']:<10} {r['fps']:>4} {r['every']:>5} {r['scale']:>5.2f} "
+                     f"{r['foreground']:>3} "
                      + " ".join(f"{r[p + '_ms']:>8.1f}" for p in PARTS)
                      + f" {r['total_ms']:>7.1f} {r['cameras_per_core']:>12.2f}")
     return "\n".join(lines)
