@@ -14,7 +14,14 @@
 * ``/log/decisions``: `rr.TextLog` of every decision and every `TrackEnded` (with its
   Viterbi symbols);
 * ``/camera/image``: the preview (`Image` on ``keys.preview``), placed by a transform over
-  the part of the full frame it shows, so the boxes (full-frame px) fall on the people;
+  the part of the full frame it shows, so the boxes (full-frame px) fall on the people.
+  A step's boxes are the tracker's at the step's last tracked preview and come after
+  it, so once tracks flow each step's last preview is held back and logged with that
+  step's boxes: the picture shows the frame the boxes describe (drawn over the newer
+  previews of the next step, they lagged the people by up to a step of walking, about a
+  body width). Previews of a step whose tracks have already come are not shown;
+  before the first tracks (or with none, e.g. a preview-only recording) every preview
+  is logged as it comes;
 * ``/crops/attended``: the latest crop of an attended window (``keys.crops``).
 
 Keeping up: previews come at the video's pace (15 per second at 30 fps, every 2nd frame)
@@ -44,6 +51,9 @@ import rerun.blueprint as rrb
 from stare.schemas.messages import ActivityBelief, AttentionDecision, Image, StepTracks, TrackEnded
 
 TIMELINE = "step"
+#: steps of previews held back waiting for their tracks (the ingest runs at most a few
+#: steps ahead of the tracker; a stalled tracker must not grow the viewer)
+HELD_STEPS = 16
 CAMERA = "/camera/tracks"
 DECISIONS = "/log/decisions"
 PREVIEW = "/camera/image"
@@ -129,6 +139,8 @@ class ViewerLog:
         self.preview_gap_ns = int(1e9 / preview_hz) if preview_hz else 0
         self.last_preview_ns: int | None = None
         self.previews_skipped = 0
+        self.held: dict[int, Image] = {}  # step -> its latest preview, until its tracks
+        self.tracks_step: int | None = None  # the last step whose tracks were logged
         self._clock = clock
         self._lags: deque[float] = deque(maxlen=256)
         self.max_lag_ms = 0.0
@@ -182,6 +194,11 @@ class ViewerLog:
         if msg.step == 0:  # a new stream (its step-0 decision may already be here)
             self.tracks.clear()
             self.decided = {0: self.decided[0]} if 0 in self.decided else {}
+        held = self.held.pop(msg.step, None)
+        self.held = {s: m for s, m in self.held.items() if s > msg.step}
+        self.tracks_step = msg.step
+        if held is not None:
+            self._preview(held)
         self._boxes(msg, self.decided.pop(msg.step, set()))
         self.tracks[msg.step] = msg
         for old in [s for s in self.tracks if s < msg.step - 16]:
@@ -250,22 +267,35 @@ class ViewerLog:
         """A preview (under the boxes) or a crop (the latest attended window)."""
         if msg.final or not msg.data:  # the ingest's end-of-stream marker has no pixels
             return
+        if msg.track_id is None and self.tracks_step is not None:
+            if msg.step > self.tracks_step or msg.step == 0:  # 0: a new stream
+                self.held[msg.step] = msg  # shown with its step's boxes (module docstring)
+                if len(self.held) > HELD_STEPS:  # no tracks for a while: keep the newest
+                    del self.held[min(self.held)]
+            else:
+                self.previews_skipped += 1
+            return
         if msg.track_id is None and self.preview_gap_ns:
             if self.last_preview_ns is not None and \
                     0 <= msg.t_ns - self.last_preview_ns < self.preview_gap_ns:
                 self.previews_skipped += 1
                 return
             self.last_preview_ns = msg.t_ns
+        if msg.track_id is None:
+            self._preview(msg)
+            return
         self._lag(msg.t_ns)
         self._at(msg.step)
-        if msg.track_id is None:
-            x, y, w, _ = msg.region_xywh_px
-            scale = w / msg.width_px  # preview px -> full-frame px
-            self.rec.log(PREVIEW, rr.Transform3D(translation=[x, y, 0.0],
-                                                 scale=[scale, scale, 1.0]))
-            self.rec.log(PREVIEW, image_archetype(msg))
-        else:
-            self.rec.log(CROP, image_archetype(msg))
+        self.rec.log(CROP, image_archetype(msg))
+        self.logged += 1
+
+    def _preview(self, msg: Image) -> None:
+        self._lag(msg.t_ns)
+        self._at(msg.step)
+        x, y, w, _ = msg.region_xywh_px
+        scale = w / msg.width_px  # preview px -> full-frame px
+        self.rec.log(PREVIEW, rr.Transform3D(translation=[x, y, 0.0], scale=[scale, scale, 1.0]))
+        self.rec.log(PREVIEW, image_archetype(msg))
         self.logged += 1
 
     def on_ended(self, msg: TrackEnded) -> None:
