@@ -41,3 +41,21 @@ def occluded(hidden: np.ndarray, seen: np.ndarray, cover: float) -> np.ndarray:
     nearer = (seen[:, 1] + seen[:, 3])[None, :] > (hidden[:, 1] + hidden[:, 3])[:, None]
     return np.any((share >= cover) & nearer, axis=1)
 
+
+
+def mark_occluded(tracks, cover: float) -> None:
+    """Set ``occluded`` on each of the tracker's tracks: a confirmed track that missed
+    this frame (``misses`` > 0) behind a confirmed one detected in it (`occluded`;
+    ``cover`` 0: off, nobody is)."""
+    for t in tracks:
+        t.occluded = False
+    if cover <= 0:
+        return
+    seen = [t for t in tracks if t.confirmed and t.misses == 0]
+    hidden = [t for t in tracks if t.confirmed and t.misses > 0]
+    if not seen or not hidden:
+        return
+    flags = occluded(np.array([t.kf.box_xywh for t in hidden]),
+                     np.array([t.kf.box_xywh for t in seen]), cover)
+    for t, flag in zip(hidden, flags, strict=True):
+        t.occluded = bool(flag)

@@ -77,7 +77,7 @@ import numpy as np
 from stare.vision.tracking.assignment import as_boxes, associate, iou_matrix
 from stare.vision.tracking.blobs import BlobDetector, fit_box, mask_integral
 from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale
-from stare.vision.tracking.cover import foreground_share, inside_fraction, occluded
+from stare.vision.tracking.cover import foreground_share, inside_fraction, mark_occluded
 from stare.vision.tracking.hog import HogPeople
 from stare.vision.tracking.kalman import BoxKalman, KalmanNoise
 from stare.vision.tracking.looks import FrameLooks
@@ -304,28 +304,11 @@ class LiveTracker:
                 if c.hold_size_on_miss:
                     t.kf.hold_size()
             self._promote(t)
-        self._occlusions(c.occluded_cover)
+        mark_occluded(self._tracks, c.occluded_cover)
         for i in replaced:  # its person is gone: it dies now, and frees its place
             self._tracks[i].misses = max(self._tracks[i].misses, c.max_misses + 1)
         self._births(boxes[free], skip=replaced)
         self._deaths()
-
-    def _occlusions(self, cover: float) -> None:
-        """Mark the confirmed tracks that missed this frame behind a person detected in
-        it (`cover.occluded`; ``cover`` 0: off): they are reported at their
-        prediction for ``occluded_report_frames``."""
-        for t in self._tracks:
-            t.occluded = False
-        if cover <= 0:
-            return
-        seen = [t for t in self._tracks if t.confirmed and t.misses == 0]
-        hidden = [t for t in self._tracks if t.confirmed and t.misses > 0]
-        if not seen or not hidden:
-            return
-        flags = occluded(np.array([t.kf.box_xywh for t in hidden]),
-                         np.array([t.kf.box_xywh for t in seen]), cover)
-        for t, flag in zip(hidden, flags, strict=True):
-            t.occluded = bool(flag)
 
     def _fitted(self, t: _Track):
         """`blobs.fit_box` around the track's predicted centre with the size of its last
