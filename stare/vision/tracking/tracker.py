@@ -15,7 +15,8 @@ pixels). Per frame:
    divided by the preview scale; or, with ``hog`` (``ssd``), OpenCV's HOG people
    detector (the SSDLite pedestrian network, `ssd.SsdPeople`) run in the blobs and
    around the tracks every ``every``-th frame (`LiveTracker._detect_people`; on the
-   other frames the tracks coast and count no miss); or boxes handed in directly
+   other frames the tracks coast and count no miss, and with
+   ``foreground_with_detector`` the `BlobDetector` skips them too); or boxes handed in directly
    (already in full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
    two or more confirmed tracks is people passing each other; those tracks coast on their
