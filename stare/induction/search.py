@@ -171,8 +171,11 @@ def _next_beam(found: list[Scored], width: int) -> list[Scored]:
 
 
 def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
-           progress: Callable[[int, Scored], None] | None = None) -> Result:
-    """Learn a grammar from demonstrations; ``progress(round, best)`` after each round."""
+           progress: Callable[[int, Scored], None] | None = None,
+           visit: Callable[[Scored], None] | None = None) -> Result:
+    """Learn a grammar from demonstrations; ``progress(round, best)`` after each round,
+    ``visit(node)`` for every node of the search scored (the naive grammar first; symbol
+    discovery records each node's (-log P(M), -log P(D|M)), section 5.2.2)."""
     if not demos:
         raise ValueError("no demonstrations: give at least one")
     ev = _Evaluator(demos, settings)
@@ -183,6 +186,8 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
     if root is None:
         raise ValueError("the demonstrations' own symbols cannot be parsed from their rows "
                          "(a reported symbol with likelihood 0?)")
+    if visit is not None:
+        visit(root)
     best, beam, seen = root, [root], {root.grammar.key()}
     history = [root.total]
     stale = rounds = 0
@@ -202,6 +207,8 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
                     continue
                 seen.add(scored.grammar.key())
                 found.append(scored)
+                if visit is not None:
+                    visit(scored)
         rounds += 1
         if not found:
             break

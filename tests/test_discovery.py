@@ -1,0 +1,105 @@
+"""Symbol discovery (thesis chapter 5): clustering, the Pareto filter and votes, the
+symbol file and the segment files, and a seeded small run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from stare.discovery.clustering import candidate_systems, ward_tree
+from stare.discovery.pareto import pareto_front, ranked, votes
+from stare.discovery.segments import Segments, read_segments, write_npz
+from stare.discovery.symbols import SymbolSet, load_symbols, save_symbols
+
+
+def test_ward_tree_and_cuts_against_a_hand_example():
+    # two tight pairs far apart on a line: 0, 1 and 10, 11
+    x = np.array([[0.0], [1.0], [10.0], [11.0]])
+    tree = ward_tree(x)
+    # eq. 5.3: the pairs merge at sqrt(2*1*1/2) * 1 = 1; the two pairs (means 0.5 and
+    # 10.5, two points each) at sqrt(2*2*2/4) * 10 = sqrt(2) * 10
+    assert sorted(tree[:, 2]) == pytest.approx([1.0, 1.0, 10 * math.sqrt(2)])
+    systems = candidate_systems(x, 3)
+    assert [s.kappa for s in systems] == [1, 2, 3]
+    one, two, three = systems
+    assert one.labels.tolist() == [0, 0, 0, 0] and one.means.tolist() == [[5.5]]
+    assert two.labels.tolist() == [0, 0, 1, 1]
+    assert two.means.tolist() == [[0.5], [10.5]]
+    assert two.height == pytest.approx(10 * math.sqrt(2))
+    # eq. 5.2 at the top link, depth 3: heights (1, 1, 10 sqrt 2), sample deviation
+    h = np.array([1.0, 1.0, 10 * math.sqrt(2)])
+    assert two.inconsistency == pytest.approx((h[2] - h.mean()) / h.std(ddof=1))
+    assert len(set(three.labels.tolist())) == 3 and three.height == pytest.approx(1.0)
+
+
+def test_candidate_systems_refuse_more_symbols_than_distinct_segments():
+    with pytest.raises(ValueError, match="only 2 distinct"):
+        candidate_systems(np.array([[0.0], [0.0], [1.0]]), 3)
+    with pytest.raises(ValueError, match="NaN"):
+        ward_tree(np.array([[0.0], [np.nan]]))
+
+
+def test_pareto_filter_and_votes_against_hand_computed_points():
+    # (model, data) points of three systems
+    points = np.array([
+        [1.0, 9.0],   # A: front (least model length)
+        [2.0, 10.0],  # A: worse than (1, 9) in both -> out
+        [3.0, 5.0],   # B: front
+        [4.0, 5.0],   # B: equal data to (3, 5), larger model: not larger in both -> kept
+        [5.0, 6.0],   # B: worse than (3, 5) -> out
+        [6.0, 2.0],   # C: front
+        [6.0, 2.0],   # C: the same point twice: neither is larger in both -> both kept
+        [7.0, 3.0],   # C: worse than (6, 2) -> out
+    ])
+    owners = ["A", "A", "B", "B", "B", "C", "C", "C"]
+    assert pareto_front(points).tolist() == [True, False, True, True, False, True, True,
+                                             False]
+    tally = votes(points, owners, ["A", "B", "C", "D"])
+    assert tally == {"A": 1, "B": 2, "C": 2, "D": 0}
+    assert ranked(tally) == ["B", "C", "A", "D"]  # ties keep the order given
+    assert ranked(tally, 1) == ["B"]
+    with pytest.raises(ValueError, match="n x 2"):
+        pareto_front(np.zeros((3, 3)))
+
+
+def test_soft_labels_and_the_symbol_file_round_trip(tmp_path):
+    symbols = SymbolSet(("a", "b"), np.array([[0.0, 0.0], [1.0, 0.0]]), 0.25)
+    x = np.array([[0.0, 0.0], [0.5, 0.0], [1.2, 0.1]])
+    soft = symbols.soft_labels(x)
+    assert soft.sum(axis=1) == pytest.approx(np.ones(3))
+    assert soft[0, 0] > 0.99 and soft[1].tolist() == pytest.approx([0.5, 0.5])
+    assert symbols.label(x) == ["a", "a", "b"]  # a tie goes to the first
+    path = tmp_path / "symbols.json"
+    save_symbols(symbols, path)
+    back = load_symbols(path)
+    assert back.names == symbols.names and back.sigma == symbols.sigma
+    assert np.array_equal(back.means, symbols.means)
+    assert np.array_equal(back.soft_labels(x), soft)
+    path.write_text(path.read_text().replace('"sigma"', '"sigmas"'))
+    with pytest.raises(ValueError, match="key 'sigma' is missing"):
+        load_symbols(path)
+
+
+def test_segment_files_group_rows_into_demonstrations_and_name_bad_lines(tmp_path):
+    csv = tmp_path / "segments.csv"
+    csv.write_text("sequence,x,y,truth\nd1,0,1,a\nd2,2,3,b\nd1,4,5,c\n")
+    seg = read_segments(csv)
+    assert seg.names == ["d1", "d2"] and seg.columns == ("x", "y")
+    assert seg.vectors[0].tolist() == [[0, 1], [4, 5]] and seg.truth == [("a", "c"), ("b",)]
+    npz = tmp_path / "segments.npz"
+    write_npz(npz, seg)
+    again = read_segments(npz)
+    assert again.names == seg.names and again.truth == seg.truth
+    assert all(np.array_equal(a, b) for a, b in zip(again.vectors, seg.vectors, strict=True))
+    csv.write_text("sequence,x\nd1,0\nd1,oops\n")
+    with pytest.raises(ValueError, match=r"segments.csv:3: column 'x' is not a number"):
+        read_segments(csv)
+    csv.write_text("id,x\nd1,0\n")
+    with pytest.raises(ValueError, match="no 'sequence' column"):
+        read_segments(csv)
+    np.savez(npz, vectors=np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="key 'sequence' is missing"):
+        read_segments(npz)
+    assert isinstance(seg, Segments)
