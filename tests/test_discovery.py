@@ -103,3 +103,38 @@ def test_segment_files_group_rows_into_demonstrations_and_name_bad_lines(tmp_pat
     with pytest.raises(ValueError, match="key 'sequence' is missing"):
         read_segments(npz)
     assert isinstance(seg, Segments)
+
+
+def _tiny_segments(path, seed=0):
+    """Demonstrations of (a b)^n, n = 1..3 twice, a and b two well-separated points."""
+    rng = np.random.default_rng(seed)
+    centres = {"a": (0.0, 0.0), "b": (1.0, 1.0)}
+    lines = ["sequence,x,y,truth"]
+    for d, n in enumerate((1, 2, 3, 1, 2, 3)):
+        for s in "ab" * n:
+            x, y = np.array(centres[s]) + rng.normal(0, 0.05, 2)
+            lines.append(f"demo{d},{x:.4f},{y:.4f},{s}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_a_seeded_small_discover_run_writes_symbols_and_a_grammar_that_parse_reads(
+        tmp_path, capsys):
+    from stare.cli.main import main
+    from stare.grammar.reader import load_grammar
+
+    csv = tmp_path / "seg.csv"
+    _tiny_segments(csv)
+    out = tmp_path / "out"
+    assert main(["discover", str(csv), "--out", str(out), "--max-symbols", "3",
+                 "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    assert "| kappa |" in printed and "ranked by votes: psi_2" in printed
+    symbols = load_symbols(out / "symbols.json")
+    assert len(symbols.names) == 2
+    assert symbols.label(np.array([[0.0, 0.0], [1.0, 1.0]])) == ["a", "b"]
+    grammar = load_grammar(out / "grammar.scfg")
+    assert set(grammar.terminals) == {"a", "b"}
+    assert (out / "scatter.png").stat().st_size > 0
+    csv.write_text("sequence,x\nd1,1\nd1,x\n")
+    assert main(["discover", str(csv), "--out", str(out)]) == 2
+    assert "seg.csv:3: column 'x' is not a number" in capsys.readouterr().err

@@ -16,6 +16,7 @@ from collections.abc import Callable, Sequence
 
 from stare.cli import (
     bench,
+    discover,
     durations,
     evaluate,
     experiment,
@@ -52,6 +53,7 @@ SUBCOMMANDS: dict[str, Subcommand] = {
     "fit-durations": (durations.add_arguments, durations.run),
     "induce": (induce.add_arguments, induce.run),
     "experiment": (experiment.add_arguments, experiment.run),
+    "discover": (discover.add_arguments, discover.run),
 }
 
 

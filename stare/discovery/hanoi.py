@@ -26,7 +26,7 @@ TOWERS = {1: 0.1, 2: 0.5, 3: 0.9}
 TRUE_SYMBOLS = ("l", "d", "a", "b", "c")
 #: Per-frame position noise and the noise added to each histogram bin.
 POSITION_SD = 0.01
-HISTOGRAM_SD = 0.03
+HISTOGRAM_SD = 0.02
 _MOVING = 0.01  # a frame difference above this (in tower-span units) is movement
 
 
@@ -58,8 +58,8 @@ def _track(symbol: str, src: int, dst: int, rng: np.random.Generator) -> np.ndar
         n, ys, xs = int(rng.integers(10, 16) * abs(x1 - x0) / 0.4), (0.85, 0.85), (x0, x1)
     t = np.linspace(0.0, 1.0, int(n))
     path = np.stack([xs[0] + (xs[1] - xs[0]) * t, ys[0] + (ys[1] - ys[0]) * t], axis=1)
-    hold = [np.repeat(path[:1], rng.integers(0, 3), axis=0), path,
-            np.repeat(path[-1:], rng.integers(0, 3), axis=0)]
+    hold = [np.repeat(path[:1], rng.integers(0, 2), axis=0), path,
+            np.repeat(path[-1:], rng.integers(0, 2), axis=0)]
     track = np.concatenate(hold)
     return track + rng.normal(0.0, POSITION_SD, size=track.shape)
 

@@ -5,6 +5,19 @@ candidate system psi_kappa labels each demonstration's segments softly with its 
 (`symbols`), learns a grammar from them with chapter 4's search (`stare.induction`),
 recording (-log P(M), -log P(D|M)) at every node the search scores, then pools the
 points of all systems, keeps S* (`pareto`) and ranks the systems by their votes.
+
+What the data D is. The thesis does not say on what its P(D|M) is computed. On the
+symbol sequences alone, fewer symbols always describe the data at least as well (one
+symbol leaves nothing to explain), so psi_1 would take every vote. Here D is the segment
+vectors: the learner's rows are each segment's likelihood under each symbol, a Gaussian
+about the symbol's mean with one spread shared by every dimension and every system (the
+root mean square spread of all the segments about their mean), so -log P(D|M) is the
+cost of the symbol sequence under the grammar plus the cost of each segment's departure
+from its symbol's mean.
+Merging two real actions into one symbol then costs the second term; splitting one
+action into two symbols that the grammar cannot predict costs the first more than it
+saves of the second. The reported symbols and their confidences (the weights of the
+substring table, eq. 4.5) come from the soft labels, as a detector would report them.
 """
 
 from __future__ import annotations
@@ -60,15 +73,15 @@ def labelled(symbols: SymbolSet, segments: Sequence[np.ndarray],
 
 
 def _learner_demos(symbols: SymbolSet, segments: Sequence[np.ndarray], names: Sequence[str],
-                   reference_sigma: float) -> list[Demonstration]:
-    """The learner's view of a system: rows p(x | k) (`SymbolSet.likelihoods`), so that
-    -log P(D|M) is the description length of the segment vectors, not only of their
-    symbol sequence; reported symbols and confidences from the soft labels."""
+                   scales: np.ndarray) -> list[Demonstration]:
+    """The learner's view of a system (module docstring): rows p(x | k) with the shared
+    ``scales`` (`SymbolSet.likelihoods`), reported symbols and confidences from the soft
+    labels."""
     out = []
     for seg, name in zip(segments, names, strict=True):
         soft = symbols.soft_labels(seg)
         top = soft.argmax(axis=1)
-        out.append(Demonstration(symbols.names, symbols.likelihoods(seg, reference_sigma),
+        out.append(Demonstration(symbols.names, symbols.likelihoods(seg, scales),
                                  tuple(symbols.names[i] for i in top),
                                  tuple(float(c) for c in soft.max(axis=1)), name))
     return out
@@ -91,10 +104,12 @@ def discover(segments: Sequence[np.ndarray], max_symbols: int,
     parts = [vectors[a:b] for a, b in zip(starts, starts[1:], strict=False)]
     systems = [(s, fit_symbols(vectors, s.labels, s.means))
                for s in candidate_systems(vectors, max_symbols)]
-    reference = min(symbols.sigma for _, symbols in systems)
+    # one spread for every dimension and every system (module docstring)
+    scales = np.full(vectors.shape[1], float(np.sqrt(vectors.var(axis=0).mean())))
+    scales = np.maximum(scales, 1e-6 * (1.0 + float(np.abs(vectors).max())))
     candidates = []
     for system, symbols in systems:
-        demos = _learner_demos(symbols, parts, names, reference)
+        demos = _learner_demos(symbols, parts, names, scales)
         nodes: list[Scored] = []
         result = induce(demos, settings, visit=nodes.append)
         points = np.array([(n.model, n.data) for n in nodes])

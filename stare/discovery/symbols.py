@@ -75,21 +75,19 @@ class SymbolSet:
         p = np.maximum(p, self.floor)
         return p / p.sum(axis=1, keepdims=True)
 
-    def likelihoods(self, vectors: np.ndarray, reference_sigma: float) -> np.ndarray:
-        """Per segment and symbol, the Gaussian density p(x | k) in units of an isotropic
-        Gaussian of scale ``reference_sigma`` (at most ``sigma``, so no value exceeds 1):
-        ``soft_labels`` times the sum over symbols of exp(-|x - m_j|^2 / (2 sigma^2)),
-        times (reference_sigma / sigma)^d. Its logarithm, summed over a demonstration,
-        is how well the symbols describe the segment vectors themselves."""
-        if not 0 < reference_sigma <= self.sigma:
-            raise ValueError(f"reference_sigma must be in (0, {self.sigma}], got "
-                             f"{reference_sigma}")
+    def likelihoods(self, vectors: np.ndarray, scales: np.ndarray) -> np.ndarray:
+        """Per segment and symbol, exp(-sum_i ((x_i - m_k,i) / scales_i)^2 / 2): the
+        Gaussian likelihood of the segment under the symbol with per-dimension spread
+        ``scales``, up to a constant that does not depend on the symbols (so systems with
+        different symbols compare fairly when they share ``scales``). Each value is
+        raised to at least ``floor`` times the row's largest, as in `soft_labels`."""
         x = np.asarray(vectors, dtype=float)
-        sq = ((x[:, None, :] - self.means[None, :, :]) ** 2).sum(axis=2)
-        logits = -sq / (2 * self.sigma ** 2)
-        log_total = np.logaddexp.reduce(logits, axis=1, keepdims=True)
-        scale = self.dimension * math.log(reference_sigma / self.sigma)
-        return self.soft_labels(x) * np.exp(log_total + scale)
+        s = np.asarray(scales, dtype=float)
+        if s.shape != (self.dimension,) or not (s > 0).all():
+            raise ValueError(f"scales must be {self.dimension} positive numbers")
+        z = (((x[:, None, :] - self.means[None, :, :]) / s) ** 2).sum(axis=2)
+        lik = np.exp(-0.5 * z)
+        return np.maximum(lik, self.floor * lik.max(axis=1, keepdims=True))
 
     def label(self, vectors: np.ndarray) -> list[str]:
         """The nearest symbol of each segment vector."""
