@@ -3,10 +3,13 @@
 ::
 
     stare discover SEGMENTS.csv|SEGMENTS.npz --out DIR [--max-symbols 8] [--best 3]
+    stare discover --clips DIR [--step-frames 15] [--save-segments FILE.npz] --out DIR
                    [--beam 3] [--depth 3] [--max-rounds 200] [--prior-weight 1]
 
 SEGMENTS holds one vector per segment with a demonstration id (`stare.discovery.segments`
-describes both formats). Candidate systems psi_1..psi_K are cut from a Ward tree of the
+describes both formats), or with ``--clips`` computed from video (`stare.cli.discover_clips`:
+one segment per step of each annotated person, the mean of its crops' descriptors).
+Candidate systems psi_1..psi_K are cut from a Ward tree of the
 vectors, a grammar is learnt for each (chapter 4's search), every node's (-log P(M),
 -log P(D|M)) is recorded, and the systems are ranked by their votes in the Pareto set.
 It prints Fig. 5.5's table (with the success rate of parsing the input when the file
@@ -44,9 +47,17 @@ def add_learner_arguments(parser: argparse.ArgumentParser, max_symbols: int = 8)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("segments", metavar="SEGMENTS",
+    parser.add_argument("segments", metavar="SEGMENTS", nargs="?",
                         help="segment vectors: a .csv with a 'sequence' column or a .npz "
                              "with 'vectors' and 'sequence'")
+    parser.add_argument("--clips", metavar="DIR",
+                        help="instead: clips (PREFIX.mp4 beside VIRAT annotations), one "
+                             "segment per step of each annotated person, from the crop "
+                             "descriptors")
+    parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
+                        help="with --clips: video frames per step (default 15)")
+    parser.add_argument("--save-segments", metavar="FILE.npz",
+                        help="with --clips: also write the segments computed (.npz)")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="where symbols.json, grammar.scfg and scatter.png go")
     add_learner_arguments(parser)
@@ -73,10 +84,21 @@ def run(args: argparse.Namespace) -> int:
     from stare.discovery.select import discover
     from stare.grammar.model import GrammarError
 
+    if (args.segments is None) == (args.clips is None):
+        return fail("give either a SEGMENTS file or --clips DIR")
     try:
-        seg = read_segments(args.segments)
+        if args.clips is None:
+            seg = read_segments(args.segments)
+        else:
+            from stare.cli.discover_clips import clip_segments
+            from stare.discovery.segments import write_npz
+
+            seg = clip_segments(args.clips, args.step_frames)
+            if args.save_segments:
+                write_npz(args.save_segments, seg)
     except (OSError, ValueError) as error:
         return fail(error)
+    source = args.segments or args.clips
 
     def progress(kappa: int) -> None:
         if not args.no_progress:
@@ -88,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         found = discover(seg.vectors, args.max_symbols, settings_of(args), seg.names,
                          progress)
     except ValueError as error:
-        return fail(f"{args.segments}: {error}")
+        return fail(f"{source}: {error}")
     seconds = time.perf_counter() - started
     scores = None
     if seg.truth is not None:
@@ -101,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
     print_table(found, scores)
     best = ", ".join(f"psi_{c.kappa}" for c in found.best(args.best))
     print(f"the {args.best} best-voted: {best}")
-    header = [f"Discovered by `stare discover` from {args.segments}: {len(seg.names)} "
+    header = [f"Discovered by `stare discover` from {source}: {len(seg.names)} "
               f"demonstrations, {n} segments."]
     try:
         paths = write_outputs(found, Path(args.out), header)
