@@ -135,6 +135,13 @@ def test_a_seeded_small_discover_run_writes_symbols_and_a_grammar_that_parse_rea
     grammar = load_grammar(out / "grammar.scfg")
     assert set(grammar.terminals) == {"a", "b"}
     assert (out / "scatter.png").stat().st_size > 0
+    # the symbols label new segments for `stare parse`, which reads the grammar
+    from stare.discovery.symbols import observation_text
+
+    obs = tmp_path / "obs.csv"
+    obs.write_text(observation_text(symbols, np.array([[0.0, 0.1], [0.9, 1.0]] * 2)))
+    assert main(["parse", str(out / "grammar.scfg"), "--obs", str(obs)]) == 0
+    capsys.readouterr()
     csv.write_text("sequence,x\nd1,1\nd1,x\n")
     assert main(["discover", str(csv), "--out", str(out)]) == 2
     assert "seg.csv:3: column 'x' is not a number" in capsys.readouterr().err

@@ -1,9 +1,18 @@
-"""``stare experiment discover-hanoi``: symbol discovery on simulated Towers of Hanoi
-segments over several seeds (section 5.3, Figs. 5.4 and 5.5).
+"""``stare experiment discover-hanoi|discover-parking``: symbol discovery on simulated
+Towers of Hanoi segments over several seeds (section 5.3, Figs. 5.4 and 5.5), and on the
+project's generated parking-lot clips.
 
 ::
 
     stare experiment discover-hanoi [--seeds 10] [--max-symbols 8] [--out OUT] ...
+    stare experiment discover-parking [--clips DIR | --seconds 30 --seed 3] [--out OUT] ...
+
+``discover-parking`` renders one clip with `stare synth` (or reads ``--clips DIR``), takes
+one segment per step of each annotated person from the crop descriptors
+(`stare.cli.discover_clips`), discovers psi_1..psi_K and prints Fig. 5.5's table with the
+success rate and per-step accuracy of parsing each person's steps; the clips' 7
+annotated actions are the truth, and it says whether psi_7 is among the three
+best-voted. It writes ``OUT/discover-parking.png`` (Fig. 5.4).
 
 Per seed: six demonstrations (2 and 3 disks, three times each; `stare.discovery.hanoi`),
 psi_1..psi_K discovered and voted, and each system's grammar parses the input
@@ -24,19 +33,27 @@ import sys
 import time
 from pathlib import Path
 
-from stare.cli.args import positive_int
+from stare.cli.args import non_negative_int, positive_int
 from stare.cli.discover import add_learner_arguments, settings_of
 
 #: Fig. 5.5, Towers of Hanoi: kappa -> (votes, success rate).
 THESIS_HANOI = {1: (2, 0.00), 2: (6, 0.00), 3: (15, 0.00), 4: (8, 0.00), 5: (13, 0.92),
                 6: (9, 0.50), 7: (0, 0.92), 8: (0, 0.67)}
 SUMMARIES = {"discover-hanoi": "symbol discovery on simulated Towers of Hanoi (section 5.3, "
-                               "Fig. 5.5): votes and parsing success per kappa"}
+                               "Fig. 5.5): votes and parsing success per kappa",
+             "discover-parking": "symbol discovery on generated parking-lot clips (crop "
+                                 "descriptors per step): votes and parsing per kappa"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=positive_int, default=10, metavar="N",
-                        help="seeds 0 .. N-1 (default 10)")
+                        help="discover-hanoi: seeds 0 .. N-1 (default 10)")
+    parser.add_argument("--clips", metavar="DIR",
+                        help="discover-parking: clips to read instead of rendering one")
+    parser.add_argument("--seconds", type=positive_int, default=30,
+                        help="discover-parking: length of the clip rendered (default 30)")
+    parser.add_argument("--seed", type=non_negative_int, default=3,
+                        help="discover-parking: the rendered clip's seed (default 3)")
     parser.add_argument("--out", default="out/experiments", metavar="DIR",
                         help="where the report and the plot go (default out/experiments)")
     add_learner_arguments(parser)
@@ -56,7 +73,50 @@ def run_seed(seed: int, args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    """Symbol discovery on simulated Towers of Hanoi (section 5.3): votes, success."""
+    """Symbol discovery on simulated Hanoi segments or generated parking-lot clips."""
+    if args.experiment == "discover-parking":
+        return run_parking(args)
+    return run_hanoi(args)
+
+
+def run_parking(args: argparse.Namespace) -> int:
+    from stare.cli.discover_clips import clip_segments
+    from stare.cli.discover_report import print_table, scatter
+    from stare.cli.main import main
+    from stare.discovery.evaluate import prototypes, score
+    from stare.discovery.select import discover
+
+    true_kappa, top = 7, 3
+    clips = args.clips
+    if clips is None:
+        clips = str(Path(args.out) / "discover-parking-clips")
+        status = main(["synth", "--out", clips, "--clips", "1", "--seconds", str(args.seconds),
+                       "--size", "640x360", "--seed", str(args.seed), "--no-progress"])
+        if status:
+            return status
+    started = time.perf_counter()
+    try:
+        seg = clip_segments(clips)
+    except (OSError, ValueError) as error:
+        print(f"stare experiment discover-parking: error: {error}", file=sys.stderr)
+        return 2
+    found = discover(seg.vectors, args.max_symbols, settings_of(args), seg.names)
+    protos = prototypes(seg.vectors, seg.truth)
+    scores = {c.kappa: score(c, protos, seg.vectors, seg.truth) for c in found.candidates}
+    n = sum(len(v) for v in seg.vectors)
+    print(f"{clips}: {len(seg.names)} people, {n} steps, {len(protos)} true actions, "
+          f"psi_1..psi_{args.max_symbols} in {time.perf_counter() - started:.0f} s")
+    print_table(found, scores)
+    best = [c.kappa for c in found.best(top)]
+    print(f"the true {true_kappa} symbols among the {top} best-voted: "
+          f"{'yes' if true_kappa in best else 'no'} ({', '.join(f'psi_{k}' for k in best)})")
+    scatter(found, Path(args.out) / "discover-parking.png",
+            "generated parking-lot clips: every search node; S* as squares")
+    print(f"wrote {Path(args.out) / 'discover-parking.png'}")
+    return 0
+
+
+def run_hanoi(args: argparse.Namespace) -> int:
     import numpy as np
 
     from stare.cli.discover_report import markdown, print_table, scatter

@@ -19,7 +19,7 @@ import importlib
 #: NAME -> the module that runs ``stare experiment NAME``.
 EXPERIMENTS: dict[str, str] = {
     "colour-windows": "stare.cli.colour_windows",
-    "discover-hanoi": "stare.cli.discover_experiments",
+    **dict.fromkeys(("discover-hanoi", "discover-parking"), "stare.cli.discover_experiments"),
     **{name: "stare.cli.induction_experiments"
        for name in ("balls", "hanoi", "pruning", "speed")},
 }

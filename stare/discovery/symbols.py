@@ -94,6 +94,14 @@ class SymbolSet:
         return [self.names[i] for i in self.soft_labels(vectors).argmax(axis=1)]
 
 
+def observation_text(symbols: SymbolSet, vectors: np.ndarray) -> str:
+    """The soft labels of ``vectors`` as a `stare parse --obs` file: a header of the
+    symbol names, then one row of probabilities per segment."""
+    rows = symbols.soft_labels(vectors)
+    lines = [",".join(symbols.names)] + [",".join(f"{p:.6g}" for p in r) for r in rows]
+    return "\n".join(lines) + "\n"
+
+
 def fit_symbols(vectors: np.ndarray, labels: np.ndarray, means: np.ndarray) -> SymbolSet:
     """The symbol set of a clustering: sigma from the segments about their own means."""
     x = np.asarray(vectors, dtype=float)
