@@ -73,15 +73,15 @@ def labelled(symbols: SymbolSet, segments: Sequence[np.ndarray],
 
 
 def _learner_demos(symbols: SymbolSet, segments: Sequence[np.ndarray], names: Sequence[str],
-                   scales: np.ndarray) -> list[Demonstration]:
+                   scales: np.ndarray, offsets: Sequence[np.ndarray]) -> list[Demonstration]:
     """The learner's view of a system (module docstring): rows p(x | k) with the shared
-    ``scales`` (`SymbolSet.likelihoods`), reported symbols and confidences from the soft
-    labels."""
+    ``scales`` and per-segment ``offsets`` (`SymbolSet.likelihoods`), reported symbols and
+    confidences from the soft labels."""
     out = []
-    for seg, name in zip(segments, names, strict=True):
+    for seg, name, off in zip(segments, names, offsets, strict=True):
         soft = symbols.soft_labels(seg)
         top = soft.argmax(axis=1)
-        out.append(Demonstration(symbols.names, symbols.likelihoods(seg, scales),
+        out.append(Demonstration(symbols.names, symbols.likelihoods(seg, scales, off),
                                  tuple(symbols.names[i] for i in top),
                                  tuple(float(c) for c in soft.max(axis=1)), name))
     return out
@@ -107,9 +107,14 @@ def discover(segments: Sequence[np.ndarray], max_symbols: int,
     # one spread for every dimension and every system (module docstring)
     scales = np.full(vectors.shape[1], float(np.sqrt(vectors.var(axis=0).mean())))
     scales = np.maximum(scales, 1e-6 * (1.0 + float(np.abs(vectors).max())))
+    # per segment, its least squared distance to any symbol of any system: a factor common
+    # to every system, which keeps the rows from underflowing in many dimensions
+    least = np.min([sym.squared_distances(vectors, scales).min(axis=1)
+                    for _, sym in systems], axis=0)
+    offsets = [least[a:b] for a, b in zip(starts, starts[1:], strict=False)]
     candidates = []
     for system, symbols in systems:
-        demos = _learner_demos(symbols, parts, names, scales)
+        demos = _learner_demos(symbols, parts, names, scales, offsets)
         nodes: list[Scored] = []
         result = induce(demos, settings, visit=nodes.append)
         points = np.array([(n.model, n.data) for n in nodes])

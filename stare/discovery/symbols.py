@@ -75,19 +75,29 @@ class SymbolSet:
         p = np.maximum(p, self.floor)
         return p / p.sum(axis=1, keepdims=True)
 
-    def likelihoods(self, vectors: np.ndarray, scales: np.ndarray) -> np.ndarray:
-        """Per segment and symbol, exp(-sum_i ((x_i - m_k,i) / scales_i)^2 / 2): the
-        Gaussian likelihood of the segment under the symbol with per-dimension spread
-        ``scales``, up to a constant that does not depend on the symbols (so systems with
-        different symbols compare fairly when they share ``scales``). Each value is
-        raised to at least ``floor`` times the row's largest, as in `soft_labels`."""
+    def squared_distances(self, vectors: np.ndarray, scales: np.ndarray) -> np.ndarray:
+        """sum_i ((x_i - m_k,i) / scales_i)^2 per segment and symbol (n x k)."""
         x = np.asarray(vectors, dtype=float)
         s = np.asarray(scales, dtype=float)
         if s.shape != (self.dimension,) or not (s > 0).all():
             raise ValueError(f"scales must be {self.dimension} positive numbers")
-        z = (((x[:, None, :] - self.means[None, :, :]) / s) ** 2).sum(axis=2)
-        lik = np.exp(-0.5 * z)
-        return np.maximum(lik, self.floor * lik.max(axis=1, keepdims=True))
+        return (((x[:, None, :] - self.means[None, :, :]) / s) ** 2).sum(axis=2)
+
+    def likelihoods(self, vectors: np.ndarray, scales: np.ndarray,
+                    offsets: np.ndarray | None = None) -> np.ndarray:
+        """Per segment and symbol, exp(-(z - offset) / 2) with z the `squared_distances`:
+        the Gaussian likelihood of the segment under the symbol with per-dimension spread
+        ``scales``, up to a factor per segment (``offsets``, default 0) that does not
+        depend on the symbols, so systems compare fairly when they share ``scales`` and
+        ``offsets``; offsets at most each segment's smallest z keep every value at most
+        1 (and away from underflow in many dimensions). Each value is raised to at least
+        ``floor`` times the row's largest, as in `soft_labels`, and to at least 1e-300."""
+        z = self.squared_distances(vectors, scales)
+        if offsets is not None:
+            z = z - np.asarray(offsets, dtype=float)[:, None]
+        log_lik = -0.5 * z
+        log_lik = np.maximum(log_lik, math.log(self.floor) + log_lik.max(axis=1, keepdims=True))
+        return np.exp(np.maximum(log_lik, math.log(1e-300)))
 
     def label(self, vectors: np.ndarray) -> list[str]:
         """The nearest symbol of each segment vector."""
