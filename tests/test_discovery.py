@@ -129,6 +129,11 @@ def test_a_seeded_small_discover_run_writes_symbols_and_a_grammar_that_parse_rea
                  "--no-progress"]) == 0
     printed = capsys.readouterr().out
     assert "| kappa |" in printed and "ranked by votes: psi_2" in printed
+    # S and accuracy from the truth column: psi_1 cannot tell a from b, psi_2 can
+    rows = {line.split("|")[1].strip(): line.split("|")[-3:-1]
+            for line in printed.splitlines() if line.startswith("| ") and "kappa" not in line}
+    assert [c.strip() for c in rows["1"]] == ["0.00", "0.50"]
+    assert [c.strip() for c in rows["2"]] == ["1.00", "1.00"]
     symbols = load_symbols(out / "symbols.json")
     assert len(symbols.names) == 2
     assert symbols.label(np.array([[0.0, 0.0], [1.0, 1.0]])) == ["a", "b"]
@@ -145,3 +150,20 @@ def test_a_seeded_small_discover_run_writes_symbols_and_a_grammar_that_parse_rea
     csv.write_text("sequence,x\nd1,1\nd1,x\n")
     assert main(["discover", str(csv), "--out", str(out)]) == 2
     assert "seg.csv:3: column 'x' is not a number" in capsys.readouterr().err
+
+
+def test_simulated_hanoi_segments():
+    from stare.discovery import hanoi
+
+    train, test = hanoi.dataset(0)
+    assert [len(d.truth) for d in train] == [9, 9, 9, 21, 21, 21]
+    assert [len(d.truth) for d in test] == [45] * 3
+    assert train[0].truth == ("l", "a", "d", "l", "b", "d", "l", "c", "d")
+    assert train[0].vectors.shape == (9, 10) and (train[0].vectors >= 0).all()
+    assert np.array_equal(hanoi.dataset(0)[0][3].vectors, train[3].vectors)
+    # a lift rises, a drop falls, a transfer moves sideways over the towers it spans
+    clean = {s: hanoi.histogram(hanoi._track(s, a, b, np.random.default_rng(1)))
+             for s, a, b in (("l", 1, 1), ("d", 3, 3), ("a", 1, 2), ("c", 3, 2))}
+    assert clean["l"][6] > 0.5 and clean["d"][7] > 0.5
+    assert clean["a"][:2].sum() > 0.4 and clean["a"][3:5].sum() == 0
+    assert clean["c"][3:5].sum() > 0.4 and clean["c"][:2].sum() == 0
