@@ -21,6 +21,7 @@ EXPERIMENTS: dict[str, str] = {
     "colour-windows": "stare.cli.colour_windows",
     **{name: "stare.cli.induction_experiments"
        for name in ("balls", "hanoi", "pruning", "speed")},
+    "virat-grammars": "stare.cli.virat_grammars",
 }
 
 
