@@ -117,7 +117,8 @@ def learn_activity_grammars(clips: Sequence, step_frames: int = 15, *,
     named after it, from their action sequences (see the module docstring).
 
     ``settings``: the search's (`Settings()` by default; the action sequences are
-    certain, so the proposed and the base method agree). Block lengths are the mean uncensored run lengths over ``clips`` (`run_lengths`);
+    certain, so the proposed and the base method agree). Block lengths are the mean
+    uncensored run lengths over ``clips`` (`run_lengths`);
     ``durations`` then replaces the blocks of the terminals it has a model for by
     duration chains (`with_durations`).
     """
