@@ -3,7 +3,7 @@
 ::
 
     stare experiment virat-grammars [--train-seed 5] [--train-clips 4] [--test-seed 0]
-        [--test-clips 2] [--seconds 120] [--shipped pipelines/virat/grammars-durations]
+        [--test-clips 4] [--seconds 120] [--shipped pipelines/virat/grammars-durations]
         [--policies mmia,all] [--seeds 1] [--max-states 64] [--jobs N] [--out DIR]
 
 Generates a training and a held-out set of annotated clips (`stare synth
@@ -33,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-seed", type=non_negative_int, default=5)
     parser.add_argument("--train-clips", type=positive_int, default=4)
     parser.add_argument("--test-seed", type=non_negative_int, default=0)
-    parser.add_argument("--test-clips", type=positive_int, default=2)
+    parser.add_argument("--test-clips", type=positive_int, default=4)
     parser.add_argument("--seconds", type=positive_int, default=120,
                         help="length of every generated clip (default 120)")
     parser.add_argument("--shipped", default="pipelines/virat/grammars-durations",
