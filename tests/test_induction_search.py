@@ -117,3 +117,30 @@ def test_the_naive_grammar_is_weighted_by_confidence():
         1.0 + span_probability([0.9, 0.4]))
     base = induce([demo, from_symbols("ab", ("a", "b"))], BASE)
     assert base.naive.grammar.count("S", ("a", "b")) == 2.0
+
+
+def test_reported_rows_and_the_remove_operator():
+    demo = from_rows(np.array([[0.8, 0.3, 0.1], [0.2, 0.1, 0.6]]), ABC)
+    # the top symbol keeps its confidence, the others share the rest
+    assert demo.reported().rows == pytest.approx(np.array([[0.8, 0.1, 0.1],
+                                                           [0.2, 0.2, 0.6]]))
+    from stare.induction.candidates import neighbours
+
+    g = CountedGrammar.of([("S", ("X",), 3.0), ("S", ("a", "c"), 1.0),
+                           ("X", ("a", "b"), 3.0)])
+    removed = dict(neighbours(g, [], removals=2))
+    # the least probable rule goes first; removing S -> X leaves X unreachable
+    assert list(removed) == ["merge X into S", "remove S -> a c", "remove S -> X"]
+    assert removed["remove S -> a c"].key() == {("S", ("X",)), ("X", ("a", "b"))}
+    assert removed["remove S -> X"].key() == {("S", ("a", "c"))}
+
+
+def test_reported_likelihood_lets_a_doubtful_error_be_reinterpreted():
+    sure = [from_rows(np.array([[0.9, 0.05, 0.05], [0.05, 0.9, 0.05]] * 2), ABC)] * 4
+    doubtful = from_rows(np.array([[0.9, 0.05, 0.05], [0.05, 0.3, 0.4]] * 2), ABC)
+    settings = Settings(reported=True, removals=2)
+    best = induce([*sure, doubtful], settings).best.grammar
+    assert "c" not in {s for _, rhs, _ in best.rules for s in rhs}
+    # with one-hot rows the error needs a rule of its own
+    hard = induce([*sure, doubtful], Settings(soft=False, removals=2)).best.grammar
+    assert "c" in {s for _, rhs, _ in hard.rules for s in rhs}

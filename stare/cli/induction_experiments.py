@@ -64,6 +64,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prior-weight", type=positive_float, metavar="W",
                         help="hanoi, pruning: the weight of -log P(M) (default 2, "
                              "stare.induction.experiments.hanoi.PRIOR_WEIGHT)")
+    parser.add_argument("--reported", action="store_true",
+                        help="hanoi: the proposed method's likelihood reads each step's top "
+                             "symbol and its confidence (Settings.reported)")
+    parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
+                        help="hanoi: the proposed method also tries removing its K least "
+                             "probable rules (Settings.removals; default 0)")
     parser.add_argument("--repeats", type=positive_int, default=3,
                         help="speed: trials timed per method (default 3)")
 
@@ -118,10 +124,13 @@ def _hanoi(args) -> tuple[list[str], Path]:
 
     weight = args.prior_weight or hanoi.PRIOR_WEIGHT
     methods = {k: replace(v, prior_weight=weight) for k, v in hanoi.METHODS.items()}
+    methods["proposed"] = replace(methods["proposed"], reported=args.reported,
+                                  removals=args.removals)
     rows = hanoi.run(args.participants, seed=args.seed, methods=methods)
     scale = 75 / rows[0].tests
     lines = [f"simulated Towers of Hanoi: {args.participants} participants, seed "
-             f"{args.seed}, prior weight {weight:g}; successes of "
+             f"{args.seed}, prior weight {weight:g}, proposed: reported {args.reported}, "
+             f"removals {args.removals}; successes of "
              f"{rows[0].tests} (thesis: of 75)",
              f"{'scenario':>8s} {'method':>14s} {'success':>8s} {'thesis':>7s} "
              f"{'avg MDL':>8s} {'thesis':>7s}"]

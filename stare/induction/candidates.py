@@ -13,7 +13,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from stare.induction.demos import Demonstration, span_probability
-from stare.induction.rules import CountedGrammar, merge, replace_runs, substitute
+from stare.induction.rules import CountedGrammar, clean, merge, replace_runs, substitute
 from stare.induction.score import inner_nodes
 from stare.parsing.viterbi.search import ParseTree
 
@@ -65,11 +65,12 @@ def substring_table(trees: Sequence[ParseTree], demos: Sequence[Demonstration],
 
 
 def neighbours(grammar: CountedGrammar, table: Sequence[Entry], *, substitutes: int = 8,
-               min_frequency: float = 2.0, max_merges: int = 45
+               min_frequency: float = 2.0, max_merges: int = 45, removals: int = 0
                ) -> Iterator[tuple[str, CountedGrammar]]:
     """(description, grammar) for every candidate operator: Substitute of the best
     ``substitutes`` substrings seen at least ``min_frequency`` times (new rule scored
-    f*mu), then Merge of pairs of nonterminals (at most ``max_merges``)."""
+    f*mu), Merge of pairs of nonterminals (at most ``max_merges``), then Remove of the
+    ``removals`` least probable rules (with what that leaves useless)."""
     made = 0
     for entry in table:
         if made >= substitutes:
@@ -86,3 +87,10 @@ def neighbours(grammar: CountedGrammar, table: Sequence[Entry], *, substitutes: 
     pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
     for keep, drop in pairs[:max_merges]:
         yield f"merge {drop} into {keep}", merge(grammar, keep, drop)
+    if removals:
+        probs = grammar.probabilities()
+        ranked = sorted(grammar.rules, key=lambda r: probs[r[0], r[1]])
+        for lhs, rhs, _ in ranked[:removals]:
+            left = clean(r for r in grammar.rules if (r[0], r[1]) != (lhs, rhs))
+            if left is not None:
+                yield f"remove {lhs} -> {' '.join(rhs)}", left

@@ -40,6 +40,20 @@ class Demonstration:
         rows = from_symbols(self.symbols, self.alphabet, self.source).rows
         return Demonstration(self.alphabet, rows, self.symbols, self.confidences, self.source)
 
+    def reported(self) -> Demonstration:
+        """Rows from the reports alone: the reported symbol gets its confidence c and
+        every other terminal (1 - c) / (n - 1). What the soft-input parser reads when the
+        learner is given only the top symbol and its certainty (the thesis's Hanoi
+        learner): a reinterpretation costs log(c (n - 1) / (1 - c))."""
+        n = len(self.alphabet)
+        if n < 2:
+            return self.hard()
+        conf = np.clip(np.asarray(self.confidences, dtype=float), 1e-6, 1.0 - 1e-6)
+        rows = np.repeat(((1.0 - conf) / (n - 1))[:, None], n, axis=1)
+        index = {a: i for i, a in enumerate(self.alphabet)}
+        rows[np.arange(len(self)), [index[s] for s in self.symbols]] = conf
+        return Demonstration(self.alphabet, rows, self.symbols, self.confidences, self.source)
+
 
 def span_probability(confidences: Sequence[float]) -> float:
     """P(lambda) of eq. 4.3: the geometric mean of the symbols' confidences."""

@@ -31,7 +31,10 @@ from stare.parsing.viterbi.search import ParseTree
 @dataclass(frozen=True)
 class Settings:
     """How to search. ``weighted`` and ``soft`` off is the base method (Stolcke &
-    Omohundro's merging on the reported symbols)."""
+    Omohundro's merging on the reported symbols). ``reported``: the likelihood reads
+    `Demonstration.reported` rows (each step's top symbol and its confidence) instead of
+    the detector's rows. ``removals``: also propose removing each of that many least
+    probable rules (the demonstrations they covered are then reinterpreted)."""
 
     beam: int = 3
     depth: int = 3
@@ -45,6 +48,8 @@ class Settings:
     weighted: bool = True
     soft: bool = True
     likelihood: str = "viterbi"
+    reported: bool = False
+    removals: int = 0
 
     def __post_init__(self):
         if self.beam < 1 or self.depth < 1 or self.max_rounds < 0:
@@ -115,7 +120,9 @@ class _Evaluator:
             raise ValueError(f"the demonstrations have different alphabets ({names}): give "
                              "every observation file the same header")
         self.settings = settings
-        if not settings.soft:
+        if settings.reported:
+            demos = [d.reported() for d in demos]
+        elif not settings.soft:
             demos = [d.hard() for d in demos]
         self.demos, self.weights = _groups(demos)
         self.n_terminals = len(self.demos[0].alphabet)
@@ -191,7 +198,8 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
         for node in beam:
             for how, cand in neighbours(node.grammar, ev.table(node),
                                         substitutes=settings.substitutes,
-                                        max_merges=settings.max_merges):
+                                        max_merges=settings.max_merges,
+                                        removals=settings.removals):
                 if cand.key() in seen:
                     continue
                 seen.add(cand.key())
