@@ -199,6 +199,10 @@ def _speed(args) -> tuple[list[str], Path]:
              f"{'rounds':>7s} {'scored':>7s}"]
     lines += [f"{r.method:>9s} {r.noise:6.2f} {r.median:9.2f} {r.slowest:9.2f} "
               f"{r.rounds:7.1f} {r.scored:7.0f}" for r in rows]
+    slowest = max(r.slowest for r in rows)
+    lines.append(f"slowest run {slowest:.1f} s: "
+                 + ("under the minute of the target" if slowest < 60 else
+                    "OVER the minute of the target"))
     path = Path(args.out) / "speed.png"
     plt, fig, (ax,) = _figure(path, 1)
     labels = [f"{r.method}\n{100 * r.noise:g} %" for r in rows]
