@@ -35,6 +35,14 @@ def test_base_method_and_virat_clips(tmp_path, capsys):
                  "--activity", "delivery", "--method", "base", "--out", str(out)]) == 0
     assert "(base method) from 6 demonstration(s)" in out.read_text()
     load_grammar(out)
+    assert main(["induce", "--virat", "recordings/synthetic", "--collapse-runs",
+                 "--action-blocks", "--activity", "delivery", "--out", str(out)]) == 0
+    blocked = load_grammar(out)
+    assert "UNLOAD" in blocked.nonterminals and "SKIP" in {
+        s for r in blocked.rules_for("UNLOAD") for s in r.rhs}
+    assert main(["induce", "--virat", "recordings/synthetic", "--action-blocks",
+                 "--out", str(out)]) == 2
+    assert "--action-blocks needs --collapse-runs" in capsys.readouterr().err
 
 
 def test_bad_input_names_the_file_and_line(tmp_path, capsys):

@@ -3,8 +3,8 @@
 ::
 
     stare induce DEMO.csv|DIR [...] --out G.scfg [--method proposed|base]
-    stare induce --virat DIR [--activity NAME] [--collapse-runs] [--detector-noise R]
-                 --out G.scfg
+    stare induce --virat DIR [--activity NAME] [--collapse-runs [--action-blocks]]
+                 [--detector-noise R] --out G.scfg
                  [--beam 3] [--depth 3] [--tau 0.01] [--max-length 4] [--substitutes 8]
                  [--likelihood viterbi|inside] [--name NAME] [--no-progress]
 
@@ -15,7 +15,10 @@ passed through the simulated detector (substitution rate R, seeded by ``--seed``
 ``--method base`` is the search without uncertainty weighting on the reported symbols
 (Stolcke & Omohundro). The grammar is written as a `.scfg` file that `stare parse`,
 `stare eval` and the parser service read, with comments giving the settings and the
-description lengths of the model and of the data. Bad input exits 2 with one line.
+description lengths of the model and of the data. ``--action-blocks`` (with
+``--collapse-runs``) makes the grammar learnt over action sequences one over steps, as
+`stare eval` reads them: every terminal becomes an action block of the clips' mean run
+length (`stare.induction.virat.with_action_blocks`). Bad input exits 2 with one line.
 """
 
 from __future__ import annotations
@@ -41,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(delivery, collection, other)")
     parser.add_argument("--collapse-runs", action="store_true",
                         help="with --virat: one symbol per run of a symbol, not per step")
+    parser.add_argument("--action-blocks", action="store_true",
+                        help="with --collapse-runs: each terminal becomes an action block "
+                             "(x X | SKIP X | x | SKIP) of the clips' mean run length")
     parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
                         help="with --virat: video frames per step (default 15)")
     parser.add_argument("--detector-noise", type=non_negative, metavar="R",
@@ -113,6 +119,17 @@ def _virat_demos(args: argparse.Namespace):
                       alphabet, p.name) for p in people]
 
 
+def _with_blocks(grammar, args: argparse.Namespace):
+    import statistics
+
+    from stare.grammar.durations import run_lengths
+    from stare.induction.virat import with_action_blocks
+    from stare.loop.inputs import load_clips
+
+    runs = run_lengths(load_clips(args.virat), args.step_frames)
+    return with_action_blocks(grammar, {t: statistics.fmean(v) for t, v in runs.items()})
+
+
 def run(args: argparse.Namespace) -> int:
     """Learn a task grammar from demonstrations and write it as a .scfg file."""
     from stare.grammar.durations import grammar_text
@@ -130,6 +147,8 @@ def run(args: argparse.Namespace) -> int:
         return fail("give either observation files (DEMO ...) or --virat DIR, not both")
     if not args.virat and (args.activity or args.collapse_runs or args.detector_noise):
         return fail("--activity, --collapse-runs and --detector-noise need --virat")
+    if args.action_blocks and not args.collapse_runs:
+        return fail("--action-blocks needs --collapse-runs (a grammar over action sequences)")
     if args.detector_noise is not None and args.detector_noise > 1:
         return fail(f"--detector-noise must be at most 1, got {args.detector_noise:g}")
     if args.tau >= 1:
@@ -177,10 +196,20 @@ def run(args: argparse.Namespace) -> int:
         "weighted for the proposed method).",
     ]
     grammar = result.best.grammar.to_grammar(name)
+    if args.action_blocks:
+        grammar = _with_blocks(grammar, args)
+        header.append("Each terminal is an action block of the clips' mean run length "
+                      "(--action-blocks; the blocks have no score).")
     lines = grammar_text(grammar, header).splitlines()
     counts = iter(c for _, _, c in result.best.grammar.rules)
-    text = "\n".join(f"{line}  # score {next(counts):.3f}" if "->" in line
-                     and not line.startswith("#") else line for line in lines) + "\n"
+
+    def scored(line: str) -> str:
+        if "->" not in line or line.startswith("#"):
+            return line
+        count = next(counts, None)  # the action blocks come after the learnt rules
+        return line if count is None else f"{line}  # score {count:.3f}"
+
+    text = "\n".join(scored(line) for line in lines) + "\n"
     try:
         parse_grammar(text, name, str(out))  # what we write must read back
     except GrammarError as error:
