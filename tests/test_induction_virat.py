@@ -2,6 +2,7 @@
 
 import pytest
 
+from stare.cli.main import main
 from stare.grammar.compiled import find_geometric_blocks
 from stare.grammar.durations import fit_durations, grammar_text
 from stare.grammar.model import Grammar, Rule
@@ -40,3 +41,20 @@ def test_learnt_grammars_read_back_with_durations(tmp_path):
                     assert rule.lhs.startswith(block_name(s)), rule
     chained = [n for n in learnt["delivery"].grammar.nonterminals if n.endswith("_T")]
     assert chained, "the duration models replace the geometric blocks by chains"
+
+
+def test_virat_grammars_experiment_on_tiny_sets(tmp_path, capsys):
+    assert main(["experiment", "virat-grammars", "--shipped", str(tmp_path),
+                 "--out", str(tmp_path)]) == 2
+    assert "no .scfg grammars" in capsys.readouterr().err
+    assert main(["experiment", "virat-grammars", "--train-clips", "1", "--test-clips", "1",
+                 "--seconds", "10", "--train-seed", "3", "--jobs", "1",
+                 "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line.split()[1:] for line in out.splitlines()
+            if line.split()[:1] in (["mmia"], ["all"])}
+    assert set(rows) == {"mmia", "all"}
+    assert all(0.0 <= float(x) <= 1.0 for row in rows.values() for x in row)
+    learnt = sorted(p.name for p in (tmp_path / "virat-grammars" / "learnt").glob("*.scfg"))
+    assert learnt == ["collection.scfg", "delivery.scfg", "other.scfg"]
+    assert (tmp_path / "virat-grammars.png").stat().st_size

@@ -4,6 +4,7 @@
 
     stare experiment colour-windows [--seeds 10] [--out OUT] ...   (chapter 6, Figs. 6.1-6.2)
     stare experiment balls|hanoi|pruning|speed [--seed 0] [--out OUT] ...  (chapter 4)
+    stare experiment virat-grammars [--test-clips 4] ...  (learnt against shipped grammars)
 
 The experiments are a registry, `EXPERIMENTS`: a name and the module of ``stare.cli``
 that runs it, which has ``add_arguments(parser)`` and ``run(args) -> int`` like a

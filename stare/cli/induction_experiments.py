@@ -4,7 +4,8 @@ printed and plotted (one module for the four: they share their settings).
 ::
 
     stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
-    stare experiment hanoi   [--participants 5] [--prior-weight 2]
+    stare experiment hanoi   [--participants 5] [--prior-weight 2] [--reported]
+                             [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
                              [--prior-weight 2]
     stare experiment speed   [--repeats 3]

@@ -45,14 +45,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="out/experiments", metavar="DIR")
 
 
-def _learn(train_clips, out: Path) -> list[str]:
+def _learn(train_clips, out: Path, activities: list[str]) -> list[str]:
     from stare.grammar.durations import fit_durations, grammar_text
     from stare.grammar.reader import parse_grammar
     from stare.induction.virat import learn_activity_grammars
 
     models = fit_durations(train_clips, 15, max_steps=6, smoothing=0.5, min_runs=5,
                            tail_components=2)
-    learnt = learn_activity_grammars(train_clips, 15, durations=models)
+    learnt = learn_activity_grammars(train_clips, 15, durations=models,
+                                     activities=activities)
     out.mkdir(parents=True, exist_ok=True)
     names = ", ".join(c.name for c in train_clips)
     lines = []
@@ -92,7 +93,11 @@ def run(args: argparse.Namespace) -> int:
     make_annotation_set(root / "test", args.test_clips, seconds=args.seconds,
                         seed=args.test_seed)
     train = load_clips([str(root / "train")])
-    lines = _learn(train, root / "learnt")
+    try:  # one learnt grammar per shipped one, named alike
+        lines = _learn(train, root / "learnt", [g.stem for g in sorted(shipped.glob("*.scfg"))])
+    except ValueError as error:
+        print(f"{PROG}: error: {' '.join(str(error).split())}", file=sys.stderr)
+        return 2
     learnt_s = time.perf_counter() - started
     results = {}
     for name, grammars in (("learnt", root / "learnt"), ("shipped", shipped)):
