@@ -27,9 +27,9 @@ def test_hanoi_solution_and_detector():
     demo = hanoi.demonstrate(4, 0.5, np.random.default_rng(0))
     wrong = [s != t for s, t in zip(demo.symbols, hanoi.solution(4), strict=True)]
     assert 10 < sum(wrong) < 35
-    # an error is reported less surely than a correct symbol
+    # the thesis's confidences: N(0.85, 0.1) for a right symbol, N(0.15, 0.1) for a wrong one
     conf = np.array(demo.confidences)
-    assert conf[wrong].mean() < conf[~np.array(wrong)].mean()
+    assert 0.1 < conf[wrong].mean() < 0.25 < 0.75 < conf[~np.array(wrong)].mean() < 0.95
 
 
 def test_balls_corruption_and_a_tiny_run():

@@ -144,3 +144,14 @@ def test_reported_likelihood_lets_a_doubtful_error_be_reinterpreted():
     # with one-hot rows the error needs a rule of its own
     hard = induce([*sure, doubtful], Settings(soft=False, removals=2)).best.grammar
     assert "c" in {s for _, rhs, _ in hard.rules for s in rhs}
+
+
+def test_a_pruned_rules_demonstration_counts_for_the_rule_that_takes_it_over():
+    ab, ba = from_symbols("ab", ABC), from_symbols("ba", ABC)
+    # a c that the rows barely allow to be a b: the naive grammar's parse reads it as c
+    noisy = from_rows(np.array([[1.0, 0.0, 0.0], [0.0, 0.01, 0.9]]), ABC)
+    best = induce([ab] * 10 + [ba] * 5 + [noisy], Settings(tau=0.1, max_rounds=0)).best
+    # S -> a c (0.95 of 15.95) is pruned and its demonstration re-read as a b
+    assert best.grammar.key() == {("S", ("a", "b")), ("S", ("b", "a"))}
+    assert best.grammar.count("S", ("a", "b")) == pytest.approx(10 + math.sqrt(0.9))
+    assert best.grammar.count("S", ("b", "a")) == pytest.approx(5.0)

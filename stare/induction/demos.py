@@ -114,12 +114,13 @@ def confused_rows(truth: Sequence[str | None], reported: Sequence[str], alphabet
                   rng: np.random.Generator, *, sd: float = 0.1) -> Demonstration:
     """Simulated detector rows for ``reported`` symbols whose intended ones are ``truth``.
 
-    A correct report gets N(0.85, sd) and every other terminal N(0.15, sd) (the thesis's
-    model). At an error (``truth[t] != reported[t]``; None for an inserted step) the
-    detector is torn: the reported symbol gets N(0.6, sd), the intended one N(0.4, sd),
-    the others N(0.15, sd); the reported one stays the row's largest. All clipped to
-    [0.01, 1]. This lowers the confidence of errors, which is what the thesis's
-    uncertainty weighting relies on; the exact means at an error are this project's.
+    The thesis's model (section 4.3): a correct symbol has confidence N(0.85, sd), a
+    wrong one N(0.15, sd). A correct report therefore gets N(0.85, sd) and every other
+    terminal N(0.15, sd). At an error (``truth[t] != reported[t]``; None for an inserted
+    step) the reported symbol is a wrong one, so it gets N(0.15, sd) too, and stays the
+    row's largest (the others, the intended one included, are capped just below it):
+    the detector is unsure of the whole step, which is section 4.2.2's assumption that
+    noise lowers the certainty of the reported symbol. All clipped to [0.01, 1].
     """
     alphabet = tuple(alphabet)
     index = {a: i for i, a in enumerate(alphabet)}
@@ -128,10 +129,7 @@ def confused_rows(truth: Sequence[str | None], reported: Sequence[str], alphabet
         if want == got:
             rows[t, index[got]] = np.clip(rng.normal(0.85, sd), 0.01, 1.0)
             continue
-        rows[t, index[got]] = np.clip(rng.normal(0.6, sd), 0.01, 1.0)
-        if want is not None:
-            rows[t, index[want]] = np.clip(rng.normal(0.4, sd), 0.01, 1.0)
-        top = rows[t, index[got]] = max(rows[t, index[got]], 0.02)
+        top = rows[t, index[got]] = max(float(np.clip(rng.normal(0.15, sd), 0.01, 1.0)), 0.02)
         others = np.arange(len(alphabet)) != index[got]
         rows[t, others] = np.minimum(rows[t, others], top - 0.01)
     return from_rows(rows, alphabet, "<simulated>")

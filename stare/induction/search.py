@@ -148,7 +148,12 @@ class _Evaluator:
         if pruned is not None and pruned.key() != counted.key():
             again = parse_trees(pruned.to_grammar(), self.demos)
             if again is not None:
-                return self._finish(pruned, again, how)
+                # The demonstrations the pruned rules derived are now read through the
+                # remaining rules; counting those derivations gives their weight to the
+                # rules that took them over (section 4.3: the correct rules' probability
+                # rises once the noise rules go), not to all siblings in proportion.
+                return self._finish(recount(again, self.demos, self.weights, s.weighted),
+                                    again, how)
         return self._finish(counted, trees, how)
 
     def _finish(self, grammar: CountedGrammar, trees, how: tuple[str, ...]) -> Scored:
