@@ -4,7 +4,8 @@ printed and plotted (one module for the four: they share their settings).
 ::
 
     stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
-    stare experiment hanoi   [--participants 5] [--prior-weight 2]
+    stare experiment hanoi   [--participants 5] [--prior-weight 2] [--reported]
+                             [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
                              [--prior-weight 2]
     stare experiment speed   [--repeats 3]
@@ -64,6 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--prior-weight", type=positive_float, metavar="W",
                         help="hanoi, pruning: the weight of -log P(M) (default 2, "
                              "stare.induction.experiments.hanoi.PRIOR_WEIGHT)")
+    parser.add_argument("--reported", action="store_true",
+                        help="hanoi: the proposed method's likelihood reads each step's top "
+                             "symbol and its confidence (Settings.reported)")
+    parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
+                        help="hanoi: the proposed method also tries removing its K least "
+                             "probable rules (Settings.removals; default 0)")
     parser.add_argument("--repeats", type=positive_int, default=3,
                         help="speed: trials timed per method (default 3)")
 
@@ -118,10 +125,13 @@ def _hanoi(args) -> tuple[list[str], Path]:
 
     weight = args.prior_weight or hanoi.PRIOR_WEIGHT
     methods = {k: replace(v, prior_weight=weight) for k, v in hanoi.METHODS.items()}
+    methods["proposed"] = replace(methods["proposed"], reported=args.reported,
+                                  removals=args.removals)
     rows = hanoi.run(args.participants, seed=args.seed, methods=methods)
     scale = 75 / rows[0].tests
     lines = [f"simulated Towers of Hanoi: {args.participants} participants, seed "
-             f"{args.seed}, prior weight {weight:g}; successes of "
+             f"{args.seed}, prior weight {weight:g}, proposed: reported {args.reported}, "
+             f"removals {args.removals}; successes of "
              f"{rows[0].tests} (thesis: of 75)",
              f"{'scenario':>8s} {'method':>14s} {'success':>8s} {'thesis':>7s} "
              f"{'avg MDL':>8s} {'thesis':>7s}"]
@@ -190,6 +200,10 @@ def _speed(args) -> tuple[list[str], Path]:
              f"{'rounds':>7s} {'scored':>7s}"]
     lines += [f"{r.method:>9s} {r.noise:6.2f} {r.median:9.2f} {r.slowest:9.2f} "
               f"{r.rounds:7.1f} {r.scored:7.0f}" for r in rows]
+    slowest = max(r.slowest for r in rows)
+    lines.append(f"slowest run {slowest:.1f} s: "
+                 + ("under the minute of the target" if slowest < 60 else
+                    "OVER the minute of the target"))
     path = Path(args.out) / "speed.png"
     plt, fig, (ax,) = _figure(path, 1)
     labels = [f"{r.method}\n{100 * r.noise:g} %" for r in rows]
