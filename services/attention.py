@@ -2,8 +2,8 @@
 
 ::
 
-    python -m stare.services.attention [--policy mmia|mea|all|random|round-robin|revisit]
-        [--budget 1]
+    python -m stare.services.attention [--policy mmia|mea|all|random|round-robin|revisit|
+        mmia-thesis|mmia-wait] [--budget 1]
         [--min-mi 0] [--seed 0] [--clip-index 0] [--connect ...]
     stare service attention ...
 
@@ -18,7 +18,8 @@ from different processes, the decision waits (at most ``--belief-wait`` s, 0: ne
 each track of step ``t`` that was also in step ``t - 1`` has its belief of ``t - 1``.
 The random policy's seed is derived from ``--seed`` and ``--clip-index`` as
 `stare.evaluation.annotations` does. A ``StepTracks`` with ``start`` starts a new stream
-(`stare.loop.base.StepClock`, as in the parser).
+(`stare.loop.base.StepClock`, as in the parser). ``mmia-thesis`` ranks the thesis's MI
+estimate, which the parser must compute (``--information thesis`` on the parser service).
 """
 
 from __future__ import annotations
@@ -38,8 +39,9 @@ from stare.services.runtime.shell import Service, ServiceConfig, config_or_exit,
 log = logging.getLogger("stare.services.attention")
 
 NAME = "attention"
-# = stare.attention.policies.POLICIES
-POLICIES = ("mmia", "mea", "all", "random", "round-robin", "revisit")
+# = stare.attention.policies.KNOWN_POLICIES (tests/test_eval_zenoh.py checks it)
+POLICIES = ("mmia", "mea", "all", "random", "round-robin", "revisit", "mmia-thesis",
+            "mmia-wait")
 
 
 @dataclass(frozen=True, kw_only=True)

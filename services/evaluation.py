@@ -133,6 +133,7 @@ def _pipeline(camera: str, annotations: str, clip_index: int, grammars: str, pol
               seed: int, *, budget: int, min_mi: float, step_frames: int, prune: float,
               max_states: int | None, confusion: str, detector: Mapping[str, float],
               timeout: float, observation: str = "soft"):
+    from stare.attention.policies import make_policy
     from stare.services.pipeline import Node, Pipeline
 
     source = {"annotations": annotations, "clip_index": clip_index, "step_frames": step_frames,
@@ -146,7 +147,7 @@ def _pipeline(camera: str, annotations: str, clip_index: int, grammars: str, pol
     parser = {"grammars": grammars, "shard": "0/1", "prune": float(prune),
               "max_states": max_states, "confusion": confusion, "observation": observation,
               "substitution_rate": float(detector["substitution_rate"]), "viterbi": False,
-              "step_timeout": timeout / 2}
+              "step_timeout": timeout / 2, "information": make_policy(policy).information}
     return Pipeline((Node("annotations", "annotations", source),
                      Node("attention", "attention", attention),
                      Node("simdetector", "simdetector", simdetector),

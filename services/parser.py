@@ -4,6 +4,7 @@
 
     python -m stare.services.parser --grammars DIR [--shard I/N] [--prune 1e-12]
         [--max-states N] [--confusion detector|identity] [--observation soft|report]
+        [--information exact|thesis]
         [--connect ...]
     stare service parser ...
 
@@ -76,6 +77,9 @@ class ParserConfig(ServiceConfig):
         "soft", "how detector outputs update the beliefs: soft (as likelihoods, the thesis) "
                 "or report (the top score as a report, its confusion row as the likelihood)",
         choices=("soft", "report"))
+    information: str = setting(
+        "exact", "the beliefs' expected entropy and MI: exact, or the thesis's estimate "
+                 "(what --policy mmia-thesis ranks by)", choices=("exact", "thesis"))
     viterbi: bool = setting(True, "Viterbi parse of each ended track")
     step_timeout: float = setting(
         5.0, "seconds after a step's tracks to finish it without the missing observations "
@@ -124,7 +128,8 @@ class ParserShell:
         c = self.config
         return ParserHandler(self.compiled, self.alphabet, c.camera, self.shard, self.n_shards,
                              prune=c.prune, max_states=c.max_states, confusion=self.confusion,
-                             observation=c.observation, viterbi=c.viterbi)
+                             observation=c.observation, viterbi=c.viterbi,
+                             information=c.information)
 
     def _reset(self) -> None:
         self.tracks: dict[int, tuple[StepTracks, float]] = {}  # step -> (msg, arrival)

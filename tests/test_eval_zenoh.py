@@ -57,12 +57,21 @@ def test_the_same_report_through_the_services(clip_dir):
     assert [t["final_posterior"] for t in mmia] != [t["final_posterior"] for t in rand]
 
 
+def test_the_attention_service_knows_every_registered_policy():
+    from stare.attention.policies import KNOWN_POLICIES
+    from stare.services.attention import POLICIES as SERVICE_POLICIES
+
+    assert SERVICE_POLICIES == tuple(KNOWN_POLICIES)
+
+
 def test_stare_eval_via_zenoh_writes_the_same_report(clip_dir, tmp_path):
+    """The stateful policies, mmia-thesis (the parser service's --information thesis) and
+    mmia-wait (new tracks after the scored ones)."""
     from stare.cli.main import main
 
     common = ["eval", "--annotations", str(clip_dir), "--grammars", str(GRAMMARS),
-              "--policies", "round-robin,revisit", "--seeds", "1", "--no-progress",
-              "--observation", "report"]  # through the parser service's --observation
+              "--policies", "round-robin,revisit,mmia-thesis,mmia-wait", "--seeds", "1",
+              "--no-progress", "--observation", "report"]  # the parser service's --observation
     assert main([*common, "--out", str(tmp_path / "in")]) == 0
     assert main([*common, "--out", str(tmp_path / "zenoh"), "--via-zenoh"]) == 0
     assert_same(json.loads((tmp_path / "in" / "report.json").read_text()),

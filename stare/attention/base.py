@@ -178,6 +178,9 @@ class Policy:
     tag: str = ""
     uses_min_mi: bool = False
     ignores_budget: bool = False
+    #: False: new tracks get only the budget the scored candidates leave, when there are
+    #: any (`stare.attention.wait`); True: they are observed first.
+    new_first: bool = True
     #: How the beliefs it reads compute their expected entropy and MI
     #: (`stare.belief.thesis.INFORMATION_MODELS`).
     information: str = "exact"
@@ -206,13 +209,15 @@ class Policy:
         self._seen(new, items)
         if self.ignores_budget:
             budget = len(new) + len(items)
-        first = new[:budget]
+        first = new[:budget] if self.new_first or not items else []
         left = budget - len(first)
         eligible, skipped = items, []
         if self.uses_min_mi:
             eligible = [c for c in items if c.mutual_information_bits >= min_mi]
             skipped = [c.track_id for c in items if c.mutual_information_bits < min_mi]
         scores, picked = self._pick(eligible, left, step)
+        if not self.new_first and items:
+            picked = [*picked, *new[:left - len(picked)]]
         # Candidates that were skipped still get a score row (they were rated).
         if skipped:
             rated = {s.track_id for s in scores}
@@ -220,7 +225,7 @@ class Policy:
             scores = sorted([*scores, *extra], key=lambda s: s.track_id)
         # below-min-mi: min_mi left budget unused (not merely: some track was below it).
         tags = _tags(
-            NEW_TRACK if first else None,
+            NEW_TRACK if first or set(new) & set(picked) else None,
             self.tag if picked else None,
             BELOW_MIN_MI if skipped and len(picked) < left else None,
             NO_CANDIDATES if not new and not items else None,
