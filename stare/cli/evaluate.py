@@ -156,9 +156,13 @@ def run(args: argparse.Namespace) -> int:
     thesis_only = [f for f, on in (("--score thesis", args.score != "sentence"),
                                    ("--activities", args.activities),
                                    ("mmia-thesis", "mmia-thesis" in policies)) if on]
+    if args.via_zenoh and not args.recording:
+        # The parser service computes the thesis's MI (--information), not its score.
+        thesis_only = [f for f in thesis_only if f != "mmia-thesis"]
     if thesis_only and (args.clips or args.pipeline or args.recording or args.via_zenoh):
-        print(f"{PROG}: error: {thesis_only[0]} runs in process on --annotations only (not "
-              "--clips, --recording or --via-zenoh)", file=sys.stderr)
+        print(f"{PROG}: error: {thesis_only[0]} runs on --annotations only, in process (and "
+              "mmia-thesis also with --via-zenoh), not --clips or --recording",
+              file=sys.stderr)
         return 2
     if args.clips or args.pipeline:
         return run_pixels(args, policies)
