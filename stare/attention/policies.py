@@ -63,7 +63,8 @@ fixed order, from ``new-track``, the policy's own tag (``max-mi``,
 
 Further policies register by name with `register_policy` and are left out of the
 default comparisons (`POLICIES`): ``mmia-thesis`` (`stare.attention.thesis`), MMIA on the
-thesis's own MI estimate. `KNOWN_POLICIES` lists every name.
+thesis's own MI estimate, and ``mmia-wait`` (`stare.attention.wait`), MMIA whose new tracks
+get only the budget the scored tracks leave. `KNOWN_POLICIES` lists every name.
 
 Use `make_policy(name, seed=...)` to get a policy object whose
 ``select(...)`` is called once per step, or the one-shot `choose(...)`.

@@ -3,23 +3,20 @@
 Every other policy observes a track that has no belief yet (its first step) before
 anything else (`stare.attention.base.Policy`'s new-track rule). The thesis's MMIA does
 not say what to do with such a track: it has no posterior, so no MI to rank. Observing it
-first spends a look blind, at the moment a person appears (getting out of a car, walking
-in), which is rarely when their activity shows; on the generated 273-track set a new
-track appears about every 3.5 steps, so with budget 1 more than a quarter of the looks
-went there, and the looks a short track needs while it loads or unloads were taken by
-others' first steps.
+first spends a look blind, at the moment a person appears; on the generated 273-track set
+a new track appears about every 3.5 steps, so with budget 1 more than a quarter of the
+looks go there.
 
 Here a new track gets only the budget that the scored candidates leave (none with budget
 1 while any track has a belief; after them in `Choice.chosen_ids`). From its next step it
 has a belief, stepped once with a missing observation, and competes by its MI like every
-other track: the learnt durations then say when its discriminative action is due, and the
-look goes there. The scored candidates are ranked exactly as ``mmia`` ranks them (thesis
-eq. 6.12, no phase weight), so the two policies differ only in when a new track's first
-look is spent. With no scored candidate (the first step of a clip) the new tracks are
-observed first as usual.
+other track. The scored candidates are ranked exactly as ``mmia`` ranks them (thesis eq.
+6.12, no phase weight), so the two policies differ only in when a new track's first look
+is spent. With no scored candidate (the first step of a clip) the new tracks are observed
+first as usual.
 
-What else was measured on the development set (docs/attention.md): ``revisit``'s age
-index with and without the wait, at two weights (all below this).
+Measured (docs/attention.md): above MMIA on the development set and the demo clip, below
+it within a seed's spread on the 273-track set; so a candidate, not a replacement.
 """
 
 from __future__ import annotations

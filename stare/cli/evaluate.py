@@ -43,8 +43,9 @@ The thesis's protocol (section 6.3): ``--score thesis`` scores each track by its
 log-likelihood per observation and only the tracks of the grammars' activities (ROC drawn
 as Fig. 6.4: one panel, one curve per policy), ``--activities delivery,collection`` keeps
 only those grammars of the directory, and the policy ``mmia-thesis`` is the thesis's MI
-estimate; the three run in process (``--annotations``), not with ``--recording``,
-``--via-zenoh`` or ``--clips``.
+estimate; the three run in process (``--annotations``), not with ``--recording`` or
+``--clips``, and only ``mmia-thesis`` with ``--via-zenoh`` (the parser service's
+``--information thesis``).
 
 It prints the table of means and the run time, with a tqdm progress bar on
 stderr (after a line saying how many runs and steps on how many processes; the bar's
@@ -160,9 +161,8 @@ def run(args: argparse.Namespace) -> int:
         # The parser service computes the thesis's MI (--information), not its score.
         thesis_only = [f for f in thesis_only if f != "mmia-thesis"]
     if thesis_only and (args.clips or args.pipeline or args.recording or args.via_zenoh):
-        print(f"{PROG}: error: {thesis_only[0]} runs on --annotations only, in process (and "
-              "mmia-thesis also with --via-zenoh), not --clips or --recording",
-              file=sys.stderr)
+        print(f"{PROG}: error: {thesis_only[0]} runs in process on --annotations only (not "
+              "--clips, --recording or --via-zenoh)", file=sys.stderr)
         return 2
     if args.clips or args.pipeline:
         return run_pixels(args, policies)
