@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stare.belief import ActivityBelief as Belief
+from stare.belief.shared import step_shared
 from stare.belief.thesis import INFORMATION_MODELS, with_information
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
@@ -200,15 +201,18 @@ class ParserHandler:
             state = self._tracks.pop(track_id, None)
             if state is not None:
                 out.append(self._ended(track_id, state, now))
+        states = [self._tracks[track_id] for track_id in live]
+        behind = [state for track_id, state in zip(live, states, strict=True) if track_id in known]
+        for _ in range(missed):  # the lost steps, as missing observations
+            step_shared([state.belief for state in behind], [None] * len(behind))
+        for state in behind:
+            state.n_steps += missed
+        liks = [observations.pop(track_id, None) for track_id in live]
+        # Tracks in the same state with the same observation (most unobserved ones) are
+        # stepped once (stare.belief.shared).
+        stepped = step_shared([state.belief for state in states], liks, self._information)
         beliefs = []
-        for track_id in live:
-            state = self._tracks[track_id]
-            if track_id in known:
-                for _ in range(missed):
-                    state.belief.step(None)
-                state.n_steps += missed
-            lik = observations.pop(track_id, None)
-            s = with_information(state.belief, state.belief.step(lik), self.information)
+        for track_id, state, lik, s in zip(live, states, liks, stepped, strict=True):
             state.n_steps += 1
             state.n_observed += lik is not None
             state.last_step = step
@@ -224,6 +228,9 @@ class ParserHandler:
         self.counters.published += len(out)
         self.counters.last_step = step
         return out
+
+    def _information(self, belief: Belief, state):
+        return with_information(belief, state, self.information)
 
     def _belief_message(self, track_id, step, s, state: _TrackState, now) -> ActivityBelief:
         next_symbol = [min(1.0, max(0.0, float(p))) for p in s.next_symbol]

@@ -75,11 +75,31 @@ _INITIAL: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, Chart]] = (
 
 
 def _initial_chart(g: CompiledGrammar, prune: float, max_states: int | None) -> Chart:
-    charts = _INITIAL.setdefault(g, {})
-    chart = charts.get((prune, max_states))
-    if chart is None:
-        chart = charts[prune, max_states] = initial_chart(g, prune, max_states)
-    return chart
+    return _missing_chain(g, prune, max_states)[0]
+
+
+# A track nobody has looked at yet reads only missing observations, so its chart after k
+# steps depends on k alone: every such track of a grammar and beam walks one shared chain
+# (chain[k] = the chart after k missing observations), computed once, however many tracks
+# and whenever they started. In a loop with far more tracks than observations per step
+# most tracks are such tracks. The chain is cut at _CHAIN_CAP charts to bound its memory
+# (later charts share the chain's buffers, so a chart costs its own column's arrays only).
+_CHAIN_CAP = 1024
+_MISSING: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, list[Chart]]] = (
+    weakref.WeakKeyDictionary())
+# Viterbi parses of all-missing inputs by length, per grammar and beam (the same for every
+# never-observed track that ends after n steps); the most recent _VITERBI_CAP lengths.
+_VITERBI_CAP = 64
+_MISSING_VITERBI: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, object]] = (
+    weakref.WeakKeyDictionary())
+
+
+def _missing_chain(g: CompiledGrammar, prune: float, max_states: int | None) -> list[Chart]:
+    chains = _MISSING.setdefault(g, {})
+    chain = chains.get((prune, max_states))
+    if chain is None:
+        chain = chains[prune, max_states] = [initial_chart(g, prune, max_states)]
+    return chain
 
 
 class EarleyParser:
@@ -140,6 +160,9 @@ class EarleyParser:
         self._history = new_buffer(np.zeros(0), self._g.n_terminals, float)
         self._n_history = 0
         self._chart = _initial_chart(self._g, self.prune, self.max_states)
+        # Steps taken so far while every one was a missing observation (None after the
+        # first real one): the chart is then _missing_chain()[_n_missing] while that exists.
+        self._n_missing: int | None = 0
 
     # ------------------------------------------------------------------ API
     @property
@@ -186,8 +209,32 @@ class EarleyParser:
         if self.keep_history:
             self._history = append(self._history, self._n_history, lik.reshape(1, -1))
             self._n_history += 1
+        k = self._n_missing
+        if likelihoods is None and k is not None:
+            self._n_missing = k + 1
+            if k < _CHAIN_CAP:
+                chain = _missing_chain(self._g, self.prune, self.max_states)
+                if k + 1 == len(chain):
+                    chain.append(advance(self._g, chain[k], lik, self.prune, self.max_states))
+                self._chart = chain[k + 1]
+                return self._chart.log_total
+        else:
+            self._n_missing = None
         self._chart = advance(self._g, self._chart, lik, self.prune, self.max_states)
         return self._chart.log_total
+
+    def state_key(self) -> tuple:
+        """Equal for two parsers whose futures are the same: the same chart and the same
+        observations so far (charts and buffers compare by identity, and the key holds
+        them, so it stays valid after the parsers move on). Two such parsers stepped alike
+        stay alike, so one can be stepped and the other given a `fork` of it
+        (`stare.belief.shared`)."""
+        if not self.keep_history or self._n_missing == self._n_history:
+            history: object = None  # no rows, or every row a missing observation's ones
+        else:
+            history = self._history  # its rows below _n_history never change (store.py)
+        return (id(self._g), self.prune, self.max_states, self.keep_history, self._chart,
+                history, self._n_history)
 
     def next_symbol_distribution(self) -> tuple[np.ndarray, float]:
         """P(next terminal = a | observations), over the alphabet, and P(the string ends here).
@@ -240,9 +287,21 @@ class EarleyParser:
                                "keep_history=True")
         from stare.parsing.viterbi.search import viterbi_parse
 
-        obs = self._history.data[: self._n_history].copy()
-        return viterbi_parse(self._g.grammar, self._g.alphabet, obs,
-                             prune=self.prune, max_states=self.max_states)
+        n = self._n_history
+        missing = self._n_missing == n
+        if missing:
+            cache = _MISSING_VITERBI.setdefault(self._g, {})
+            key = (self.prune, self.max_states, n)
+            if key in cache:
+                return cache[key]
+        obs = self._history.data[:n].copy()
+        result = viterbi_parse(self._g.grammar, self._g.alphabet, obs,
+                               prune=self.prune, max_states=self.max_states)
+        if missing:
+            if len(cache) >= _VITERBI_CAP:
+                del cache[next(iter(cache))]
+            cache[key] = result
+        return result
 
     # ------------------------------------------------------------ internals
     def _check(self, likelihoods) -> np.ndarray:
