@@ -84,7 +84,7 @@ def _initial_chart(g: CompiledGrammar, prune: float, max_states: int | None) -> 
 # and whenever they started. In a loop with far more tracks than observations per step
 # most tracks are such tracks. The chain is cut at _CHAIN_CAP charts to bound its memory
 # (later charts share the chain's buffers, so a chart costs its own column's arrays only).
-_CHAIN_CAP = 1024
+_CHAIN_CAP = 256
 _MISSING: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, list[Chart]]] = (
     weakref.WeakKeyDictionary())
 # Viterbi parses of all-missing inputs by length, per grammar and beam (the same for every
