@@ -75,6 +75,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
+from stare.attention.base import AttentionError
 from stare.attention.policies import Candidate, Policy, make_policy
 
 # The shared pieces and the parser live in sibling modules; this module stays the entry point.
@@ -276,6 +277,9 @@ class AttentionHandler:
         # no tracks changes no policy's state).
         self.policy.select({}, budget, min_mi=min_mi)
         self._beliefs: dict[int, ActivityBelief] = {}
+        # Each belief's Candidate, made as the belief arrives rather than in the decision,
+        # which waits for the step's last belief (None: a bad one; the decision says why).
+        self._candidates: dict[int, Candidate | None] = {}
         self._tracks: dict[int, StepTracks] = {}
         self._ended: set[int] = set()
         self.counters = _Counters()
@@ -288,6 +292,7 @@ class AttentionHandler:
             del self._tracks[old]
         for track_id in msg.ended_track_ids:
             self._beliefs.pop(track_id, None)
+            self._candidates.pop(track_id, None)
             self._ended.add(track_id)
         live = {t.track_id for t in msg.tracks}
         self._ended -= live  # a track id that is live again may get beliefs again
@@ -301,6 +306,10 @@ class AttentionHandler:
             self.counters.dropped += 1
             return []
         self._beliefs[msg.track_id] = msg
+        try:
+            self._candidates[msg.track_id] = Candidate.of(msg.track_id, msg)
+        except AttentionError:
+            self._candidates[msg.track_id] = None
         return []
 
     def decide(self, step: int) -> AttentionDecision:
@@ -309,7 +318,8 @@ class AttentionHandler:
         if msg is None:
             raise HandlerError(f"decide({step}) before the StepTracks of step {step}")
         live = [t.track_id for t in msg.tracks]
-        candidates = {i: Candidate.of(i, self._beliefs[i]) for i in live if i in self._beliefs}
+        candidates = {i: self._candidates[i] or Candidate.of(i, self._beliefs[i])
+                      for i in live if i in self._beliefs}
         new = [i for i in live if i not in self._beliefs]
         choice = self.policy.select(candidates, self.budget, min_mi=self.min_mi, step=step,
                                     new_track_ids=new)
