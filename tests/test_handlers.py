@@ -335,3 +335,24 @@ def test_camera_id_for():
     assert camera_id_for("toy clip/2") == "toy_clip_2"
     assert camera_id_for("...") == "camera"
     assert len(camera_id_for("x" * 100)) == 64
+
+
+def test_attention_bad_belief_is_refused_at_the_decision():
+    # The candidate is made as the belief arrives; a bad one still fails the decision,
+    # naming the track, as before.
+    import pytest
+
+    from stare.attention.base import AttentionError
+    from stare.loop.handlers import AttentionHandler
+    from stare.schemas.messages import ActivityBelief, StepTracks, TrackBox
+
+    handler = AttentionHandler("mmia", 1, camera_id="c", clock=lambda: 0)
+    handler.on_belief(ActivityBelief(
+        camera_id="c", step=0, track_id=3, t_ns=0, grammars=["g"], posterior=[1.0],
+        prefix_log_likelihood=[0.0], entropy_bits=1.0, expected_entropy_bits=0.5,
+        mutual_information_bits=float("nan"), terminals=["a"], next_symbol=[1.0],
+        observed=False))
+    handler.on_tracks(StepTracks(camera_id="c", step=1, t_ns=0, frame_start=0, frame_end=15,
+                                 tracks=[TrackBox(track_id=3, bbox_xywh_px=(0, 0, 1, 1))]))
+    with pytest.raises(AttentionError, match="track 3"):
+        handler.decide(1)
