@@ -18,9 +18,11 @@ The reference is the parse with the widest beam that fits in time: exact
 parsing (prune = 0) takes over ten minutes on the 1,000-step Delivery
 input with the thesis Delivery grammar (its open boundaries grow with the
 input), so the reference is ``prune = 1e-30`` (docs/parser.md quotes its own
-distance from the exact parse where that was measured). On 10,000 steps
-only capped beams keep a bounded time per step; the reference there is the
-largest cap. A setting still running after ``budget`` seconds (per grammar)
+distance from the exact parse where that was measured). On 10,000 steps the
+reference is the default beam (within 5e-9 nats of exact on the 1,000 steps).
+Peak states: the largest number of states in a column, summed over the
+grammars, over the whole run and over its last tenth (a beam that bounds the
+chart keeps the second flat). A setting still running after ``budget`` seconds (per grammar)
 stops, and is compared on the steps it reached (marked ``*``).
 """
 
@@ -35,7 +37,7 @@ from stare.grammar.compiled import CompiledGrammar
 from stare.parsing.earley import EarleyParser
 
 CASES = ("beam-1k", "beam-10k")
-#: (label, prune, max_states) per case; the first is the reference.
+#: (label, prune, max_states[, group_prune]) per case; the first is the reference.
 SETTINGS = {
     "beam-1k": [("prune=1e-30 (reference)", 1e-30, None),
                 ("prune=1e-12 (default)", 1e-12, None),
@@ -43,11 +45,14 @@ SETTINGS = {
                 ("prune=1e-6", 1e-6, None),
                 ("max_states=16", 1e-12, 16),
                 ("max_states=64", 1e-12, 64),
-                ("max_states=256", 1e-12, 256)],
-    "beam-10k": [("max_states=256 (reference)", 1e-12, 256),
+                ("max_states=256", 1e-12, 256),
+                ("group_prune=1e-6", 1e-12, None, 1e-6),
+                ("group_prune=1e-5", 1e-12, None, 1e-5)],
+    "beam-10k": [("prune=1e-12 (default, reference)", 1e-12, None),
+                 ("group_prune=1e-6", 1e-12, None, 1e-6),
+                 ("group_prune=1e-5", 1e-12, None, 1e-5),
                  ("max_states=16", 1e-12, 16),
-                 ("max_states=64", 1e-12, 64),
-                 ("prune=1e-12 (default)", 1e-12, None)],
+                 ("max_states=64", 1e-12, 64)],
 }
 
 
@@ -59,19 +64,22 @@ def select(filters) -> list[str]:
 
 
 def _parse(compiled: CompiledGrammar, obs: np.ndarray, prune: float, max_states,
-           deadline: float) -> tuple[np.ndarray, np.ndarray]:
-    """Prefix log-likelihoods and step times, stopping after ``deadline``."""
-    parser = EarleyParser(compiled, prune=prune, max_states=max_states, keep_history=False)
-    logl, times = [], []
+           deadline: float, group_prune: float = 0.0
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Prefix log-likelihoods, step times and states per step, stopping after ``deadline``."""
+    parser = EarleyParser(compiled, prune=prune, max_states=max_states, keep_history=False,
+                          group_prune=group_prune)
+    logl, times, states = [], [], []
     clock = time.perf_counter
     for row in obs:
         t0 = clock()
         logl.append(parser.step(row))
         t1 = clock()
         times.append(t1 - t0)
+        states.append(parser.n_states)
         if t1 > deadline:
             break
-    return np.array(logl), np.array(times)
+    return np.array(logl), np.array(times), np.array(states)
 
 
 def _posterior(logl: np.ndarray) -> np.ndarray:
@@ -86,18 +94,19 @@ def measure(case: str, grammars: dict[str, Callable], alphabet, obs: np.ndarray,
     replaces the case's list of (label, prune, max_states), reference first)."""
     compiled = {name: CompiledGrammar(make(), alphabet) for name, make in grammars.items()}
     runs = []
-    for label, prune, cap in settings or SETTINGS[case]:
+    for label, prune, cap, *group in settings or SETTINGS[case]:
         started = time.perf_counter()
-        per = [_parse(c, obs, prune, cap, time.perf_counter() + budget)
+        per = [_parse(c, obs, prune, cap, time.perf_counter() + budget, *group)
                for c in compiled.values()]
-        steps = min(len(logl) for logl, _ in per)
-        logl = np.array([lg[:steps] for lg, _ in per])
-        times = np.sum([t[:steps] for _, t in per], axis=0)
-        runs.append((label, prune, cap, logl, times))
+        steps = min(len(logl) for logl, _, _ in per)
+        logl = np.array([lg[:steps] for lg, _, _ in per])
+        times = np.sum([t[:steps] for _, t, _ in per], axis=0)
+        states = np.sum([s[:steps] for _, _, s in per], axis=0)
+        runs.append((label, prune, cap, logl, times, states))
         note(f"{label}: {steps:,} steps, {time.perf_counter() - started:.1f} s")
-    _, _, _, ref, _ = runs[0]
+    ref = runs[0][3]
     rows = []
-    for label, prune, cap, logl, times in runs:
+    for label, prune, cap, logl, times, states in runs:
         n = min(ref.shape[1], logl.shape[1])
         r, g = ref[:, :n], logl[:, :n]
         post_r, post_g = _posterior(r), _posterior(g)
@@ -113,6 +122,8 @@ def measure(case: str, grammars: dict[str, Callable], alphabet, obs: np.ndarray,
             "us_per_step": 1e6 * float(times.mean()),
             "us_start": 1e6 * float(np.median(times[lo:lo + w])),
             "us_end": 1e6 * float(np.median(times[-w:])),
+            "peak_states": int(states.max()),
+            "peak_states_last_tenth": int(states[-max(1, len(states) // 10):].max()),
         })
     return rows
 
@@ -120,14 +131,15 @@ def measure(case: str, grammars: dict[str, Callable], alphabet, obs: np.ndarray,
 def format_rows(rows: list[dict]) -> list[str]:
     """The table lines for the beam cases."""
     head = ["case", "beam", "steps", "max |d posterior|", "max |d log-lik|", "same best",
-            "µs/step", "µs@start", "µs@end"]
+            "µs/step", "µs@start", "µs@end", "peak states", "last tenth"]
     table = [head]
     for r in rows:
         table.append([r["case"], r["setting"],
                       f"{r['steps']:,}" + ("*" if r["steps"] < r["planned_steps"] else ""),
                       f"{r['max_posterior_error']:.2g}", f"{r['max_loglik_error']:.2g}",
                       "yes" if r["same_best"] else "NO", f"{r['us_per_step']:,.0f}",
-                      f"{r['us_start']:,.0f}", f"{r['us_end']:,.0f}"])
+                      f"{r['us_start']:,.0f}", f"{r['us_end']:,.0f}",
+                      f"{r['peak_states']:,}", f"{r['peak_states_last_tenth']:,}"])
     widths = [max(len(row[i]) for row in table) for i in range(len(head))]
     lines = ["Beam error against the case's reference (first row), three thesis grammars on "
              "the noisy Delivery input;", "times summed over the grammars (µs@start: steps "

@@ -124,11 +124,13 @@ def test_beam_case_plumbing(bench):
     from benchmarks import beam_error
     from benchmarks.bench_parser import VIRAT_ALPHABET, _virat, delivery_input
 
-    settings = [("ref", 0.0, None), ("wide", 1e-12, None), ("one", 1e-3, 1)]
+    settings = [("ref", 0.0, None), ("wide", 1e-12, None), ("one", 1e-3, 1),
+                ("group", 1e-12, None, 0.5)]
     rows = beam_error.measure("beam-1k", {"delivery": _virat("delivery"), "other": _virat("other")},
                               VIRAT_ALPHABET, delivery_input(16), 60.0, lambda _: None,
                               settings=settings)
-    assert [r["setting"] for r in rows] == ["ref", "wide", "one"]
+    assert [r["setting"] for r in rows] == ["ref", "wide", "one", "group"]
+    assert rows[3]["peak_states"] <= rows[1]["peak_states"]
     assert rows[0]["max_posterior_error"] == 0 and rows[0]["same_best"]
     assert all(r["steps"] == 16 and r["us_end"] > 0 for r in rows)
     # A beam of one origin per dotted rule loses mass: its error shows.

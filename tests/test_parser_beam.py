@@ -77,3 +77,19 @@ def test_the_beam_keeps_a_hypothesis_that_wins_later():
     assert math.isfinite(beam.prefix_log_likelihood)
     assert beam.sentence_log_likelihood() == pytest.approx(exact.sentence_log_likelihood(),
                                                            rel=1e-12)
+
+
+def test_group_prune_bounds_members_by_their_own_groups_best():
+    from stare.parsing.beam import beam_masks
+
+    # Two dotted rules: rule 0's members span 1 .. 1e-9 of its best, rule 1 holds one
+    # state far below the column's best (kept: its group's best).
+    d = np.array([0, 0, 0, 0, 1])
+    a = np.array([1.0, 1e-3, 1e-7, 1e-9, 1e-20])
+    b_b = np.array([0, 0, 0])
+    b_log_a = np.log(np.array([1e-2, 1e-5, 1e-10]))
+    keep, b_keep = beam_masks(d, a, b_b, b_log_a, 2, 1, 1e-12, None)
+    assert keep is None and b_keep is None  # all within 1e-12 of the column's best
+    keep, b_keep = beam_masks(d, a, b_b, b_log_a, 2, 1, 1e-12, None, group_prune=1e-6)
+    assert keep.tolist() == [True, True, False, False, True]
+    assert b_keep.tolist() == [True, True, False]

@@ -23,6 +23,14 @@ keeps the best boundary of every structurally different hypothesis alive;
 what is dropped are boundaries that are both far below the column's best
 and not the best of their own group.
 
+``group_prune`` (default 0: off) bounds the groups themselves: a member is then
+kept only if it is also at least ``group_prune`` times its own group's best (the
+group's best always stays). On a long uninformative stretch a group can hold
+one member per step, each within ``prune`` of the column's best (in the thesis
+Delivery grammar's long wander: "a one-step action read as noise, then a new
+wander" can start at any step for about 10 nats), and only a bound relative to
+the hypothesis's own best thins them without touching other hypotheses.
+
 ``max_states`` then keeps at most that many members (the most probable) per
 group. Open blocks are compared in the log domain (their forward
 probability is held as a log), so a block far below the column's best, even
@@ -37,8 +45,8 @@ import numpy as np
 
 
 def beam_masks(d: np.ndarray, a: np.ndarray, b_b: np.ndarray, b_log_a: np.ndarray,
-               n_dots: int, n_blocks: int, prune: float, max_states: int | None
-               ) -> tuple[np.ndarray | None, np.ndarray | None]:
+               n_dots: int, n_blocks: int, prune: float, max_states: int | None,
+               group_prune: float = 0.0) -> tuple[np.ndarray | None, np.ndarray | None]:
     """Masks of the states and open blocks the beam keeps (None where it keeps them all).
 
     States are given by dotted rule ``d`` and forward probability ``a``;
@@ -50,18 +58,27 @@ def beam_masks(d: np.ndarray, a: np.ndarray, b_b: np.ndarray, b_log_a: np.ndarra
     log_top = max(math.log(a_top) if a_top > 0.0 else -math.inf,
                   float(b_log_a.max()) if len(b_log_a) else -math.inf)
     floor = log_top + math.log(prune) if prune > 0.0 else -math.inf
-    keep = _kept(d, a, n_dots, math.exp(floor), 0.0, max_states)
-    b_keep = _kept(b_b, b_log_a, n_blocks, floor, -math.inf, max_states)
+    keep = _kept(d, a, n_dots, math.exp(floor), 0.0, max_states, group_prune)
+    log_group = math.log(group_prune) if group_prune > 0.0 else 0.0
+    b_keep = _kept(b_b, b_log_a, n_blocks, floor, -math.inf, max_states, log_group, log=True)
     return keep, b_keep
 
 
 def _kept(group: np.ndarray, value: np.ndarray, n_groups: int, floor: float, zero: float,
-          max_states: int | None) -> np.ndarray | None:
-    """Members above ``floor`` or best of their group (and above ``zero``), capped per group."""
+          max_states: int | None, group_floor: float, log: bool = False) -> np.ndarray | None:
+    """Members above ``floor`` or best of their group (and above ``zero``), capped per group;
+    with a ``group_floor`` (a factor, or with ``log`` a log factor; 0 is off) also at least
+    that times their group's best."""
     if not len(value):
         return None
     keep = value > floor
-    if not keep.all():
+    if group_floor and len(value) > 1:
+        best = np.full(n_groups, zero)
+        np.maximum.at(best, group, value)
+        top = best[group]
+        keep &= value >= (top + group_floor if log else top * group_floor)
+        keep |= (value == top) & (value > zero)
+    elif not keep.all():
         best = np.full(n_groups, zero)
         np.maximum.at(best, group, value)
         keep |= (value == best[group]) & (value > zero)

@@ -32,14 +32,16 @@ from stare.parsing.store import (
 __all__ = ["Chart", "advance", "collect", "dead_chart", "initial_chart"]
 
 
-def initial_chart(g: CompiledGrammar, prune: float, max_states: int | None) -> Chart:
+def initial_chart(g: CompiledGrammar, prune: float, max_states: int | None,
+                  group_prune: float = 0.0) -> Chart:
     """Column 0: the dummy state "-> . S" (alpha 1) and everything it predicts."""
     seed = np.zeros(g.n_nonterminals)
     seed[g.start] = 1.0
     base = empty_chart(g)
     empty = (EMPTY_I, EMPTY_I, EMPTY_F, EMPTY_F)
     return _finish(g, base, *empty, base.b_b, base.b_k, base.b_la, base.b_lp, base.b_m,
-                   end=0.0, log_scale=0.0, prune=prune, max_states=max_states, seed=seed)
+                   end=0.0, log_scale=0.0, prune=prune, max_states=max_states, seed=seed,
+                   group_prune=group_prune)
 
 
 def dead_chart(g: CompiledGrammar, c: Chart) -> Chart:
@@ -48,7 +50,7 @@ def dead_chart(g: CompiledGrammar, c: Chart) -> Chart:
 
 
 def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
-            max_states: int | None) -> Chart:
+            max_states: int | None, group_prune: float = 0.0) -> Chart:
     """The chart after reading one likelihood vector (scan, complete, predict, prune)."""
     if not math.isfinite(c.log_scale):
         return c.replace(steps=c.steps + 1)
@@ -120,7 +122,7 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     else:
         err = c.log_err + ((log_mass - total) + c.log_scale)
     out = _finish(g, c, k, d, a, gam, b_b, b_k, c.b_la, b_lp, b_m, end=end,
-                  log_scale=total, prune=prune, max_states=max_states)
+                  log_scale=total, prune=prune, max_states=max_states, group_prune=group_prune)
     out.log_err = err
     return out
 
@@ -197,7 +199,7 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
 
 
 def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_m, *, end,
-            log_scale, prune, max_states, seed=None) -> Chart:
+            log_scale, prune, max_states, seed=None, group_prune=0.0) -> Chart:
     """Predict, prune and store a new column built from its states and open blocks."""
     pos = c.n_live
     n = g.n_nonterminals
@@ -228,7 +230,8 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
     else:
         b_a = b_log_a = EMPTY_F
     # Beam (stare.parsing.beam): the column's best, and the best of each group.
-    keep, b_keep = beam_masks(d, a, b_b, b_log_a, g.n_dots, g.n_blocks, prune, max_states)
+    keep, b_keep = beam_masks(d, a, b_b, b_log_a, g.n_dots, g.n_blocks, prune, max_states,
+                              group_prune)
     if keep is not None:
         k, d, a, gam = k[keep], d[keep], a[keep], gam[keep]
     if b_keep is not None:

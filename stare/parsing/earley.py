@@ -47,7 +47,8 @@ and can win again later, however unlikely it is now. With ``max_states`` at
 most that many origins are kept per dotted rule (and per block) in each
 column. Several origins of one dotted rule are alternative boundaries of
 the same hypothesis, so the cap thins boundaries and never drops a
-hypothesis outright. Dropping states only removes derivations, so the
+hypothesis outright. ``group_prune`` (off by default) also drops origins
+far below their own dotted rule's best. Dropping states only removes derivations, so the
 prefix likelihood becomes a lower bound; tests/test_parser_pruning.py and
 ``stare bench parser --case beam-1k`` measure the error against exact
 parsing (docs/parser.md quotes them).
@@ -67,15 +68,13 @@ from stare.parsing.chart import Chart, advance, initial_chart
 from stare.parsing.lengths import log_surv
 from stare.parsing.store import append, new_buffer
 
+
 # Column 0 depends only on the grammar and the beam, so every parser of a grammar starts
 # from one shared chart (charts are immutable snapshots, shared the way forks share them);
 # a loop opening hundreds of tracks then builds it once per grammar, not once per track.
-_INITIAL: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, Chart]] = (
-    weakref.WeakKeyDictionary())
-
-
-def _initial_chart(g: CompiledGrammar, prune: float, max_states: int | None) -> Chart:
-    return _missing_chain(g, prune, max_states)[0]
+# It is the first chart of the missing-observation chain below.
+def _initial_chart(g: CompiledGrammar, beam: tuple) -> Chart:
+    return _missing_chain(g, beam)[0]
 
 
 # A track nobody has looked at yet reads only missing observations, so its chart after k
@@ -94,11 +93,12 @@ _MISSING_VITERBI: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, object]
     weakref.WeakKeyDictionary())
 
 
-def _missing_chain(g: CompiledGrammar, prune: float, max_states: int | None) -> list[Chart]:
+def _missing_chain(g: CompiledGrammar, beam: tuple) -> list[Chart]:
+    """The shared chain of grammar ``g`` under ``beam`` = (prune, max_states, group_prune)."""
     chains = _MISSING.setdefault(g, {})
-    chain = chains.get((prune, max_states))
+    chain = chains.get(beam)
     if chain is None:
-        chain = chains[prune, max_states] = [initial_chart(g, prune, max_states)]
+        chain = chains[beam] = [initial_chart(g, *beam)]
     return chain
 
 
@@ -119,6 +119,10 @@ class EarleyParser:
     max_states:
         Optional cap: in each column keep at most this many origins (the most
         probable) per dotted rule and per block. None keeps all.
+    group_prune:
+        Optional bound relative to a hypothesis's own best (`stare.parsing.beam`):
+        also drop states below ``group_prune`` times the best of their dotted rule
+        (block). 0 (default) is off.
     keep_history:
         Keep the observations so that :meth:`viterbi` can run at the end.
 
@@ -139,6 +143,7 @@ class EarleyParser:
         prune: float = 1e-12,
         max_states: int | None = None,
         keep_history: bool = True,
+        group_prune: float = 0.0,
     ):
         if isinstance(grammar, CompiledGrammar):
             if alphabet is not None and tuple(alphabet) != grammar.alphabet:
@@ -152,14 +157,18 @@ class EarleyParser:
             raise ValueError(f"prune must be in [0, 1), got {prune!r}")
         if max_states is not None and max_states < 1:
             raise ValueError(f"max_states must be a positive integer, got {max_states!r}")
+        if not (0.0 <= group_prune < 1.0) or not math.isfinite(group_prune):
+            raise ValueError(f"group_prune must be in [0, 1), got {group_prune!r}")
         self.prune = float(prune)
         self.max_states = max_states
+        self.group_prune = float(group_prune)
+        self._beam = (self.prune, self.max_states, self.group_prune)
         self.keep_history = keep_history
         # The observations as rows of a buffer shared with forks (stare.parsing.store):
         # 8 bytes per terminal and step, and a fork copies nothing.
         self._history = new_buffer(np.zeros(0), self._g.n_terminals, float)
         self._n_history = 0
-        self._chart = _initial_chart(self._g, self.prune, self.max_states)
+        self._chart = _initial_chart(self._g, self._beam)
         # Steps taken so far while every one was a missing observation (None after the
         # first real one): the chart is then _missing_chain()[_n_missing] while that exists.
         self._n_missing: int | None = 0
@@ -213,14 +222,14 @@ class EarleyParser:
         if likelihoods is None and k is not None:
             self._n_missing = k + 1
             if k < _CHAIN_CAP:
-                chain = _missing_chain(self._g, self.prune, self.max_states)
+                chain = _missing_chain(self._g, self._beam)
                 if k + 1 == len(chain):
-                    chain.append(advance(self._g, chain[k], lik, self.prune, self.max_states))
+                    chain.append(advance(self._g, chain[k], lik, *self._beam))
                 self._chart = chain[k + 1]
                 return self._chart.log_total
         else:
             self._n_missing = None
-        self._chart = advance(self._g, self._chart, lik, self.prune, self.max_states)
+        self._chart = advance(self._g, self._chart, lik, *self._beam)
         return self._chart.log_total
 
     def state_key(self) -> tuple:
@@ -233,8 +242,8 @@ class EarleyParser:
             history: object = None  # no rows, or every row a missing observation's ones
         else:
             history = self._history  # its rows below _n_history never change (store.py)
-        return (id(self._g), self.prune, self.max_states, self.keep_history, self._chart,
-                history, self._n_history)
+        return (id(self._g), self._beam, self.keep_history, self._chart, history,
+                self._n_history)
 
     def next_symbol_distribution(self) -> tuple[np.ndarray, float]:
         """P(next terminal = a | observations), over the alphabet, and P(the string ends here).
