@@ -83,7 +83,7 @@ def _initial_chart(g: CompiledGrammar, beam: tuple) -> Chart:
 # and whenever they started. In a loop with far more tracks than observations per step
 # most tracks are such tracks. The chain is cut at _CHAIN_CAP charts to bound its memory
 # (later charts share the chain's buffers, so a chart costs its own column's arrays only).
-_CHAIN_CAP = 256
+_CHAIN_CAP = 64
 _MISSING: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, list[Chart]]] = (
     weakref.WeakKeyDictionary())
 # Viterbi parses of all-missing inputs by length, per grammar and beam (the same for every
