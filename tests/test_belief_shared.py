@@ -73,3 +73,16 @@ def test_never_observed_parsers_share_one_chain():
     early.step([0.9, 0.2, 0.1])
     late.step(None)
     assert late._chart is not early._chart and late.state_key() != early.state_key()
+
+
+def test_past_the_chain_parsers_step_on_their_own(monkeypatch):
+    from stare.parsing import earley
+
+    monkeypatch.setattr(earley, "_CHAIN_CAP", 3)
+    g = COMPILED[0]
+    chained, ones = EarleyParser(g, prune=1e-9), EarleyParser(g, prune=1e-9)
+    for _ in range(6):
+        assert chained.step(None) == ones.step(np.ones(len(ALPHABET)))
+    assert earley._missing_chain(g, chained._beam)[3] is not chained._chart
+    ev, ov = chained.viterbi(), ones.viterbi()
+    assert (ev.log_probability, ev.symbols) == (ov.log_probability, ov.symbols)
