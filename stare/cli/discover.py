@@ -3,12 +3,15 @@
 ::
 
     stare discover SEGMENTS.csv|SEGMENTS.npz --out DIR [--max-symbols 8] [--best 3]
-    stare discover --clips DIR [--step-frames 15] [--save-segments FILE.npz] --out DIR
+    stare discover --clips DIR [--step-frames 15] [--descriptor crops|motion]
+                   [--save-segments FILE.npz] --out DIR
                    [--beam 3] [--depth 3] [--max-rounds 200] [--prior-weight 1]
 
 SEGMENTS holds one vector per segment with a demonstration id (`stare.discovery.segments`
 describes both formats), or with ``--clips`` computed from video (`stare.cli.discover_clips`:
-one segment per step of each annotated person, the mean of its crops' descriptors).
+one segment per step of each annotated person: ``--descriptor crops``, the mean of its
+crops' descriptors, or ``motion``, its box's motion relative to the nearest vehicle and
+its crops' change, `stare.discovery.motion`).
 Candidate systems psi_1..psi_K are cut from a Ward tree of the
 vectors, a grammar is learnt for each (chapter 4's search), every node's (-log P(M),
 -log P(D|M)) is recorded, and the systems are ranked by their votes in the Pareto set.
@@ -46,6 +49,15 @@ def add_learner_arguments(parser: argparse.ArgumentParser, max_symbols: int = 8)
                         help="weight of -log P(M) in the search (default 1)")
 
 
+def add_descriptor_argument(parser: argparse.ArgumentParser) -> None:
+    from stare.cli.discover_clips import DESCRIPTORS
+
+    parser.add_argument("--descriptor", choices=DESCRIPTORS, default="crops",
+                        help="with clips: the segment vector, the mean crop descriptor "
+                             "(crops, default) or the box's motion relative to the nearest "
+                             "vehicle and the crops' change (motion; docs/discovery.md)")
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("segments", metavar="SEGMENTS", nargs="?",
                         help="segment vectors: a .csv with a 'sequence' column or a .npz "
@@ -56,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "descriptors")
     parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
                         help="with --clips: video frames per step (default 15)")
+    add_descriptor_argument(parser)
     parser.add_argument("--save-segments", metavar="FILE.npz",
                         help="with --clips: also write the segments computed (.npz)")
     parser.add_argument("--out", required=True, metavar="DIR",
@@ -93,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             from stare.cli.discover_clips import clip_segments
             from stare.discovery.segments import write_npz
 
-            seg = clip_segments(args.clips, args.step_frames)
+            seg = clip_segments(args.clips, args.step_frames, args.descriptor)
             if args.save_segments:
                 write_npz(args.save_segments, seg)
     except (OSError, ValueError) as error:

@@ -9,6 +9,13 @@ optical-flow histograms and the signed mean flow), and a step's segment vector i
 mean of its crops' descriptors. Each person is a demonstration; its steps' true symbols
 (from the annotations) are kept as ``truth``, which discovery never reads. Steps where
 the person is not in view are left out.
+
+``descriptor`` chooses the segment vector: ``crops`` (the mean of the step's crop
+descriptors, 401 numbers) or ``motion`` (`stare.discovery.motion.step_motion`: the
+person's box and its motion relative to the nearest annotated vehicle, and the crops'
+change within the step: the 6 of its values in `stare.discovery.motion.KEPT`,
+standardised per dimension over all segments). The vehicles are the clip's annotated
+cars and vehicles at the end of each step, as a scene map would give them.
 """
 
 from __future__ import annotations
@@ -17,10 +24,44 @@ from pathlib import Path
 
 import numpy as np
 
+DESCRIPTORS = ("crops", "motion")
 
-def clip_segments(clips: str | Path, step_frames: int = 15):
+
+def _vehicles(clip, frame_start: int, frame_end: int) -> list:
+    from stare.virat.records import ObjectType
+
+    boxes = []
+    for kind in (ObjectType.CAR, ObjectType.VEHICLE):
+        for track in clip.tracks(kind).values():
+            found = track.last_in(frame_start, frame_end)
+            if found is not None:
+                boxes.append(found[1])
+    return boxes
+
+
+def _motion_rows(clip, features, config) -> dict:
+    """(track, step) -> the step's `step_motion` vector, for every described step."""
+    from stare.discovery.motion import step_motion
+
+    rows, last = {}, {}
+    for msg in features.steps:
+        vehicles = _vehicles(clip, msg.frame_start, msg.frame_end)
+        for t in msg.tracks:
+            key = (t.track_id, msg.step)
+            previous = last.get(t.track_id)
+            before = previous[1] if previous and previous[0] == msg.step - 1 else None
+            last[t.track_id] = (msg.step, t.bbox_xywh_px)
+            d = features.descriptors.get(key)
+            if d is not None and len(d):
+                rows[key] = step_motion(t.bbox_xywh_px, before, vehicles, d, config)
+    return rows
+
+
+def clip_segments(clips: str | Path, step_frames: int = 15, descriptor: str = "crops"):
     """The `stare.discovery.segments.Segments` of every clip in ``clips`` (a directory or
-    a clip prefix: ``PREFIX.mp4`` beside its VIRAT annotation files)."""
+    a clip prefix: ``PREFIX.mp4`` beside its VIRAT annotation files), described by
+    ``descriptor`` (one of `DESCRIPTORS`, module docstring)."""
+    from stare.discovery.motion import KEPT, MOTION_NAMES, standardise
     from stare.discovery.segments import Segments
     from stare.evaluation.pixel_features import PixelSettings, extract_clip
     from stare.loop.base import camera_id_for
@@ -28,19 +69,24 @@ def clip_segments(clips: str | Path, step_frames: int = 15):
     from stare.vision.detectors.dataset import clip_video
     from stare.vision.features import FeatureConfig
 
-    settings = PixelSettings(step_frames=step_frames)
+    if descriptor not in DESCRIPTORS:
+        raise ValueError(f"unknown descriptor {descriptor!r}: use one of "
+                         f"{', '.join(DESCRIPTORS)}")
+    settings, config = PixelSettings(step_frames=step_frames), FeatureConfig()
     names, vectors, truth = [], [], []
     for clip in load_clips([str(clips)]):
         if clip.files is None:
             raise ValueError(f"clip {clip.name!r} has no files: give a directory of clips")
-        features = extract_clip(clip, clip_video(clip.files.prefix), FeatureConfig(),
+        features = extract_clip(clip, clip_video(clip.files.prefix), config,
                                 settings, "groundtruth", camera_id=camera_id_for(clip.name))
+        motion = _motion_rows(clip, features, config) if descriptor == "motion" else None
         per_track: dict[int, list[tuple[int, np.ndarray, str]]] = {}
         for (track, step), d in features.descriptors.items():
             symbol = features.truth.get((track, step))
             if symbol is None or len(d) == 0:
                 continue
-            per_track.setdefault(track, []).append((step, d.mean(axis=0), symbol))
+            vector = d.mean(axis=0) if motion is None else motion[(track, step)]
+            per_track.setdefault(track, []).append((step, vector, symbol))
         for track, rows in sorted(per_track.items()):
             rows.sort(key=lambda r: r[0])
             names.append(f"{clip.name}/{track}")
@@ -48,5 +94,8 @@ def clip_segments(clips: str | Path, step_frames: int = 15):
             truth.append(tuple(r[2] for r in rows))
     if not names:
         raise ValueError(f"{clips}: no annotated person in view in any clip")
+    if descriptor == "motion":
+        kept = [MOTION_NAMES.index(n) for n in KEPT]
+        return Segments(names, standardise([v[:, kept] for v in vectors]), truth, KEPT)
     dim = vectors[0].shape[1]
     return Segments(names, vectors, truth, tuple(f"d{i}" for i in range(dim)))

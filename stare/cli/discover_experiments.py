@@ -5,14 +5,16 @@ project's generated parking-lot clips.
 ::
 
     stare experiment discover-hanoi [--seeds 10] [--max-symbols 8] [--out OUT] ...
-    stare experiment discover-parking [--clips DIR | --seconds 30 --seed 3] [--out OUT] ...
+    stare experiment discover-parking [--clips DIR | --seconds 30 --seed 3]
+                                      [--descriptor crops|motion] [--out OUT] ...
 
 ``discover-parking`` renders one clip with `stare synth` (or reads ``--clips DIR``), takes
-one segment per step of each annotated person from the crop descriptors
-(`stare.cli.discover_clips`), discovers psi_1..psi_K and prints Fig. 5.5's table with the
-success rate and per-step accuracy of parsing each person's steps; the clips' 7
-annotated actions are the truth, and it says whether psi_7 is among the three
-best-voted. It writes ``OUT/discover-parking.png`` (Fig. 5.4).
+one segment per step of each annotated person (``--descriptor``: the crop descriptors or
+the box's motion, `stare.cli.discover_clips`), prints the purity of each Ward cut (the
+fraction of steps whose cluster's commonest action is their own), discovers psi_1..psi_K
+and prints Fig. 5.5's table with the success rate and per-step accuracy of parsing each
+person's steps; the clips' 7 annotated actions are the truth, and it says whether psi_7
+is among the three best-voted. It writes ``OUT/discover-parking.png`` (Fig. 5.4).
 
 Per seed: six demonstrations (2 and 3 disks, three times each; `stare.discovery.hanoi`),
 psi_1..psi_K discovered and voted, and each system's grammar parses the input
@@ -34,15 +36,15 @@ import time
 from pathlib import Path
 
 from stare.cli.args import non_negative_int, positive_int
-from stare.cli.discover import add_learner_arguments, settings_of
+from stare.cli.discover import add_descriptor_argument, add_learner_arguments, settings_of
 
 #: Fig. 5.5, Towers of Hanoi: kappa -> (votes, success rate).
 THESIS_HANOI = {1: (2, 0.00), 2: (6, 0.00), 3: (15, 0.00), 4: (8, 0.00), 5: (13, 0.92),
                 6: (9, 0.50), 7: (0, 0.92), 8: (0, 0.67)}
 SUMMARIES = {"discover-hanoi": "symbol discovery on simulated Towers of Hanoi (section 5.3, "
                                "Fig. 5.5): votes and parsing success per kappa",
-             "discover-parking": "symbol discovery on generated parking-lot clips (crop "
-                                 "descriptors per step): votes and parsing per kappa"}
+             "discover-parking": "symbol discovery on generated parking-lot clips (crop or "
+                                 "motion descriptors per step): votes and parsing per kappa"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -54,6 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="discover-parking: length of the clip rendered (default 30)")
     parser.add_argument("--seed", type=non_negative_int, default=3,
                         help="discover-parking: the rendered clip's seed (default 3)")
+    add_descriptor_argument(parser)
     parser.add_argument("--out", default="out/experiments", metavar="DIR",
                         help="where the report and the plot go (default out/experiments)")
     add_learner_arguments(parser)
@@ -80,6 +83,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_parking(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from stare.cli.discover_clips import clip_segments
     from stare.cli.discover_report import print_table, scatter
     from stare.cli.main import main
@@ -96,10 +101,17 @@ def run_parking(args: argparse.Namespace) -> int:
             return status
     started = time.perf_counter()
     try:
-        seg = clip_segments(clips)
+        seg = clip_segments(clips, descriptor=args.descriptor)
     except (OSError, ValueError) as error:
         print(f"stare experiment discover-parking: error: {error}", file=sys.stderr)
         return 2
+    from stare.discovery.clustering import candidate_systems
+    from stare.discovery.evaluate import purity
+
+    flat = [s for ts in seg.truth for s in ts]
+    cuts = candidate_systems(np.concatenate(seg.vectors), args.max_symbols)
+    print(f"{args.descriptor} descriptors ({seg.vectors[0].shape[1]} values), purity per "
+          f"kappa: " + ", ".join(f"{c.kappa}: {purity(c.labels, flat):.2f}" for c in cuts))
     found = discover(seg.vectors, args.max_symbols, settings_of(args), seg.names)
     protos = prototypes(seg.vectors, seg.truth)
     scores = {c.kappa: score(c, protos, seg.vectors, seg.truth) for c in found.candidates}

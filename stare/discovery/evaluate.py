@@ -58,3 +58,16 @@ def score(candidate: Candidate, protos: dict[str, np.ndarray],
         right += sum(g == w for g, w in zip(got, want, strict=False))
         total += len(want)
     return Score(wins, len(tests), right / total if total else 0.0)
+
+
+def purity(labels: Sequence[int], truth: Sequence[str]) -> float:
+    """The fraction of segments whose cluster's commonest true action is their own (1 for
+    clusters that each hold one action; the commonest action's share for one cluster)."""
+    labels, truth = np.asarray(labels), np.asarray(truth)
+    if len(labels) != len(truth):
+        raise ValueError(f"{len(labels)} labels for {len(truth)} true symbols")
+    right = 0
+    for k in np.unique(labels):
+        _, counts = np.unique(truth[labels == k], return_counts=True)
+        right += int(counts.max())
+    return right / len(labels) if len(labels) else 0.0
