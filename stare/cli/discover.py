@@ -3,15 +3,15 @@
 ::
 
     stare discover SEGMENTS.csv|SEGMENTS.npz --out DIR [--max-symbols 8] [--best 3]
-    stare discover --clips DIR [--step-frames 15] [--descriptor crops|motion]
+    stare discover --clips DIR [--step-frames 15] [--descriptor motion|crops]
                    [--save-segments FILE.npz] --out DIR
                    [--beam 3] [--depth 3] [--max-rounds 200] [--prior-weight 1]
 
 SEGMENTS holds one vector per segment with a demonstration id (`stare.discovery.segments`
 describes both formats), or with ``--clips`` computed from video (`stare.cli.discover_clips`:
-one segment per step of each annotated person: ``--descriptor crops``, the mean of its
-crops' descriptors, or ``motion``, its box's motion relative to the nearest vehicle and
-its crops' change, `stare.discovery.motion`).
+one segment per step of each annotated person: ``--descriptor motion`` (default), its
+box's motion relative to the nearest vehicle and its crops' change
+(`stare.discovery.motion`), or ``crops``, the mean of its crops' descriptors).
 Candidate systems psi_1..psi_K are cut from a Ward tree of the
 vectors, a grammar is learnt for each (chapter 4's search), every node's (-log P(M),
 -log P(D|M)) is recorded, and the systems are ranked by their votes in the Pareto set.
@@ -52,10 +52,12 @@ def add_learner_arguments(parser: argparse.ArgumentParser, max_symbols: int = 8)
 def add_descriptor_argument(parser: argparse.ArgumentParser) -> None:
     from stare.cli.discover_clips import DESCRIPTORS
 
-    parser.add_argument("--descriptor", choices=DESCRIPTORS, default="crops",
-                        help="with clips: the segment vector, the mean crop descriptor "
-                             "(crops, default) or the box's motion relative to the nearest "
-                             "vehicle and the crops' change (motion; docs/discovery.md)")
+    # motion by default: its Ward cuts are purer and its parses more accurate on the
+    # generated parking lot (docs/discovery.md has both runs)
+    parser.add_argument("--descriptor", choices=DESCRIPTORS, default="motion",
+                        help="with clips: the segment vector, the box's motion relative to "
+                             "the nearest vehicle and the crops' change (motion, default) or "
+                             "the mean crop descriptor (crops; docs/discovery.md)")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

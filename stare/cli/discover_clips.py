@@ -1,20 +1,18 @@
 """Segment vectors from video clips for `stare discover --clips` and `stare experiment
-discover-parking`: one segment per step of each annotated person, described by the
-project's own crop descriptors.
+discover-parking`: one segment per step of each annotated person.
 
 Each clip's video is read once (`stare.evaluation.pixel_features.extract_clip`, the
-ground-truth tracks: the annotated persons' boxes, held through gaps), the ePTZ crops of
-every person at every step are described (`stare.vision.features.CropFeatures`: HOG,
-optical-flow histograms and the signed mean flow), and a step's segment vector is the
-mean of its crops' descriptors. Each person is a demonstration; its steps' true symbols
+ground-truth tracks: the annotated persons' boxes, held through gaps) and the ePTZ crops
+of every person at every step are described (`stare.vision.features.CropFeatures`: HOG,
+optical-flow histograms and the signed mean flow). Each person is a demonstration; its steps' true symbols
 (from the annotations) are kept as ``truth``, which discovery never reads. Steps where
 the person is not in view are left out.
 
-``descriptor`` chooses the segment vector: ``crops`` (the mean of the step's crop
-descriptors, 401 numbers) or ``motion`` (`stare.discovery.motion.step_motion`: the
-person's box and its motion relative to the nearest annotated vehicle, and the crops'
-change within the step: the 6 of its values in `stare.discovery.motion.KEPT`,
-standardised per dimension over all segments). The vehicles are the clip's annotated
+``descriptor`` chooses a step's segment vector: ``motion`` (the default;
+`stare.discovery.motion.step_motion`: the person's box and its motion relative to the
+nearest annotated vehicle, and the crops' change within the step: the 6 of its values in
+`stare.discovery.motion.KEPT`, standardised per dimension over all segments) or
+``crops`` (the mean of the step's crop descriptors, 401 numbers). The vehicles are the clip's annotated
 cars and vehicles at the end of each step, as a scene map would give them.
 """
 
@@ -57,7 +55,8 @@ def _motion_rows(clip, features, config) -> dict:
     return rows
 
 
-def clip_segments(clips: str | Path, step_frames: int = 15, descriptor: str = "crops"):
+def clip_segments(clips: str | Path, step_frames: int = 15,
+                  descriptor: str = "motion"):
     """The `stare.discovery.segments.Segments` of every clip in ``clips`` (a directory or
     a clip prefix: ``PREFIX.mp4`` beside its VIRAT annotation files), described by
     ``descriptor`` (one of `DESCRIPTORS`, module docstring)."""

@@ -6,12 +6,12 @@ project's generated parking-lot clips.
 
     stare experiment discover-hanoi [--seeds 10] [--max-symbols 8] [--out OUT] ...
     stare experiment discover-parking [--clips DIR | --seconds 30 --seed 3]
-                                      [--descriptor crops|motion] [--out OUT] ...
+                                      [--descriptor motion|crops] [--out OUT] ...
 
 ``discover-parking`` renders one clip with `stare synth` (or reads ``--clips DIR``), takes
-one segment per step of each annotated person (``--descriptor``: the crop descriptors or
-the box's motion, `stare.cli.discover_clips`), prints the purity of each Ward cut (the
-fraction of steps whose cluster's commonest action is their own), discovers psi_1..psi_K
+one segment per step of each annotated person (``--descriptor``: the box's motion, default,
+or the crop descriptors; `stare.cli.discover_clips`), prints the purity of each Ward
+cut (the fraction of steps whose cluster's commonest action is their own), discovers psi_1..psi_K
 and prints Fig. 5.5's table with the success rate and per-step accuracy of parsing each
 person's steps; the clips' 7 annotated actions are the truth, and it says whether psi_7
 is among the three best-voted. It writes ``OUT/discover-parking.png`` (Fig. 5.4).
