@@ -4,16 +4,17 @@ discover-parking`: one segment per step of each annotated person.
 Each clip's video is read once (`stare.evaluation.pixel_features.extract_clip`, the
 ground-truth tracks: the annotated persons' boxes, held through gaps) and the ePTZ crops
 of every person at every step are described (`stare.vision.features.CropFeatures`: HOG,
-optical-flow histograms and the signed mean flow). Each person is a demonstration; its steps' true symbols
-(from the annotations) are kept as ``truth``, which discovery never reads. Steps where
-the person is not in view are left out.
+optical-flow histograms and the signed mean flow). Each person is a demonstration; its
+steps' true symbols (from the annotations) are kept as ``truth``, which discovery never
+reads. Steps where the person is not in view are left out.
 
 ``descriptor`` chooses a step's segment vector: ``motion`` (the default;
 `stare.discovery.motion.step_motion`: the person's box and its motion relative to the
 nearest annotated vehicle, and the crops' change within the step: the 6 of its values in
 `stare.discovery.motion.KEPT`, standardised per dimension over all segments) or
-``crops`` (the mean of the step's crop descriptors, 401 numbers). The vehicles are the clip's annotated
-cars and vehicles at the end of each step, as a scene map would give them.
+``crops`` (the mean of the step's crop descriptors, 401 numbers). The vehicles are the
+clip's annotated cars and vehicles at the end of each step, as a scene map would give
+them.
 """
 
 from __future__ import annotations
