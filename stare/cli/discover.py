@@ -66,8 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "with 'vectors' and 'sequence'")
     parser.add_argument("--clips", metavar="DIR",
                         help="instead: clips (PREFIX.mp4 beside VIRAT annotations), one "
-                             "segment per step of each annotated person, from the crop "
-                             "descriptors")
+                             "segment per step of each annotated person (--descriptor)")
     parser.add_argument("--step-frames", type=positive_int, default=15, metavar="F",
                         help="with --clips: video frames per step (default 15)")
     add_descriptor_argument(parser)
