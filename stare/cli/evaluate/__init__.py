@@ -52,17 +52,34 @@ stderr (after a line saying how many runs and steps on how many processes; the b
 time left is the ETA). ``--jobs N`` runs the policy x seed x clip runs in N processes
 (default: every core; `stare.evaluation.parallel`, the same report as one). Bad input
 prints one ``stare eval: error: ...`` line and exits with status 2.
+
+This package's ``__init__`` holds the options and the in-process runs; the evaluation from
+pixels is `stare.cli.evaluate.pixels`, the files written and lines printed
+`stare.cli.evaluate.report`, the thesis's protocol `stare.cli.evaluate.thesis`.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
 from stare.cli.args import non_negative, positive_int
+from stare.cli.evaluate.pixels import run_pixels
+from stare.cli.evaluate.report import calls_saved, plot_roc, timing_line, write_report
+
+__all__ = [
+    "PROG",
+    "add_arguments",
+    "calls_saved",
+    "plot_roc",
+    "run",
+    "run_pixels",
+    "show_annotation_issues",
+    "timing_line",
+    "write_report",
+]
 
 PROG = "stare eval"
 
@@ -231,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
     grammars = args.grammars
     try:
         if args.activities:
-            from stare.cli.eval_thesis import chosen_grammars
+            from stare.cli.evaluate.thesis import chosen_grammars
 
             grammars = chosen_grammars(args.grammars, args.activities)
         show_annotation_issues(args.annotations)
@@ -255,14 +272,6 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def timing_line(timing: dict[str, float]) -> str:
-    """Each policy's mean CPU µs per attention decision, and its ratio to mmia's."""
-    base = timing.get("mmia")
-    parts = [f"{p} {us:,.0f}" + (f" (x{us / base:.2f})" if base else "")
-             for p, us in timing.items()]
-    return "decision cost, CPU µs per step (not in report.json): " + ", ".join(parts)
-
-
 def show_annotation_issues(annotations) -> None:
     """Print the clips' annotation issues to stderr, a count and the first few (numbers
     from damaged files are numbers all the same: say so before them); `InputError` for a
@@ -273,144 +282,3 @@ def show_annotation_issues(annotations) -> None:
     for clip in load_clips(annotations):
         for line in issue_lines(clip.issues):
             print(f"{PROG}: warning: {clip.name}: {line}", file=sys.stderr)
-
-
-def write_report(report: dict, out: Path, elapsed: float, *tables: str) -> None:
-    """``OUT/report.json`` and ``OUT/roc.png``; print ``tables``, the calls saved, where."""
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(
-        json.dumps(report, sort_keys=True, indent=1, allow_nan=False) + "\n")
-    if report["settings"].get("score") == "thesis":
-        from stare.cli.eval_thesis import plot_roc_thesis
-
-        plot_roc_thesis(report, out / "roc.png")
-    else:
-        plot_roc(report, out / "roc.png")
-    for table in tables:
-        print(table)
-    saved = calls_saved(report)
-    if saved:
-        print(saved)
-    print(f"wrote {out / 'report.json'} and {out / 'roc.png'} in {elapsed:.1f} s")
-
-
-def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
-    """``stare eval --clips DIR [--pipeline FILE]``: `stare.evaluation.pixels.evaluate_pixels`."""
-    from stare.evaluation.pixel_features import PixelSettings
-    from stare.evaluation.pixels import evaluate_pixels, format_cpu
-    from stare.evaluation.scores import format_table
-    from stare.grammar.model import GrammarError
-    from stare.loop.inputs import InputError
-    from stare.services.pipeline import pixel_settings
-    from stare.vision.detectors import ModelError
-
-    def fail(message: str) -> int:
-        print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
-        return 2
-
-    if not args.clips:
-        return fail("--pipeline evaluates from pixels: give --clips DIR (videos with their "
-                    "VIRAT annotation files)")
-    for flag, value in (("--annotations", args.annotations), ("--recording", args.recording),
-                        ("--via-zenoh", args.via_zenoh), ("--camera", args.camera),
-                        ("--substitution-rate", args.substitution_rate),
-                        ("--jobs", args.jobs)):
-        if value not in (None, False):
-            return fail(f"{flag} is not an option of --clips (the detector is the trained "
-                        "model; the truth comes from each clip's annotation files)")
-    if args.confusion != "detector":
-        return fail("--confusion is not an option of --clips (the model's confusion.csv is "
-                    "used)")
-    started = time.perf_counter()
-    try:
-        found = pixel_settings(args.pipeline) if args.pipeline else {}
-    except ValueError as error:  # PipelineError
-        return fail(error)
-    given = {"grammars": args.grammars, "model": args.model, "budget": args.budget,
-             "step_frames": args.step_frames, "min_mi": args.min_mi, "prune": args.prune,
-             "max_states": args.max_states, "observation": args.observation,
-             "phase_weight": args.phase_weight or None}
-    chosen = {**found, **{k: v for k, v in given.items() if v is not None}}
-    if not chosen.get("grammars"):
-        return fail("--grammars is required (or a --pipeline whose parser node names them)")
-    pixel_fields = ("step_frames", "crop_size", "margin", "std_gain", "crop_every", "crop_quality",
-                    "preview_scale", "preview_quality", "preview_every", "min_hits",
-                    "max_misses", "person_model")
-    try:
-        settings = PixelSettings(**{k: chosen[k] for k in pixel_fields if k in chosen})
-        report = evaluate_pixels(
-            args.clips, chosen["grammars"], policies, budget=chosen.get("budget", 1),
-            seeds=args.seeds, tracks=args.tracks, model=chosen.get("model"), settings=settings,
-            min_mi=chosen.get("min_mi", 0.0), prune=chosen.get("prune", 1e-12),
-            max_states=chosen.get("max_states"), progress=not args.no_progress,
-            observation=chosen.get("observation", "soft"),
-            phase_weight=chosen.get("phase_weight", 0.0))
-    except (InputError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
-            ValueError, TypeError) as error:
-        return fail(error)
-    write_report(report, Path(args.out), time.perf_counter() - started,
-                 format_table(report), format_cpu(report))
-    return 0
-
-
-def calls_saved(report: dict) -> str | None:
-    """One line: each policy's detector calls saved against ``all`` (None without it)."""
-    policies = report["policies"]
-    if "all" not in policies or not policies["all"]["mean"]["detector_calls"]:
-        return None
-    every = policies["all"]["mean"]["detector_calls"]
-    parts = [f"{p} {1 - e['mean']['detector_calls'] / every:.1%}"
-             for p, e in policies.items() if p != "all"]
-    return (f"detector calls saved against `all` ({every:.0f} calls): "
-            + (", ".join(parts) or "-"))
-
-
-def plot_roc(report: dict, path: str | Path) -> None:
-    """ROC curves pooled over seeds: a panel per grammar and the macro average, a curve per
-    policy (the legend gives the mean AUC over seeds)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from stare.evaluation.metrics import macro_roc, roc_curve
-
-    names = report["settings"]["grammars"]
-    panels = [*names, "macro"]
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.8), squeeze=False)
-    for policy, entry in report["policies"].items():
-        tracks = [t for seed in entry["per_seed"] for t in seed["tracks"]]
-        truth = [t["activity"] for t in tracks]
-        probs = {g: [t["final_posterior"][g] for t in tracks] for g in names}
-        for ax, panel in zip(axes[0], panels, strict=True):
-            if panel == "macro":
-                curve = macro_roc(probs, truth) if tracks else None
-                auc = entry["mean"]["macro"]
-            else:
-                labels = [a == panel for a in truth]
-                curve = None
-                if any(labels) and not all(labels):
-                    fpr, tpr, _ = roc_curve(probs[panel], labels)
-                    curve = (fpr, tpr)
-                auc = entry["mean"]["auc"][panel]
-            if curve is None:
-                continue
-            label = f"{policy} ({auc:.3f})" if auc is not None else policy
-            ax.plot(curve[0], curve[1], label=label, linewidth=1.4)
-    for ax, panel in zip(axes[0], panels, strict=True):
-        ax.plot([0, 1], [0, 1], color="0.8", linewidth=0.8, linestyle="--")
-        ax.set_title(panel if panel == "macro" else f"{panel} vs rest")
-        ax.set_xlabel("false positive rate")
-        ax.set_xlim(0, 1)
-        ax.set_ylim(0, 1.01)
-        if ax.lines[:-1]:
-            ax.legend(fontsize=7, loc="lower right")
-        else:
-            ax.text(0.5, 0.5, "one class only:\nno ROC", ha="center", va="center")
-    axes[0][0].set_ylabel("true positive rate")
-    s = report["settings"]
-    fig.suptitle(f"budget {s['budget']}, {len(s['seeds'])} seed(s), "
-                 f"{sum(c['n_tracks'] for c in report['clips'])} tracks", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
