@@ -5,7 +5,7 @@ length distribution, and right-linear ``X -> l X | l`` ones with a shared leaf m
 as segments with a geometric one (stare.grammar.blocks); these tests check that this
 changes no number:
 the tables against direct sums, and whole parses against the independent
-reference DP of tests/reference.py, which knows nothing about blocks.
+reference DP of tests/reference/, which knows nothing about blocks.
 """
 
 import math
