@@ -1,8 +1,9 @@
 """Activity beliefs of one tracked person: which grammar explains what they do.
 
 Modules: `activity` (`ActivityBelief`: a person's parsers, and the derivation of the
-posterior, prediction and mutual information it computes), `state` (`BeliefState`, the
-snapshot it returns, and the entropy arithmetic).
+posterior, prediction and mutual information it computes), `closed_form` (that
+computation), `checks` (the checks of its priors and confusion matrix, `BeliefError`),
+`state` (`BeliefState`, the snapshot it returns, and the entropy arithmetic).
 
 May import: `stare.grammar`, `stare.parsing`.
 """

@@ -74,7 +74,8 @@ Observation model
     80 % of the time against 3.3 % for each wrong symbol, a ratio of 24), so the
     looks then teach less than the MI promised.
 
-Entropies are in bits, log-likelihoods are natural logs.
+Entropies are in bits, log-likelihoods are natural logs. The computation is
+`stare.belief.closed_form`, the checks of the settings `stare.belief.checks`.
 """
 
 from __future__ import annotations
@@ -85,21 +86,29 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from stare.belief.state import BeliefState, _frozen, _normalise_log, entropy_bits
+from stare.belief.checks import (
+    CONFUSION_TOLERANCE,
+    PRIOR_TOLERANCE,
+    BeliefError,
+    check_confusion,
+    check_priors,
+)
+from stare.belief.closed_form import closed_form_state
+from stare.belief.state import BeliefState, _normalise_log
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.model import Grammar
 from stare.parsing.earley import EarleyParser
 
-PRIOR_TOLERANCE = 1e-6
-CONFUSION_TOLERANCE = 1e-6
+__all__ = [
+    "CONFUSION_TOLERANCE",
+    "OBSERVATION_MODELS",
+    "PRIOR_TOLERANCE",
+    "ActivityBelief",
+    "BeliefError",
+]
+
 #: How `ActivityBelief.step` reads a likelihood vector (see `ActivityBelief`).
 OBSERVATION_MODELS = ("soft", "report")
-# MI is a difference of two entropies; rounding may make it slightly negative.
-_NEGATIVE_MI_TOLERANCE = 1e-9
-
-
-class BeliefError(ValueError):
-    """Bad configuration of an `ActivityBelief` (grammar names, priors, confusion, beam)."""
 
 
 class ActivityBelief:
@@ -190,8 +199,8 @@ class ActivityBelief:
             seen.add(name)
         self._names = names
         self._alphabet = alphabet
-        self._log_prior, self._prior = self._check_priors(priors, names)
-        self._confusion = self._check_confusion(confusion, alphabet)
+        self._log_prior, self._prior = check_priors(priors, names)
+        self._confusion = check_confusion(confusion, alphabet)
         self._identity = confusion is None
         self._observation = observation
         self._prune = prune
@@ -200,64 +209,6 @@ class ActivityBelief:
         self._t = 0
         self._observed = False
         self._state: BeliefState | None = None
-
-    # ---------------------------------------------------------- validation
-    @staticmethod
-    def _check_priors(priors, names):
-        if priors is None:
-            prior = np.full(len(names), 1.0 / len(names))
-            return np.log(prior), prior
-        for name in priors:
-            if name not in names:
-                raise BeliefError(
-                    f"prior given for unknown grammar {name!r}; the grammars are "
-                    f"{', '.join(names)}")
-        missing = [n for n in names if n not in priors]
-        if missing:
-            raise BeliefError(
-                f"no prior for grammar {missing[0]!r}: give a prior for every grammar "
-                f"({', '.join(names)}) or none for a uniform prior")
-        values = []
-        for name in names:
-            p = priors[name]
-            try:
-                p = float(p)
-            except (TypeError, ValueError):
-                raise BeliefError(f"prior of {name!r} is not a number: {p!r}") from None
-            if not (math.isfinite(p) and p > 0.0):
-                raise BeliefError(
-                    f"prior of {name!r} must be a positive probability, got {p!r} (a grammar "
-                    "with prior 0 can never win: leave it out instead)")
-            values.append(p)
-        prior = np.array(values)
-        total = float(prior.sum())
-        if abs(total - 1.0) > PRIOR_TOLERANCE:
-            raise BeliefError(
-                f"the priors sum to {total:.9g}, not 1: "
-                + ", ".join(f"{n}={p:g}" for n, p in zip(names, values, strict=True)))
-        prior = prior / total
-        return np.log(prior), prior
-
-    @staticmethod
-    def _check_confusion(confusion, alphabet):
-        n = len(alphabet)
-        if confusion is None:
-            return np.eye(n)
-        c = np.array(confusion, dtype=float)
-        if c.shape != (n, n):
-            raise BeliefError(
-                f"the confusion matrix must be {n}x{n} (reported x true symbol over "
-                f"{', '.join(alphabet)}), got shape {c.shape}")
-        if not np.all(np.isfinite(c)) or (c < 0).any():
-            raise BeliefError("the confusion matrix must hold finite non-negative probabilities")
-        sums = c.sum(axis=0)
-        for q, s in enumerate(sums):
-            if abs(s - 1.0) > CONFUSION_TOLERANCE:
-                raise BeliefError(
-                    f"column {alphabet[q]!r} of the confusion matrix sums to {s:.9g}, not 1: "
-                    f"C[r, q] = P(report r | true {alphabet[q]}) must sum to 1 over r")
-        c.setflags(write=False)
-        return c
 
     # ----------------------------------------------------------------- API
     @property
@@ -323,7 +274,9 @@ class ActivityBelief:
     def state(self) -> BeliefState:
         """The current state without stepping (at t = 0: the prior and first-symbol predictions)."""
         if self._state is None:
-            self._state = self._compute_state()
+            self._state = closed_form_state(
+                self._parsers, self._names, self._alphabet, self._log_prior, self._prior,
+                self._confusion, self._identity, self._t, self._observed)
         return self._state
 
     def fork(self) -> ActivityBelief:
@@ -363,75 +316,3 @@ class ActivityBelief:
                 out["viterbi"][name] = {"log_probability": float(result.log_probability),
                                         "symbols": tuple(result.symbols)}
         return out
-
-    # ------------------------------------------------------------ internals
-    def _compute_state(self) -> BeliefState:
-        names, n_e = self._names, len(self._names)
-        logl = np.array([p.prefix_log_likelihood for p in self._parsers])
-        nxt = np.zeros((n_e, len(self._alphabet)))
-        end = np.zeros(n_e)
-        for i, parser in enumerate(self._parsers):
-            nxt[i], end[i] = parser.next_symbol_distribution()
-        possible = np.isfinite(logl)
-        all_impossible = not bool(possible.any())
-        if all_impossible:
-            post = self._prior.copy()
-        else:
-            post = _normalise_log(self._log_prior + logl)
-        h = entropy_bits(post)
-
-        # Joint of (E, report r) given that the string continues, unnormalised:
-        # P(E | o) * sum_q C[r, q] next_E(q). Impossible grammars have post 0
-        # and next 0; a grammar that must end now has next 0: both drop out.
-        reports = nxt if self._identity else nxt @ self._confusion.T
-        joint = post[:, None] * reports
-        joint[~possible] = 0.0
-        z = float(joint.sum())
-        phase = 0.0
-        if all_impossible or not z > 0.0:
-            h_cont, expected, mi = h, h, 0.0
-            predictive = np.zeros(len(self._alphabet))
-        else:
-            joint /= z
-            predictive = joint.sum(axis=0)
-            h_cont = entropy_bits(joint.sum(axis=1))
-            # E[H'] = -sum_{E,r} P(E, r) log2 P(E | r), with P(E | r) = P(E, r) / P(r).
-            rows, cols = np.nonzero(joint > 0.0)
-            cell = joint[rows, cols]
-            expected = max(0.0, float(-(cell * np.log2(cell / predictive[cols])).sum()))
-            mi = h_cont - expected
-            if mi < -_NEGATIVE_MI_TOLERANCE:
-                raise AssertionError(
-                    f"mutual information came out negative ({mi!r} bits): this is a bug")
-            mi = max(mi, 0.0)
-            phase = self._phase_information(post, nxt, possible, predictive)
-
-        return BeliefState(
-            t=self._t,
-            observed=self._observed,
-            grammars=names,
-            alphabet=self._alphabet,
-            prefix_log_likelihood=dict(zip(names, map(float, logl), strict=True)),
-            posterior=_frozen(post),
-            posterior_by_name=dict(zip(names, map(float, post), strict=True)),
-            entropy_bits=h,
-            continuing_entropy_bits=h_cont,
-            expected_entropy_bits=expected,
-            mutual_information_bits=mi,
-            next_symbol=_frozen(predictive),
-            end_probability=dict(zip(names, map(float, end), strict=True)),
-            all_impossible=all_impossible,
-            phase_information_bits=phase,
-        )
-
-    def _phase_information(self, post, nxt, possible, predictive) -> float:
-        """I(Q; r | o, cont) in bits (see the module docstring), >= 0."""
-        true_next = post[:, None] * nxt
-        true_next[~possible] = 0.0
-        true_next = true_next.sum(axis=0)
-        true_next /= true_next.sum()
-        if self._identity:
-            return entropy_bits(true_next)
-        noise = sum(float(pq) * entropy_bits(self._confusion[:, q])
-                    for q, pq in enumerate(true_next) if pq > 0.0)
-        return max(0.0, entropy_bits(predictive) - noise)
