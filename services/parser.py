@@ -3,8 +3,8 @@
 ::
 
     python -m stare.services.parser --grammars DIR [--shard I/N] [--prune 1e-12]
-        [--max-states N] [--confusion detector|identity] [--observation soft|report]
-        [--information exact|thesis]
+        [--max-states N] [--group-prune X] [--confusion detector|identity]
+        [--observation soft|report] [--information exact|thesis]
         [--connect ...]
     stare service parser ...
 
@@ -71,6 +71,8 @@ class ParserConfig(ServiceConfig):
     prune: float = setting(1e-12, "beam: drop states below X times the best", min=0.0,
                            max=0.999999)
     max_states: int | None = setting(None, "cap on origins per dotted rule and column", min=1)
+    group_prune: float = setting(0.0, "beam: also drop states below X times their own dotted "
+                                      "rule's best (0: off)", min=0.0, max=0.999999)
     confusion: str = setting("detector", "detector model in the predictions",
                              choices=("detector", "identity"))
     substitution_rate: float = setting(0.2, "the detector's substitution rate (--confusion "
@@ -132,7 +134,8 @@ class ParserShell:
 
         c = self.config
         return ParserHandler(self.compiled, self.alphabet, c.camera, self.shard, self.n_shards,
-                             prune=c.prune, max_states=c.max_states, confusion=self.confusion,
+                             prune=c.prune, max_states=c.max_states,
+                             group_prune=c.group_prune, confusion=self.confusion,
                              observation=c.observation, viterbi=c.viterbi,
                              information=c.information)
 

@@ -377,10 +377,23 @@ def test_bad_confusion(confusion, message):
 
 @pytest.mark.parametrize("kwargs", [{"prune": -0.1}, {"prune": 1.0}, {"prune": float("nan")},
                                     {"prune": "x"}, {"max_states": 2.5},
-                                    {"max_states": 0}])
+                                    {"max_states": 0}, {"group_prune": 1.0},
+                                    {"group_prune": "x"}])
 def test_bad_beam(kwargs):
     with pytest.raises(BeliefError):
         ActivityBelief(GRAMMARS, ALPHABET, **kwargs)
+
+
+def test_group_prune_reaches_every_parser():
+    """The belief's group_prune is its parsers' beam: the same prefix likelihoods as a
+    parser built with it."""
+    belief = ActivityBelief(GRAMMARS, ALPHABET, group_prune=1e-3)
+    alone = EarleyParser(belief.parsers[0].compiled, group_prune=1e-3)
+    assert all(p.group_prune == 1e-3 for p in belief.parsers)
+    for row in OBS[:20]:
+        belief.step(row)
+        alone.step(row)
+    assert belief.parsers[0].prefix_log_likelihood == alone.prefix_log_likelihood
 
 
 def test_entropy_bits():

@@ -130,14 +130,15 @@ def test_json_matches_activity_belief(capsys, files):
 def test_json_with_confusion_and_beam(capsys, files):
     pytest.importorskip("stare.parsing.viterbi.search")
     code, out, err = run(capsys, files["ab"], files["ba"], "--obs", files["obs"], "--json",
-                         "--confusion", files["confusion"], "--prune", "0", "--max-states", "50")
+                         "--confusion", files["confusion"], "--prune", "0", "--max-states", "50",
+                         "--group-prune", "1e-3")
     assert code == 0, err
     data = json.loads(out)
     obs = read_observations(files["obs"])
     belief = ActivityBelief([load_grammar(files["ab"]), load_grammar(files["ba"])],
                             obs.terminals, confusion=read_confusion(files["confusion"],
                                                                     obs.terminals),
-                            prune=0.0, max_states=50)
+                            prune=0.0, max_states=50, group_prune=1e-3)
     for row, step in zip(obs.steps(), data["steps"], strict=True):
         s = belief.step(row)
         assert step["mutual_information_bits"] == pytest.approx(s.mutual_information_bits)
@@ -210,6 +211,7 @@ def _bad(files, case):
         "prune out of range": [ab, "--obs", obs, "--prune", "2"],
         "prune nan": [ab, "--obs", obs, "--prune", "nan"],
         "max states": [ab, "--obs", obs, "--max-states", "0"],
+        "group prune": [ab, "--obs", obs, "--group-prune", "1"],
     }[case]
 
 
@@ -220,6 +222,7 @@ BAD_CASES = [
     "prior not a number", "prior unknown grammar", "prior missing grammar", "prior sum",
     "prior twice", "prior zero", "confusion sums", "confusion not square", "confusion header",
     "confusion missing file", "prune out of range", "prune nan", "max states",
+    "group prune",
 ]
 
 

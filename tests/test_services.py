@@ -254,6 +254,14 @@ def _shell(step_timeout: float = 10.0):
     return svc, ParserShell(svc, config)  # type: ignore[arg-type]
 
 
+def test_parser_group_prune_setting_reaches_the_beliefs():
+    from stare.services.parser import ParserConfig, ParserShell
+
+    config = ParserConfig(grammars=str(GRAMMARS), camera="c", group_prune=1e-4)
+    shell = ParserShell(_FakeService(), config)  # type: ignore[arg-type]
+    assert shell.handler._options["group_prune"] == 1e-4
+
+
 def _tracks(step: int, ids, final: bool = False, start: bool = False, origin=None):
     from stare.schemas.messages import StepTracks, TrackBox
 

@@ -130,8 +130,9 @@ class ActivityBelief:
         likelihood of that report. Then the updates are exactly the ones the
         MI assumes (above), whatever scale the detector's scores have. Needs a
         confusion matrix (with the identity every report would be certain).
-    prune, max_states:
-        Beam of every parser (see `EarleyParser`).
+    prune, max_states, group_prune:
+        Beam of every parser (see `EarleyParser`; ``group_prune`` is off, 0, by
+        default).
     """
 
     def __init__(
@@ -144,6 +145,7 @@ class ActivityBelief:
         observation: str = "soft",
         prune: float = 1e-12,
         max_states: int | None = None,
+        group_prune: float = 0.0,
     ):
         alphabet = tuple(alphabet)
         if observation not in OBSERVATION_MODELS:
@@ -169,6 +171,13 @@ class ActivityBelief:
                 max_states = 0
             if max_states < 1:
                 raise BeliefError(f"max_states must be a positive integer, got {given_max!r}")
+        given_group = group_prune
+        try:
+            group_prune = float(group_prune)
+        except (TypeError, ValueError):
+            group_prune = math.nan
+        if not 0.0 <= group_prune < 1.0:
+            raise BeliefError(f"group_prune must be a number in [0, 1), got {given_group!r}")
         compiled = []
         for g in grammars:
             if isinstance(g, CompiledGrammar):
@@ -196,7 +205,9 @@ class ActivityBelief:
         self._observation = observation
         self._prune = prune
         self._max_states = max_states
-        self._parsers = [EarleyParser(c, prune=prune, max_states=max_states) for c in compiled]
+        self._group_prune = group_prune
+        self._parsers = [EarleyParser(c, prune=prune, max_states=max_states,
+                                      group_prune=group_prune) for c in compiled]
         self._t = 0
         self._observed = False
         self._state: BeliefState | None = None

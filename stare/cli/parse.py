@@ -3,7 +3,7 @@
 ::
 
     stare parse G1.scfg [G2.scfg ...] --obs OBS.csv [--prior NAME=P ...]
-                [--confusion C.csv] [--prune X] [--max-states N] [--json]
+                [--confusion C.csv] [--prune X] [--max-states N] [--group-prune X] [--json]
 
 Every grammar (named after its file stem) gets an incremental parser; the
 observation rows (see `stare.parsing.observations`) are fed to an
@@ -75,6 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "0 parses exactly)")
     parser.add_argument("--max-states", type=int, default=None, metavar="N",
                         help="keep at most N states per parser column")
+    parser.add_argument("--group-prune", type=float, default=0.0, metavar="X",
+                        help="parser beam: also drop states below X times the best of their own "
+                             "dotted rule (default 0: off; docs/parser.md)")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object instead of the table")
 
@@ -133,7 +136,8 @@ def _compute(args: argparse.Namespace) -> dict:
     priors = _priors(args.prior)
     confusion = read_confusion(args.confusion, obs.terminals) if args.confusion else None
     belief = ActivityBelief(grammars, obs.terminals, priors=priors, confusion=confusion,
-                            prune=args.prune, max_states=args.max_states)
+                            prune=args.prune, max_states=args.max_states,
+                            group_prune=args.group_prune)
     steps = [belief.step(lik) for lik in obs.steps()]
     return {"terminals": obs.terminals, "grammars": belief.grammar_names,
             "steps": steps, "final": belief.final()}

@@ -47,7 +47,7 @@ class ParserHandler:
     """Activity beliefs of the tracks of one parser shard.
 
     ``grammars`` are shared by every track (pass `CompiledGrammar` objects for
-    ``alphabet`` to compile once); ``prune``, ``max_states``, ``priors``,
+    ``alphabet`` to compile once); ``prune``, ``max_states``, ``group_prune``, ``priors``,
     ``confusion`` and ``observation`` go to every `stare.belief.ActivityBelief`. ``viterbi=False``
     skips the Viterbi parse at the end of a track (it costs about as much as
     the whole incremental parse): ``TrackEnded.viterbi_symbols`` is then empty
@@ -67,6 +67,7 @@ class ParserHandler:
         *,
         prune: float = 1e-12,
         max_states: int | None = None,
+        group_prune: float = 0.0,
         priors: Mapping[str, float] | None = None,
         confusion: np.ndarray | None = None,
         observation: str = "soft",
@@ -84,7 +85,8 @@ class ParserHandler:
         self.camera_id = camera_id
         self.shard, self.n_shards = shard, n_shards
         self._options = {"priors": priors, "confusion": confusion, "prune": prune,
-                         "max_states": max_states, "observation": observation}
+                         "max_states": max_states, "group_prune": group_prune,
+                         "observation": observation}
         # Build one belief now so that bad options fail at construction.
         probe = Belief(self.compiled, self.alphabet, **self._options)
         self.grammar_names = probe.grammar_names
