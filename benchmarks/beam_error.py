@@ -47,12 +47,16 @@ SETTINGS = {
                 ("max_states=64", 1e-12, 64),
                 ("max_states=256", 1e-12, 256),
                 ("group_prune=1e-6", 1e-12, None, 1e-6),
-                ("group_prune=1e-5", 1e-12, None, 1e-5)],
+                ("group_prune=1e-5", 1e-12, None, 1e-5),
+                ("group_prune=1e-5, max_states=128", 1e-12, 128, 1e-5),
+                ("group_prune=1e-6, max_states=512", 1e-12, 512, 1e-6)],
     "beam-10k": [("prune=1e-12 (default, reference)", 1e-12, None),
                  ("group_prune=1e-6", 1e-12, None, 1e-6),
                  ("group_prune=1e-5", 1e-12, None, 1e-5),
                  ("max_states=16", 1e-12, 16),
-                 ("max_states=64", 1e-12, 64)],
+                 ("max_states=64", 1e-12, 64),
+                 ("group_prune=1e-5, max_states=128", 1e-12, 128, 1e-5),
+                 ("group_prune=1e-5, max_states=256", 1e-12, 256, 1e-5)],
 }
 
 
