@@ -49,6 +49,7 @@ SETTINGS = {
                 ("group_prune=1e-6", 1e-12, None, 1e-6),
                 ("group_prune=1e-5", 1e-12, None, 1e-5),
                 ("group_prune=1e-5, max_states=128", 1e-12, 128, 1e-5),
+                ("group_prune=1e-5, max_states=256", 1e-12, 256, 1e-5),
                 ("group_prune=1e-6, max_states=512", 1e-12, 512, 1e-6)],
     "beam-10k": [("prune=1e-12 (default, reference)", 1e-12, None),
                  ("group_prune=1e-6", 1e-12, None, 1e-6),

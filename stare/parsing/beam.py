@@ -32,7 +32,11 @@ wander" can start at any step for about 10 nats), and only a bound relative to
 the hypothesis's own best thins them without touching other hypotheses.
 
 ``max_states`` then keeps at most that many members (the most probable) per
-group. Open blocks are compared in the log domain (their forward
+group. Inside a long stretch of evidence that many boundaries explain about
+equally well, a group's members really do share its mass (hundreds of
+origins within ``group_prune`` of the best), so only the cap bounds a step
+there, at a cost in accuracy (docs/parser.md, "What grows on the 10,000-step
+input"). Open blocks are compared in the log domain (their forward
 probability is held as a log), so a block far below the column's best, even
 below the smallest float, can still be its group's best and stay.
 """
