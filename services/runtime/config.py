@@ -28,6 +28,10 @@ Every value is checked against its type, ``choices``, ``min``/``max`` and ``patt
 after merging; an error names the field, the source it came from and the allowed range.
 All errors are `ConfigError`. This module does not import zenoh.
 
+This module merges the sources; the dataclasses (`SessionConfig`, `ServiceConfig`,
+`setting`, `ConfigError`) are in `stare.services.runtime.settings` and the per-field
+readers and checks in `stare.services.runtime.fields`, both re-exported here.
+
 Why not pydantic-settings: it has all four sources, but it merges them before validating,
 so an error cannot say which source a bad value came from (``window (from --window) = 0
 is out of range [1, 100]`` becomes "Input should be greater than or equal to 1" with no
@@ -35,7 +39,7 @@ source and one bound); it takes YAML ``true`` and ``3.0`` for an int, cannot lea
 field out of one source (``FIXED``), and reads the environment when a config is built in
 code. Matching today's messages and rules took seven work-arounds and still failed 18 of
 this module's 26 behaviour checks (a prototype, December 2026). msgspec's ``convert``
-could replace the per-type checks below but saves about 40 lines for vaguer messages.
+could replace the per-type checks (`fields`) but saves about 40 lines for vaguer messages.
 """
 
 from __future__ import annotations
@@ -43,285 +47,38 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
-import math
 import os
-import re
 import sys
-import types
-import typing
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, TypeVar
 
-from stare.schemas.codec import MAX_PAYLOAD_BYTES
-from stare.schemas.types import NAME_MAX_LENGTH
+# The settings and the field readers live beside this module; their public names are
+# importable from here, where every service looks for them.
+from stare.services.runtime.fields import (  # noqa: F401
+    ENV_PREFIX,
+    _check,
+    _Field,
+    _fields,
+    _from_text,
+    _from_yaml,
+)
+from stare.services.runtime.settings import (  # noqa: F401
+    DEFAULT_ROUTER,
+    LOG_LEVELS,
+    LOSSLESS_KINDS,
+    MODES,
+    ConfigError,
+    ServiceConfig,
+    SessionConfig,
+    setting,
+)
 
 log = logging.getLogger("stare.services.runtime")
 
-ENV_PREFIX = "STARE_"
 ENV_CONFIG = "STARE_CONFIG"
-MODES = ("client", "peer", "router")
-LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
-#: The router's well-known endpoint (loopback only).
-DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
 
 C = TypeVar("C", bound="SessionConfig")
-
-
-class ConfigError(ValueError):
-    """A bad setting: unknown key, wrong type, out of range, unreadable file."""
-
-
-def setting(
-    default: Any,
-    help: str,
-    *,
-    min: float | None = None,
-    max: float | None = None,
-    choices: Sequence[str] | None = None,
-    pattern: str | None = None,
-) -> Any:
-    """A dataclass field with a help text and optional constraints (checked on load).
-
-    ``min``/``max`` bound numbers (inclusive), ``choices`` and ``pattern`` (a regular
-    expression that must match the whole value) constrain strings and list items.
-    """
-    meta = {"help": help, "min": min, "max": max, "choices": choices, "pattern": pattern}
-    return dataclasses.field(default=default, metadata=meta)
-
-
-#: A key-expression-safe name (stare.schemas.types.NAME_PATTERN, with its length limit).
-_NAME = rf"[A-Za-z0-9_-]{{1,{NAME_MAX_LENGTH}}}"
-
-
-@dataclass(frozen=True, kw_only=True)
-class SessionConfig:
-    """How to join the Zenoh network (shared by services, the router and `stare status`).
-
-    A subclass may pin fields to their defaults by naming them in ``FIXED``: they get no
-    flag, environment variable or file key.
-    """
-
-    FIXED: ClassVar[frozenset[str]] = frozenset()
-    #: Where to connect when nothing is said about the network (no --connect, --listen
-    #: or --mode): nowhere here; services join the well-known router (`ServiceConfig`).
-    DEFAULT_CONNECT: ClassVar[tuple[str, ...]] = ()
-
-    connect: tuple[str, ...] = setting(
-        (), "Zenoh endpoint to connect to (repeatable); services default to the local "
-            f"`stare router`, {DEFAULT_ROUTER}, unless --listen or --mode is given")
-    listen: tuple[str, ...] = setting(
-        (), "Zenoh endpoint to listen on (repeatable); peers default to tcp/127.0.0.1:0")
-    mode: str | None = setting(
-        None, "Zenoh session mode (default: client when connecting, else peer)",
-        choices=MODES)
-    scouting: bool = setting(
-        False, "enable multicast scouting and gossip discovery (off: only the given endpoints)")
-    connect_timeout: float = setting(
-        10.0, "seconds to keep trying the --connect endpoints at start-up", min=0.0, max=3600.0)
-    zenoh_config: str | None = setting(
-        None, "a Zenoh JSON5 config file loaded first; the flags above override it")
-    log_level: str = setting("info", "Python log level (zenoh's own logs: RUST_LOG)",
-                             choices=LOG_LEVELS)
-    # Access control (stare.services.runtime.security): the password is only ever read from a
-    # file, never
-    # taken as a flag or variable, so it does not show in `ps` or /proc/PID/environ.
-    user: str | None = setting(
-        None, "Zenoh user name for user/password authentication (needs --password-file)")
-    password_file: str | None = setting(
-        None, "file holding the Zenoh password of --user (first line; keep it mode 0600)")
-    tls_root_ca: str | None = setting(
-        None, "CA certificate (PEM) that tls/ endpoints' certificates must be signed by")
-    tls_certificate: str | None = setting(
-        None, "this process's TLS certificate (PEM): a client's for mTLS, a router's to "
-              "listen with")
-    tls_private_key: str | None = setting(
-        None, "the private key (PEM) of --tls-certificate")
-    tls_mtls: bool = setting(
-        False, "mutual TLS: a router requires client certificates signed by --tls-root-ca")
-
-    @property
-    def endpoints(self) -> tuple[str, ...]:
-        """The endpoints actually connected to: ``connect``, else ``DEFAULT_CONNECT`` when
-        neither ``listen`` nor ``mode`` is given either."""
-        if self.connect or self.listen or self.mode:
-            return self.connect
-        return self.DEFAULT_CONNECT
-
-    @property
-    def session_mode(self) -> str:
-        """The mode actually used: ``mode``, else client with endpoints to connect to."""
-        return self.mode or ("client" if self.endpoints else "peer")
-
-
-#: The droppable kinds of bulk data `ServiceConfig.lossless` may make lossless.
-LOSSLESS_KINDS = ("preview", "crops", "frames")
-
-
-@dataclass(frozen=True, kw_only=True)
-class ServiceConfig(SessionConfig):
-    """Settings every service has; a service's own config derives from this.
-
-    A service started with no network flags connects to `stare router` on its
-    well-known loopback endpoint: as a peer with scouting off it would reach nobody.
-    """
-
-    DEFAULT_CONNECT: ClassVar[tuple[str, ...]] = (DEFAULT_ROUTER,)
-
-    camera: str = setting("cam0", "camera id this instance works on", pattern=_NAME)
-    instance: str | None = setting(
-        None, "instance name, unique per service (default: the service name)", pattern=_NAME)
-    stats_interval: float = setting(
-        5.0, "seconds between ServiceStats messages", min=0.05, max=3600.0)
-    heartbeat_interval: float = setting(
-        1.0, "seconds between Heartbeat messages", min=0.05, max=60.0)
-    max_payload_bytes: int = setting(
-        MAX_PAYLOAD_BYTES, "larger payloads are counted in decode_errors and dropped",
-        min=1, max=2**31 - 1)
-    queue_droppable: int = setting(
-        4, "queue length per droppable subscription (oldest dropped when full)",
-        min=1, max=100_000)
-    queue_reliable: int = setting(
-        10_000, "queue length per reliable subscription (newest dropped, loudly, when full)",
-        min=1, max=10_000_000)
-    lossless: tuple[str, ...] = setting(
-        (), "kinds of bulk data sent reliably, blocking under congestion instead of dropped "
-            "(a slow subscriber slows the publisher down); the recorder's queues of these "
-            "kinds wait instead of dropping: a lossless recording (repeatable)",
-        choices=LOSSLESS_KINDS)
-
-
-# --- field introspection ----------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class _Field:
-    name: str
-    kind: type  # bool, int, float, str or tuple (of str)
-    optional: bool
-    default: Any
-    meta: Mapping[str, Any]
-
-    @property
-    def flag(self) -> str:
-        return "--" + self.name.replace("_", "-")
-
-    @property
-    def env(self) -> str:
-        return ENV_PREFIX + self.name.upper()
-
-
-def _fields(cls: type) -> dict[str, _Field]:
-    """The settable fields of ``cls``: all but those named in its ``FIXED`` class var."""
-    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
-        raise TypeError(f"expected a config dataclass, got {cls!r}")
-    hints = typing.get_type_hints(cls)
-    fixed = getattr(cls, "FIXED", frozenset())
-    out = {}
-    for f in dataclasses.fields(cls):
-        if f.name in fixed:
-            continue
-        kind, optional = _kind(hints[f.name], f"{cls.__name__}.{f.name}")
-        out[f.name] = _Field(f.name, kind, optional, f.default, f.metadata)
-    return out
-
-
-def _kind(hint: Any, where: str) -> tuple[type, bool]:
-    args = typing.get_args(hint)
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType) and type(None) in args:
-        rest = [a for a in args if a is not type(None)]
-        if len(rest) == 1:
-            return _kind(rest[0], where)[0], True
-    if origin is tuple and args in ((str, ...),):
-        return tuple, False
-    if hint in (bool, int, float, str):
-        return hint, False
-    raise TypeError(f"{where}: unsupported config type {hint!r} "
-                    "(use bool, int, float, str, tuple[str, ...], or X | None)")
-
-
-# --- conversion -------------------------------------------------------------------------
-
-_TRUE = {"1", "true", "yes", "on"}
-_FALSE = {"0", "false", "no", "off"}
-
-
-def _from_text(f: _Field, text: str, source: str) -> Any:
-    """A value given as text (a flag or an environment variable)."""
-    if f.optional and (text.strip() == "" or (
-            f.kind is not str and text.strip().lower() in ("none", "null"))):
-        return None  # an empty value means "not set" (and none/null, but not for text)
-    if f.kind is bool:
-        low = text.strip().lower()
-        if low in _TRUE or low in _FALSE:
-            return low in _TRUE
-        raise ConfigError(f"{source}: expected a boolean (1/0, true/false), got {text!r}")
-    if f.kind is int:
-        try:
-            return int(text.strip())
-        except ValueError:
-            raise ConfigError(f"{source}: expected an integer, got {text!r}") from None
-    if f.kind is float:
-        try:
-            return float(text.strip())
-        except ValueError:
-            raise ConfigError(f"{source}: expected a number, got {text!r}") from None
-    if f.kind is tuple:
-        return tuple(item.strip() for item in text.split(",") if item.strip())
-    return text
-
-
-def _from_yaml(f: _Field, value: Any, source: str) -> Any:
-    """A value as YAML parsed it: types must already match (ints are accepted as floats)."""
-    if value is None:
-        if f.optional:
-            return None
-        raise ConfigError(f"{source}: may not be null")
-    if f.kind is bool:
-        ok = isinstance(value, bool)
-    elif f.kind is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif f.kind is float:
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        value = float(value) if ok else value
-    elif f.kind is tuple:
-        if isinstance(value, str):
-            value = [value]
-        ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
-        value = tuple(value) if ok else value
-    else:
-        ok = isinstance(value, str)
-    if not ok:
-        want = {bool: "a boolean", int: "an integer", float: "a number",
-                tuple: "a list of strings", str: "a string (quote it)"}[f.kind]
-        raise ConfigError(f"{source}: expected {want}, got {type(value).__name__} {value!r}")
-    return value
-
-
-def _check(f: _Field, value: Any, source: str) -> None:
-    """Range, choice and pattern checks of one merged value."""
-    if value is None:
-        return
-    meta = f.meta
-    lo, hi = meta.get("min"), meta.get("max")
-    if f.kind in (int, float):
-        if isinstance(value, float) and not math.isfinite(value):
-            raise ConfigError(f"{f.name} (from {source}) must be finite, got {value!r}")
-        if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise ConfigError(
-                f"{f.name} (from {source}) = {value!r} is out of range "
-                f"[{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}]")
-    items = value if f.kind is tuple else (value,) if f.kind is str else ()
-    for item in items:
-        choices, pattern = meta.get("choices"), meta.get("pattern")
-        if choices is not None and item not in choices:
-            raise ConfigError(
-                f"{f.name} (from {source}) = {item!r} is not one of: {', '.join(choices)}")
-        if pattern is not None and not re.fullmatch(pattern, item):
-            raise ConfigError(
-                f"{f.name} (from {source}) = {item!r} does not match {pattern}")
 
 
 # --- the sources ------------------------------------------------------------------------
