@@ -7,7 +7,8 @@ Modules: `shell` (`Service`, `run_service`, `run_program`, logging: the entry po
 defaults, YAML, environment and flags; the dataclasses are in `settings`, the per-field
 readers in `fields`), `session` (opening sessions, publisher QoS),
 `loop` (bounded inboxes, latency, log limits), `parts` (subscriptions, timers),
-`security` (access control).
+`security` (access control: parsing the ``security:`` section; what it is and its Zenoh
+side in `access`, reading secrets in `secret_files`).
 
 Imports nothing itself, so reading a config (`config`) does not load zenoh.
 """
