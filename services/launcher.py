@@ -35,23 +35,34 @@
 * SIGINT/SIGTERM (and any other way out) stop everything: SIGTERM to every process, then
   SIGKILL to whatever is still running 4 s later, the router last; status 128 + signal.
 
-The parameters are validated before anything starts (`stare.services.pipeline`).
+The parameters are validated before anything starts (`stare.services.pipeline`). The poll
+loop, its restart and hang checks and the process handling are
+`stare.services.launcher_supervise`; the end-of-run report is `stare.services.launcher_report`.
 """
 
 from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
+from stare.services.launcher_report import _RunReport
+
+# The supervision's names stay importable from here.
+from stare.services.launcher_supervise import (  # noqa: F401
+    POLL_S,
+    _Running,
+    _signal_group,
+    _Supervision,
+    _terminate,
+    free_port,
+    port_accepts,
+)
 from stare.services.pipeline import Node, Pipeline, node_argv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -59,42 +70,13 @@ STOP_GRACE_S = 4.0
 ROUTER_GRACE_S = 1.0
 HANG_TIMEOUT_S = 60.0
 WATCH_CONNECT_S = 3.0
-POLL_S = 0.05
 #: No heartbeat from any node for this long: the router is unreachable (`_outage_tick`).
 ALL_SILENT_S = 4.0
 #: The exit status of a run that reached its end of stream but lost messages.
 LOST_STATUS = 3
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def port_accepts(port: int) -> bool:
-    try:
-        with socket.create_connection(("127.0.0.1", port), timeout=0.2):
-            return True
-    except OSError:
-        return False
-
-
-@dataclass(eq=False)
-class _Running:
-    name: str
-    argv: list[str]
-    proc: subprocess.Popen | None = None
-    restarts: int = 0
-    restart_at: float | None = None
-    done: bool = False
-    hangs: int = 0
-    exits: list[int] = field(default_factory=list)  # non-zero exit statuses
-    down_since: float | None = None  # the router: when it went down
-    readers: list[threading.Thread] = field(default_factory=list)
-
-
-class Launcher:
+class Launcher(_Supervision, _RunReport):
     """See the module docstring; ``out`` receives the prefixed output lines."""
 
     def __init__(self, pipeline: Pipeline, *, connect: str | None = None,
@@ -274,189 +256,6 @@ class Launcher:
                 return
         progress.close()  # the run ended while the session was opening
 
-    def _router_tick(self, now: float) -> int | None:
-        """Restart the router when it exits (see the module docstring); a status to stop."""
-        r = self.router
-        if r is None:
-            return None
-        if r.restart_at is not None:
-            if now >= r.restart_at:
-                self.say("launcher", f"restarting the router ({r.restarts}/"
-                                     f"{self.max_restarts})")
-                self._start(r)
-            return None
-        if r.down_since is not None:
-            if r.proc.poll() is None and port_accepts(self.router_port):
-                outage = now - r.down_since
-                self.outages.append(outage)
-                r.down_since = None
-                self._watch_from = now
-                self.say("launcher", f"the router is back after {outage:.1f} s")
-                return None
-        rc = r.proc.poll()
-        if rc is None:
-            return None
-        r.exits.append(rc)
-        if r.down_since is None:
-            r.down_since = now
-        if r.restarts >= self.max_restarts:
-            self.say("launcher", f"the router exited with {rc} after {r.restarts} "
-                                 "restart(s): giving up")
-            return 1
-        delay = min(10.0, 0.5 * 2 ** r.restarts)
-        r.restarts += 1
-        r.restart_at = now + delay
-        self.say("launcher", f"the router exited with {rc}; restart in {delay:g} s")
-        return None
-
-    def _outage_tick(self, now: float) -> None:
-        """`launcher_watch.Silence`: every node silent at once is the router gone."""
-        if self.progress is None:
-            return
-        armed = sum(1 for r in self.nodes.values() if r.proc is not None
-                    and r.proc.poll() is None and self.progress.beat(r.proc.pid) is not None)
-        line = self.silence.tick(now, self.progress.newest_beat, armed)
-        if line is not None:
-            self.say("launcher", line)
-            if self.silence.since is None:  # it ended: hang checks count from now
-                self._watch_from = now
-
-    def _check_hung(self, name: str, run: _Running, now: float) -> None:
-        """SIGKILL a live node whose heartbeats stopped while others' kept coming (it is
-        then restarted)."""
-        router_down = self.router is not None and self.router.down_since is not None
-        if (self.progress is None or router_down or run.proc is None
-                or not self.silence.others_beat(now, self.progress.newest_beat)):
-            return  # nobody's heartbeats come: `_outage_tick` decides
-        beat = self.progress.beat(run.proc.pid)
-        if beat is None:  # not armed before the first heartbeat: start-up is not timed
-            return
-        # Silence on the clock of the others' heartbeats: while the router is frozen none
-        # comes, so no node's silence grows and none is taken for hung.
-        silent = self.progress.newest_beat - max(beat.at, self._watch_from)
-        if silent > self.hang_timeout:
-            run.hangs += 1
-            step = "none yet" if beat.step is None else beat.step
-            self.say("launcher", f"{name} is alive but hung: no heartbeat for "
-                                 f"{now - beat.at:.1f} s while the others' kept coming "
-                                 f"(last step {step}); killing it")
-            _signal_group(run.proc, signal.SIGKILL)
-
-    def _report(self) -> bool:
-        """What was lost (restarts, hangs, router outages, every consumer's counts of
-        missed, doubled and refused messages, re-initialised tracks); True if anything
-        counted was lost. "nothing lost" only when every node's final counts prove it."""
-        lost = []
-        for name, run in self.nodes.items():
-            if run.restarts or run.exits:
-                lost.append(f"{name}: {len(run.exits)} exit(s) {run.exits}"
-                            + (f", {run.hangs} hang(s)" if run.hangs else "")
-                            + f", {run.restarts} restart(s): its in-memory state was lost")
-        if self.outages:
-            lost.append(f"router: {len(self.outages)} restart(s), outage "
-                        + ", ".join(f"{o:.1f} s" for o in self.outages)
-                        + ": messages published meanwhile were lost")
-        silences = self.silence.spans(time.monotonic())
-        if silences:
-            lost.append(f"router unreachable (no heartbeat from any node) {len(silences)} "
-                        "time(s), " + ", ".join(f"{o:.1f} s" for o in silences)
-                        + ": what it cost is in the counts below")
-        if self.progress is None:
-            counted, unknown, checked = [], ["no watch of the router: nothing was counted"], 0
-        else:
-            from stare.services.launcher_report import counts
-
-            pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
-            finished = [n for n, r in self.nodes.items() if r.done]
-            outs = {n.id: n.parameters["out"] for n in self.pipeline.nodes
-                    if n.service == "recorder" and n.parameters.get("out")}
-            counted, unknown, checked, tracks = counts(self.progress, pids, finished, outs,
-                                                       self._started_ns)
-            if tracks:
-                ids = ", ".join(f"{c}/{t}" for c, t in tracks)
-                lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
-                            f"mid-track, or steps that never reached the parser: their "
-                            f"beliefs are not a clean run's): {len(tracks)}: {ids}")
-            unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
-                        for node in self.nodes if node not in pids
-                        or self.progress.beat(pids[node]) is None]
-        if not (lost or counted or unknown):
-            self.say("launcher", f"report: nothing lost ({checked} messages checked against "
-                                 "their publishers' sequence numbers)")
-            return False
-        for line in [*lost, *counted, *unknown]:
-            self.say("launcher", f"report: {line}")
-        return bool(counted)
-
-    def _summary(self) -> None:
-        """What was recognised per track, and where the run's outputs are."""
-        from stare.services.launcher_watch import summary_lines
-
-        if self.progress is not None:  # settled by `_report`
-            for line in summary_lines(self.progress.ended.values()):
-                self.say("launcher", f"summary: {line}")
-        for node in self.pipeline.nodes:
-            if node.service == "recorder" and node.parameters.get("out"):
-                self.say("launcher", f"recording: {node.parameters['out']} (stare recording "
-                                     "info | stare replay | stare view)")
-        if self.progress is not None:
-            from stare.services.launcher_report import recorded_lines
-
-            for line in recorded_lines(self.progress.stats):
-                self.say("launcher", f"recorded (received of sent): {line}")
-            if node.service == "viewer" and node.parameters.get("save"):
-                self.say("launcher", f"rerun view: {node.parameters['save']} (rerun FILE)")
-
-    def _supervise(self) -> int:
-        source = self.pipeline.source
-        while not self._stop.wait(POLL_S):
-            now = time.monotonic()
-            status = self._router_tick(now)
-            if status is not None:
-                return status
-            if self.progress is not None:
-                self.progress.poll()
-                self._outage_tick(now)
-            for name, run in self.nodes.items():
-                if run.done:
-                    continue
-                if run.restart_at is not None:
-                    if now >= run.restart_at:
-                        self.say("launcher", f"restarting {name} ({run.restarts}/"
-                                             f"{self.max_restarts})")
-                        self._start(run)
-                    continue
-                rc = run.proc.poll() if run.proc is not None else None
-                if rc is None:
-                    if self.hang_timeout:
-                        self._check_hung(name, run, now)
-                    continue
-                if rc != 0:
-                    run.exits.append(rc)
-                if rc == 0:
-                    run.done = True
-                    if name == source:
-                        self.say("launcher", f"{name} finished: end of stream")
-                        return 0
-                    self.say("launcher", f"{name} exited 0")
-                    continue
-                if rc == 2:
-                    self.say("launcher", f"{name} exited with 2 (bad settings): stopping")
-                    return 2
-                if run.restarts >= self.max_restarts:
-                    self.say("launcher", f"{name} exited with {rc} after {run.restarts} "
-                                         "restart(s): giving up")
-                    return 1
-                delay = min(10.0, 0.5 * 2 ** run.restarts)
-                run.restarts += 1
-                run.restart_at = now + delay
-                self.say("launcher", f"{name} exited with {rc}; restart in {delay:g} s")
-        signum = self._signal
-        if signum is not None:
-            self.say("launcher", f"{signal.Signals(signum).name}: stopping")
-            return 128 + signum
-        return 0
-
     def _stop_nodes(self) -> None:
         """SIGTERM every node (SIGKILL 4 s later), the router left running."""
         _terminate([r for r in self.nodes.values() if r.proc is not None], STOP_GRACE_S)
@@ -469,26 +268,6 @@ class Launcher:
         for run in [*procs, *([self.router] if self.router else [])]:
             for reader in run.readers:
                 reader.join(1.0)
-
-
-def _signal_group(proc: subprocess.Popen, sig: int) -> None:
-    try:
-        os.killpg(proc.pid, sig)
-    except (ProcessLookupError, PermissionError):
-        pass
-
-
-def _terminate(runs: Sequence[_Running], grace: float) -> None:
-    live = [r.proc for r in runs if r.proc is not None and r.proc.poll() is None]
-    for proc in live:
-        _signal_group(proc, signal.SIGTERM)
-    deadline = time.monotonic() + grace
-    for proc in live:
-        try:
-            proc.wait(max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            _signal_group(proc, signal.SIGKILL)
-            proc.wait(1.0)
 
 
 def launch(pipeline: Pipeline, **options) -> int:

@@ -7,6 +7,9 @@ stops), the counts that prove the rest arrived. `loss_lines` turns the latest st
 every process incarnation into report lines; `unproven` names the services whose last
 incarnation sent no final counts, so that "nothing lost" is said only when every count
 proves it.
+
+`_RunReport` is the mix-in of `stare.services.launcher.Launcher` that says all this at the
+end of a run, with the restarts, hangs and router outages the launcher saw.
 """
 
 from __future__ import annotations
@@ -222,3 +225,70 @@ def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = (),
 def checked_total(stats: Mapping[Incarnation, ServiceStats]) -> int:
     """Messages checked against their sequence numbers, over every incarnation."""
     return sum(s.sequenced for s in stats.values())
+
+
+class _RunReport:
+    """The end-of-run report and summary of `stare.services.launcher.Launcher` (a mix-in:
+    the nodes, the watch and the outages are the launcher's)."""
+
+    def _report(self) -> bool:
+        """What was lost (restarts, hangs, router outages, every consumer's counts of
+        missed, doubled and refused messages, re-initialised tracks); True if anything
+        counted was lost. "nothing lost" only when every node's final counts prove it."""
+        lost = []
+        for name, run in self.nodes.items():
+            if run.restarts or run.exits:
+                lost.append(f"{name}: {len(run.exits)} exit(s) {run.exits}"
+                            + (f", {run.hangs} hang(s)" if run.hangs else "")
+                            + f", {run.restarts} restart(s): its in-memory state was lost")
+        if self.outages:
+            lost.append(f"router: {len(self.outages)} restart(s), outage "
+                        + ", ".join(f"{o:.1f} s" for o in self.outages)
+                        + ": messages published meanwhile were lost")
+        silences = self.silence.spans(time.monotonic())
+        if silences:
+            lost.append(f"router unreachable (no heartbeat from any node) {len(silences)} "
+                        "time(s), " + ", ".join(f"{o:.1f} s" for o in silences)
+                        + ": what it cost is in the counts below")
+        if self.progress is None:
+            counted, unknown, checked = [], ["no watch of the router: nothing was counted"], 0
+        else:
+            pids = {n: r.proc.pid for n, r in self.nodes.items() if r.proc is not None}
+            finished = [n for n, r in self.nodes.items() if r.done]
+            outs = {n.id: n.parameters["out"] for n in self.pipeline.nodes
+                    if n.service == "recorder" and n.parameters.get("out")}
+            counted, unknown, checked, tracks = counts(self.progress, pids, finished, outs,
+                                                       self._started_ns)
+            if tracks:
+                ids = ", ".join(f"{c}/{t}" for c, t in tracks)
+                lost.append(f"tracks re-initialised (parser state lost, beliefs restarted "
+                            f"mid-track, or steps that never reached the parser: their "
+                            f"beliefs are not a clean run's): {len(tracks)}: {ids}")
+            unknown += [f"{node}: never sent a heartbeat: what it missed is not known"
+                        for node in self.nodes if node not in pids
+                        or self.progress.beat(pids[node]) is None]
+        if not (lost or counted or unknown):
+            self.say("launcher", f"report: nothing lost ({checked} messages checked against "
+                                 "their publishers' sequence numbers)")
+            return False
+        for line in [*lost, *counted, *unknown]:
+            self.say("launcher", f"report: {line}")
+        return bool(counted)
+
+    def _summary(self) -> None:
+        """What was recognised per track, and where the run's outputs are."""
+        from stare.services.launcher_watch import summary_lines
+
+        if self.progress is not None:  # settled by `_report`
+            for line in summary_lines(self.progress.ended.values()):
+                self.say("launcher", f"summary: {line}")
+        for node in self.pipeline.nodes:
+            if node.service == "recorder" and node.parameters.get("out"):
+                self.say("launcher", f"recording: {node.parameters['out']} (stare recording "
+                                     "info | stare replay | stare view)")
+        if self.progress is not None:
+            for line in recorded_lines(self.progress.stats):
+                self.say("launcher", f"recorded (received of sent): {line}")
+            if node.service == "viewer" and node.parameters.get("save"):
+                self.say("launcher", f"rerun view: {node.parameters['save']} (rerun FILE)")
+
