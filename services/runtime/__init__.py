@@ -2,7 +2,8 @@
 access control. A service shell imports `stare.services.runtime.shell`.
 
 Modules: `shell` (`Service`, `run_service`, `run_program`, logging: the entry points),
-`service` (the `Service` class), `telemetry` (its heartbeats, stats and accounting),
+`service` (the `Service` class), `messaging` (its subscriptions and publishing),
+`telemetry` (its heartbeats, stats and accounting),
 `accounting` (sequence numbers and what each consumer missed), `config` (settings from
 defaults, YAML, environment and flags; the dataclasses are in `settings`, the per-field
 readers in `fields`), `session` (opening sessions, publisher QoS),
