@@ -61,20 +61,44 @@ class Collector:
         self._sub.undeclare()
 
 
+#: Room for every preview of the longest clip here (N_FRAMES, a bad one and the end
+#: marker): a tracker slowed down by load falls behind but drops nothing.
+PREVIEW_QUEUE = 2 * N_FRAMES
+#: Deadlines of conditions (start-up, the final step): generous, for a loaded machine.
+START_S = 60.0
+END_S = 60.0
+EXIT_S = 30.0
+
+
 def _start(router: str, log: Path, camera: str, *flags: str,
            lockstep: str = "--no-lockstep") -> subprocess.Popen:
     with log.open("w") as out:  # the child keeps its own copy of the descriptor
         return subprocess.Popen(
             [sys.executable, "-m", "stare.services.tracker", "--connect", router, "--camera",
              camera, "--step-frames", str(STEP), lockstep, "--wait-for", "",
-             "--stats-interval", "0.2", *flags],
+             "--stats-interval", "0.2", "--preview-queue", str(PREVIEW_QUEUE), *flags],
             cwd=ROOT, env=child_env(), stdout=out, stderr=subprocess.STDOUT)
 
 
-def _play(zsession, camera: str, tracks: Collector, frames, bad: bool = False) -> None:
+def _preview_publisher(zsession, camera: str):
+    """A publisher of previews as a service with ``lossless: [preview]`` declares it:
+    reliable and blocking, so neither this process nor the router drops a preview when a
+    loaded machine holds up their sending (a plain publisher drops under congestion, and
+    every test here depends on the last frame and the end marker arriving)."""
+    from stare.services.runtime.session import publisher_options
+
+    key = keys.preview(camera)
+    return zsession.declare_publisher(key, **publisher_options(key, ("preview",)))
+
+
+def _wait_live(zsession, camera: str) -> None:
     live = keys.liveliness("tracker", f"tracker-{camera}")
-    wait_for(lambda: list(zsession.liveliness().get(live, timeout=0.5)), 15, "the tracker")
-    pub = zsession.declare_publisher(keys.preview(camera))
+    wait_for(lambda: list(zsession.liveliness().get(live, timeout=0.5)), START_S, "the tracker")
+
+
+def _play(zsession, camera: str, tracks: Collector, frames, bad: bool = False) -> None:
+    _wait_live(zsession, camera)
+    pub = _preview_publisher(zsession, camera)
     try:
         for i, frame in enumerate(frames):
             if bad and i == 20:
@@ -86,10 +110,8 @@ def _play(zsession, camera: str, tracks: Collector, frames, bad: bool = False) -
                     height_px=bogus.height_px, encoding="jpeg", data=b"garbage")))
                 continue
             pub.put(codec.encode(_preview(camera, frame, i)))
-            # pace the stream like a camera, so the droppable queue never overflows
-            time.sleep(0.01)
         pub.put(codec.encode(_end(camera, len(frames))))
-        wait_for(lambda: any(m.final for m in tracks.snapshot()), 30, "the final StepTracks")
+        wait_for(lambda: any(m.final for m in tracks.snapshot()), END_S, "the final StepTracks")
     finally:
         pub.undeclare()
 
@@ -103,7 +125,7 @@ def test_live_tracker_service_keeps_ids_and_counts_bad_payloads(router, zsession
     proc = _start(router, tmp_path / "tracker.log", camera, "--person-model", "none")
     try:
         _play(zsession, camera, tracks, frames, bad=True)
-        assert proc.wait(15) == 0
+        assert proc.wait(EXIT_S) == 0
     finally:
         stop_process(proc)
         tracks.close()
@@ -141,7 +163,7 @@ def test_groundtruth_mode_publishes_the_annotations_at_the_ingest_frames(
                   "--annotations", str(tmp_path / "RECT_000"))
     try:
         _play(zsession, camera, tracks, frames)
-        assert proc.wait(15) == 0
+        assert proc.wait(EXIT_S) == 0
     finally:
         stop_process(proc)
         tracks.close()
@@ -162,9 +184,8 @@ def test_lockstep_waits_for_beliefs_done_before_the_next_step(router, zsession, 
                   "--step-timeout", "60", lockstep="--lockstep")
     done = zsession.declare_publisher(keys.beliefs_done(camera))
     try:
-        live = keys.liveliness("tracker", f"tracker-{camera}")
-        wait_for(lambda: list(zsession.liveliness().get(live, timeout=0.5)), 15, "the tracker")
-        pub = zsession.declare_publisher(keys.preview(camera))
+        _wait_live(zsession, camera)
+        pub = _preview_publisher(zsession, camera)
         try:
             for i, frame in enumerate(frames):  # every frame at once: 3 steps are complete
                 pub.put(codec.encode(_preview(camera, frame, i)))
@@ -173,11 +194,11 @@ def test_lockstep_waits_for_beliefs_done_before_the_next_step(router, zsession, 
         finally:
             pub.undeclare()
         for step in range(3):
-            wait_for(lambda s=step: len(tracks.snapshot()) > s, 15, f"StepTracks({step})")
+            wait_for(lambda s=step: len(tracks.snapshot()) > s, END_S, f"StepTracks({step})")
             time.sleep(0.5)  # the next step must not come before its BeliefsDone
             assert [m.step for m in tracks.snapshot()] == list(range(step + 1))
             done.put(codec.encode(BeliefsDone(camera_id=camera, step=step, t_ns=time.time_ns())))
-        assert proc.wait(15) == 0
+        assert proc.wait(EXIT_S) == 0
     finally:
         done.undeclare()
         stop_process(proc)
