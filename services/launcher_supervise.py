@@ -87,14 +87,19 @@ class _Supervision:
         r.exits.append(rc)
         if r.down_since is None:
             r.down_since = now
-        if r.restarts >= self.max_restarts:
-            self.say("launcher", f"the router exited with {rc} after {r.restarts} "
+        return self._restart_later(r, "the router", rc, now)
+
+    def _restart_later(self, run: _Running, name: str, rc: int, now: float) -> int | None:
+        """Schedule the restart of a process that exited with ``rc``, with exponential
+        backoff (0.5 s doubling, at most 10 s); 1 when its restarts are used up."""
+        if run.restarts >= self.max_restarts:
+            self.say("launcher", f"{name} exited with {rc} after {run.restarts} "
                                  "restart(s): giving up")
             return 1
-        delay = min(10.0, 0.5 * 2 ** r.restarts)
-        r.restarts += 1
-        r.restart_at = now + delay
-        self.say("launcher", f"the router exited with {rc}; restart in {delay:g} s")
+        delay = min(10.0, 0.5 * 2 ** run.restarts)
+        run.restarts += 1
+        run.restart_at = now + delay
+        self.say("launcher", f"{name} exited with {rc}; restart in {delay:g} s")
         return None
 
     def _outage_tick(self, now: float) -> None:
@@ -166,14 +171,8 @@ class _Supervision:
                 if rc == 2:
                     self.say("launcher", f"{name} exited with 2 (bad settings): stopping")
                     return 2
-                if run.restarts >= self.max_restarts:
-                    self.say("launcher", f"{name} exited with {rc} after {run.restarts} "
-                                         "restart(s): giving up")
+                if self._restart_later(run, name, rc, now) is not None:
                     return 1
-                delay = min(10.0, 0.5 * 2 ** run.restarts)
-                run.restarts += 1
-                run.restart_at = now + delay
-                self.say("launcher", f"{name} exited with {rc}; restart in {delay:g} s")
         signum = self._signal
         if signum is not None:
             self.say("launcher", f"{signal.Signals(signum).name}: stopping")
