@@ -166,13 +166,9 @@ class ActivityBelief:
                 "or use observation 'soft')")
         if not grammars:
             raise BeliefError("no grammars: give at least one activity grammar")
-        given_prune, given_max = prune, max_states
-        try:
-            prune = float(prune)
-        except (TypeError, ValueError):
-            prune = math.nan
-        if not 0.0 <= prune < 1.0:
-            raise BeliefError(f"prune must be a number in [0, 1), got {given_prune!r}")
+        prune = _fraction("prune", prune)
+        group_prune = _fraction("group_prune", group_prune)
+        given_max = max_states
         if max_states is not None:
             try:
                 max_states = operator.index(max_states)
@@ -180,13 +176,6 @@ class ActivityBelief:
                 max_states = 0
             if max_states < 1:
                 raise BeliefError(f"max_states must be a positive integer, got {given_max!r}")
-        given_group = group_prune
-        try:
-            group_prune = float(group_prune)
-        except (TypeError, ValueError):
-            group_prune = math.nan
-        if not 0.0 <= group_prune < 1.0:
-            raise BeliefError(f"group_prune must be a number in [0, 1), got {given_group!r}")
         compiled = []
         for g in grammars:
             if isinstance(g, CompiledGrammar):
@@ -327,3 +316,14 @@ class ActivityBelief:
                 out["viterbi"][name] = {"log_probability": float(result.log_probability),
                                         "symbols": tuple(result.symbols)}
         return out
+
+
+def _fraction(name: str, value) -> float:
+    """A beam setting in [0, 1) as a float; BeliefError naming ``name`` otherwise."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        number = math.nan
+    if not 0.0 <= number < 1.0:
+        raise BeliefError(f"{name} must be a number in [0, 1), got {value!r}")
+    return number
