@@ -286,6 +286,21 @@ class ActivityBelief:
         other._parsers = [p.fork() for p in self._parsers]
         return other
 
+    def step_key(self, likelihoods: np.ndarray | None) -> tuple:
+        """Equal for beliefs whose next ``step(likelihoods)`` gives the same result: the
+        options, the step count and every parser's state (`stare.belief.shared`)."""
+        obs = None if likelihoods is None else np.asarray(likelihoods, dtype=float).tobytes()
+        return (self._log_prior.tobytes(), self._confusion.tobytes(), self._identity,
+                self._observation, self._t, obs, tuple(p.state_key() for p in self._parsers))
+
+    def adopt(self, stepped: ActivityBelief) -> None:
+        """Take the state of ``stepped``, a belief with the same options and the same
+        `step_key` before its last step: its parsers (forked), step count and state."""
+        self._parsers = [p.fork() for p in stepped._parsers]
+        self._t = stepped._t
+        self._observed = stepped._observed
+        self._state = stepped._state
+
     def final(self, *, viterbi: bool = True) -> dict:
         """Treat the observations so far as the person's whole string.
 

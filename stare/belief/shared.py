@@ -20,21 +20,6 @@ from stare.belief.activity import ActivityBelief
 from stare.belief.state import BeliefState
 
 
-def _key(belief: ActivityBelief, lik: np.ndarray | None) -> tuple:
-    """Equal for beliefs (alive now) whose next step with ``lik`` gives the same result."""
-    obs = None if lik is None else np.asarray(lik, dtype=float).tobytes()
-    return (belief._log_prior.tobytes(), belief._confusion.tobytes(), belief._identity,
-            belief._observation, belief._t, obs, tuple(p.state_key() for p in belief._parsers))
-
-
-def _adopt(belief: ActivityBelief, stepped: ActivityBelief) -> None:
-    """Put ``belief`` in the state of ``stepped`` (same options, just stepped)."""
-    belief._parsers = [p.fork() for p in stepped._parsers]
-    belief._t = stepped._t
-    belief._observed = stepped._observed
-    belief._state = stepped._state
-
-
 def step_shared(beliefs: Sequence[ActivityBelief], likelihoods: Sequence[np.ndarray | None],
                 finish: Callable[[ActivityBelief, BeliefState], BeliefState] | None = None
                 ) -> list[BeliefState]:
@@ -45,7 +30,7 @@ def step_shared(beliefs: Sequence[ActivityBelief], likelihoods: Sequence[np.ndar
     if len(beliefs) != len(likelihoods):
         raise ValueError(f"{len(beliefs)} beliefs but {len(likelihoods)} observations")
     # Every key is taken before anything steps (a parser's key holds its chart).
-    keys = [_key(belief, lik) for belief, lik in zip(beliefs, likelihoods, strict=True)]
+    keys = [belief.step_key(lik) for belief, lik in zip(beliefs, likelihoods, strict=True)]
     done: dict[tuple, tuple[ActivityBelief, BeliefState]] = {}
     out = []
     for belief, lik, key in zip(beliefs, likelihoods, keys, strict=True):
@@ -56,7 +41,7 @@ def step_shared(beliefs: Sequence[ActivityBelief], likelihoods: Sequence[np.ndar
                 state = finish(belief, state)
             done[key] = (belief, state)
         else:
-            _adopt(belief, hit[0])
+            belief.adopt(hit[0])
             state = hit[1]
         out.append(state)
     return out
