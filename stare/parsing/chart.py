@@ -15,6 +15,7 @@ import numpy as np
 
 from stare.grammar.compiled import END, NONTERM, CompiledGrammar
 from stare.parsing.beam import beam_masks
+from stare.parsing.classes import merge_origins, origin_classes
 from stare.parsing.collect import collect
 from stare.parsing.lengths import log_pmf, log_surv
 from stare.parsing.leo import leo_entries, leo_jumps
@@ -30,6 +31,8 @@ from stare.parsing.store import (
 )
 
 __all__ = ["Chart", "advance", "collect", "dead_chart", "initial_chart"]
+
+_CLASS_TRIAL = 32
 
 
 def initial_chart(g: CompiledGrammar, prune: float, max_states: int | None,
@@ -115,6 +118,12 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
             gam = np.bincount(group, gam[order])
             ks = ks[new]
             k, d = ks // g.n_dots, ks % g.n_dots
+    # One state for the origins of a dotted rule whose futures are proportional.
+    merged = c.n_merged
+    if merged or c.steps < _CLASS_TRIAL:
+        n_before = len(k)
+        k, d, a, gam = merge_origins(g, c, k, d, a, gam)
+        merged += n_before - len(k)
     # Neumaier-compensated running sum: 100,000 log scales lose no digits.
     total = c.log_scale + log_mass
     if abs(c.log_scale) >= abs(log_mass):
@@ -122,7 +131,8 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     else:
         err = c.log_err + ((log_mass - total) + c.log_scale)
     out = _finish(g, c, k, d, a, gam, b_b, b_k, c.b_la, b_lp, b_m, end=end,
-                  log_scale=total, prune=prune, max_states=max_states, group_prune=group_prune)
+                  log_scale=total, prune=prune, max_states=max_states, group_prune=group_prune,
+                  n_merged=merged)
     out.log_err = err
     return out
 
@@ -199,7 +209,7 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
 
 
 def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_m, *, end,
-            log_scale, prune, max_states, seed=None, group_prune=0.0) -> Chart:
+            log_scale, prune, max_states, seed=None, group_prune=0.0, n_merged=0) -> Chart:
     """Predict, prune and store a new column built from its states and open blocks."""
     pos = c.n_live
     n = g.n_nonterminals
@@ -256,6 +266,15 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
     reach = int(wk[near].max()) if len(near) else -1
     cols = append(c.cols, pos, np.array([[c.steps + 1, c.n_store, c.n_nc, reach, c.n_leo]]))
     leo_i, leo_w = leo_entries(g, c, pos, wk, wd, wg, near, seed is not None)
+    # Classes are computed while they pay: a chart that has merged nothing in its first
+    # _CLASS_TRIAL columns (ROOM's, a right-recursive chain's: every context there names
+    # its own origin) stops computing them, which saves their cost on small charts.
+    if seed is None and (n_merged or c.steps < _CLASS_TRIAL):
+        xs = np.unique(np.concatenate([g.dot_lhs[d[k == pos]], g.block_nt[b_b[b_k == pos]]]))
+        cls_k, cls_i, cls_f = origin_classes(g, c, pos, c.steps + 1, xs, wk, wd, wa, wg)
+    else:
+        cls_k = cls_i = EMPTY_I
+        cls_f = EMPTY_F
     m = len(wd)
     ints = append_columns(c.ints, c.n_store, m, pos, wk, wd)
     flts = append_columns(c.flts, c.n_store, m, wa, wg)
@@ -271,10 +290,13 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
                 n_store=c.n_store + len(wd), nci=nci, ncf=ncf, nk=nk, n_nc=c.n_nc + len(near),
                 li=append(c.li, c.n_leo, leo_i), lw=append(c.lw, c.n_leo, leo_w),
                 n_leo=c.n_leo + len(leo_w),
+                ck=append(c.ck, c.n_cls, cls_k.reshape(-1, 1)),
+                cid=append(c.cid, c.n_cls, cls_i.reshape(-1, 1)),
+                cf=append(c.cf, c.n_cls, cls_f.reshape(-1, 1)), n_cls=c.n_cls + len(cls_k),
                 t_k=k[term], t_d=t_d, t_a=t_a, t_g=gam[term],
                 b_b=b_b, b_k=b_k, b_la=b_la, b_lp=b_lp, b_m=b_m, next_mass=next_mass,
                 end=end, log_scale=log_scale, log_err=c.log_err, steps=c.steps + 1,
-                gc_at=c.gc_at)
+                gc_at=c.gc_at, n_merged=n_merged)
     if out.n_live >= out.gc_at:
         out = collect(g, out)
     return out

@@ -68,6 +68,8 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     alive[cur] = True
     gc_at = max(64, int(np.count_nonzero(alive) * 1.25) + 1)
     leo_keep = can[li[:, 0], li[:, 1]]
+    ck = c.ck.data[: c.n_cls, 0]
+    cls_keep = alive[ck // n]
     if entry_live.all() and alive.all() and leo_keep.all():
         return c.replace(gc_at=gc_at)
     new_pos = np.cumsum(alive) - 1
@@ -102,7 +104,12 @@ def collect(g: CompiledGrammar, c: Chart) -> Chart:
     cols[:, 3] = reach
     leo_counts = np.bincount(kept_li[:, 0], minlength=len(cols))
     cols[:, COL_LEO] = np.cumsum(leo_counts) - leo_counts
+    ck = (new_pos[ck[cls_keep] // n] * n + ck[cls_keep] % n).reshape(-1, 1)
+    cid = c.cid.data[: c.n_cls][cls_keep]
+    cf = c.cf.data[: c.n_cls][cls_keep]
     return c.replace(
+        ck=Buffer(ck, len(ck)), cid=Buffer(cid, len(cid)), cf=Buffer(cf, len(cf)),
+        n_cls=len(ck),
         cols=Buffer(cols, len(cols)), n_live=len(cols), ints=Buffer(kept, len(kept)),
         flts=Buffer(flts, len(flts)), sk=Buffer(sk, len(sk)), n_store=len(kept),
         nci=Buffer(nci, len(nci)), ncf=Buffer(ncf, len(ncf)), nk=Buffer(nk, len(nk)),

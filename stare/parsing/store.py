@@ -98,6 +98,9 @@ class Chart:
     whose completions only pass on down a chain, the position at the chain's
     end and what a unit of X completes there (a vector over nonterminals);
     sorted by (position, X).
+    Class table (``ck``/``cid``/``cf``, stare.parsing.classes): per (position, X) whose
+    completion's effect has a class, the key ``position * n + X``, the class id and its
+    scale; sorted by key. ``n_merged`` counts the states merging has saved so far.
     The current column's states waiting for a terminal are ``t_*``; its open
     blocks are ``b_*`` (block, origin position, log alpha at prediction, log
     leaf product, length).
@@ -105,9 +108,9 @@ class Chart:
 
     __slots__ = (
         "cols", "n_live", "ints", "flts", "sk", "n_store", "nci", "ncf", "nk", "n_nc",
-        "li", "lw", "n_leo",
+        "li", "lw", "n_leo", "ck", "cid", "cf", "n_cls",
         "t_k", "t_d", "t_a", "t_g", "b_b", "b_k", "b_la", "b_lp", "b_m",
-        "next_mass", "end", "log_scale", "log_err", "steps", "gc_at",
+        "next_mass", "end", "log_scale", "log_err", "steps", "gc_at", "n_merged",
     )
 
     def __init__(self, **kw):
@@ -143,9 +146,11 @@ def empty_chart(g: CompiledGrammar, **kw) -> Chart:
         sk=new_buffer(EMPTY_I, 1, np.int64), n_store=0, nci=new_buffer(EMPTY_I, 3, np.int64),
         ncf=new_buffer(EMPTY_F, 1, float), nk=new_buffer(EMPTY_I, 1, np.int64), n_nc=0,
         li=new_buffer(EMPTY_I, 3, np.int64), lw=new_buffer(EMPTY_F, g.n_nonterminals, float),
-        n_leo=0, t_k=EMPTY_I, t_d=EMPTY_I, t_a=EMPTY_F, t_g=EMPTY_F,
+        n_leo=0, ck=new_buffer(EMPTY_I, 1, np.int64), cid=new_buffer(EMPTY_I, 1, np.int64),
+        cf=new_buffer(EMPTY_F, 1, float), n_cls=0,
+        t_k=EMPTY_I, t_d=EMPTY_I, t_a=EMPTY_F, t_g=EMPTY_F,
         b_b=EMPTY_I, b_k=EMPTY_I, b_la=EMPTY_F, b_lp=EMPTY_F, b_m=EMPTY_I,
         next_mass=np.zeros(g.n_terminals), end=0.0, log_scale=0.0, log_err=0.0, steps=-1,
-        gc_at=64)
+        gc_at=64, n_merged=0)
     values.update(kw)
     return Chart(**values)
