@@ -64,6 +64,20 @@ _BITS = 40  # the direction's rounding: 2^-40 relative, about 1e-12
 # Bounded: a class missing from it is referred to by its id, which only costs merges.
 _TERMS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _TERMS_CAP = 4096
+_LONG: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _long_lhs(g: CompiledGrammar) -> np.ndarray:
+    """Per nonterminal: has it a rule of two or more symbols? Only those are ever looked
+    up (a state past its first symbol, or a near-complete consumer, belongs to one), so
+    only their classes are computed."""
+    out = _LONG.get(g)
+    if out is None:
+        out = np.zeros(g.n_nonterminals, dtype=bool)
+        lengths = np.diff(np.append(g.rule_first, g.n_dots)) - 1
+        out[g.rule_lhs[lengths >= 2]] = True
+        _LONG[g] = out
+    return out
 
 
 def class_of(c: Chart, n: int, k: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray,
@@ -125,6 +139,7 @@ def origin_classes(g: CompiledGrammar, c: Chart, pos: int, step: int, xs: np.nda
     column is added to (its class table covers the earlier positions)."""
     n = g.n_nonterminals
     none = (EMPTY_I, EMPTY_I, EMPTY_F)
+    xs = xs[_long_lhs(g)[xs]]
     if not len(xs) or not len(wd):
         return none
     # Unit-rule states are not consumers: R_U stands for their completion.

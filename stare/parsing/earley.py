@@ -28,6 +28,13 @@ a unit of completion becomes there, so the chain is one jump and the columns
 inside it are dropped. A right-recursive parse then costs the same per step
 at step 10,000 as at step 100, with the literal chart's numbers.
 
+Merged origins (stare.parsing.classes). Two states of one dotted rule whose
+origins' contexts are proportional (what a completion does there differs only
+by a factor) are one state, with summed forward and rescaled inner
+probabilities; each column gets the classes of its contexts when it is
+finished. In a long stretch of equally plausible boundaries this keeps one
+state per dotted rule instead of one per boundary, with the same numbers.
+
 Blocks (stare.grammar.blocks). A nonterminal whose rules are exactly
 ``X -> X X [p]`` plus single-terminal leaves (the thesis's "an action lasts
 one or more steps, any of them noise") is parsed in closed form as a segment
