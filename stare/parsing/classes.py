@@ -165,7 +165,10 @@ def origin_classes(g: CompiledGrammar, c: Chart, pos: int, step: int, xs: np.nda
                                       ostep.tolist(), lhs.tolist(), strict=True)]
     own_l, near_l, lhs_l = own.tolist(), near.tolist(), lhs.tolist()
     dot_l, a_l, g_l = wd.tolist(), wa.tolist(), wg.tolist()
-    cols = [np.flatnonzero(coef[:, j] > 0).tolist() for j in range(len(xs))]
+    jj, ee = np.nonzero(coef.T > 0)  # by candidate, then consumer
+    bounds = np.searchsorted(jj, np.arange(len(xs) + 1)).tolist()
+    ee_l = ee.tolist()
+    cols = [ee_l[bounds[j]:bounds[j + 1]] for j in range(len(xs))]
     coef_l = coef.tolist()
     known = _TERMS.setdefault(g, {})
     done: dict[int, tuple[int, float]] = {}
