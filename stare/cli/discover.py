@@ -3,15 +3,17 @@
 ::
 
     stare discover SEGMENTS.csv|SEGMENTS.npz --out DIR [--max-symbols 8] [--best 3]
-    stare discover --clips DIR [--step-frames 15] [--descriptor motion|crops]
-                   [--save-segments FILE.npz] --out DIR
+    stare discover --clips DIR [--step-frames 15] [--descriptor motion|crops|statistics]
+                   [--groups G,G] [--merge T] [--save-segments FILE.npz] --out DIR
                    [--beam 3] [--depth 3] [--max-rounds 200] [--prior-weight 1]
 
 SEGMENTS holds one vector per segment with a demonstration id (`stare.discovery.segments`
 describes both formats), or with ``--clips`` computed from video (`stare.cli.discover_clips`:
 one segment per step of each annotated person: ``--descriptor motion`` (default), its
 box's motion relative to the nearest vehicle and its crops' change
-(`stare.discovery.motion`), or ``crops``, the mean of its crops' descriptors).
+(`stare.discovery.motion`), ``crops``, the mean of its crops' descriptors, or
+``statistics``, fractions and summaries over the step's frames, `stare.discovery.statistics`;
+``--merge T`` joins each person's consecutive steps into runs, `stare.discovery.runs`).
 Candidate systems psi_1..psi_K are cut from a Ward tree of the
 vectors, a grammar is learnt for each (chapter 4's search), every node's (-log P(M),
 -log P(D|M)) is recorded, and the systems are ranked by their votes in the Pareto set.
@@ -29,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-from stare.cli.args import positive_float, positive_int
+from stare.cli.args import non_negative, positive_float, positive_int
 
 PROG = "stare discover"
 
@@ -50,14 +52,34 @@ def add_learner_arguments(parser: argparse.ArgumentParser, max_symbols: int = 8)
 
 
 def add_descriptor_argument(parser: argparse.ArgumentParser) -> None:
-    from stare.cli.discover_clips import DESCRIPTORS
+    from stare.cli.discover_clips import DEFAULT_GROUPS, DESCRIPTORS
 
     # motion by default: its Ward cuts are purer and its parses more accurate on the
-    # generated parking lot (docs/discovery.md has both runs)
+    # generated parking lot than the crops' (docs/discovery.md has the runs)
     parser.add_argument("--descriptor", choices=DESCRIPTORS, default="motion",
                         help="with clips: the segment vector, the box's motion relative to "
-                             "the nearest vehicle and the crops' change (motion, default) or "
-                             "the mean crop descriptor (crops; docs/discovery.md)")
+                             "the nearest vehicle and the crops' change (motion, default), "
+                             "the mean crop descriptor (crops) or statistics over the step's "
+                             "frames (statistics; docs/discovery.md)")
+    parser.add_argument("--groups", type=_groups, default=DEFAULT_GROUPS, metavar="G,G",
+                        help="with --descriptor statistics: which statistic groups (of "
+                             "place, velocity, shape, speed, flow; default "
+                             f"{','.join(DEFAULT_GROUPS)})")
+    parser.add_argument("--merge", type=non_negative, default=0.0, metavar="T",
+                        help="with clips: join each person's consecutive steps into runs "
+                             "while the cheapest join's Ward cost is at most T (default 0: "
+                             "one segment per step; stare.discovery.runs)")
+
+
+def _groups(text: str) -> tuple[str, ...]:
+    from stare.discovery.statistics import GROUPS
+
+    groups = tuple(g.strip() for g in text.split(",") if g.strip())
+    bad = [g for g in groups if g not in GROUPS]
+    if bad or not groups:
+        raise argparse.ArgumentTypeError(f"unknown statistic groups {', '.join(bad) or '(none)'}"
+                                         f": use some of {', '.join(GROUPS)}")
+    return groups
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -107,7 +129,11 @@ def run(args: argparse.Namespace) -> int:
             from stare.cli.discover_clips import clip_segments
             from stare.discovery.segments import write_npz
 
-            seg = clip_segments(args.clips, args.step_frames, args.descriptor)
+            seg = clip_segments(args.clips, args.step_frames, args.descriptor, args.groups)
+            if args.merge:
+                from stare.discovery.runs import merged
+
+                seg = merged(seg, args.merge)
             if args.save_segments:
                 write_npz(args.save_segments, seg)
     except (OSError, ValueError) as error:

@@ -12,9 +12,12 @@ reads. Steps where the person is not in view are left out.
 `stare.discovery.motion.step_motion`: the person's box and its motion relative to the
 nearest annotated vehicle, and the crops' change within the step: the 6 of its values in
 `stare.discovery.motion.KEPT`, standardised per dimension over all segments) or
-``crops`` (the mean of the step's crop descriptors, 401 numbers). The vehicles are the
-clip's annotated cars and vehicles at the end of each step, as a scene map would give
-them.
+``crops`` (the mean of the step's crop descriptors, 401 numbers) or ``statistics``
+(`stare.discovery.statistics.step_statistics`: fractions of the step's frames by place
+and by motion relative to the nearest vehicle, the box's shape over the frames, the crops'
+signed flow per quarter; ``groups`` chooses which groups, `stare.discovery.statistics.weighted`
+scales them). The vehicles are the clip's annotated cars and vehicles at the end of each
+step, as a scene map would give them.
 """
 
 from __future__ import annotations
@@ -23,7 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-DESCRIPTORS = ("crops", "motion")
+DESCRIPTORS = ("crops", "motion", "statistics")
+#: The statistic groups ``statistics`` uses unless told (`stare.discovery.statistics.GROUPS`),
+#: chosen on the development clips only (docs/discovery.md).
+DEFAULT_GROUPS = ("place", "speed")
 
 
 def _vehicles(clip, frame_start: int, frame_end: int) -> list:
@@ -56,13 +62,36 @@ def _motion_rows(clip, features, config) -> dict:
     return rows
 
 
+def _statistic_rows(clip, features, config) -> dict:
+    """(track, step) -> the step's `step_statistics` vector, for every described step."""
+    from stare.discovery.statistics import LAG, step_statistics
+    from stare.virat.records import ObjectType
+
+    people = clip.tracks(ObjectType.PERSON)
+    rows = {}
+    for msg in features.steps:
+        vehicles = _vehicles(clip, msg.frame_start, msg.frame_end)
+        for t in msg.tracks:
+            key = (t.track_id, msg.step)
+            d = features.descriptors.get(key)
+            track = people.get(t.track_id)
+            if d is None or not len(d) or track is None:
+                continue
+            inside = (track.frames >= msg.frame_start - LAG) & (track.frames < msg.frame_end)
+            boxes = track.boxes[inside] if inside.any() else np.array([t.bbox_xywh_px])
+            rows[key] = step_statistics(boxes, vehicles, d, config)
+    return rows
+
+
 def clip_segments(clips: str | Path, step_frames: int = 15,
-                  descriptor: str = "motion"):
+                  descriptor: str = "motion", groups=DEFAULT_GROUPS):
     """The `stare.discovery.segments.Segments` of every clip in ``clips`` (a directory or
     a clip prefix: ``PREFIX.mp4`` beside its VIRAT annotation files), described by
-    ``descriptor`` (one of `DESCRIPTORS`, module docstring)."""
+    ``descriptor`` (one of `DESCRIPTORS`, module docstring; ``groups``: the statistic
+    groups of ``statistics``)."""
     from stare.discovery.motion import KEPT, MOTION_NAMES, standardise
     from stare.discovery.segments import Segments
+    from stare.discovery.statistics import STATISTIC_NAMES, weighted
     from stare.evaluation.pixel_features import PixelSettings, extract_clip
     from stare.loop.base import camera_id_for
     from stare.loop.inputs import load_clips
@@ -72,6 +101,9 @@ def clip_segments(clips: str | Path, step_frames: int = 15,
     if descriptor not in DESCRIPTORS:
         raise ValueError(f"unknown descriptor {descriptor!r}: use one of "
                          f"{', '.join(DESCRIPTORS)}")
+    if descriptor == "statistics":
+        weighted([], STATISTIC_NAMES, groups)  # a bad group fails before the video is read
+    rows_of = {"motion": _motion_rows, "statistics": _statistic_rows}.get(descriptor)
     settings, config = PixelSettings(step_frames=step_frames), FeatureConfig()
     names, vectors, truth = [], [], []
     for clip in load_clips([str(clips)]):
@@ -79,7 +111,7 @@ def clip_segments(clips: str | Path, step_frames: int = 15,
             raise ValueError(f"clip {clip.name!r} has no files: give a directory of clips")
         features = extract_clip(clip, clip_video(clip.files.prefix), config,
                                 settings, "groundtruth", camera_id=camera_id_for(clip.name))
-        motion = _motion_rows(clip, features, config) if descriptor == "motion" else None
+        motion = rows_of(clip, features, config) if rows_of else None
         per_track: dict[int, list[tuple[int, np.ndarray, str]]] = {}
         for (track, step), d in features.descriptors.items():
             symbol = features.truth.get((track, step))
@@ -97,5 +129,8 @@ def clip_segments(clips: str | Path, step_frames: int = 15,
     if descriptor == "motion":
         kept = [MOTION_NAMES.index(n) for n in KEPT]
         return Segments(names, standardise([v[:, kept] for v in vectors]), truth, KEPT)
+    if descriptor == "statistics":
+        scaled, kept_names = weighted(vectors, STATISTIC_NAMES, groups)
+        return Segments(names, scaled, truth, kept_names)
     dim = vectors[0].shape[1]
     return Segments(names, vectors, truth, tuple(f"d{i}" for i in range(dim)))

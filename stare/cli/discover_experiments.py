@@ -6,15 +6,18 @@ project's generated parking-lot clips.
 
     stare experiment discover-hanoi [--seeds 10] [--max-symbols 8] [--out OUT] ...
     stare experiment discover-parking [--clips DIR | --seconds 30 --seed 3]
-                                      [--descriptor motion|crops] [--out OUT] ...
+                                      [--descriptor motion|crops|statistics]
+                                      [--groups G,G] [--purity-only] [--out OUT] ...
 
 ``discover-parking`` renders one clip with `stare synth` (or reads ``--clips DIR``), takes
 one segment per step of each annotated person (``--descriptor``: the box's motion, default,
 or the crop descriptors; `stare.cli.discover_clips`), prints the purity of each Ward
 cut (the fraction of steps whose cluster's commonest action is their own), discovers psi_1..psi_K
 and prints Fig. 5.5's table with the success rate and per-step accuracy of parsing each
-person's steps; the clips' 7 annotated actions are the truth, and it says whether psi_7
-is among the three best-voted. It writes ``OUT/discover-parking.png`` (Fig. 5.4).
+person's steps; the clips' annotated actions are the truth (their number the true kappa,
+7 on the generated clips), and it says whether that system is among the three
+best-voted (``--purity-only``: stop after the purities). It writes
+``OUT/discover-parking.png`` (Fig. 5.4).
 
 Per seed: six demonstrations (2 and 3 disks, three times each; `stare.discovery.hanoi`),
 psi_1..psi_K discovered and voted, and each system's grammar parses the input
@@ -57,6 +60,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=non_negative_int, default=3,
                         help="discover-parking: the rendered clip's seed (default 3)")
     add_descriptor_argument(parser)
+    parser.add_argument("--purity-only", action="store_true",
+                        help="discover-parking: print the Ward cuts' purity and stop (how "
+                             "the descriptor settings were chosen on the development clips)")
     parser.add_argument("--out", default="out/experiments", metavar="DIR",
                         help="where the report and the plot go (default out/experiments)")
     add_learner_arguments(parser)
@@ -91,7 +97,7 @@ def run_parking(args: argparse.Namespace) -> int:
     from stare.discovery.evaluate import prototypes, score
     from stare.discovery.select import discover
 
-    true_kappa, top = 7, 3
+    top = 3
     clips = args.clips
     if clips is None:
         clips = str(Path(args.out) / "discover-parking-clips")
@@ -101,7 +107,11 @@ def run_parking(args: argparse.Namespace) -> int:
             return status
     started = time.perf_counter()
     try:
-        seg = clip_segments(clips, descriptor=args.descriptor)
+        seg = clip_segments(clips, descriptor=args.descriptor, groups=args.groups)
+        if args.merge:
+            from stare.discovery.runs import merged
+
+            seg = merged(seg, args.merge)
     except (OSError, ValueError) as error:
         print(f"stare experiment discover-parking: error: {error}", file=sys.stderr)
         return 2
@@ -110,13 +120,20 @@ def run_parking(args: argparse.Namespace) -> int:
 
     flat = [s for ts in seg.truth for s in ts]
     cuts = candidate_systems(np.concatenate(seg.vectors), args.max_symbols)
-    print(f"{args.descriptor} descriptors ({seg.vectors[0].shape[1]} values), purity per "
-          f"kappa: " + ", ".join(f"{c.kappa}: {purity(c.labels, flat):.2f}" for c in cuts))
+    # the truth (the annotated actions) only scores the result and names the target
+    true_kappa = len(set(flat))
+    what = f"runs (--merge {args.merge:g})" if args.merge else "steps"
+    print(f"{args.descriptor} descriptors ({seg.vectors[0].shape[1]} values: "
+          f"{', '.join(seg.columns)}), {len(seg.names)} people, {len(flat)} {what}, "
+          f"{true_kappa} true actions; purity per kappa: "
+          + ", ".join(f"{c.kappa}: {purity(c.labels, flat):.2f}" for c in cuts))
+    if args.purity_only:
+        return 0
     found = discover(seg.vectors, args.max_symbols, settings_of(args), seg.names)
     protos = prototypes(seg.vectors, seg.truth)
     scores = {c.kappa: score(c, protos, seg.vectors, seg.truth) for c in found.candidates}
     n = sum(len(v) for v in seg.vectors)
-    print(f"{clips}: {len(seg.names)} people, {n} steps, {len(protos)} true actions, "
+    print(f"{clips}: {len(seg.names)} people, {n} {what}, {len(protos)} true actions, "
           f"psi_1..psi_{args.max_symbols} in {time.perf_counter() - started:.0f} s")
     print_table(found, scores)
     best = [c.kappa for c in found.best(top)]
