@@ -114,3 +114,15 @@ def test_merged_segments_keep_the_commonest_truth():
     ties = merged(Segments(["a"], [np.zeros((2, 1))], [("x", "y")], ("v",)), 0.0)
     assert ties.truth == [("x",)]  # identical neighbours join; the earliest wins a tie
     assert merged(Segments(["a"], [np.zeros((2, 1))], None, ("v",)), 0.0).truth is None
+
+
+def test_select_scores_a_clean_split_with_rand_index_one():
+    from stare.cli.discover_select import scores
+
+    names = STATISTIC_NAMES
+    rows = np.zeros((6, len(names)))
+    rows[3:, names.index("far")] = 1.0  # three steps at a car, then three far away
+    rows[:, names.index("speed")] = [0.0, 0.01, 0.0, 0.5, 0.51, 0.5]
+    ari = scores([rows[:3], rows[3:]], [("open",) * 3, ("wander",) * 3], names,
+                 ("place", "speed"), 0.0, 3)
+    assert ari[0] == 0.0 and ari[1] == pytest.approx(1.0)

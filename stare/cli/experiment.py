@@ -21,6 +21,7 @@ import importlib
 EXPERIMENTS: dict[str, str] = {
     "colour-windows": "stare.cli.colour_windows",
     **dict.fromkeys(("discover-hanoi", "discover-parking"), "stare.cli.discover_experiments"),
+    "discover-select": "stare.cli.discover_select",
     **{name: "stare.cli.induction_experiments"
        for name in ("balls", "hanoi", "pruning", "speed")},
     "virat-grammars": "stare.cli.virat_grammars",
