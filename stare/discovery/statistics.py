@@ -14,8 +14,8 @@ step's vector is made of fractions of its frames and of summaries over them, in 
   its front, middle or rear third (along the box's width: a door and a trunk are at
   different thirds); a frame where it moves counts how: far from the vehicles (more than
   `APPROACH` heights), or near one towards its centre or away from it (getting in,
-  getting out). Where someone walks is left out: it spread the walkers over many
-  clusters;
+  getting out). Where a walking person is is not binned: people walk anywhere, so a
+  walker's place says little about the action and would spread the walkers out;
 * ``shape``: the box's height range over the step (log of largest over smallest height:
   bending into a trunk, lifting a box), its trend (log of last over first: going down or
   coming up), the mean log aspect ratio and its trend;
