@@ -8,11 +8,15 @@ Then, in this process with one OpenCV and one BLAS thread (one core): decode
 (`VideoFileSource`, one FFmpeg thread), the preview (`previews.preview_of`: shrunk to the
 preview scale, JPEG-encoded and decoded at quality 95 as on the wire) and `LiveTracker`
 with the SSDLite detector (`LiveTrackerConfig.ssd_people`, the network every
-``every``-th frame; the foreground model on those frames only, or, in the ``fg all``
-comparison case, on every frame), split into the blob maps (MOG2), the detector (`SsdPeople.find`)
-and the rest (association, filters). ``cameras/core`` = 1000 / (the camera's fps x the
-CPU ms one frame costs): how many such cameras one core keeps up with (>= 1: real
-time). Prints figures, asserts nothing.
+``every``-th frame on one engine thread; the foreground model on those frames only, or,
+in the ``fg all`` comparison case, on every frame), split into the blob maps (MOG2), the
+network's forward pass (``forward``: the engine, OpenVINO or, in the ``opencv``
+comparison cases, ``cv2.dnn``), the rest of the detector (``tiles``: cutting and
+squeezing the tiles to 300 x 300, decoding the boxes, NMS) and the rest (the
+foreground vetting of the detections, association, filters). ``det/s``: network runs per
+second of video.
+``cameras/core`` = 1000 / (the camera's fps x the CPU ms one frame costs): how many such
+cameras one core keeps up with (>= 1: real time). Prints figures, asserts nothing.
 """
 
 from __future__ import annotations
@@ -38,14 +42,14 @@ SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot
     / "TUD-Stadtmitte"
 #: (width, height, camera fps, detector every k-th frame, preview scale, the foreground
 #: model on the network's frames only: the shipped setting; False, on every frame, is
-#: the comparison)
-CASES = ((768, 576, 10, 1, 0.5, True), (768, 576, 10, 2, 0.5, True),
-         (1280, 720, 30, 3, 0.5, True), (1280, 720, 30, 3, 0.5, False),
-         (1280, 720, 30, 4, 0.5, True), (1280, 720, 30, 6, 0.5, True),
-         (1280, 720, 30, 4, 0.4, True))
+#: a comparison, the network's engine: openvino shipped, opencv the comparison)
+CASES = ((768, 576, 10, 1, 0.5, True, "openvino"), (768, 576, 10, 1, 0.5, True, "opencv"),
+         (1280, 720, 30, 2, 0.5, True, "openvino"), (1280, 720, 30, 2, 0.5, True, "opencv"),
+         (1280, 720, 30, 2, 0.5, False, "openvino"), (1280, 720, 30, 3, 0.5, True, "openvino"),
+         (1280, 720, 30, 4, 0.5, True, "openvino"))
 #: the previews travel as JPEG at the pipeline's quality (pipelines/virat-synthetic.yaml)
 JPEG_QUALITY = 95
-PARTS = ("decode", "preview", "blobs", "detector", "tracks")
+PARTS = ("decode", "preview", "blobs", "forward", "tiles", "tracks")
 
 
 def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | None) -> Path:
@@ -66,7 +70,8 @@ def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | Non
     return out
 
 
-def stages(video: Path, every: int, scale: float, sparse: bool = True) -> dict:
+def stages(video: Path, every: int, scale: float, sparse: bool = True,
+           backend: str = "openvino") -> dict:
     """CPU ms per frame of each of `PARTS` on ``video``, and the frames."""
     import cv2
     from threadpoolctl import threadpool_limits
@@ -76,14 +81,17 @@ def stages(video: Path, every: int, scale: float, sparse: bool = True) -> dict:
     from stare.vision.tracking.ssd import SsdConfig
     from stare.vision.video import VideoFileSource
 
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
     tracker = LiveTracker(LiveTrackerConfig.ssd_people(
-        preview_scale=scale, ssd=SsdConfig(every=every), foreground_with_detector=sparse))
+        preview_scale=scale, ssd=SsdConfig(every=every, backend=backend, threads=1),
+        foreground_with_detector=sparse))
     spent = dict.fromkeys(PARTS, 0.0)
 
     tracker.blobs.detect = cpu_timed(spent, "blobs", tracker.blobs.detect)
-    tracker.people.find = cpu_timed(spent, "detector", tracker.people.find)
-    threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
+    tracker.people.find = cpu_timed(spent, "tiles", tracker.people.find)
+    engine = tracker.people.network._engine
+    engine.run = cpu_timed(spent, "forward", engine.run)
     n = 0
     try:
         with threadpool_limits(1), VideoFileSource(video, threads=1) as source:
@@ -103,7 +111,8 @@ def stages(video: Path, every: int, scale: float, sparse: bool = True) -> dict:
                 n += 1
     finally:
         cv2.setNumThreads(threads)
-    spent["tracks"] -= spent["blobs"] + spent["detector"]
+    spent["tracks"] -= spent["blobs"] + spent["tiles"]
+    spent["tiles"] -= spent["forward"]
     return {"frames": n, **{f"{k}_ms": 1000 * v / max(1, n) for k, v in spent.items()}}
 
 
@@ -114,12 +123,13 @@ def run(quick: bool = False) -> list[dict]:
         return []
     rows = []
     with tempfile.TemporaryDirectory(prefix="stare-bench-real-") as tmp:
-        for width, height, fps, every, scale, sparse in CASES:
-            video = _resized_video((width, height), fps, Path(tmp) / f"{width}x{height}.mp4",
-                                   60 if quick else None)
+        for width, height, fps, every, scale, sparse, backend in CASES:
+            video = Path(tmp) / f"{width}x{height}.mp4"
+            if not video.is_file():
+                _resized_video((width, height), fps, video, 60 if quick else None)
             row = {"size": f"{width}x{height}", "fps": fps, "every": every, "scale": scale,
-                   "foreground": "det" if sparse else "all",
-                   **stages(video, every, scale, sparse)}
+                   "foreground": "det" if sparse else "all", "engine": backend,
+                   **stages(video, every, scale, sparse, backend)}
             row["total_ms"] = sum(row[f"{p}_ms"] for p in PARTS)
             row["cameras_per_core"] = 1000 / (fps * row["total_ms"])
             rows.append(row)
@@ -128,13 +138,15 @@ def run(quick: bool = False) -> list[dict]:
 
 
 def format_table(rows: list[dict]) -> str:
-    head = (f"{'real footage':<10} {'fps':>4} {'every':>5} {'scale':>5} {'fg':>3} "
-            + " ".join(f"{p:>8}" for p in PARTS) + f" {'total':>7} {'cameras/core':>12}")
+    head = (f"{'real footage':<10} {'fps':>4} {'every':>5} {'det/s':>5} {'scale':>5} {'fg':>3} "
+            f"{'engine':>8} " + " ".join(f"{p:>8}" for p in PARTS)
+            + f" {'total':>7} {'cameras/core':>12}")
     lines = ["real-footage front end (TUD-Stadtmitte resized; CPU ms per frame, one thread)",
              head]
     for r in rows:
-        lines.append(f"{r['size']:<10} {r['fps']:>4} {r['every']:>5} {r['scale']:>5.2f} "
-                     f"{r['foreground']:>3} "
+        lines.append(f"{r['size']:<10} {r['fps']:>4} {r['every']:>5} "
+                     f"{r['fps'] / r['every']:>5.1f} {r['scale']:>5.2f} {r['foreground']:>3} "
+                     f"{r.get('engine', 'opencv'):>8} "
                      + " ".join(f"{r[p + '_ms']:>8.1f}" for p in PARTS)
                      + f" {r['total_ms']:>7.1f} {r['cameras_per_core']:>12.2f}")
     return "\n".join(lines)

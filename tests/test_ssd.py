@@ -69,6 +69,7 @@ def test_tiles_cover_the_frame_with_overlap():
 @pytest.mark.parametrize("bad, match", [
     ({"every": 0}, "every"), ({"tiles": (0, 1)}, "tiles"), ({"min_score": 1.0}, "min_score"),
     ({"overlap": 0.5}, "overlap"), ({"min_height_px": 90, "max_height_px": 60}, "heights"),
+    ({"backend": "tpu"}, "backend"), ({"threads": -1}, "threads"),
 ])
 def test_bad_settings_are_named(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -103,3 +104,26 @@ def test_the_network_finds_the_people_of_a_real_frame():
     # most of the annotated people, each box its own person (no window margins)
     assert (best >= 0.5).mean() >= 0.6
     assert len(found) <= len(truth) + 1
+
+
+def test_the_two_engines_give_the_same_boxes():
+    """OpenVINO (shipped, for its speed) runs the network cut as cv2.dnn does: on two
+    frames of real footage, over the whole frame and a tile batch, the same detections
+    to a thousandth of a pixel (the outputs of two libraries' float kernels differ in
+    the last bits, no more)."""
+    if not FRAME.is_file():
+        pytest.skip(f"real footage absent: {FRAME.resolve()} (../shared/data/mot15)")
+    import cv2
+
+    from stare.vision.tracking.ssd import SsdPeople
+
+    capture = cv2.VideoCapture(str(FRAME))
+    frames = [capture.read()[1] for _ in range(3)][::2]
+    engines = [SsdPeople(SsdConfig(backend=b, threads=1)) for b in ("openvino", "opencv")]
+    for frame in frames:
+        ours, theirs = (e.find(frame, None) for e in engines)
+        assert len(ours) >= 3 and ours.shape == theirs.shape
+        assert np.abs(ours - theirs).max() < 1e-3
+    with pytest.raises(ValueError, match="unknown SSD backend"):
+        from stare.vision.tracking.ssd_model import SsdNetwork
+        SsdNetwork(backend="tpu")

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stare.vision.tracking.hog import _nms
+from stare.vision.tracking.ssd_engines import BACKENDS
 from stare.vision.tracking.ssd_model import SsdNetwork
 
 
@@ -35,7 +36,10 @@ class SsdConfig:
     starts no track and updates none but a track it overlaps (`LiveTracker`): a poster or
     a parked car's shape the network takes for a person never moves. ``whole_frame``:
     run on every tile while the background model is still being learnt.
-    ``graph``: the frozen graph (None: the one in the installed wheel).
+    ``graph``: the frozen graph (None: the one in the installed wheel). ``backend``: the
+    engine that runs it, ``openvino`` or ``opencv`` (`ssd_engines`: the same boxes,
+    OpenVINO at about half the CPU time); ``threads``: its CPU threads (0: its default;
+    OpenCV's are ``cv2.setNumThreads``'s).
     """
 
     every: int = 2
@@ -48,8 +52,17 @@ class SsdConfig:
     min_foreground: float = 0.1
     whole_frame: bool = True
     graph: str | None = None
+    backend: str = "openvino"
+    threads: int = 0
 
     def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise ValueError(f"SsdConfig.backend must be one of {', '.join(BACKENDS)}, "
+                             f"got {self.backend!r}")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) \
+                or self.threads < 0:
+            raise ValueError(f"SsdConfig.threads must be an integer >= 0 (0: the engine's "
+                             f"default), got {self.threads!r}")
         if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
             raise ValueError(f"SsdConfig.every must be an integer >= 1, got {self.every!r}")
         if len(self.tiles) != 2 or any(isinstance(t, bool) or not isinstance(t, int)
@@ -90,7 +103,8 @@ class SsdPeople:
 
     def __init__(self, config: SsdConfig | None = None) -> None:
         self.config = config or SsdConfig()
-        self.network = SsdNetwork(self.config.graph)
+        self.network = SsdNetwork(self.config.graph, backend=self.config.backend,
+                                  threads=self.config.threads)
 
     def find(self, frame: np.ndarray, regions, scale: float = 1.0,
              tracks=()) -> np.ndarray:
