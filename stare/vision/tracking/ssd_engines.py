@@ -9,8 +9,8 @@ graph's own layout:
   inputs and outputs (its own place overrides; the unused ``image_tensor`` parameter is
   dropped), and its CPU plugin runs it (``INFERENCE_NUM_THREADS`` = ``threads``, latency
   hint), one image per request; the compiled model is kept per process (conversion
-  takes 1-3 s), each network gets its own request. About half the CPU time of ``cv2.dnn`` per tile on this machine
-  (docs/frontend.md).
+  takes 1-3 s), each network gets its own request. About half the CPU time of
+  ``cv2.dnn`` per tile on this machine (docs/frontend.md).
 * ``opencv``: ``cv2.dnn`` (its own backend), the engine the network was first run with.
   Its threads are OpenCV's (``cv2.setNumThreads``), which ``threads`` does not change.
 """
