@@ -9,7 +9,8 @@ Then, in this process with one OpenCV and one BLAS thread (one core): decode
 preview scale, JPEG-encoded and decoded at quality 95 as on the wire) and `LiveTracker`
 with the SSDLite detector (`LiveTrackerConfig.ssd_people`, the network every
 ``every``-th frame on one engine thread; the foreground model on those frames only, or,
-in the ``fg all`` comparison case, on every frame), split into the blob maps (MOG2), the
+in the ``fg all`` comparison case, on every frame; ``fg px``: the share of the preview's
+width it runs at, 0.5 shipped), split into the blob maps (MOG2), the
 network's forward pass (``forward``: the engine, OpenVINO or, in the ``opencv``
 comparison cases, ``cv2.dnn``), the rest of the detector (``tiles``: cutting and
 squeezing the tiles to 300 x 300, decoding the boxes, NMS) and the rest (the
@@ -42,11 +43,16 @@ SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot
     / "TUD-Stadtmitte"
 #: (width, height, camera fps, detector every k-th frame, preview scale, the foreground
 #: model on the network's frames only: the shipped setting; False, on every frame, is
-#: a comparison, the network's engine: openvino shipped, opencv the comparison)
-CASES = ((768, 576, 10, 1, 0.5, True, "openvino"), (768, 576, 10, 1, 0.5, True, "opencv"),
-         (1280, 720, 30, 2, 0.5, True, "openvino"), (1280, 720, 30, 2, 0.5, True, "opencv"),
-         (1280, 720, 30, 2, 0.5, False, "openvino"), (1280, 720, 30, 3, 0.5, True, "openvino"),
-         (1280, 720, 30, 4, 0.5, True, "openvino"))
+#: a comparison, the network's engine: openvino shipped, opencv the comparison, and the
+#: foreground model's scale of the preview: 0.5 shipped, 1 the comparison)
+CASES = ((768, 576, 10, 1, 0.5, True, "openvino", 0.5),
+         (768, 576, 10, 1, 0.5, True, "opencv", 0.5),
+         (1280, 720, 30, 2, 0.5, True, "openvino", 0.5),
+         (1280, 720, 30, 2, 0.5, True, "opencv", 0.5),
+         (1280, 720, 30, 2, 0.5, True, "openvino", 1.0),
+         (1280, 720, 30, 2, 0.5, False, "openvino", 0.5),
+         (1280, 720, 30, 3, 0.5, True, "openvino", 0.5),
+         (1280, 720, 30, 4, 0.5, True, "openvino", 0.5))
 #: the previews travel as JPEG at the pipeline's quality (pipelines/virat-synthetic.yaml)
 JPEG_QUALITY = 95
 PARTS = ("decode", "preview", "blobs", "forward", "tiles", "tracks")
@@ -71,7 +77,7 @@ def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | Non
 
 
 def stages(video: Path, every: int, scale: float, sparse: bool = True,
-           backend: str = "openvino") -> dict:
+           backend: str = "openvino", fg_scale: float = 0.5) -> dict:
     """CPU ms per frame of each of `PARTS` on ``video``, and the frames."""
     import cv2
     from threadpoolctl import threadpool_limits
@@ -85,7 +91,7 @@ def stages(video: Path, every: int, scale: float, sparse: bool = True,
     cv2.setNumThreads(1)
     tracker = LiveTracker(LiveTrackerConfig.ssd_people(
         preview_scale=scale, ssd=SsdConfig(every=every, backend=backend, threads=1),
-        foreground_with_detector=sparse))
+        foreground_with_detector=sparse, foreground_scale=fg_scale))
     spent = dict.fromkeys(PARTS, 0.0)
 
     tracker.blobs.detect = cpu_timed(spent, "blobs", tracker.blobs.detect)
@@ -123,13 +129,13 @@ def run(quick: bool = False) -> list[dict]:
         return []
     rows = []
     with tempfile.TemporaryDirectory(prefix="stare-bench-real-") as tmp:
-        for width, height, fps, every, scale, sparse, backend in CASES:
+        for width, height, fps, every, scale, sparse, backend, fg_scale in CASES:
             video = Path(tmp) / f"{width}x{height}.mp4"
             if not video.is_file():
                 _resized_video((width, height), fps, video, 60 if quick else None)
             row = {"size": f"{width}x{height}", "fps": fps, "every": every, "scale": scale,
                    "foreground": "det" if sparse else "all", "engine": backend,
-                   **stages(video, every, scale, sparse, backend)}
+                   "fg_scale": fg_scale, **stages(video, every, scale, sparse, backend, fg_scale)}
             row["total_ms"] = sum(row[f"{p}_ms"] for p in PARTS)
             row["cameras_per_core"] = 1000 / (fps * row["total_ms"])
             rows.append(row)
@@ -139,14 +145,14 @@ def run(quick: bool = False) -> list[dict]:
 
 def format_table(rows: list[dict]) -> str:
     head = (f"{'real footage':<10} {'fps':>4} {'every':>5} {'det/s':>5} {'scale':>5} {'fg':>3} "
-            f"{'engine':>8} " + " ".join(f"{p:>8}" for p in PARTS)
+            f"{'engine':>8} {'fg px':>5} " + " ".join(f"{p:>8}" for p in PARTS)
             + f" {'total':>7} {'cameras/core':>12}")
     lines = ["real-footage front end (TUD-Stadtmitte resized; CPU ms per frame, one thread)",
              head]
     for r in rows:
         lines.append(f"{r['size']:<10} {r['fps']:>4} {r['every']:>5} "
                      f"{r['fps'] / r['every']:>5.1f} {r['scale']:>5.2f} {r['foreground']:>3} "
-                     f"{r.get('engine', 'opencv'):>8} "
+                     f"{r.get('engine', 'opencv'):>8} {r.get('fg_scale', 1.0):>5.2f} "
                      + " ".join(f"{r[p + '_ms']:>8.1f}" for p in PARTS)
                      + f" {r['total_ms']:>7.1f} {r['cameras_per_core']:>12.2f}")
     return "\n".join(lines)

@@ -50,10 +50,11 @@ def test_the_real_footage_table_prints_each_part_and_the_cameras_per_core():
     from benchmarks.frontend_real import format_table as real_table
 
     row = {"size": "768x576", "fps": 10, "every": 2, "scale": 0.5, "foreground": "det",
-           "engine": "openvino", "decode_ms": 1.0, "preview_ms": 2.0, "blobs_ms": 5.0,
+           "engine": "openvino", "fg_scale": 0.5,
+           "decode_ms": 1.0, "preview_ms": 2.0, "blobs_ms": 5.0,
            "forward_ms": 36.0, "tiles_ms": 4.0, "tracks_ms": 2.0,
            "total_ms": 50.0, "cameras_per_core": 2.0}
     line = real_table([row]).splitlines()[-1].split()
-    assert line[:7] == ["768x576", "10", "2", "5.0", "0.50", "det", "openvino"]
-    assert line[7:7 + len(PARTS)] == ["1.0", "2.0", "5.0", "36.0", "4.0", "2.0"]
+    assert line[:8] == ["768x576", "10", "2", "5.0", "0.50", "det", "openvino", "0.50"]
+    assert line[8:8 + len(PARTS)] == ["1.0", "2.0", "5.0", "36.0", "4.0", "2.0"]
     assert line[-2:] == ["50.0", "2.00"]

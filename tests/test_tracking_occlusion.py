@@ -86,3 +86,45 @@ def test_the_foreground_model_can_wait_for_the_detectors_frames():
             tracker.update(frame, f)
         seen[flag] = tracker.blobs.frames_seen
     assert seen == {False: 7, True: 3}  # frames 0, 3 and 6
+
+
+def test_a_nearer_person_box_is_no_match_for_the_one_hidden_behind():
+    from stare.vision.tracking.assignment import associate
+
+    hidden = [(200.0, 200.0, 35.0, 150.0)]
+    nearer = [(170.0, 150.0, 115.0, 290.0)]  # contains the hidden prediction, centre close
+    assert associate(hidden, nearer).matches == ((0, 0),)  # the plain gate lets it in
+    assert associate(hidden, nearer, max_height_ratio=1.5).matches == ()
+    same = [(204.0, 196.0, 36.0, 160.0)]  # the same person, a little taller
+    assert associate(hidden, same, max_height_ratio=1.5).matches == ((0, 0),)
+    with pytest.raises(ValueError, match="max_height_ratio"):
+        associate(hidden, same, max_height_ratio=0.5)
+    with pytest.raises(ValueError, match="max_height_ratio"):
+        LiveTrackerConfig(max_height_ratio=0.9)
+
+
+def test_the_foreground_model_at_half_size_keeps_its_blobs():
+    """`foreground_scale` 0.5 shrinks the areas and kernels with the frame
+    (`config.scaled_blobs`), so a person makes a blob at the same place; below 1 it needs
+    a person detector (the person windows read the maps at the preview's size)."""
+    from stare.vision.tracking.blobs import BlobConfig, BlobDetector
+    from stare.vision.tracking.config import scaled_blobs
+
+    half = scaled_blobs(BlobConfig(min_area_px=200.0, open_px=3, close_px=7), 0.5)
+    assert (half.min_area_px, half.open_px, half.close_px) == (50.0, 1, 3)
+    with pytest.raises(ValueError, match="foreground_scale"):
+        LiveTrackerConfig(foreground_scale=0.5)  # the person windows
+    with pytest.raises(ValueError, match="foreground_scale"):
+        LiveTrackerConfig.ssd_people(foreground_scale=0.05)
+    boxes = {}
+    still = np.full((120, 160, 3), 90, np.uint8)
+    person = still.copy()
+    person[40:100, 60:80] = 220
+    for scale in (1.0, 0.5):
+        blobs = BlobDetector(scaled_blobs(BlobConfig(bootstrap_frames=2), scale))
+        step = round(1 / scale)
+        for _ in range(3):
+            blobs.detect(still[::step, ::step])
+        boxes[scale] = blobs.detect(person[::step, ::step]) / scale
+    assert len(boxes[1.0]) == len(boxes[0.5]) == 1
+    assert np.abs(boxes[1.0] - boxes[0.5]).max() <= 2

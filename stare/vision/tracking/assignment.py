@@ -5,8 +5,11 @@ distance is between box centres and ``scale_i`` is the diagonal of the track's b
 the cost is unit-free and well-defined for boxes that do not overlap. A pair is allowed
 (inside the gate) when ``IoU >= min_iou`` or ``distance <= max_distance * scale_i``;
 pairs outside the gate get a prohibitive cost, and a solution pair that landed on one is
-discarded, leaving both sides unmatched. `scipy.optimize.linear_sum_assignment` then
-minimises the total cost over one-to-one matches.
+discarded, leaving both sides unmatched. With ``max_height_ratio`` (0: off), a pair whose
+heights differ by more than that factor is outside the gate too: a person's height does
+not jump between two detection frames, while the box of a nearer person can contain the
+prediction of one hidden behind them (and its centre be near it).
+`scipy.optimize.linear_sum_assignment` then minimises the total cost over one-to-one matches.
 """
 
 from __future__ import annotations
@@ -65,7 +68,7 @@ class Assignment:
 
 
 def cost_matrix(tracks, detections, *, min_iou: float = 0.1,
-                max_distance: float = 0.5) -> np.ndarray:
+                max_distance: float = 0.5, max_height_ratio: float = 0.0) -> np.ndarray:
     """The gated cost matrix of the module docstring (`GATED` outside the gate)."""
     t, d = as_boxes(tracks, "tracks"), as_boxes(detections, "detections")
     if not 0 <= min_iou <= 1:
@@ -77,11 +80,17 @@ def cost_matrix(tracks, detections, *, min_iou: float = 0.1,
     dist = centre_distance(t, d) / scale
     cost = (1.0 - iou) + dist
     allowed = ((iou >= min_iou) & (iou > 0)) | (dist <= max_distance)
+    if max_height_ratio:
+        if not max_height_ratio >= 1:
+            raise ValueError(f"max_height_ratio must be 0 (off) or >= 1, "
+                             f"got {max_height_ratio!r}")
+        ratio = np.abs(np.log(d[None, :, 3] / t[:, None, 3]))
+        allowed &= ratio <= np.log(max_height_ratio)
     return np.where(allowed, cost, GATED)
 
 
-def associate(tracks, detections, *, min_iou: float = 0.1,
-              max_distance: float = 0.5, extra: np.ndarray | None = None) -> Assignment:
+def associate(tracks, detections, *, min_iou: float = 0.1, max_distance: float = 0.5,
+              extra: np.ndarray | None = None, max_height_ratio: float = 0.0) -> Assignment:
     """Match predicted track boxes to detected boxes (see the module docstring).
 
     ``tracks`` and ``detections`` are ``(n, 4)`` / ``(m, 4)`` ``(x, y, w, h)`` arrays in
@@ -90,7 +99,8 @@ def associate(tracks, detections, *, min_iou: float = 0.1,
     appearance term); it never lets a pair outside the gate in. Every index appears
     exactly once in the result.
     """
-    cost = cost_matrix(tracks, detections, min_iou=min_iou, max_distance=max_distance)
+    cost = cost_matrix(tracks, detections, min_iou=min_iou, max_distance=max_distance,
+                       max_height_ratio=max_height_ratio)
     if extra is not None:
         cost = np.where(cost < GATED, cost + extra, GATED)
     n, m = cost.shape

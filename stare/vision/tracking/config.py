@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from stare.vision.tracking.blobs import BlobConfig
 from stare.vision.tracking.hog import HogConfig
@@ -102,6 +102,13 @@ class LiveTrackerConfig:
     ``foreground_with_detector``: with ``hog`` or ``ssd``, the foreground model
     (`BlobDetector`) sees only the frames the detector runs on, learning at the same
     pace per second (its ``frames``): in between, only the Kalman filters predict.
+    ``max_height_ratio`` (0 = off): a track and a detection whose heights differ by more
+    than this factor are never associated (`assignment.cost_matrix`): the box of a
+    person nearer the camera contains the prediction of one hidden behind them.
+    ``foreground_scale``: the foreground model (`BlobDetector`) runs on the preview
+    shrunk by this factor (with a person detector only; `scaled_blobs`): with ``hog`` or
+    ``ssd`` it only picks the detector's regions and vets its detections, which a coarser
+    mask does as well, at a quarter of the pixels for 0.5.
 
     The defaults are the best found on the default ``stare synth`` scene
     (docs/tracking.md): with person windows, doors, lids and merged blobs no longer come out as
@@ -149,6 +156,8 @@ class LiveTrackerConfig:
     occluded_report_frames: int = 0
     confirm_at_start: bool = False
     foreground_with_detector: bool = False
+    max_height_ratio: float = 0.0
+    foreground_scale: float = 1.0
 
     @classmethod
     def for_detector(cls, detector: str, person_model: str = "",
@@ -205,13 +214,19 @@ class LiveTrackerConfig:
         at once (they did not enter: the video started with them there). The
         foreground model runs only on the network's frames (it only picks the tiles and
         vets the detections: the same scores on both sequences, for a third less CPU
-        per frame at 1280 x 720).
+        per frame at 1280 x 720), at half the preview's size (the same scores, a
+        quarter of its pixels). A track and a detection twice as tall or short as each
+        other are never associated: in a group the nearer person's box holds the
+        prediction of one behind, and one such pairing swapped identities on TUD-Campus
+        whenever the detections moved by a thousandth of a pixel (MOTA 0.49 or 0.60 by
+        chance; with the gate 0.60-0.61 whatever the noise).
         """
         settings = {"person_model": None, "ssd": SsdConfig(), "min_hits": 2,
                     "birth_max_overlap": 0.5, "merge_overlap": 1.0, "reid_distance": 0.0,
                     "look_weight": 0.5, "coast_report_frames": 0, "occluded_cover": 0.7,
                     "occluded_report_frames": 10, "confirm_at_start": True,
-                    "foreground_with_detector": True,
+                    "foreground_with_detector": True, "max_height_ratio": 2.0,
+                    "foreground_scale": 0.5,
                     "blobs": BlobConfig(bootstrap_frames=5, max_area_fraction=1.0)}
         return cls(**{**settings, **changes})
 
@@ -274,6 +289,16 @@ class LiveTrackerConfig:
             value = getattr(self, name)
             if not 0 <= value <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if not (isinstance(self.foreground_scale, (int, float))
+                and 0.1 <= self.foreground_scale <= 1):
+            raise ValueError(f"foreground_scale must be in [0.1, 1], got {self.foreground_scale!r}")
+        if self.foreground_scale != 1 and self.hog is None and self.ssd is None:
+            raise ValueError("foreground_scale below 1 needs a person detector (hog or ssd): "
+                             "the person windows and blob boxes are read off the maps")
+        if not (self.max_height_ratio == 0 or (math.isfinite(self.max_height_ratio)
+                                               and self.max_height_ratio >= 1)):
+            raise ValueError(f"max_height_ratio must be 0 (off) or >= 1, "
+                             f"got {self.max_height_ratio!r}")
         if not (math.isfinite(self.reid_size) and self.reid_size >= 1):
             raise ValueError(f"reid_size must be >= 1 (a factor between heights), "
                              f"got {self.reid_size!r}")
@@ -290,3 +315,13 @@ def _check_scale(scale) -> float:
         raise ValueError(f"the preview scale (preview px per full-res px) must be in (0, 16], "
                          f"got {scale!r}")
     return float(scale)
+
+
+def scaled_blobs(blobs: BlobConfig, scale: float) -> BlobConfig:
+    """``blobs`` for a foreground model run on frames shrunk by ``scale``: its pixel
+    areas and kernels shrunk alike, so the same people make blobs (kernels odd: an even
+    one is off-centre and shifts the mask)."""
+    def kernel(px: int) -> int:
+        return 2 * round((px * scale - 1) / 2) + 1 if px else 0
+    return replace(blobs, min_area_px=blobs.min_area_px * scale * scale,
+                   open_px=kernel(blobs.open_px), close_px=kernel(blobs.close_px))

@@ -74,11 +74,12 @@ Steps 3 and 6-8 (merges, birth, confirmation and reporting, death) are
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from stare.vision.tracking.assignment import as_boxes, associate, iou_matrix
 from stare.vision.tracking.blobs import BlobDetector, fit_box, mask_integral
-from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale
+from stare.vision.tracking.config import LiveTrackerConfig, TrackState, _check_scale, scaled_blobs
 from stare.vision.tracking.cover import foreground_share, mark_occluded
 from stare.vision.tracking.hog import HogPeople
 from stare.vision.tracking.lifecycle import TrackLifecycle, _Track
@@ -99,8 +100,9 @@ class LiveTracker(TrackLifecycle):
     def __init__(self, config: LiveTrackerConfig | None = None, *,
                  frame_size_wh: tuple[int, int] | None = None) -> None:
         self.config = config or LiveTrackerConfig()
-        self.blobs = BlobDetector(self.config.blobs)
         c = self.config
+        self.blobs = BlobDetector(c.blobs if c.foreground_scale == 1 else scaled_blobs(
+            c.blobs, c.foreground_scale))
         self.persons = None if not c.person_model else PersonWindows(
             PersonWindowModel.load(c.person_model), threshold=c.person_threshold,
             overlap=c.person_overlap)
@@ -154,9 +156,14 @@ class LiveTracker(TrackLifecycle):
             protect = [np.asarray(t.kf.box_xywh) * s for t in self._tracks
                        if t.track_id is not None] if self.config.protect_tracks else []
             detecting = self.people is None or self._tracked % self.people.config.every == 0
+            fs = self.config.foreground_scale
+            small = frame
             if detecting or not self.config.foreground_with_detector:
                 since = frame_index - self._blob_frame if self._blob_frame is not None else 1
-                boxes = self.blobs.detect(frame, protect=protect, frames=since)
+                if fs != 1:
+                    small = cv2.resize(frame, None, fx=fs, fy=fs, interpolation=cv2.INTER_AREA)
+                boxes = self.blobs.detect(small, protect=[p * fs for p in protect],
+                                          frames=since) / fs
                 self._blob_frame = frame_index
             if self.people is not None:
                 self._tracked += 1
@@ -175,11 +182,12 @@ class LiveTracker(TrackLifecycle):
                 boxes = self.persons.find(boxes, self.blobs.mask, self.blobs.still,
                                           self.blobs.moved)
             boxes = boxes / s
-            self._frame = (frame, self.blobs.mask, s) if self.config.appearance_gate < 1 \
-                and self.blobs.mask is not None else None
+            # the looks and the fit read the foreground model's maps at its own scale
+            self._frame = (small, self.blobs.mask, s * fs) \
+                if self.config.appearance_gate < 1 and self.blobs.mask is not None else None
             fits = self.config.fit_ratio > 1 and self.blobs.mask is not None
             self._fit = (mask_integral(self.blobs.mask, self.blobs.still, self.config.still_weight),
-                         s) if fits else None
+                         s * fs) if fits else None
             if self.frame_size_wh is None:
                 self.frame_size_wh = (round(frame.shape[1] / s), round(frame.shape[0] / s))
         else:
@@ -205,7 +213,8 @@ class LiveTracker(TrackLifecycle):
         people = hog.find(frame, blobs, s, tracks=tracks)
         if not len(people) or hog.config.min_foreground <= 0:
             return people
-        fill = foreground_share(mask_integral(self.blobs.mask), people)
+        fill = foreground_share(mask_integral(self.blobs.mask),
+                                people * self.config.foreground_scale)
         near = iou_matrix(people, tracks).max(axis=1) >= 0.3 if len(tracks) \
             else np.zeros(len(people), bool)
         return people[(fill >= hog.config.min_foreground) | near]
@@ -240,7 +249,8 @@ class LiveTracker(TrackLifecycle):
             extra = looks.costs([self._tracks[i] for i in group], free) \
                 if group is not tentative and c.look_weight > 0 else None
             result = associate(predicted[group], boxes[free], min_iou=c.min_iou,
-                               max_distance=c.max_distance, extra=extra)
+                               max_distance=c.max_distance, extra=extra,
+                               max_height_ratio=c.max_height_ratio)
             strangers = []
             for ti, dj in result.matches:
                 if looks.stranger(self._tracks[group[ti]], free[dj]):
