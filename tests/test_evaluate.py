@@ -178,8 +178,8 @@ def test_detector_confusion_columns_sum_to_one():
     [
         ({"policies": ["best"]}, "unknown policy 'best'"),
         ({"policies": []}, "no policies"),
-        ({"budget": 0}, "budget must be an integer >= 1"),
-        ({"seeds": 0}, "seeds must be an integer >= 1"),
+        ({"budget": 0}, "budget must be a positive integer"),
+        ({"seeds": 0}, "seeds must be a positive integer"),
         ({"seeds": [1, 1]}, "distinct"),
         ({"min_mi": -1.0}, "min_mi must be a number >= 0"),
         ({"detector": {"noise": 1}}, "unknown detector setting 'noise'"),

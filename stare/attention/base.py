@@ -9,9 +9,10 @@ policies in other modules (`stare.attention.revisit`) build on it without an imp
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+
+from stare._integers import checked_int
 
 __all__ = ["BELOW_MIN_MI", "NEW_TRACK", "NO_CANDIDATES", "AttentionError", "Candidate",
            "Choice", "Policy", "Score"]
@@ -26,15 +27,7 @@ class AttentionError(ValueError):
 
 
 def _track_id(value: object, what: str = "track id") -> int:
-    if isinstance(value, bool):
-        raise AttentionError(f"{what} must be a non-negative integer, got {value!r}")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise AttentionError(f"{what} must be a non-negative integer, got {value!r}") from None
-    if number < 0:
-        raise AttentionError(f"{what} must be a non-negative integer, got {number}")
-    return number
+    return checked_int(value, what, error=AttentionError)
 
 
 def _bits(value: object, what: str) -> float:

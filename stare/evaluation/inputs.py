@@ -8,9 +8,9 @@ recording and Zenoh evaluators share these checks (clips and grammars are loaded
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Sequence
 
+from stare._integers import checked_int
 from stare.attention.policies import KNOWN_POLICIES
 from stare.loop.inputs import InputError
 
@@ -45,15 +45,7 @@ def check_observation(observation: object, confusion: object) -> str:
 
 
 def _check_count(name: str, value: object, minimum: int) -> int:
-    if isinstance(value, bool):
-        raise EvaluationError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise EvaluationError(f"{name} must be an integer >= {minimum}, got {value!r}") from None
-    if number < minimum:
-        raise EvaluationError(f"{name} must be an integer >= {minimum}, got {number}")
-    return number
+    return checked_int(value, name, minimum=minimum, error=EvaluationError)
 
 
 def check_run_arguments(policies, budget, step_frames, seeds, min_mi, confident, detector):

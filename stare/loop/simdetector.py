@@ -17,11 +17,12 @@ its outcome (one uniform, one integer, one normal per symbol).
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from stare._integers import checked_int
 
 __all__ = ["Observation", "SimulatedDetector", "derived_seed", "detector_confusion"]
 
@@ -50,15 +51,7 @@ def _real(name: str, value: object) -> float:
 
 
 def _key_part(name: str, value: object) -> int:
-    if isinstance(value, bool):
-        raise TypeError(f"{name} must be a non-negative integer, got {value!r}")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise TypeError(f"{name} must be a non-negative integer, got {value!r}") from None
-    if number < 0:
-        raise ValueError(f"{name} must be a non-negative integer, got {number}")
-    return number
+    return checked_int(value, name, type_error=TypeError)
 
 
 class SimulatedDetector:

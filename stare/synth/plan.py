@@ -7,12 +7,12 @@ annotation geometry; the grammar structure it samples is described in `stare.syn
 from __future__ import annotations
 
 import math
-import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from stare._integers import checked_int
 from stare.virat import (
     ACTIVITIES,
     COLLECTION,
@@ -126,15 +126,7 @@ def _fit(durations: list[int], total: int, minimum: int) -> list[int]:
 
 
 def _check_positive_int(name: str, value: object) -> int:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}") from None
-    if number < 1:
-        raise ValueError(f"{name} must be a positive integer, got {number}")
-    return number
+    return checked_int(value, name, minimum=1)
 
 
 def _check_range(name: str, value) -> tuple[float, float]:

@@ -27,13 +27,14 @@ other in `stare.virat.checks`, and clips (`load_clip`, `Clip`, `write_clip`) in
 from __future__ import annotations
 
 import errno
-import operator
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 from types import MappingProxyType
 from typing import Generic, NamedTuple, TypeVar
+
+from stare._integers import checked_int
 
 __all__ = [
     "ACTIVITIES",
@@ -172,15 +173,7 @@ class AnnotationFileNotFoundError(FileNotFoundError):
 
 
 def _int(name: str, value: object, lo: int = 0, hi: int = MAX_VALUE) -> int:
-    if isinstance(value, bool):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    try:
-        number = operator.index(value)  # type: ignore[arg-type]
-    except TypeError:
-        raise ValueError(f"{name} must be an integer, got {value!r}") from None
-    if not lo <= number <= hi:
-        raise ValueError(f"{name} must be in [{lo}, {hi}], got {number}")
-    return number
+    return checked_int(value, name, minimum=lo, maximum=hi)
 
 
 def _bbox(value: object) -> BBox:
