@@ -60,7 +60,7 @@ class Served:
                 self.process.wait()
 
 
-def _rerun_binary() -> str:
+def rerun_binary() -> str:
     """The rerun CLI itself, not ``python -m rerun`` (a wrapper that runs it as its own
     child, which a terminate of the wrapper would leave listening)."""
     import os
@@ -125,7 +125,7 @@ def serve_rerun(rec, *, bind: str, grpc_port: int, web_port: int, default_bluepr
     grpc = f"rerun+http://{host}:{grpc_port}/proxy"
     log = tempfile.TemporaryFile()
     process = subprocess.Popen(
-        [_rerun_binary(), "--serve-web", "--bind", bind,
+        [rerun_binary(), "--serve-web", "--bind", bind,
          "--web-viewer-port", str(web_port), grpc],
         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
         preexec_fn=_die_with_parent if sys.platform == "linux" else None)
