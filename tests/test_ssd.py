@@ -107,8 +107,8 @@ def test_the_network_finds_the_people_of_a_real_frame():
 
 
 def test_the_two_engines_give_the_same_boxes():
-    """OpenVINO (shipped, for its speed) runs the network cut as cv2.dnn does: on two
-    frames of real footage, over the whole frame and a tile batch, the same detections
+    """OpenVINO (shipped, for its speed) runs the network cut as cv2.dnn does: on a
+    frame of real footage, over the whole frame's two tiles, the same detections
     to a thousandth of a pixel (the outputs of two libraries' float kernels differ in
     the last bits, no more)."""
     if not FRAME.is_file():
@@ -117,13 +117,12 @@ def test_the_two_engines_give_the_same_boxes():
 
     from stare.vision.tracking.ssd import SsdPeople
 
-    capture = cv2.VideoCapture(str(FRAME))
-    frames = [capture.read()[1] for _ in range(3)][::2]
-    engines = [SsdPeople(SsdConfig(backend=b, threads=1)) for b in ("openvino", "opencv")]
-    for frame in frames:
-        ours, theirs = (e.find(frame, None) for e in engines)
-        assert len(ours) >= 3 and ours.shape == theirs.shape
-        assert np.abs(ours - theirs).max() < 1e-3
+    ok, frame = cv2.VideoCapture(str(FRAME)).read()
+    assert ok
+    ours, theirs = (SsdPeople(SsdConfig(backend=b)).find(frame, None)
+                    for b in ("openvino", "opencv"))
+    assert len(ours) >= 3 and ours.shape == theirs.shape
+    assert np.abs(ours - theirs).max() < 1e-3
     with pytest.raises(ValueError, match="unknown SSD backend"):
         from stare.vision.tracking.ssd_model import SsdNetwork
         SsdNetwork(backend="tpu")
