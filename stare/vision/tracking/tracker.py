@@ -16,13 +16,15 @@ pixels). Per frame:
    detector (the SSDLite pedestrian network, `ssd.SsdPeople`) run in the blobs and
    around the tracks every ``every``-th frame (`LiveTracker._detect_people`; on the
    other frames the tracks coast and count no miss, and with
-   ``foreground_with_detector`` the `BlobDetector` skips them too); or boxes handed in directly
+   ``foreground_with_detector`` the `BlobDetector` skips them too; ``foreground_scale``
+   shrinks the preview the `BlobDetector` sees); or boxes handed in directly
    (already in full-resolution pixels);
 3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
    two or more confirmed tracks is people passing each other; those tracks coast on their
    prediction (no miss counted) and the merged blob updates nobody and starts nothing,
    so identities survive a crossing;
-4. association (`assignment.associate`, Hungarian with IoU/distance gating), confirmed
+4. association (`assignment.associate`, Hungarian with IoU/distance gating, and with
+   ``max_height_ratio`` no pair whose heights differ by more than that factor), confirmed
    tracks first, then tentative tracks on the detections left, so a new spurious track
    cannot take a confirmed track's detection. With a preview frame, each confirmed
    track keeps a running mean of its person's colours (`appearance`); when its matched
