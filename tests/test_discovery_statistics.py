@@ -126,3 +126,30 @@ def test_select_scores_a_clean_split_with_rand_index_one():
     ari = scores([rows[:3], rows[3:]], [("open",) * 3, ("wander",) * 3], names,
                  ("place", "speed"), 0.0, 3)
     assert ari[0] == 0.0 and ari[1] == pytest.approx(1.0)
+
+
+def test_discover_from_a_rendered_clip_with_statistics_and_runs(tmp_path, capsys):
+    """End to end on real video: a tiny rendered clip, its steps described by statistics,
+    joined into runs, discovered, the symbols written; fewer runs than steps."""
+    from stare.cli.main import main
+    from stare.discovery.segments import read_npz
+    from stare.discovery.symbols import load_symbols
+
+    clips = tmp_path / "clips"
+    assert main(["synth", "--out", str(clips), "--clips", "1", "--seconds", "4", "--size",
+                 "320x180", "--seed", "0", "--no-progress"]) == 0
+    counts = {}
+    for merge in ("0", "1"):
+        out = tmp_path / f"out{merge}"
+        assert main(["discover", "--clips", str(clips), "--descriptor", "statistics",
+                     "--groups", "place,speed", "--merge", merge, "--max-symbols", "2",
+                     "--save-segments", str(out / "seg.npz"), "--out", str(out),
+                     "--no-progress"]) == 0
+        seg = read_npz(out / "seg.npz")
+        assert seg.vectors[0].shape[1] == len(GROUPS["place"]) + 1
+        counts[merge] = sum(len(v) for v in seg.vectors)
+        assert load_symbols(out / "symbols.json").means.shape[1] == len(GROUPS["place"]) + 1
+    assert 0 < counts["1"] < counts["0"]
+    assert "ranked by votes" in capsys.readouterr().out
+    assert main(["discover", "--clips", str(clips), "--descriptor", "statistics",
+                 "--groups", "hog", "--out", str(tmp_path / "x")]) == 2

@@ -135,6 +135,7 @@ def run(args: argparse.Namespace) -> int:
 
                 seg = merged(seg, args.merge)
             if args.save_segments:
+                Path(args.save_segments).parent.mkdir(parents=True, exist_ok=True)
                 write_npz(args.save_segments, seg)
     except (OSError, ValueError) as error:
         return fail(error)
