@@ -14,8 +14,9 @@ Start-up: waits (up to ``--start-timeout`` s) until every service named in
 ``--wait-for`` is live on this camera (the parser with ``--parser-shards`` instances), so
 step 0 is not published into the void. Services of other cameras may share the router, so
 only the instances named as these services name themselves by default (`instance_for`:
-``SERVICE-CAMERA``, parser shards ``parser-CAMERA-I``) are counted; with other
-``--instance`` names the source waits the whole ``--start-timeout``.
+``SERVICE-CAMERA``, parser shards ``parser-CAMERA-I``; or the bare service name, the
+default of services not bound to one camera, such as the recorder) are counted; with
+other ``--instance`` names the source waits the whole ``--start-timeout``.
 
 Lockstep (default): step ``t + 1`` is published once every parser shard's
 ``BeliefsDone(t)`` is in, or ``--step-timeout`` s after step ``t`` (logged; a dead
@@ -103,7 +104,8 @@ def load_source_clip(annotations: str, clip_index: int = 0):
 
 
 def _live_count(svc: Service, service: str, camera: str) -> int:
-    """Live instances of ``service`` named for ``camera`` (see `instance_for`)."""
+    """Live instances of ``service`` named for ``camera`` (see `instance_for`), or named
+    ``service`` alone (the recorder's default instance: it records every camera)."""
     mine = instance_for(service, camera)
     count = 0
     for reply in svc.session.liveliness().get(keys.liveliness_all(service), timeout=0.5):
@@ -113,7 +115,7 @@ def _live_count(svc: Service, service: str, camera: str) -> int:
             instance = keys.parse(str(reply.ok.key_expr)).fields.get("instance")
         except ValueError:
             continue
-        if instance == mine or (service == "parser" and isinstance(instance, str)
+        if instance in (mine, service) or (service == "parser" and isinstance(instance, str)
                                 and re.fullmatch(re.escape(mine) + r"-[0-9]+", instance)):
             count += 1
     return count

@@ -122,6 +122,7 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     text = run.text
     report = run.report()
     assert rc == 3, text
+    assert "every service is live" in text, text  # step 0 was not kept waiting
     assert "exit status 3: the run finished but lost messages" in text, text
     assert done == set(range(120)), sorted(set(range(120)) - done)  # the loop never stalled
     for who in ("parser/parser-cam0-0", "attention/attention-cam0"):
@@ -194,6 +195,7 @@ def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(short_clip, tmp_pa
         run.close()
     text = run.text
     report = run.report()
+    assert "every service is live" in text, text  # step 0 was not kept waiting
     assert "alive but hung" not in text and "exit(s)" not in text, text
     assert "heartbeats are back after" in text, text
     assert "annotations finished: end of stream" in text, text
