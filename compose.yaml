@@ -72,7 +72,7 @@ services:
     <<: *service
     volumes:
       - ./out:/app/out
-    command: ["python", "-m", "stare.services.recorder", "--connect", "tcp/router:7447", "--out", "/app/out/pixels", "--instance", "recorder-cam0", "--keys", "stare/cam0/tracks", "--keys", "stare/cam0/attention", "--keys", "stare/cam0/actions/*", "--keys", "stare/cam0/belief/*", "--keys", "stare/cam0/ended", "--keys", "stare/cam0/beliefs-done", "--keys", "stare/cam0/preview", "--keys", "stare/cam0/crops/*", "--keys", "stare/@stats/*/*", "--keys", "stare/@heartbeat/*/*", "--queue-droppable", "1024", "--lossless", "preview", "--lossless", "crops", "--camera", "cam0"]
+    command: ["python", "-m", "stare.services.recorder", "--connect", "tcp/router:7447", "--out", "/app/out/pixels", "--instance", "recorder-cam0", "--keys", "stare/cam0/tracks", "--keys", "stare/cam0/attention", "--keys", "stare/cam0/actions/*", "--keys", "stare/cam0/belief/*", "--keys", "stare/cam0/ended", "--keys", "stare/cam0/beliefs-done", "--keys", "stare/cam0/preview", "--keys", "stare/cam0/crops/*", "--keys", "stare/@stats/*/*", "--keys", "stare/@heartbeat/*/*", "--queue-droppable", "1024", "--lossless", "preview", "--lossless", "crops", "--lossless", "frames", "--camera", "cam0"]
 
   viewer:  # the pipeline's optional viewer node, serving here (profile "viewer")
     <<: *service

@@ -174,7 +174,7 @@ nodes:
              stare/cam0/preview, stare/cam0/crops/*, "stare/@stats/*/*",
              "stare/@heartbeat/*/*"]
       queue_droppable: 1024
-      lossless: [preview, crops]
+      lossless: [preview, crops, frames]  # frames too, when recorder.keys takes them
     reads:
       - stare/cam0/preview
       - stare/cam0/crops/*

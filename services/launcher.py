@@ -68,6 +68,9 @@ from stare.services.pipeline import Node, Pipeline, node_argv
 ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 4.0
 ROUTER_GRACE_S = 1.0
+#: A recorder's stop grace: it may still be writing what was sent to it before the stop
+#: (a slow disk behind a lossless recording; `stare.services.recorder_drain`).
+RECORDER_GRACE_S = 15.0
 HANG_TIMEOUT_S = 60.0
 WATCH_CONNECT_S = 3.0
 #: No heartbeat from any node for this long: the router is unreachable (`_outage_tick`).
@@ -257,8 +260,12 @@ class Launcher(_Supervision, _RunReport):
         progress.close()  # the run ended while the session was opening
 
     def _stop_nodes(self) -> None:
-        """SIGTERM every node (SIGKILL 4 s later), the router left running."""
-        _terminate([r for r in self.nodes.values() if r.proc is not None], STOP_GRACE_S)
+        """SIGTERM every node (SIGKILL 4 s later, a recorder 15 s later), the router left
+        running."""
+        recorders = {n.id: RECORDER_GRACE_S for n in self.pipeline.nodes
+                     if n.service == "recorder"}
+        _terminate([r for r in self.nodes.values() if r.proc is not None], STOP_GRACE_S,
+                   recorders)
 
     def _stop_all(self) -> None:
         procs = [r for r in self.nodes.values() if r.proc is not None]

@@ -15,7 +15,7 @@ import socket
 import subprocess
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -187,14 +187,18 @@ def _signal_group(proc: subprocess.Popen, sig: int) -> None:
         pass
 
 
-def _terminate(runs: Sequence[_Running], grace: float) -> None:
-    live = [r.proc for r in runs if r.proc is not None and r.proc.poll() is None]
-    for proc in live:
-        _signal_group(proc, signal.SIGTERM)
-    deadline = time.monotonic() + grace
-    for proc in live:
+def _terminate(runs: Sequence[_Running], grace: float,
+               graces: Mapping[str, float] = {}) -> None:
+    """SIGTERM every live process of ``runs`` at once; SIGKILL what still runs ``grace``
+    s later (``graces``: longer ones by node name)."""
+    live = [r for r in runs if r.proc is not None and r.proc.poll() is None]
+    for run in live:
+        _signal_group(run.proc, signal.SIGTERM)
+    start = time.monotonic()
+    for run in sorted(live, key=lambda r: graces.get(r.name, grace)):
+        proc = run.proc
         try:
-            proc.wait(max(0.0, deadline - time.monotonic()))
+            proc.wait(max(0.0, start + graces.get(run.name, grace) - time.monotonic()))
         except subprocess.TimeoutExpired:
             _signal_group(proc, signal.SIGKILL)
             proc.wait(1.0)

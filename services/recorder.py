@@ -30,7 +30,10 @@ encoding ``jsonschema``; no schema for keys outside `stare.schemas.keys`), zstd 
 Long sessions: the chunk in progress is finished and flushed to the OS at least every
 ``--flush-interval`` seconds, so a SIGKILL loses at most that much; a new file is started
 once the current one reaches ``--max-bytes`` or ``--max-seconds`` (0: no limit). On
-SIGINT/SIGTERM the file is finished (summary, statistics, indexes) before exit.
+SIGINT/SIGTERM the recorder first takes in what is still on its way to it, until the
+publishers' final counts show it has everything (or nothing came for
+``--drain-timeout`` s: `stare.services.recorder_drain`), then finishes the file
+(summary, statistics, indexes).
 
 The MCAP writing (channels, schemas, chunks, sizes) is `stare.services.mcap_writer`.
 """
@@ -66,6 +69,7 @@ from stare.services.mcap_writer import (  # noqa: F401
     read_stamp,
     schema_for,
 )
+from stare.services.recorder_drain import FinalCounts, drain
 from stare.services.runtime.accounting import checked
 from stare.services.runtime.config import setting
 from stare.services.runtime.loop import Inbox, Queue
@@ -106,6 +110,11 @@ class RecorderConfig(ServiceConfig):
     queue_droppable: int = setting(
         256, "queue length per droppable kind of key (oldest dropped when full)",
         min=1, max=100_000)
+    drain_timeout: float = setting(
+        2.0, "on stop, the recorder takes in what is still on its way until the "
+             "publishers' final counts show the recording complete, or nothing came for "
+             "this many seconds (0: stop at once)",
+        min=0.0, max=60.0)
 
 
 #: Errors of a disk that takes no more (full, over quota, file too large): the recorder
@@ -128,6 +137,7 @@ class Recorder:
         self._last_flush = time.monotonic()
         self.failed: str | None = None  # why recording stopped (a full disk), if it did
         self.unrecorded = 0
+        self.final_counts: FinalCounts | None = None
 
     def start(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)  # a bad --out is a settings error
@@ -137,6 +147,8 @@ class Recorder:
             if exc.errno not in _DISK_FULL:
                 raise
             self._fail(exc)
+        if self.config.drain_timeout:
+            self.final_counts = FinalCounts(self.svc.session, self.svc.stamper.publisher)
         for key_expr in self.config.keys or keys.everything():
             self._subscribers.append(
                 self.svc.session.declare_subscriber(key_expr, self._on_sample))
@@ -302,6 +314,7 @@ class Recorder:
     def close(self) -> None:
         """Stop listening, write what is queued, finish the file."""
         self.inbox.release()  # a callback waiting for room must not hold up the undeclare
+        drain(self)  # what is still on its way (stare.services.recorder_drain)
         for sub in self._subscribers:
             try:
                 sub.undeclare()

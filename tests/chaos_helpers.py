@@ -20,8 +20,13 @@ from stare.schemas import keys
 from stare.services.runtime.accounting import checked
 
 CAMERA = "cam0"
-#: A lease of 2 s (keep-alives every 0.5 s) for every process of the run.
-LEASE = "{ transport: { link: { tx: { lease: 2000, keep_alive: 4 } } } }\n"
+#: A lease of 2 s (keep-alives every 0.5 s) for every process of the run, and Zenoh's
+#: wait before it closes a link that blocks (a subscriber frozen under blocking congestion
+#: control) scaled with it: half the lease, as its defaults are (5 s of 10 s). Longer than
+#: the lease, a router held up by one frozen subscriber would miss the others' keep-alives
+#: and drop their sessions too.
+LEASE = ("{ transport: { link: { tx: { lease: 2000, keep_alive: 4, queue: { "
+         "congestion_control: { block: { wait_before_close: 1000000 } } } } } } }\n")
 NODES = ("annotations", "attention", "simdetector", "parser", "recorder")
 
 
@@ -46,16 +51,19 @@ def pipeline(tmp: Path, clip_dir: Path, *, step_timeout: float = 20.0,
 
 
 class Run:
-    """``stare run PIPELINE`` as a subprocess, its output collected line by line."""
+    """``stare run PIPELINE`` as a subprocess, its output collected line by line
+    (``fault``: the ``STARE_FAULT`` test hook of its services, services/runtime/shell.py)."""
 
-    def __init__(self, tmp: Path, path: Path, *args: str, file_limit: int | None = None
-                 ) -> None:
+    def __init__(self, tmp: Path, path: Path, *args: str, file_limit: int | None = None,
+                 fault: str | None = None) -> None:
         lease = tmp / "lease.json5"
         lease.write_text(LEASE)
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stare", "run", str(path), *args], cwd=ROOT,
-            env=child_env(STARE_ZENOH_CONFIG=str(lease)), stdout=subprocess.PIPE,
+            env=child_env(STARE_ZENOH_CONFIG=str(lease),
+                          **({"STARE_FAULT": fault} if fault else {})),
+            stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT, text=True,
             preexec_fn=None if file_limit is None else _limit_files(file_limit))
         self._reader = threading.Thread(target=lambda: self.lines.extend(self.proc.stdout),
@@ -154,3 +162,55 @@ def recorded(out: Path) -> list[tuple[str, object]]:
 
     return [(topic, codec.decode_for_key(topic, m.data))
             for path in sorted(out.glob("*.mcap")) for topic, m in iter_messages(path)]
+
+
+class Observer:
+    """A healthy consumer of a run, never stalled: a session of the test on the run's
+    router that keeps (key, message) of every message of the camera (``truth``), the steps
+    whose `BeliefsDone` came (``done``: any shard's) and each service's last stats
+    (``stats``, by ``service/instance``), and declares the liveliness token of a service
+    ``observer`` (a source with ``observer`` in its ``wait_for`` waits for it, so that it
+    sees step 0)."""
+
+    def __init__(self, endpoint: str) -> None:
+        from stare.schemas import codec
+        from stare.schemas.messages import BeliefsDone, ServiceStats
+        from stare.services.annotations import instance_for
+        from stare.services.runtime.config import SessionConfig
+        from stare.services.runtime.session import open_session
+
+        self.truth: list[tuple[str, object]] = []
+        self.done: set[int] = set()
+        self.stats: dict[str, ServiceStats] = {}
+        self._lock = threading.Lock()
+
+        def on_data(x) -> None:
+            key = str(x.key_expr)
+            msg = codec.decode_for_key(key, x.payload)
+            with self._lock:
+                self.truth.append((key, msg))
+                if isinstance(msg, BeliefsDone):
+                    self.done.add(msg.step)
+
+        def on_stats(x) -> None:
+            msg = codec.decode(x.payload, ServiceStats)
+            with self._lock:
+                self.stats[f"{msg.service}/{msg.instance}"] = msg
+
+        self.session = open_session(SessionConfig(connect=(endpoint,), connect_timeout=5.0))
+        self._subs = [self.session.declare_subscriber(keys.camera_all(CAMERA), on_data),
+                      self.session.declare_subscriber(keys.stats_all(), on_stats)]
+        self._token = self.session.liveliness().declare_token(
+            keys.liveliness("observer", instance_for("observer", CAMERA)))
+
+    def alive(self, service: str, instance: str) -> bool:
+        """Whether the router holds ``service/instance``'s liveliness token (its session)."""
+        replies = self.session.liveliness().get(keys.liveliness(service, instance),
+                                                timeout=0.5)
+        return any(r.ok is not None for r in replies)
+
+    def close(self) -> None:
+        self._token.undeclare()
+        for sub in self._subs:
+            sub.undeclare()
+        self.session.close()
