@@ -19,9 +19,10 @@ chosen track this shard owns (shard ``I`` of ``N`` owns ``track_id % N == I``), 
 ``--step-timeout`` s after its ``StepTracks`` arrived (logged, counted in
 ``step_timeouts``: the step is finished with the missing observations missing). Steps
 are finished in order; a later step that is ready finishes the earlier ones first.
-A ``StepTracks`` with ``start`` (or a step 0 after the stream's final step) starts a new
-stream (fresh beliefs). A step more than 64 past or behind the newest one, or from
-another source than the stream's without ``start``, is refused, counted
+A ``StepTracks`` with ``start`` starts a new stream (fresh beliefs); nothing else does
+(a step 0 without it, even after the final step, is no restart). A step more than 64
+past or behind the newest one, or from another source than the stream's without
+``start``, is refused, counted
 (``future_tracks``, ``behind_tracks``, ``foreign_tracks``, and per publisher in the
 stats' losses) and logged (`stare.loop.base.StepClock`): one forged message must not
 make every later step look late nor wipe the beliefs; a step at or before the last

@@ -38,6 +38,10 @@ from stare.schemas.messages import BeliefsDone, StepTracks, TrackBox, TrackEnded
 
 STALL_S = 4.0  # twice the lease
 FREEZE_S = 5.0  # with the 2 s before it is noticed: past the lease and the hang timeout
+#: The full disk: reached about a fifth into the 120 steps (66 messages, start-up's
+#: heartbeats included), so that the router's freeze comes long before the end of the
+#: run. (Much less, and the router cannot create its shared-memory segment.)
+FILE_LIMIT = 16 * 1024
 
 
 @pytest.fixture(scope="module")
@@ -46,15 +50,6 @@ def clip_dir(tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("clip")
     make_annotation_set(out, 1, people_at_once=3, seconds=60.0, seed=0)
-    return out
-
-
-@pytest.fixture(scope="module")
-def short_clip(tmp_path_factory) -> Path:
-    from stare.synth.annotations import make_annotation_set
-
-    out = tmp_path_factory.mktemp("short")
-    make_annotation_set(out, 1, people_at_once=3, seconds=20.0, seed=0)
     return out
 
 
@@ -159,8 +154,8 @@ def test_forged_steps_and_a_stalled_recorder_are_refused_counted_and_reported(
     assert results == _reference(clip_dir)
 
 
-def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(short_clip, tmp_path):
-    """The recorder's disk takes no more after 32 KB (a file-size limit: EFBIG, as a full
+def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(clip_dir, tmp_path):
+    """The recorder's disk takes no more after 16 KB (a file-size limit: EFBIG, as a full
     disk's ENOSPC): it stops recording, says how many messages its file holds (what the
     file gives back) and goes on; then the router SIGSTOPped past both the lease and the
     hang timeout, then SIGCONTed: the launcher says the router is unreachable and kills
@@ -170,8 +165,8 @@ def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(short_clip, tmp_pa
     from stare.services.runtime.config import SessionConfig
     from stare.services.runtime.session import open_session
 
-    run = Run(tmp_path, pipeline(tmp_path, short_clip, step_timeout=3.0), "--hang-timeout", "3",
-              file_limit=32 * 1024)
+    run = Run(tmp_path, pipeline(tmp_path, clip_dir, step_timeout=3.0), "--hang-timeout", "3",
+              file_limit=FILE_LIMIT)
     done: set[int] = set()
     try:
         endpoint = run.endpoint()

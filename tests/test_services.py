@@ -370,8 +370,10 @@ def test_the_step_clock_verdicts():
                 clock.take(2, source=b), clock.take(4, source=a), clock.take(0, source=a),
                 clock.take(6, source=a, final=True), clock.take(0, source=a),
                 clock.take(3, source=b, start=True), clock.take(4, source=b)]
-    assert verdicts == ["ok", "ok", "future", "foreign", "ok", "behind", "ok", "new", "new",
-                        "ok"]
+    # the step 0 after the final step has no ``start``: not a restart (a step number
+    # never says one), but a step far behind
+    assert verdicts == ["ok", "ok", "future", "foreign", "ok", "behind", "ok", "behind",
+                        "new", "ok"]
 
 
 def test_a_parser_back_from_a_long_stall_takes_the_stream_again_and_resynchronises():

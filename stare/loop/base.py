@@ -63,8 +63,9 @@ class StepClock:
 
     * ``"ok"``: take it. The first step is taken whatever it is (a consumer may join a
       running stream), and its source becomes the stream's;
-    * ``"new"``: a new stream starts (``start``, or a step 0 after the stream's final
-      step): forget the old one, fresh state; its source becomes the stream's;
+    * ``"new"``: a new stream starts: the message says so (``start``; a restart is
+      never inferred from a step number, not even a step 0 after the final step): forget
+      the old one, fresh state; its source becomes the stream's;
     * ``"future"``: more than ``max_ahead`` past the newest step taken: refused, since
       adopting it would make every later real step look late (one forged or corrupted
       message would stall the loop), unless its sequence number ``seq`` (its `Origin`'s)
@@ -91,7 +92,7 @@ class StepClock:
     def take(self, step: int, *, start: bool = False, final: bool = False,
              source: Hashable | None = None, seq: int | None = None) -> str:
         """The verdict on one ``StepTracks`` (see the class docstring)."""
-        if start or self.newest is None or (self.ended and step == 0):
+        if start or self.newest is None:
             verdict = "ok" if self.newest is None else "new"
             self.newest, self.newest_seq, self.source, self.ended = step, seq, source, final
             return verdict
