@@ -20,13 +20,10 @@ from stare.schemas import keys
 from stare.services.runtime.accounting import checked
 
 CAMERA = "cam0"
-#: A lease of 2 s (keep-alives every 0.5 s) for every process of the run, and Zenoh's
-#: wait before it closes a link that blocks (a subscriber frozen under blocking congestion
-#: control) scaled with it: half the lease, as its defaults are (5 s of 10 s). Longer than
-#: the lease, a router held up by one frozen subscriber would miss the others' keep-alives
-#: and drop their sessions too.
-LEASE = ("{ transport: { link: { tx: { lease: 2000, keep_alive: 4, queue: { "
-         "congestion_control: { block: { wait_before_close: 1000000 } } } } } } }\n")
+#: A lease of 2 s (keep-alives every 0.5 s) for every process of the run (Zenoh's wait
+#: before it closes a blocked link is then cut to 1 s by
+#: `stare.services.runtime.session.block_wait_under_lease`).
+LEASE = "{ transport: { link: { tx: { lease: 2000, keep_alive: 4 } } } }\n"
 NODES = ("annotations", "attention", "simdetector", "parser", "recorder")
 
 

@@ -207,6 +207,23 @@ def test_zenoh_config_defaults_are_loopback_and_no_discovery():
     assert _json(conf, "adminspace/permissions") == {"read": True, "write": False}
 
 
+def test_the_wait_before_a_blocked_link_closes_stays_under_the_lease(tmp_path):
+    """A frozen subscriber's blocked link must be closed before the router, held up by
+    it, misses the other sessions' keep-alives (tests/test_chaos_pixels.py)."""
+    from stare.services.runtime.session import zenoh_config
+
+    wait = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+    assert _json(zenoh_config(ServiceConfig()), wait) == 5_000_000  # Zenoh's: 5 s of 10 s
+    path = tmp_path / "lease.json5"
+    path.write_text("{ transport: { link: { tx: { lease: 2000 } } } }")
+    assert _json(zenoh_config(RouterConfig(zenoh_config=str(path))), wait) == 1_000_000
+    # a client keeps its own: held up by its router, it must not close its link first
+    assert _json(zenoh_config(ServiceConfig(zenoh_config=str(path))), wait) == 5_000_000
+    path.write_text("{ transport: { link: { tx: { lease: 2000, queue: { congestion_control: "
+                    "{ block: { wait_before_close: 300000 } } } } } } }")
+    assert _json(zenoh_config(RouterConfig(zenoh_config=str(path))), wait) == 300_000
+
+
 def test_zenoh_config_file_is_overridden_by_flags(tmp_path):
     from stare.services.runtime.session import zenoh_config
 

@@ -16,6 +16,11 @@ JSON-encoded for ``insert_json5``):
 * ``scouting/delay`` 0 when scouting is off (nothing to wait for: opens ~0.5 s faster).
 * ``connect/timeout_ms``: how long start-up keeps trying the connect endpoints.
 * routers enable their admin space read-only (never writable), as zenohd does.
+* routers and peers keep the wait before Zenoh closes a link that blocks (a subscriber
+  frozen under blocking congestion control) under the lease (`block_wait_under_lease`):
+  half of it when a configuration file shortens the lease below the wait (the defaults,
+  5 s of 10 s, are left alone). Clients keep theirs: a publisher held up by its router
+  must not close its own link before the router has closed the frozen one's.
 * access control (`security_entries`, with `stare.services.runtime.security`):
   ``--user``/``--password-file``
   (the password read from the file), TLS certificates, and for a router its
@@ -73,7 +78,32 @@ def zenoh_config(config: SessionConfig) -> zenoh.Config:
         _insert(conf, "adminspace/permissions", {"read": True, "write": False})
     for key, value in security_entries(config):
         _insert(conf, key, value)
+    if mode != "client":  # what routes (a router, peers) must not be held up past the lease
+        block_wait_under_lease(conf)
     return conf
+
+
+_LEASE = "transport/link/tx/lease"  # ms
+_BLOCK_WAIT = "transport/link/tx/queue/congestion_control/block/wait_before_close"  # us
+
+
+def block_wait_under_lease(conf: zenoh.Config) -> int | None:
+    """Keep Zenoh's wait before it closes a blocked link under the lease: set it to half
+    the lease when it is not shorter; the new wait (us), None when left alone.
+
+    A router whose link to a frozen subscriber blocks (reliable data, blocking congestion
+    control: the lossless pixel kinds, the loop's messages) stops reading the other links
+    while it waits; longer than the lease, it misses their keep-alives and drops their
+    sessions too, so one frozen recorder would cost every consumer messages. Under the
+    lease, the router closes the frozen one's link alone (what it missed is then counted
+    and reported by name, docs/operations.md)."""
+    lease_ms = json.loads(conf.get_json(_LEASE))
+    wait_us = json.loads(conf.get_json(_BLOCK_WAIT))
+    if wait_us < lease_ms * 1000:
+        return None
+    wait_us = lease_ms * 500
+    _insert(conf, _BLOCK_WAIT, wait_us)
+    return wait_us
 
 
 def security_entries(config: SessionConfig) -> list[tuple[str, Any]]:
