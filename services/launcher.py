@@ -25,7 +25,9 @@
   hung): when none has come from any of two or more live nodes for ``ALL_SILENT_S`` (a
   frozen router, a cut network), the launcher says the router is unreachable, kills
   nobody, waits for heartbeats to come back and reports the silence.
-* At the end (every node stopped first, so that each sends its final counts) a report
+* At the end (every node stopped first, so that each sends its final counts; SIGKILL
+  after 4 s, after 15 s for a recorder, which may still be writing what was sent to it:
+  `stare.services.recorder_drain`) a report
   says what was lost: restarts and hangs per node, router outages and silences, every
   consumer's missed, doubled and refused messages per stream and publisher, with when
   and up to which step (`stare.services.launcher_report`), and the tracks that ended
