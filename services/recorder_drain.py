@@ -8,15 +8,15 @@ lose that tail (reported exactly by the launcher, `launcher_report.tail_lines`, 
 lost). So on stop the recorder keeps its subscriptions and writes on while `FinalCounts`
 says it is behind: some publisher whose messages it records said, in its final
 `ServiceStats` (``sent``, its incarnation's ``origin.epoch``), that it sent more than
-the recorder got (its ledger's ``seen``), or a publisher it received from is still
-a live service (it declared a liveliness token during the run) and its final counts
-have not come yet. The wait ends as soon
-as the counts prove the recording complete (an event, not a time), or when nothing has
-come for ``drain_timeout`` seconds (what is still missing then is reported as a lost
-tail, as before); the launcher gives a recorder 15 s to stop, the other nodes 4 s.
+the recorder got (its ledger's ``seen``), or a service it received from (one that
+declared a liveliness token during the run) has not sent its final counts yet. The wait
+ends as soon as the counts prove the recording complete (an event, not a time), or when
+nothing has come for ``drain_timeout`` seconds (what is still missing then is reported
+as a lost tail, as before; a service killed without final counts costs that wait); the
+launcher gives a recorder 15 s to stop, the other nodes 4 s.
 
-Publishers that are gone without final counts (a replayed recording's original
-publishers, a killed process) are not waited for: nothing more can come from them.
+Publishers that were never live during the run (a replayed recording's original
+publishers) are not waited for: nothing more can come from them.
 """
 
 from __future__ import annotations
