@@ -2,26 +2,30 @@
 run pipelines/virat-synthetic.yaml``, and the final report checked against the recording.
 
 The pipeline as shipped (ingest, tracker, attention, ePTZ cropper, SVM detector, two parser
-shards, recorder; no viewer) on a rendered 4 s clip at 640x360 (8 steps), played as fast as
-the lockstep lets it, loopback only, with the 2 s lease of tests/chaos_helpers.py; the
+shards, recorder; no viewer) on a rendered 4 s clip at 640x360 (8 steps), in real time
+and lockstep, loopback only, with the 2 s lease of tests/chaos_helpers.py; the
 recorder records everything, full frames included (``recorder.keys=[stare/**]``, the
 README journey). A session of the test (`chaos_helpers.Observer`, which the ingest waits
 for) receives every message of the camera as a healthy consumer would.
 
 * **Slowed** (item 3 of issue 17: a pixel recording used to drop frames and crops
-  silently): the recorder takes 40 ms per message (the ``STARE_FAULT`` hook, a slow disk)
-  with queues of one message, so its lossless queues of previews, crops and frames wait
-  for room (the back-pressure reaches the ingest and the cropper) and nothing is dropped:
+  silently): the recorder takes 10 ms more per message (the ``STARE_FAULT`` hook, a slow
+  disk) with queues of one message, so its lossless queues of previews, crops and frames
+  wait for room (checked: ``waited_*`` in its final stats; the back-pressure reaches the
+  ingest and the cropper) and nothing is dropped, nor lost at the stop (the recorder
+  takes in what is still on its way: services/recorder_drain.py):
   the run exits 0 saying "nothing lost", the recording holds every preview, crop and frame
   the observer got (per publisher, by sequence number) and the launcher's "recorded
   (received of sent)" line gives what the file holds. A replay of that recording into
   the same pipeline (`stare run --replay`: the cropper live on the recorded frames)
   decides as the live run did step for step, with the same beliefs.
 * **Stalled past the lease**: the recorder SIGSTOPped until the router has dropped its
-  session (its liveliness token gone: a condition, not a time), then SIGCONTed. What it
+  session (its liveliness token gone: a condition, not a time; the router closes the
+  blocked link within half the lease, `block_wait_under_lease`), then SIGCONTed. What it
   lost is not silent: the run exits 3, and for every stream and publisher what the
   recording holds plus what the report says the recorder lost is exactly what the
-  observer got; nobody else is reported to have lost anything.
+  observer got; nobody else, the observer included, lost anything (the frozen lossless
+  subscriber held the others back, it did not rob them).
 """
 
 from __future__ import annotations
