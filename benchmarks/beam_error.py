@@ -23,7 +23,9 @@ reference is the default beam (within 5e-9 nats of exact on the 1,000 steps).
 Peak states: the largest number of states in a column, summed over the
 grammars, over the whole run and over its last tenth (a beam that bounds the
 chart keeps the second flat). A setting still running after ``budget`` seconds (per grammar)
-stops, and is compared on the steps it reached (marked ``*``).
+stops, and is compared on the steps it reached (marked ``*``). The ``merge_origins``
+rows turn on merged origins (`stare.parsing.classes`, off by default): exact, so their
+error is the beam's, and much faster on the long input.
 """
 
 from __future__ import annotations
@@ -37,7 +39,8 @@ from stare.grammar.compiled import CompiledGrammar
 from stare.parsing.earley import EarleyParser
 
 CASES = ("beam-1k", "beam-10k")
-#: (label, prune, max_states[, group_prune]) per case; the first is the reference.
+#: (label, prune, max_states[, group_prune[, merge_origins]]) per case; the first is the
+#: reference.
 SETTINGS = {
     "beam-1k": [("prune=1e-30 (reference)", 1e-30, None),
                 ("prune=1e-12 (default)", 1e-12, None),
@@ -50,8 +53,10 @@ SETTINGS = {
                 ("group_prune=1e-5", 1e-12, None, 1e-5),
                 ("group_prune=1e-5, max_states=128", 1e-12, 128, 1e-5),
                 ("group_prune=1e-5, max_states=256", 1e-12, 256, 1e-5),
-                ("group_prune=1e-6, max_states=512", 1e-12, 512, 1e-6)],
+                ("group_prune=1e-6, max_states=512", 1e-12, 512, 1e-6),
+                ("merge_origins", 1e-12, None, 0.0, True)],
     "beam-10k": [("prune=1e-12 (default, reference)", 1e-12, None),
+                 ("merge_origins", 1e-12, None, 0.0, True),
                  ("group_prune=1e-6", 1e-12, None, 1e-6),
                  ("group_prune=1e-5", 1e-12, None, 1e-5),
                  ("max_states=16", 1e-12, 16),
@@ -69,11 +74,11 @@ def select(filters) -> list[str]:
 
 
 def _parse(compiled: CompiledGrammar, obs: np.ndarray, prune: float, max_states,
-           deadline: float, group_prune: float = 0.0
+           deadline: float, group_prune: float = 0.0, merge_origins: bool = False
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Prefix log-likelihoods, step times and states per step, stopping after ``deadline``."""
     parser = EarleyParser(compiled, prune=prune, max_states=max_states, keep_history=False,
-                          group_prune=group_prune)
+                          group_prune=group_prune, merge_origins=merge_origins)
     logl, times, states = [], [], []
     clock = time.perf_counter
     for row in obs:
@@ -99,9 +104,9 @@ def measure(case: str, grammars: dict[str, Callable], alphabet, obs: np.ndarray,
     replaces the case's list of (label, prune, max_states), reference first)."""
     compiled = {name: CompiledGrammar(make(), alphabet) for name, make in grammars.items()}
     runs = []
-    for label, prune, cap, *group in settings or SETTINGS[case]:
+    for label, prune, cap, *options in settings or SETTINGS[case]:
         started = time.perf_counter()
-        per = [_parse(c, obs, prune, cap, time.perf_counter() + budget, *group)
+        per = [_parse(c, obs, prune, cap, time.perf_counter() + budget, *options)
                for c in compiled.values()]
         steps = min(len(logl) for logl, _, _ in per)
         logl = np.array([lg[:steps] for lg, _, _ in per])

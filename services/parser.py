@@ -74,6 +74,9 @@ class ParserConfig(ServiceConfig):
     max_states: int | None = setting(None, "cap on origins per dotted rule and column", min=1)
     group_prune: float = setting(0.0, "beam: also drop states below X times their own dotted "
                                       "rule's best (0: off)", min=0.0, max=0.999999)
+    merge_origins: bool = setting(False, "merge the origins of a dotted rule whose futures are "
+                                         "proportional: exact, faster on long tracks, slower "
+                                         "on the loop's short ones (default off)")
     confusion: str = setting("detector", "detector model in the predictions",
                              choices=("detector", "identity"))
     substitution_rate: float = setting(0.2, "the detector's substitution rate (--confusion "
@@ -136,7 +139,8 @@ class ParserShell:
         c = self.config
         return ParserHandler(self.compiled, self.alphabet, c.camera, self.shard, self.n_shards,
                              prune=c.prune, max_states=c.max_states,
-                             group_prune=c.group_prune, confusion=self.confusion,
+                             group_prune=c.group_prune, merge_origins=c.merge_origins,
+                             confusion=self.confusion,
                              observation=c.observation, viterbi=c.viterbi,
                              information=c.information)
 

@@ -85,9 +85,11 @@ def check_step_invariants(parser, before_prefix, before_next, row, tol=1e-12) ->
             assert now == NEG_INF
 
 
-def check_against_reference(grammar, alphabet, L, *, brute=False, rel=1e-9) -> None:
-    """Step an exact parser through L; compare every step with the reference DPs."""
-    parser = EarleyParser(grammar, alphabet, prune=0.0)
+def check_against_reference(grammar, alphabet, L, *, brute=False, rel=1e-9,
+                            **parser_options) -> None:
+    """Step an exact parser (with ``parser_options``) through L; compare every step with
+    the reference DPs."""
+    parser = EarleyParser(grammar, alphabet, prune=0.0, **parser_options)
     for t in range(len(L)):
         before_prefix = parser.prefix_log_likelihood
         before_next = parser.next_symbol_distribution()[0]

@@ -63,7 +63,8 @@ def test_bad_confusion(confusion, message):
 @pytest.mark.parametrize("kwargs", [{"prune": -0.1}, {"prune": 1.0}, {"prune": float("nan")},
                                     {"prune": "x"}, {"max_states": 2.5},
                                     {"max_states": 0}, {"group_prune": 1.0},
-                                    {"group_prune": "x"}])
+                                    {"group_prune": "x"}, {"merge_origins": "yes"},
+                                    {"merge_origins": 1}])
 def test_bad_beam(kwargs):
     with pytest.raises(BeliefError):
         ActivityBelief(GRAMMARS, ALPHABET, **kwargs)
@@ -75,6 +76,19 @@ def test_group_prune_reaches_every_parser():
     belief = ActivityBelief(GRAMMARS, ALPHABET, group_prune=1e-3)
     alone = EarleyParser(belief.parsers[0].compiled, group_prune=1e-3)
     assert all(p.group_prune == 1e-3 for p in belief.parsers)
+    for row in OBS[:20]:
+        belief.step(row)
+        alone.step(row)
+    assert belief.parsers[0].prefix_log_likelihood == alone.prefix_log_likelihood
+
+
+def test_merge_origins_reaches_every_parser():
+    """Merging is off unless asked for; asked for, every parser merges, with the numbers
+    of a parser built with it."""
+    assert not any(p.merge_origins for p in ActivityBelief(GRAMMARS, ALPHABET).parsers)
+    belief = ActivityBelief(GRAMMARS, ALPHABET, merge_origins=True)
+    alone = EarleyParser(belief.parsers[0].compiled, merge_origins=True)
+    assert all(p.merge_origins for p in belief.parsers)
     for row in OBS[:20]:
         belief.step(row)
         alone.step(row)

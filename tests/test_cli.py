@@ -131,14 +131,16 @@ def test_json_with_confusion_and_beam(capsys, files):
     pytest.importorskip("stare.parsing.viterbi.search")
     code, out, err = run(capsys, files["ab"], files["ba"], "--obs", files["obs"], "--json",
                          "--confusion", files["confusion"], "--prune", "0", "--max-states", "50",
-                         "--group-prune", "1e-3")
+                         "--group-prune", "1e-3", "--merge-origins")
     assert code == 0, err
     data = json.loads(out)
     obs = read_observations(files["obs"])
     belief = ActivityBelief([load_grammar(files["ab"]), load_grammar(files["ba"])],
                             obs.terminals, confusion=read_confusion(files["confusion"],
                                                                     obs.terminals),
-                            prune=0.0, max_states=50, group_prune=1e-3)
+                            prune=0.0, max_states=50, group_prune=1e-3,
+                            merge_origins=True)
+    assert all(p.merge_origins for p in belief.parsers)
     for row, step in zip(obs.steps(), data["steps"], strict=True):
         s = belief.step(row)
         assert step["mutual_information_bits"] == pytest.approx(s.mutual_information_bits)

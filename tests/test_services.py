@@ -262,6 +262,16 @@ def test_parser_group_prune_setting_reaches_the_beliefs():
     assert shell.handler._options["group_prune"] == 1e-4
 
 
+def test_parser_merge_origins_setting_reaches_the_beliefs():
+    from stare.services.parser import ParserConfig, ParserShell
+
+    default = ParserShell(_FakeService(), ParserConfig(grammars=str(GRAMMARS), camera="c"))
+    assert default.handler._options["merge_origins"] is False
+    config = ParserConfig(grammars=str(GRAMMARS), camera="c", merge_origins=True)
+    shell = ParserShell(_FakeService(), config)  # type: ignore[arg-type]
+    assert shell.handler._options["merge_origins"] is True
+
+
 def _tracks(step: int, ids, final: bool = False, start: bool = False, origin=None):
     from stare.schemas.messages import StepTracks, TrackBox
 

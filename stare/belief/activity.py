@@ -139,9 +139,10 @@ class ActivityBelief:
         likelihood of that report. Then the updates are exactly the ones the
         MI assumes (above), whatever scale the detector's scores have. Needs a
         confusion matrix (with the identity every report would be certain).
-    prune, max_states, group_prune:
+    prune, max_states, group_prune, merge_origins:
         Beam of every parser (see `EarleyParser`; ``group_prune`` is off, 0, by
-        default).
+        default; ``merge_origins`` is off, False, by default: it pays on long inputs
+        only, docs/parser.md).
     """
 
     def __init__(
@@ -155,6 +156,7 @@ class ActivityBelief:
         prune: float = 1e-12,
         max_states: int | None = None,
         group_prune: float = 0.0,
+        merge_origins: bool = False,
     ):
         alphabet = tuple(alphabet)
         if observation not in OBSERVATION_MODELS:
@@ -168,6 +170,8 @@ class ActivityBelief:
             raise BeliefError("no grammars: give at least one activity grammar")
         prune = _fraction("prune", prune)
         group_prune = _fraction("group_prune", group_prune)
+        if not isinstance(merge_origins, (bool, np.bool_)):
+            raise BeliefError(f"merge_origins must be True or False, got {merge_origins!r}")
         given_max = max_states
         if max_states is not None:
             try:
@@ -204,8 +208,10 @@ class ActivityBelief:
         self._prune = prune
         self._max_states = max_states
         self._group_prune = group_prune
+        self._merge_origins = bool(merge_origins)
         self._parsers = [EarleyParser(c, prune=prune, max_states=max_states,
-                                      group_prune=group_prune) for c in compiled]
+                                      group_prune=group_prune,
+                                      merge_origins=self._merge_origins) for c in compiled]
         self._t = 0
         self._observed = False
         self._state: BeliefState | None = None

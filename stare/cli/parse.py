@@ -3,7 +3,8 @@
 ::
 
     stare parse G1.scfg [G2.scfg ...] --obs OBS.csv [--prior NAME=P ...]
-                [--confusion C.csv] [--prune X] [--max-states N] [--group-prune X] [--json]
+                [--confusion C.csv] [--prune X] [--max-states N] [--group-prune X]
+                [--merge-origins] [--json]
 
 Every grammar (named after its file stem) gets an incremental parser; the
 observation rows (see `stare.parsing.observations`) are fed to an
@@ -78,6 +79,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--group-prune", type=float, default=0.0, metavar="X",
                         help="parser beam: also drop states below X times the best of their own "
                              "dotted rule (default 0: off; docs/parser.md)")
+    parser.add_argument("--merge-origins", action="store_true",
+                        help="merge the origins of a dotted rule whose futures are proportional "
+                             "(exact; pays on long inputs of thousands of steps, slower on "
+                             "short ones; default off; docs/parser.md)")
     parser.add_argument("--json", action="store_true",
                         help="print one JSON object instead of the table")
 
@@ -137,7 +142,7 @@ def _compute(args: argparse.Namespace) -> dict:
     confusion = read_confusion(args.confusion, obs.terminals) if args.confusion else None
     belief = ActivityBelief(grammars, obs.terminals, priors=priors, confusion=confusion,
                             prune=args.prune, max_states=args.max_states,
-                            group_prune=args.group_prune)
+                            group_prune=args.group_prune, merge_origins=args.merge_origins)
     steps = [belief.step(lik) for lik in obs.steps()]
     return {"terminals": obs.terminals, "grammars": belief.grammar_names,
             "steps": steps, "final": belief.final()}

@@ -47,8 +47,9 @@ class ParserHandler:
     """Activity beliefs of the tracks of one parser shard.
 
     ``grammars`` are shared by every track (pass `CompiledGrammar` objects for
-    ``alphabet`` to compile once); ``prune``, ``max_states``, ``group_prune``, ``priors``,
-    ``confusion`` and ``observation`` go to every `stare.belief.ActivityBelief`. ``viterbi=False``
+    ``alphabet`` to compile once); ``prune``, ``max_states``, ``group_prune``,
+    ``merge_origins``, ``priors``, ``confusion`` and ``observation`` go to every
+    `stare.belief.ActivityBelief`. ``viterbi=False``
     skips the Viterbi parse at the end of a track (it costs about as much as
     the whole incremental parse): ``TrackEnded.viterbi_symbols`` is then empty
     and ``viterbi_log_probability`` all ``None``, which then means "not
@@ -68,6 +69,7 @@ class ParserHandler:
         prune: float = 1e-12,
         max_states: int | None = None,
         group_prune: float = 0.0,
+        merge_origins: bool = False,
         priors: Mapping[str, float] | None = None,
         confusion: np.ndarray | None = None,
         observation: str = "soft",
@@ -86,6 +88,7 @@ class ParserHandler:
         self.shard, self.n_shards = shard, n_shards
         self._options = {"priors": priors, "confusion": confusion, "prune": prune,
                          "max_states": max_states, "group_prune": group_prune,
+                         "merge_origins": merge_origins,
                          "observation": observation}
         # Build one belief now so that bad options fail at construction.
         probe = Belief(self.compiled, self.alphabet, **self._options)

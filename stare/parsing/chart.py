@@ -36,7 +36,7 @@ _CLASS_TRIAL = 32
 
 
 def initial_chart(g: CompiledGrammar, prune: float, max_states: int | None,
-                  group_prune: float = 0.0) -> Chart:
+                  group_prune: float = 0.0, merge: bool = False) -> Chart:
     """Column 0: the dummy state "-> . S" (alpha 1) and everything it predicts."""
     seed = np.zeros(g.n_nonterminals)
     seed[g.start] = 1.0
@@ -44,7 +44,7 @@ def initial_chart(g: CompiledGrammar, prune: float, max_states: int | None,
     empty = (EMPTY_I, EMPTY_I, EMPTY_F, EMPTY_F)
     return _finish(g, base, *empty, base.b_b, base.b_k, base.b_la, base.b_lp, base.b_m,
                    end=0.0, log_scale=0.0, prune=prune, max_states=max_states, seed=seed,
-                   group_prune=group_prune)
+                   group_prune=group_prune, merge=merge)
 
 
 def dead_chart(g: CompiledGrammar, c: Chart) -> Chart:
@@ -53,7 +53,7 @@ def dead_chart(g: CompiledGrammar, c: Chart) -> Chart:
 
 
 def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
-            max_states: int | None, group_prune: float = 0.0) -> Chart:
+            max_states: int | None, group_prune: float = 0.0, merge: bool = False) -> Chart:
     """The chart after reading one likelihood vector (scan, complete, predict, prune)."""
     if not math.isfinite(c.log_scale):
         return c.replace(steps=c.steps + 1)
@@ -118,9 +118,10 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
             gam = np.bincount(group, gam[order])
             ks = ks[new]
             k, d = ks // g.n_dots, ks % g.n_dots
-    # One state for the origins of a dotted rule whose futures are proportional.
+    # One state for the origins of a dotted rule whose futures are proportional (opt-in:
+    # exact, and a win on long inputs, but it slows the loop's short tracks; docs/parser.md).
     merged = c.n_merged
-    if merged or c.steps < _CLASS_TRIAL:
+    if merge and (merged or c.steps < _CLASS_TRIAL):
         n_before = len(k)
         k, d, a, gam = merge_origins(g, c, k, d, a, gam)
         merged += n_before - len(k)
@@ -132,7 +133,7 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
         err = c.log_err + ((log_mass - total) + c.log_scale)
     out = _finish(g, c, k, d, a, gam, b_b, b_k, c.b_la, b_lp, b_m, end=end,
                   log_scale=total, prune=prune, max_states=max_states, group_prune=group_prune,
-                  n_merged=merged)
+                  n_merged=merged, merge=merge)
     out.log_err = err
     return out
 
@@ -209,7 +210,8 @@ def _complete_chains(g: CompiledGrammar, c: Chart, comp: np.ndarray, first: np.n
 
 
 def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_m, *, end,
-            log_scale, prune, max_states, seed=None, group_prune=0.0, n_merged=0) -> Chart:
+            log_scale, prune, max_states, seed=None, group_prune=0.0, n_merged=0,
+            merge=False) -> Chart:
     """Predict, prune and store a new column built from its states and open blocks."""
     pos = c.n_live
     n = g.n_nonterminals
@@ -269,7 +271,7 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
     # Classes are computed while they pay: a chart that has merged nothing in its first
     # _CLASS_TRIAL columns (ROOM's, a right-recursive chain's: every context there names
     # its own origin) stops computing them, which saves their cost on small charts.
-    if seed is None and (n_merged or c.steps < _CLASS_TRIAL):
+    if merge and seed is None and (n_merged or c.steps < _CLASS_TRIAL):
         xs = np.unique(np.concatenate([g.dot_lhs[d[k == pos]], g.block_nt[b_b[b_k == pos]]]))
         cls_k, cls_i, cls_f = origin_classes(g, c, pos, c.steps + 1, xs, wk, wd, wa, wg)
     else:

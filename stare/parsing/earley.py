@@ -28,12 +28,14 @@ a unit of completion becomes there, so the chain is one jump and the columns
 inside it are dropped. A right-recursive parse then costs the same per step
 at step 10,000 as at step 100, with the literal chart's numbers.
 
-Merged origins (stare.parsing.classes). Two states of one dotted rule whose
-origins' contexts are proportional (what a completion does there differs only
-by a factor) are one state, with summed forward and rescaled inner
-probabilities; each column gets the classes of its contexts when it is
+Merged origins (stare.parsing.classes; opt-in, ``merge_origins=True``). Two
+states of one dotted rule whose origins' contexts are proportional (what a
+completion does there differs only by a factor) are one state, with summed
+forward and rescaled inner probabilities; each column gets the classes of its contexts when it is
 finished. In a long stretch of equally plausible boundaries this keeps one
-state per dotted rule instead of one per boundary, with the same numbers.
+state per dotted rule instead of one per boundary, with the same numbers. It is
+off by default: on the loop's short learnt-duration tracks the class work costs
+more than it saves (docs/parser.md).
 
 Blocks (stare.grammar.blocks). A nonterminal whose rules are exactly
 ``X -> X X [p]`` plus single-terminal leaves (the thesis's "an action lasts
@@ -101,7 +103,8 @@ _MISSING_VITERBI: weakref.WeakKeyDictionary[CompiledGrammar, dict[tuple, object]
 
 
 def _missing_chain(g: CompiledGrammar, beam: tuple) -> list[Chart]:
-    """The shared chain of grammar ``g`` under ``beam`` = (prune, max_states, group_prune)."""
+    """The shared chain of grammar ``g`` under ``beam`` = (prune, max_states, group_prune,
+    merge_origins)."""
     chains = _MISSING.setdefault(g, {})
     chain = chains.get(beam)
     if chain is None:
@@ -130,6 +133,11 @@ class EarleyParser:
         Optional bound relative to a hypothesis's own best (`stare.parsing.beam`):
         also drop states below ``group_prune`` times the best of their dotted rule
         (block). 0 (default) is off.
+    merge_origins:
+        Merge the origins of a dotted rule whose futures are proportional
+        (`stare.parsing.classes`): exact, far fewer states on long inputs with
+        stretches of equally plausible boundaries, but slower on short ones.
+        False (default) is off.
     keep_history:
         Keep the observations so that :meth:`viterbi` can run at the end.
 
@@ -151,6 +159,7 @@ class EarleyParser:
         max_states: int | None = None,
         keep_history: bool = True,
         group_prune: float = 0.0,
+        merge_origins: bool = False,
     ):
         if isinstance(grammar, CompiledGrammar):
             if alphabet is not None and tuple(alphabet) != grammar.alphabet:
@@ -168,8 +177,11 @@ class EarleyParser:
             raise ValueError(f"group_prune must be in [0, 1), got {group_prune!r}")
         self.prune = float(prune)
         self.max_states = max_states
+        if not isinstance(merge_origins, (bool, np.bool_)):
+            raise ValueError(f"merge_origins must be True or False, got {merge_origins!r}")
         self.group_prune = float(group_prune)
-        self._beam = (self.prune, self.max_states, self.group_prune)
+        self.merge_origins = bool(merge_origins)
+        self._beam = (self.prune, self.max_states, self.group_prune, self.merge_origins)
         self.keep_history = keep_history
         # The observations as rows of a buffer shared with forks (stare.parsing.store):
         # 8 bytes per terminal and step, and a fork copies nothing.
