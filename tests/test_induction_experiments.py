@@ -32,6 +32,22 @@ def test_hanoi_solution_and_detector():
     assert 0.1 < conf[wrong].mean() < 0.25 < 0.75 < conf[~np.array(wrong)].mean() < 0.95
 
 
+def test_hanoi_demonstrations_follow_the_thesis_protocol():
+    # every demonstration is ((LAD)(LBD)(LCD))^n cut short (section 4.4, Fig. 4.13(b))
+    cycle = "ladlbdlcd" * 5
+    assert [cycle.startswith("".join(hanoi.task(k))) for k in (2, 3, 4)] == [True] * 3
+    assert len(hanoi.task(3)) == 21 and hanoi.task(4) == hanoi.solution(4)
+    # Fig. 4.11's test statistics: 10 (low) and 12 (high) of 15 sequences hold errors,
+    # 17 and 33 wrong symbols in all
+    for level, (sequences, errors) in hanoi.TEST_ERRORS.items():
+        tests = hanoi.four_disk_tests(15, level, np.random.default_rng(3))
+        wrong = [sum(a != b for a, b in zip(t.symbols, hanoi.task(4), strict=True))
+                 for t in tests]
+        assert (sum(w > 0 for w in wrong), sum(wrong)) == (sequences, errors)
+    people = hanoi.participants(count=2, repeats=1, seed=4)
+    assert len({p.tests["H"][0].rows.tobytes() for p in people}) == 2
+
+
 def test_balls_corruption_and_a_tiny_run():
     truth, reported = balls.corrupt(list("aabcc"), 1.0, np.random.default_rng(1))
     inserted = truth.count(None)

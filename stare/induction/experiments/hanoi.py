@@ -1,16 +1,17 @@
 """Simulated Towers of Hanoi (section 4.4, Fig. 4.10).
 
 A move is lift (l), the pair of towers it is between (a: 1-2, b: 1-3, c: 2-3) and drop
-(d); the optimal solution for k disks is 2^k - 1 moves (4 disks: 45 symbols). Five
-simulated participants each demonstrate 2 and 3 disks three times (6 training
-sequences) and 4 disks three times (the test sequences), under a low- and a high-noise
-detector: each symbol is misreported with probability 2.5 % or 5 %, the thesis's error
-rates of Fig. 4.11 (1.13 and 2.20 wrong symbols per 45), with `confused_rows`' soft
-rows. Each participant's grammar (learnt by the proposed and the base method) parses
-every participant's test sequences (15 per grammar, 75 per scenario); a test succeeds
-when the Viterbi-corrected sequence is exactly the intended one. Pure imitation
-succeeds when the detector's top symbols are. Both methods weigh the model by
-`PRIOR_WEIGHT`.
+(d). Every demonstration follows the thesis's ((LAD)(LBD)(LCD))^n (`task`: 2 disks 9
+symbols, 3 disks 21, 4 disks 45). Five simulated participants each demonstrate 2 and 3
+disks three times (6 training sequences), under a low- and a high-noise detector that
+misreports each symbol with probability 2.5 % or 5 %, the thesis's error rates of
+Fig. 4.11 (1.13 and 2.20 wrong symbols per 45), with `confused_rows`' soft rows. The
+fifteen 4-disk test sequences of a level (three per participant) have exactly
+Fig. 4.11's error counts (`four_disk_tests`). Each participant's grammar (learnt by the
+proposed and the base method) parses every test sequence of a level (15 per grammar,
+75 per scenario); a test succeeds when the Viterbi-corrected sequence is exactly the
+intended one. Pure imitation succeeds when the detector's top symbols are. Both
+methods weigh the model by `PRIOR_WEIGHT`.
 """
 
 from __future__ import annotations
@@ -28,6 +29,9 @@ from stare.induction.search import BASE, Settings, induce
 ALPHABET = ("l", "d", "a", "b", "c")
 PAIRS = {frozenset((1, 2)): "a", frozenset((1, 3)): "b", frozenset((2, 3)): "c"}
 NOISE = {"L": 0.025, "H": 0.05}
+#: Fig. 4.11, per noise level: of the 15 four-disk test sequences, how many hold a wrong
+#: symbol, and how many wrong symbols they hold in all (1.13 and 2.20 per sequence).
+TEST_ERRORS = {"L": (10, 17), "H": (12, 33)}
 #: Fig. 4.10: successes of 75 per scenario (proposed, base, pure imitation) and the
 #: average MDL of the proposed and base grammars.
 #: Both methods weigh the model twice (Stolcke & Omohundro's global prior weight): with
@@ -51,12 +55,50 @@ def solution(disks: int, source: int = 1, target: int = 3, spare: int = 2) -> li
             + solution(disks - 1, spare, target, source))
 
 
+def task(disks: int) -> list[str]:
+    """The demonstrated solution of ``disks`` disks: to tower 3 for an even count and to
+    tower 2 for an odd one, so that every demonstration is the thesis's
+    ((LAD)(LBD)(LCD))^n (section 4.4) cut short: the ideal-data grammar of its Fig. 4.13(b),
+    S -> LADLBDLCD | SSLAD, derives the 3-disk solution as S S LAD, which moves the tower
+    from 1 to 2 (to tower 3 it would be (LBD LAD LCD)^2 LBD)."""
+    return solution(disks, 1, 3, 2) if disks % 2 == 0 else solution(disks, 1, 2, 3)
+
+
+def _wrong(symbol: str, rng: np.random.Generator) -> str:
+    return str(rng.choice([x for x in ALPHABET if x != symbol]))
+
+
 def demonstrate(disks: int, noise: float, rng: np.random.Generator) -> Demonstration:
     """One demonstration with substitution errors at rate ``noise``."""
-    truth = solution(disks)
-    reported = [str(rng.choice([x for x in ALPHABET if x != s])) if rng.random() < noise
-                else s for s in truth]
+    truth = task(disks)
+    reported = [_wrong(s, rng) if rng.random() < noise else s for s in truth]
     return confused_rows(truth, reported, ALPHABET, rng)
+
+
+def four_disk_tests(count: int, level: str, rng: np.random.Generator) -> list[Demonstration]:
+    """``count`` 4-disk demonstrations with Fig. 4.11's error statistics of ``level``.
+
+    Of the thesis's 15 test sequences per level, exactly ``TEST_ERRORS[level][0]`` hold a
+    wrong symbol and they hold ``TEST_ERRORS[level][1]`` in all (scaled to ``count``):
+    independent errors at the same mean rate would leave 4.8 of 15 low-noise sequences
+    and 1.5 of 15 high-noise ones error-free on average, against the thesis's 5 and 3
+    (the real detector's errors come in bursts), and pure imitation succeeds exactly on
+    the error-free ones.
+    """
+    sequences, errors = TEST_ERRORS[level]
+    wrong = min(count, max(1, round(sequences * count / 15)))
+    total = max(wrong, round(errors * count / 15))
+    per = np.zeros(count, dtype=int)
+    chosen = rng.choice(count, wrong, replace=False)
+    per[chosen] = 1 + rng.multinomial(total - wrong, np.full(wrong, 1.0 / wrong))
+    truth = task(4)
+    out = []
+    for k in per:
+        reported = list(truth)
+        for t in rng.choice(len(truth), min(int(k), len(truth)), replace=False):
+            reported[t] = _wrong(truth[t], rng)
+        out.append(confused_rows(truth, reported, ALPHABET, rng))
+    return out
 
 
 @dataclass(frozen=True)
@@ -67,19 +109,22 @@ class Participant:
 
 def participants(count: int = 5, repeats: int = 3, seed: int = 0) -> list[Participant]:
     """Per participant and noise level: the 2- and 3-disk and the 4-disk demonstrations."""
+    tests = {level: four_disk_tests(count * repeats, level,
+                                   np.random.default_rng([seed, k, 4]))
+             for k, level in enumerate(NOISE)}
     out = []
     for p in range(count):
-        train, test = {}, {}
+        train = {}
         for k, (level, noise) in enumerate(NOISE.items()):
             rng = np.random.default_rng([seed, p, k])
             train[level] = [demonstrate(d, noise, rng) for d in (2, 3) for _ in range(repeats)]
-            test[level] = [demonstrate(4, noise, rng) for _ in range(repeats)]
-        out.append(Participant(train, test))
+        out.append(Participant(train, {level: tests[level][p * repeats:(p + 1) * repeats]
+                                       for level in NOISE}))
     return out
 
 
 def success(grammar, tests: Sequence[Demonstration]) -> int:
-    intended = tuple(solution(4))
+    intended = tuple(task(4))
     return sum(corrected(grammar, t) == intended for t in tests)
 
 
@@ -107,7 +152,7 @@ def run(count: int = 5, repeats: int = 3, seed: int = 0,
                 wins = sum(success(r.best.grammar.to_grammar(), tests) for r in results)
                 rows.append(Row(train + test, name, wins, len(results) * len(tests),
                                 statistics.fmean(r.total for r in results)))
-            intended = tuple(solution(4))
+            intended = tuple(task(4))
             wins = sum(pure_imitation(t) == intended for t in tests)
             rows.append(Row(train + test, "pure imitation", wins * len(people),
                             len(people) * len(tests), None))
