@@ -64,7 +64,7 @@ def test_hanoi_and_pruning_tables():
     assert [r.scenario for r in rows] == [s for s in ("LL", "LH", "HL", "HH") for _ in range(3)]
     assert all(0 <= r.successes <= r.tests == 1 for r in rows)
     (row,) = pruning.run(taus=(0.05,), count=1, repeats=1)
-    assert row.tests == 2 and row.seconds > 0
+    assert row.tests == 2 and row.seconds > 0 and 0 <= row.derives <= row.grammars == 1
 
 
 def test_experiment_command_prints_and_plots(tmp_path, capsys):

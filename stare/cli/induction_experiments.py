@@ -4,7 +4,7 @@ printed and plotted (one module for the four: they share their settings).
 ::
 
     stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
-    stare experiment hanoi   [--participants 5] [--prior-weight 2] [--reported]
+    stare experiment hanoi   [--participants 5] [--seeds 1] [--prior-weight 2] [--reported]
                              [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
                              [--prior-weight 2]
@@ -71,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
                         help="hanoi: the proposed method also tries removing its K least "
                              "probable rules (Settings.removals; default 0)")
+    parser.add_argument("--seeds", type=positive_int, default=1,
+                        help="hanoi: run seeds --seed .. --seed + N - 1 and add their "
+                             "successes up (default 1)")
     parser.add_argument("--repeats", type=positive_int, default=3,
                         help="speed: trials timed per method (default 3)")
 
@@ -127,22 +130,30 @@ def _hanoi(args) -> tuple[list[str], Path]:
     methods = {k: replace(v, prior_weight=weight) for k, v in hanoi.METHODS.items()}
     methods["proposed"] = replace(methods["proposed"], reported=args.reported,
                                   removals=args.removals)
-    rows = hanoi.run(args.participants, seed=args.seed, methods=methods)
+    seeds = range(args.seed, args.seed + args.seeds)
+    tables = [hanoi.run(args.participants, seed=s, methods=methods) for s in seeds]
+    if len(tables) > 1:
+        for s, table in zip(seeds, tables, strict=True):
+            print(f"seed {s}: " + ", ".join(f"{r.scenario} {r.method} {r.successes}"
+                                             for r in table), flush=True)
+    rows = hanoi.combined(tables)
     scale = 75 / rows[0].tests
-    lines = [f"simulated Towers of Hanoi: {args.participants} participants, seed "
-             f"{args.seed}, prior weight {weight:g}, proposed: reported {args.reported}, "
-             f"removals {args.removals}; successes of "
-             f"{rows[0].tests} (thesis: of 75)",
+    lines = [f"simulated Towers of Hanoi: {args.participants} participants, seeds "
+             f"{args.seed}..{args.seed + args.seeds - 1}, prior weight {weight:g}, proposed: "
+             f"reported {args.reported}, removals {args.removals}; successes of "
+             f"{rows[0].tests} (thesis: of 75); derive: grammars (of "
+             f"{args.participants * args.seeds}) that derive the 4-disk sequence at all",
              f"{'scenario':>8s} {'method':>14s} {'success':>8s} {'thesis':>7s} "
-             f"{'avg MDL':>8s} {'thesis':>7s}"]
+             f"{'avg MDL':>8s} {'thesis':>7s} {'derive':>6s}"]
     column = {"proposed": 0, "base": 1, "pure imitation": 2}
     for r in rows:
         ref = hanoi.THESIS[r.scenario]
         k = column[r.method]
         mdl = f"{r.mdl:8.2f}" if r.mdl is not None else f"{'n/a':>8s}"
         ref_mdl = f"{ref[3 + k]:7.2f}" if k < 2 else f"{'n/a':>7s}"
+        derive = f"{r.derives:6d}" if r.derives is not None else f"{'':6s}"
         lines.append(f"{r.scenario:>8s} {r.method:>14s} {r.successes:8d} {ref[k]:7d} "
-                     f"{mdl} {ref_mdl}")
+                     f"{mdl} {ref_mdl} {derive}")
     path = Path(args.out) / "hanoi.png"
     plt, fig, (ax,) = _figure(path, 1)
     scenarios = list(hanoi.THESIS)
@@ -173,9 +184,10 @@ def _pruning(args) -> tuple[list[str], Path]:
                        settings=replace(pruning.SETTINGS, prior_weight=weight))
     lines = [f"pruning study: {args.participants} participants, seed {args.seed}, prior "
              f"weight {weight:g}, proposed method on soft input",
-             f"{'tau':>5s} {'success':>9s} {'accuracy':>8s} {'s/grammar':>9s} {'MDL':>8s}"]
+             f"{'tau':>5s} {'success':>9s} {'accuracy':>8s} {'s/grammar':>9s} {'MDL':>8s} "
+             f"{'derive 4 disks':>14s}"]
     lines += [f"{r.tau:5.2f} {r.successes:4d}/{r.tests:<4d} {r.accuracy:8.3f} "
-              f"{r.seconds:9.2f} {r.mdl:8.2f}" for r in rows]
+              f"{r.seconds:9.2f} {r.mdl:8.2f} {r.derives:8d} of {r.grammars}" for r in rows]
     path = Path(args.out) / "pruning.png"
     plt, fig, (left, right) = _figure(path, 2)
     taus = [r.tau for r in rows]

@@ -23,8 +23,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from stare.induction.baselines import corrected, pure_imitation
-from stare.induction.demos import Demonstration, confused_rows
+from stare.induction.demos import Demonstration, confused_rows, from_symbols
 from stare.induction.search import BASE, Settings, induce
+from stare.parsing.viterbi.search import viterbi_parse
 
 ALPHABET = ("l", "d", "a", "b", "c")
 PAIRS = {frozenset((1, 2)): "a", frozenset((1, 3)): "b", frozenset((2, 3)): "c"}
@@ -135,6 +136,21 @@ class Row:
     successes: int
     tests: int
     mdl: float | None
+    #: of the grammars, how many derive the intended 4-disk sequence at all (one that
+    #: cannot fails every test)
+    derives: int | None = None
+
+
+def combined(tables: Sequence[list[Row]]) -> list[Row]:
+    """Several seeds' tables as one: successes and tests added, MDL averaged."""
+    out = []
+    for rows in zip(*tables, strict=True):
+        mdls = [r.mdl for r in rows if r.mdl is not None]
+        derives = [r.derives for r in rows if r.derives is not None]
+        out.append(Row(rows[0].scenario, rows[0].method, sum(r.successes for r in rows),
+                       sum(r.tests for r in rows), statistics.fmean(mdls) if mdls else None,
+                       sum(derives) if derives else None))
+    return out
 
 
 def run(count: int = 5, repeats: int = 3, seed: int = 0,
@@ -143,6 +159,9 @@ def run(count: int = 5, repeats: int = 3, seed: int = 0,
     people = participants(count, repeats, seed)
     learnt = {(level, name): [induce(p.training[level], s) for p in people]
               for level in NOISE for name, s in methods.items()}
+    clean = from_symbols(task(4), ALPHABET)
+    derive = {key: sum(viterbi_parse(r.best.grammar.to_grammar(), ALPHABET, clean.rows).tree
+                       is not None for r in results) for key, results in learnt.items()}
     rows = []
     for train in NOISE:
         for test in NOISE:
@@ -151,7 +170,8 @@ def run(count: int = 5, repeats: int = 3, seed: int = 0,
                 results = learnt[train, name]
                 wins = sum(success(r.best.grammar.to_grammar(), tests) for r in results)
                 rows.append(Row(train + test, name, wins, len(results) * len(tests),
-                                statistics.fmean(r.total for r in results)))
+                                statistics.fmean(r.total for r in results),
+                                derive[train, name]))
             intended = tuple(task(4))
             wins = sum(pure_imitation(t) == intended for t in tests)
             rows.append(Row(train + test, "pure imitation", wins * len(people),
