@@ -65,6 +65,11 @@ def test_hanoi_and_pruning_tables():
     assert all(0 <= r.successes <= r.tests == 1 for r in rows)
     (row,) = pruning.run(taus=(0.05,), count=1, repeats=1)
     assert row.tests == 2 and row.seconds > 0 and 0 <= row.derives <= row.grammars == 1
+    # the Hanoi learner (top symbols) on all four demonstrations of this seed (2 and 3
+    # disks per level, two with an error): its grammar describes them and cannot derive
+    # the 4-disk sequence, so every test fails (docs/induction.md, the pruning study)
+    (row,) = pruning.run(taus=(0.05,), count=1, repeats=1, settings=hanoi.PROPOSED, seed=1)
+    assert (row.successes, row.derives) == (0, 0)
 
 
 def test_experiment_command_prints_and_plots(tmp_path, capsys):

@@ -7,7 +7,7 @@ printed and plotted (one module for the four: they share their settings).
     stare experiment hanoi   [--participants 5] [--seeds 1] [--prior-weight 2] [--reported]
                              [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
-                             [--prior-weight 2]
+                             [--prior-weight 2] [--top-symbols]
     stare experiment speed   [--repeats 3]
                              [--seed 0] [--out out/experiments]
 
@@ -71,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
                         help="hanoi: the proposed method also tries removing its K least "
                              "probable rules (Settings.removals; default 0)")
+    parser.add_argument("--top-symbols", action="store_true",
+                        help="pruning: learn on the top symbols, as the hanoi experiment "
+                             "(default: on the detector's soft rows)")
     parser.add_argument("--seeds", type=positive_int, default=1,
                         help="hanoi: run seeds --seed .. --seed + N - 1 and add their "
                              "successes up (default 1)")
@@ -136,7 +139,13 @@ def _hanoi(args) -> tuple[list[str], Path]:
         for s, table in zip(seeds, tables, strict=True):
             print(f"seed {s}: " + ", ".join(f"{r.scenario} {r.method} {r.successes}"
                                              for r in table), flush=True)
-    rows = hanoi.combined(tables)
+    return hanoi_report(hanoi.combined(tables), args, weight)
+
+
+def hanoi_report(rows, args, weight: float) -> tuple[list[str], Path]:
+    """The Hanoi table's lines and plot (``OUT/hanoi.png``) from ``hanoi.combined`` rows."""
+    from stare.induction.experiments import hanoi
+
     scale = 75 / rows[0].tests
     lines = [f"simulated Towers of Hanoi: {args.participants} participants, seeds "
              f"{args.seed}..{args.seed + args.seeds - 1}, prior weight {weight:g}, proposed: "
@@ -180,10 +189,12 @@ def _pruning(args) -> tuple[list[str], Path]:
     from stare.induction.experiments import hanoi, pruning
 
     weight = args.prior_weight or hanoi.PRIOR_WEIGHT
+    base = hanoi.PROPOSED if args.top_symbols else pruning.SETTINGS
     rows = pruning.run(args.taus, args.participants, seed=args.seed,
-                       settings=replace(pruning.SETTINGS, prior_weight=weight))
+                       settings=replace(base, prior_weight=weight))
+    read = "the top symbols" if args.top_symbols else "soft input"
     lines = [f"pruning study: {args.participants} participants, seed {args.seed}, prior "
-             f"weight {weight:g}, proposed method on soft input",
+             f"weight {weight:g}, proposed method on {read}",
              f"{'tau':>5s} {'success':>9s} {'accuracy':>8s} {'s/grammar':>9s} {'MDL':>8s} "
              f"{'derive 4 disks':>14s}"]
     lines += [f"{r.tau:5.2f} {r.successes:4d}/{r.tests:<4d} {r.accuracy:8.3f} "
