@@ -63,6 +63,10 @@ def test_hanoi_and_pruning_tables():
     rows = hanoi.run(count=1, repeats=1)
     assert [r.scenario for r in rows] == [s for s in ("LL", "LH", "HL", "HH") for _ in range(3)]
     assert all(0 <= r.successes <= r.tests == 1 for r in rows)
+    assert all(r.derives in (0, 1) for r in rows if r.method != "pure imitation")
+    both = hanoi.combined([rows, rows])
+    assert [(b.successes, b.tests, b.mdl) for b in both] == [
+        (2 * r.successes, 2, r.mdl) for r in rows]
     (row,) = pruning.run(taus=(0.05,), count=1, repeats=1)
     assert row.tests == 2 and row.seconds > 0 and 0 <= row.derives <= row.grammars == 1
     # the Hanoi learner (top symbols) on all four demonstrations of this seed (2 and 3
