@@ -70,6 +70,7 @@ from stare.services.mcap_writer import (  # noqa: F401
     schema_for,
 )
 from stare.services.recorder_drain import FinalCounts, drain
+from stare.services.recording import iter_messages  # at start-up, not on a full disk
 from stare.services.runtime.accounting import checked
 from stare.services.runtime.config import setting
 from stare.services.runtime.loop import Inbox, Queue
@@ -137,6 +138,7 @@ class Recorder:
         self._last_flush = time.monotonic()
         self.failed: str | None = None  # why recording stopped (a full disk), if it did
         self.unrecorded = 0
+        self._readback: threading.Thread | None = None  # `_fail`'s count of the file
         self.final_counts: FinalCounts | None = None
 
     def start(self) -> None:
@@ -213,37 +215,47 @@ class Recorder:
         report and this service's last line say how many."""
         self.failed = f"{type(exc).__name__}: {exc}"
         current, self.file = self.file, None
-        written = current.messages if current is not None else 0
         if current is not None:
             try:
                 current.finish()  # a finished file is readable; it may not fit any more
             except OSError:
                 pass
-            # What a cut-off chunk held is lost: count what the file gives back, so the
-            # recorded and unrecorded messages add up to what arrived.
-            from stare.services.recording import iter_messages
+        # Read back on a thread: the whole file may take longer than the launcher's hang
+        # timeout, and the loop's heartbeats go on meanwhile (failing is not hanging).
+        self._readback = threading.Thread(target=self._read_back, args=(current,),
+                                          name="recorder-readback", daemon=True)
+        self._readback.start()
 
-            written = sum(1 for _ in iter_messages(current.path))
-            self.unrecorded += current.messages - written
-            self.svc.count("unrecorded", current.messages - written)
+    def _read_back(self, current: McapFile | None) -> None:
+        """What a cut-off chunk held is lost: count what the file gives back, so that the
+        recorded and unrecorded messages add up to what arrived."""
+        written = 0
+        if current is not None:
+            try:
+                written = sum(1 for _ in iter_messages(current.path))
+            except Exception:  # unreadable: the count below then misses what it lost
+                log.exception("%s: cannot read %s back", NAME, current.path)
+                written = current.messages
+            self._add_unrecorded(current.messages - written)
         log.error("%s: cannot write to %s (%s): recording stopped after %d message(s) in "
                   "this file; the loop goes on and every later message is counted as "
                   "unrecorded", NAME, self.out, self.failed, written)
 
-    def _unrecorded(self) -> None:
-        self.unrecorded += 1
-        self.svc.count("unrecorded")
+    def _add_unrecorded(self, n: int) -> None:
+        with self._lock:  # the loop's count and the read-back's
+            self.unrecorded += n
+        self.svc.count("unrecorded", n)
 
     def write(self, key: str, data: bytes, received: int) -> None:
         self.svc.count("arrived")  # = what the file gives back + unrecorded, at the end
         if self.failed is not None:
-            self._unrecorded()
+            self._add_unrecorded(1)
             return
         try:
             self._write(key, data, received)
         except OSError as exc:
             self._fail(exc)
-            self._unrecorded()
+            self._add_unrecorded(1)
 
     def _write(self, key: str, data: bytes, received: int) -> None:
         header = read_stamp(data)
@@ -330,6 +342,8 @@ class Recorder:
                 self._close()
             except OSError as exc:
                 self._fail(exc)
+            if self._readback is not None:  # the final counts must hold its count
+                self._readback.join()
             if self.failed is not None:
                 log.error("%s: %d message(s) not recorded (%s)", NAME, self.unrecorded,
                           self.failed)

@@ -19,12 +19,14 @@ import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mcap.records import Channel, Header, Message, Schema
 
-from stare.evaluation.recording import RecordedTracks, collect_tracks
 from stare.services.mcap_walk import MAGIC, Damage, Limits, WalkState, read_summary, walk
+
+if TYPE_CHECKING:  # the evaluation pulls in the grammars (scipy): 1.5 s, see read_tracks
+    from stare.evaluation.recording import RecordedTracks
 
 
 @dataclass(frozen=True)
@@ -240,6 +242,10 @@ def read_tracks(path: str | Path, camera: str | None = None) -> RecordedTracks:
     """The recorded tracks of ``path`` (the one tracks key, or ``camera``'s) for
     `stare.evaluation.recording.evaluate_recording`; FileNotFoundError if there is no
     such file, `stare.evaluation.inputs.EvaluationError` if it holds no usable tracks."""
+    # Imported here: reading a file back (the recorder's full disk, the launcher's report)
+    # must not cost the 1.5 s import of the grammars' scipy.
+    from stare.evaluation.recording import collect_tracks
+
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"no such recording: {path}")

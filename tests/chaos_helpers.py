@@ -55,6 +55,7 @@ class Run:
                  fault: str | None = None) -> None:
         lease = tmp / "lease.json5"
         lease.write_text(LEASE)
+        self.log = tmp / "run.log"  # the launcher's whole output, kept for a failure's reading
         self.lines: list[str] = []
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "stare", "run", str(path), *args], cwd=ROOT,
@@ -90,8 +91,10 @@ class Run:
 
     def close(self) -> None:
         stop_process(self.proc)
+        self._reader.join(5)
         if self.proc.stdout:
             self.proc.stdout.close()
+        self.log.write_text(self.text)
 
     def report(self) -> list[str]:
         return [line.split("report: ", 1)[1].rstrip() for line in self.lines

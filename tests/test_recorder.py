@@ -312,3 +312,49 @@ def test_a_full_disk_stops_the_recording_not_the_recorder(router, zsession, tmp_
     assert unrecorded > 0 and readable > 0
     # every message is either in the file or counted as not recorded, never both
     assert readable + unrecorded == len(pub.sent), (readable, unrecorded, len(pub.sent))
+
+
+def test_reading_a_full_disks_file_back_does_not_hold_up_the_loop(router, tmp_path,
+                                                                  monkeypatch):
+    """On a full disk the recorder reads its cut-off file back (to count what the file
+    lost) on a thread of its own: the service thread comes back at once and goes on
+    taking (and counting) messages, its heartbeats with it; a whole file's read-back
+    (1.7 s at start-up's first import under load, far more for a big file) used to
+    stop them long enough for the launcher to kill the recorder as hung."""
+    import errno
+    import threading
+
+    from stare.services import recorder as recorder_module
+    from stare.services.runtime.shell import Service
+
+    caller = threading.current_thread()
+    readers: list[threading.Thread] = []
+    reading, release = threading.Event(), threading.Event()
+    real = recorder_module.iter_messages
+
+    def held(path):  # the read-back waits until the test has seen the loop go on
+        readers.append(threading.current_thread())
+        reading.set()
+        release.wait(10)
+        yield from real(path)
+
+    monkeypatch.setattr(recorder_module, "iter_messages", held)
+    config = recorder_module.RecorderConfig(
+        connect=(router,), instance="rec-held", out=str(tmp_path / "rec"),
+        stats_interval=60.0, drain_timeout=0.0)
+    key = keys.tracks(CAMERA)
+    with Service("recorder", config, signals=False) as svc:
+        recorder = recorder_module.Recorder(svc, config)
+        recorder.start()
+        for step in range(5):
+            recorder.write(key, codec.encode(_tracks(step)), time.time_ns())
+        recorder._fail(OSError(errno.EFBIG, "File too large"))
+        assert reading.wait(10)
+        assert readers[0] is not caller  # not on the loop's thread: `_fail` came back
+        recorder.write(key, codec.encode(_tracks(5)), time.time_ns())  # counted at once
+        assert recorder.unrecorded == 1
+        release.set()
+        recorder.close()  # waits for the read-back: the final counts hold it
+    readable = sum(1 for path in (tmp_path / "rec").glob("*.mcap") for _ in real(path))
+    assert readable == 5 and recorder.unrecorded == 1
+    assert svc.extra["unrecorded"] == 1 and svc.extra["arrived"] == 6
