@@ -3,7 +3,7 @@
 ::
 
     python -m stare.services.attention [--policy mmia|mea|all|random|round-robin|revisit|
-        mmia-thesis|mmia-wait] [--budget 1]
+        mmia-thesis|mmia-wait|hazard] [--budget 1]
         [--min-mi 0] [--seed 0] [--clip-index 0] [--connect ...]
     stare service attention ...
 
@@ -41,7 +41,7 @@ log = logging.getLogger("stare.services.attention")
 NAME = "attention"
 # = stare.attention.policies.KNOWN_POLICIES (tests/test_eval_zenoh.py checks it)
 POLICIES = ("mmia", "mea", "all", "random", "round-robin", "revisit", "mmia-thesis",
-            "mmia-wait")
+            "mmia-wait", "hazard")
 
 
 @dataclass(frozen=True, kw_only=True)

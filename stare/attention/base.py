@@ -58,6 +58,10 @@ class Candidate:
     expected_entropy_bits: float
     mutual_information_bits: float
     phase_information_bits: float = 0.0
+    #: The belief's predicted next report over ``terminals`` (empty when not given): what
+    #: `stare.attention.hazard` reads; the other policies ignore it.
+    next_symbol: tuple[float, ...] = ()
+    terminals: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "track_id", _track_id(self.track_id))
@@ -65,6 +69,13 @@ class Candidate:
                      "phase_information_bits"):
             value = _bits(getattr(self, name), f"{name} of track {self.track_id}")
             object.__setattr__(self, name, value)
+        nxt, terms = tuple(map(float, self.next_symbol)), tuple(map(str, self.terminals))
+        if len(nxt) != len(terms) or not all(0.0 <= p <= 1.0 for p in nxt):
+            raise AttentionError(
+                f"next_symbol of track {self.track_id} must be one probability per terminal "
+                f"({len(terms)}), got {list(nxt)!r}")
+        object.__setattr__(self, "next_symbol", nxt)
+        object.__setattr__(self, "terminals", terms)
 
     @classmethod
     def of(cls, track_id: int, value: object) -> Candidate:
@@ -78,8 +89,12 @@ class Candidate:
             return value
         names = ("entropy_bits", "expected_entropy_bits", "mutual_information_bits")
         if all(hasattr(value, a) for a in names):
+            # A belief message names its terminals, a `BeliefState` its alphabet.
+            terminals = getattr(value, "terminals", None) or getattr(value, "alphabet", ())
+            nxt = getattr(value, "next_symbol", ()) if terminals else ()
             return cls(track_id, *(getattr(value, a) for a in names),
-                       phase_information_bits=getattr(value, "phase_information_bits", 0.0))
+                       phase_information_bits=getattr(value, "phase_information_bits", 0.0),
+                       next_symbol=tuple(nxt), terminals=tuple(terminals))
         try:
             h, eh, mi = value  # type: ignore[misc]
         except (TypeError, ValueError):

@@ -5,6 +5,7 @@
     stare experiment colour-windows [--seeds 10] [--out OUT] ...   (chapter 6, Figs. 6.1-6.2)
     stare experiment balls|hanoi|pruning|speed [--seed 0] [--out OUT] ...  (chapter 4)
     stare experiment virat-grammars [--test-clips 4] ...  (learnt against shipped grammars)
+    stare experiment attention-scorer [--train-seed 5] ...  (the hazard policy's model)
 
 The experiments are a registry, `EXPERIMENTS`: a name and the module of ``stare.cli``
 that runs it, which has ``add_arguments(parser)`` and ``run(args) -> int`` like a
@@ -24,6 +25,7 @@ EXPERIMENTS: dict[str, str] = {
     **{name: "stare.cli.induction_experiments"
        for name in ("balls", "hanoi", "pruning", "speed")},
     "virat-grammars": "stare.cli.virat_grammars",
+    "attention-scorer": "stare.cli.attention_scorer",
 }
 
 

@@ -52,7 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stare.attention.policies import POLICIES, make_policy
+from stare.attention.policies import POLICIES, Policy, make_policy
 from stare.evaluation.inputs import (
     DEFAULT_DETECTOR,
     EvaluationError,
@@ -88,7 +88,8 @@ def zero_clock() -> int:
     return 0
 
 
-def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], policy: str,
+def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar],
+             policy: str | Policy,
              seed: int, *, budget: int = 1, min_mi: float = 0.0, step_frames: int = 15,
              detector: Mapping[str, float] | None = None, confusion: np.ndarray | None = None,
              priors: Mapping[str, float] | None = None, prune: float = 1e-12,
@@ -114,8 +115,11 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar], p
     sim = SimulatedDetector(alphabet, seed=derived_seed(seed, clip_index), **settings)
     source = AnnotationSourceHandler(clip, camera, step_frames, clock=zero_clock)
     det = SimDetectorHandler(sim, source.truth_symbol, camera, clock=zero_clock)
-    chooser = make_policy(policy, seed=derived_seed(seed, clip_index, 1),
-                          phase_weight=phase_weight if policy == "mmia" else 0.0)
+    if isinstance(policy, Policy):  # an object of its own (`stare.evaluation.hazard_training`)
+        chooser = policy
+    else:
+        chooser = make_policy(policy, seed=derived_seed(seed, clip_index, 1),
+                              phase_weight=phase_weight if policy == "mmia" else 0.0)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
                            priors=priors, confusion=confusion, observation=observation,
                            viterbi=score == "thesis", information=chooser.information,
