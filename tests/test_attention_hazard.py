@@ -93,3 +93,19 @@ def test_discriminative_terminals_and_the_model_module():
     exec(module_text(coef, ("load", "unload"), "A test."), namespace)
     assert namespace["COEFFICIENTS"] == tuple(coef)
     assert namespace["DISCRIMINATIVE"] == ("load", "unload")
+
+
+def test_the_training_command_writes_a_model_the_policy_takes(tmp_path, capsys):
+    from stare.cli.main import main
+
+    out = tmp_path / "model.py"
+    assert main(["experiment", "attention-scorer", "--train-clips", "2", "--seconds", "12",
+                 "--rounds", "2", "--grammars", str(GRAMMARS), "--out", str(tmp_path),
+                 "--write", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "round 2 (hazard w=0.3 behaviour)" in printed and "held-out clips' AUC" in printed
+    namespace: dict = {}
+    exec(out.read_text(), namespace)
+    policy = HazardPolicy(1.0, coefficients=namespace["COEFFICIENTS"],
+                          discriminative=namespace["DISCRIMINATIVE"])
+    assert np.isfinite(policy.coefficients).all() and policy.coefficients.any()

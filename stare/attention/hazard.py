@@ -40,7 +40,7 @@ from stare.attention.base import Policy, Score, _bits
 __all__ = ["DEFAULT_WEIGHT", "FEATURES", "HazardPolicy", "features"]
 
 #: The weight of the hazard term, chosen on the development set (docs/attention.md).
-DEFAULT_WEIGHT = 1.0
+DEFAULT_WEIGHT = 0.3
 
 #: The model's inputs, in order (`features`); the constant comes first.
 FEATURES = ("bias", "mi", "entropy", "expected_entropy", "phase", "p_disc", "p_disc_x_h",

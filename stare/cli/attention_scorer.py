@@ -85,14 +85,20 @@ def run(args: argparse.Namespace) -> int:
         xs.append(x)
         ys.append(y)
         gs.append(g)
-        model = fit(np.concatenate(xs), np.concatenate(ys), np.concatenate(gs))
+        try:
+            model = fit(np.concatenate(xs), np.concatenate(ys), np.concatenate(gs))
+        except ValueError as error:
+            print(f"{PROG}: error: {error}", file=sys.stderr)
+            return 2
         coefficients = model["coefficients"]
         held = model["held_out"]
+        scores = (f"held-out clips' AUC {np.mean([h['auc'] for h in held]):.3f} (belief's "
+                  f"own predicted mass {np.mean([h['auc_belief'] for h in held]):.3f}), log "
+                  f"loss {np.mean([h['log_loss'] for h in held]):.3f}" if held
+                  else "no clip to hold out")
         print(f"round {r + 1} ({'mmia' if not r else f'hazard w={weight:g}'} behaviour): "
-              f"{model['rows']} rows, {model['positives']} discriminative; held-out clips' "
-              f"AUC {np.mean([h['auc'] for h in held]):.3f} (belief's own predicted mass "
-              f"{np.mean([h['auc_belief'] for h in held]):.3f}), log loss "
-              f"{np.mean([h['log_loss'] for h in held]):.3f}", flush=True)
+              f"{model['rows']} rows, {model['positives']} discriminative; {scores}",
+              flush=True)
         # Written after every round, so a long training leaves each round's model.
         text = module_text(coefficients, disc, _provenance(args, clips, r + 1, weight, model))
         if args.write:

@@ -62,6 +62,12 @@ def fit(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> dict:
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
+    if len(np.unique(y)) < 2:
+        raise ValueError(
+            f"the training clips gave {len(y)} rows with only one label ("
+            f"{'all' if y.size and y[0] else 'no'} discriminative action): give more or "
+            "longer clips")
+
     def model():
         return make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=2000))
 
