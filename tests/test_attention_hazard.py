@@ -109,3 +109,29 @@ def test_the_training_command_writes_a_model_the_policy_takes(tmp_path, capsys):
     policy = HazardPolicy(1.0, coefficients=namespace["COEFFICIENTS"],
                           discriminative=namespace["DISCRIMINATIVE"])
     assert np.isfinite(policy.coefficients).all() and policy.coefficients.any()
+
+
+def test_the_policy_scores_the_features_of_each_track():
+    """The score is MI + w H P, P the logistic model of the recorded `features` row."""
+    coef = np.linspace(-1.0, 1.0, len(FEATURES))
+    policy = HazardPolicy(0.7, coefficients=coef, discriminative=("load", "unload"))
+    policy.record = []
+    rng = np.random.default_rng(1)
+    for step in range(4):
+        cs = [cand(i, h, h * f, p) for i, (h, f, p) in enumerate(rng.uniform(0, 1, (5, 3)))]
+        choice = policy.select(cs, 1, step=step)
+        rows = {t: r for s, t, r in policy.record if s == step}
+        assert sorted(rows) == [0, 1, 2, 3, 4]
+        for track_id, row in rows.items():
+            c = cs[track_id]
+            p = 1.0 / (1.0 + math.exp(-float(np.dot(row, coef))))
+            got = next(s for s in choice.scores if s.track_id == track_id).score
+            assert got == pytest.approx(c.mutual_information_bits + 0.7 * c.entropy_bits * p,
+                                        rel=1e-12)
+            assert row[FEATURES.index("log_alive")] == pytest.approx(math.log1p(step))
+    assert rows[0][FEATURES.index("d_mi")] == pytest.approx(
+        cs[0].mutual_information_bits - policy_mi_before(policy.record, 0, 2))
+
+
+def policy_mi_before(record, track_id, step):
+    return next(r[FEATURES.index("mi")] for s, t, r in record if s == step and t == track_id)

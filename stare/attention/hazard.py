@@ -50,7 +50,7 @@ FEATURES = ("bias", "mi", "entropy", "expected_entropy", "phase", "p_disc", "p_d
 
 def disc_mass(c, disc_index: tuple[int, ...]) -> float:
     """The belief's predicted probability that the next report is a discriminative one."""
-    return math.fsum(c.next_symbol[i] for i in disc_index) if c.next_symbol else 0.0
+    return math.fsum(map(c.next_symbol.__getitem__, disc_index)) if c.next_symbol else 0.0
 
 
 def features(c, age: int, alive: int, looks: int, disc_index: tuple[int, ...],
@@ -92,14 +92,17 @@ class HazardPolicy(Policy):
                 self.coefficients).all():
             raise ValueError(f"the hazard model needs {len(FEATURES)} finite coefficients "
                              f"({', '.join(FEATURES)}), got {coef!r}")
+        self._coef = tuple(self.coefficients.tolist())
         self.discriminative = tuple(discriminative)
         self.record: list | None = None
         self.first_seen: dict[int, int] = {}
         self.last_looked: dict[int, int] = {}
         self.looks: dict[int, int] = {}
-        self.previous: dict[int, tuple[float, float]] = {}
+        self.previous_mi: dict[int, float] = {}
+        self.previous_mass: dict[int, float] = {}
         self._index: dict[tuple[str, ...], tuple[int, ...]] = {}
         self._now = 0
+        self._live: set[int] = set()
 
     def select(self, candidates, budget, *, min_mi=0.0, step=0, new_track_ids=()):
         self._now = step if isinstance(step, int) else 0
@@ -112,7 +115,11 @@ class HazardPolicy(Policy):
 
     def _seen(self, new, items):
         live = {*new, *(c.track_id for c in items)}
-        for table in (self.first_seen, self.last_looked, self.looks, self.previous):
+        if live == self._live:  # the usual step: nobody came or went
+            return
+        self._live = live
+        for table in (self.first_seen, self.last_looked, self.looks, self.previous_mi,
+                      self.previous_mass):
             for gone in [t for t in table if t not in live]:
                 del table[gone]
         for track_id in live:
@@ -126,31 +133,45 @@ class HazardPolicy(Policy):
         return found
 
     def _pick(self, eligible, left, step):
-        if not eligible:
-            return [], []
-        rows = []
+        # One pass of float arithmetic per candidate: no array or tuple per candidate
+        # (numpy's fixed cost per call outweighs a handful of tracks, and with hundreds of
+        # tracks the garbage collector's passes over short-lived containers would).
+        (b0, b_mi, b_h, b_eh, b_ph, b_p, b_ph_h, b_la, b_alive, b_looks, b_p_la, b_h_la,
+         b_dmi, b_dp) = self._coef
+        first, looked, looks = self.first_seen, self.last_looked, self.looks
+        prev_mi, prev_p = self.previous_mi, self.previous_mass
+        log1p, weight = math.log1p, self.weight
+        same = eligible[0].terminals if eligible else ()
+        index = self._disc_index(same)
+        record = self.record
+        scores = []
         for c in eligible:
-            first = self.first_seen[c.track_id]
-            age = step - self.last_looked.get(c.track_id, first)
-            index = self._disc_index(c.terminals)
-            rows.append(features(c, age, step - first, self.looks.get(c.track_id, 0), index,
-                                 self.previous.get(c.track_id)))
-            self.previous[c.track_id] = (c.mutual_information_bits, disc_mass(c, index))
-        x = np.asarray(rows)
-        hazard = self._hazard(x)
-        if self.record is not None:
-            self.record.extend((step, c.track_id, r) for c, r in zip(eligible, rows,
-                                                                    strict=True))
-        scores = [Score(c.track_id, c.mutual_information_bits
-                        + self.weight * c.entropy_bits * float(p),
-                        c.mutual_information_bits, c.expected_entropy_bits, c.entropy_bits)
-                  for c, p in zip(eligible, hazard, strict=True)]
+            t = c.track_id
+            idx = index if c.terminals == same else self._disc_index(c.terminals)
+            p = disc_mass(c, idx)
+            mi, h = c.mutual_information_bits, c.entropy_bits
+            start = first[t]
+            age = step - looked.get(t, start)
+            la = log1p(age) if age > 0 else 0.0
+            pm, pp = prev_mi.get(t), prev_p.get(t)
+            d_mi, d_p = (0.0, 0.0) if pm is None else (mi - pm, p - pp)
+            prev_mi[t], prev_p[t] = mi, p
+            z = (b0 + b_mi * mi + b_h * h + b_eh * c.expected_entropy_bits
+                 + b_ph * c.phase_information_bits + b_p * p + b_ph_h * p * h + b_la * la
+                 + b_alive * log1p(step - start) + b_looks * log1p(looks.get(t, 0))
+                 + b_p_la * p * la + b_h_la * h * la + b_dmi * d_mi + b_dp * d_p)
+            hazard = self._hazard_of(z)
+            if record is not None:
+                record.append((step, t, features(c, age, step - start, looks.get(t, 0), idx,
+                                                 None if pm is None else (pm, pp))))
+            scores.append(Score(t, mi + weight * h * hazard, mi, c.expected_entropy_bits, h))
         ranked = sorted(scores, key=lambda s: (-s.score, s.track_id))
         return scores, [s.track_id for s in ranked[:left]]
 
-    def _hazard(self, x: np.ndarray) -> np.ndarray:
-        """P(discriminative action now) of each row of features."""
-        return 1.0 / (1.0 + np.exp(-(x @ self.coefficients)))
+    @staticmethod
+    def _hazard_of(z: float) -> float:
+        """The logistic function, without overflow for a very negative logit."""
+        return 1.0 / (1.0 + math.exp(-z)) if z > -700.0 else 0.0
 
     def _rate(self, c, step):  # a candidate left out by min_mi: its MI alone
         return Score(c.track_id, c.mutual_information_bits, c.mutual_information_bits,
