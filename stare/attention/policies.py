@@ -63,8 +63,10 @@ fixed order, from ``new-track``, the policy's own tag (``max-mi``,
 
 Further policies register by name with `register_policy` and are left out of the
 default comparisons (`POLICIES`): ``mmia-thesis`` (`stare.attention.thesis`), MMIA on the
-thesis's own MI estimate, and ``mmia-wait`` (`stare.attention.wait`), MMIA whose new tracks
-get only the budget the scored tracks leave. `KNOWN_POLICIES` lists every name.
+thesis's own MI estimate, ``mmia-wait`` (`stare.attention.wait`), MMIA whose new tracks
+get only the budget the scored tracks leave, and ``hazard`` (`stare.attention.hazard`), MMIA
+plus a learnt probability that the track's discriminative action is on now.
+`KNOWN_POLICIES` lists every name.
 
 Use `make_policy(name, seed=...)` to get a policy object whose
 ``select(...)`` is called once per step, or the one-shot `choose(...)`.
