@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import ast
 import math
 from pathlib import Path
 
@@ -82,6 +83,16 @@ def test_the_registered_policy_uses_the_trained_model():
     assert policy.discriminative == hazard_model.DISCRIMINATIVE == ("load", "unload")
 
 
+def _constants(source: str) -> dict:
+    """The module's top-level constants, read as literals (the module is data: nothing in
+    it may need running, and tests/test_no_pickle.py refuses exec)."""
+    out = {}
+    for node in ast.parse(source).body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1:
+            out[node.targets[0].id] = ast.literal_eval(node.value)
+    return out
+
+
 def test_discriminative_terminals_and_the_model_module():
     from stare.evaluation.hazard_training import discriminative_terminals, module_text
     from stare.loop.inputs import load_grammars
@@ -89,8 +100,7 @@ def test_discriminative_terminals_and_the_model_module():
     compiled = load_grammars(str(GRAMMARS))
     assert discriminative_terminals(compiled) == ("load", "unload")
     coef = [0.5 * i for i in range(len(FEATURES))]
-    namespace: dict = {}
-    exec(module_text(coef, ("load", "unload"), "A test."), namespace)
+    namespace = _constants(module_text(coef, ("load", "unload"), "A test."))
     assert namespace["COEFFICIENTS"] == tuple(coef)
     assert namespace["DISCRIMINATIVE"] == ("load", "unload")
 
@@ -104,8 +114,7 @@ def test_the_training_command_writes_a_model_the_policy_takes(tmp_path, capsys):
                  "--write", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "round 2 (hazard w=0.3 behaviour)" in printed and "held-out clips' AUC" in printed
-    namespace: dict = {}
-    exec(out.read_text(), namespace)
+    namespace = _constants(out.read_text())
     policy = HazardPolicy(1.0, coefficients=namespace["COEFFICIENTS"],
                           discriminative=namespace["DISCRIMINATIVE"])
     assert np.isfinite(policy.coefficients).all() and policy.coefficients.any()
