@@ -235,3 +235,17 @@ def test_cli_eval_missing_annotations(tmp_path, capsys):
                    str(GRAMMARS), "--out", str(tmp_path / "o"), "--no-progress"])
     assert status == 2
     assert "stare eval: error:" in capsys.readouterr().err
+
+
+def test_cli_first_seed_adds_seeds_to_an_earlier_run(tiny, tmp_path, capsys):
+    """``--seeds 1 --first-seed 1`` is seed 1 of a two-seed run, number for number."""
+    out = tmp_path / "later"
+    assert main(["eval", "--annotations", str(tiny), "--grammars", str(GRAMMARS),
+                 "--policies", "random", "--seeds", "1", "--first-seed", "1", "--out",
+                 str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    later = json.loads((out / "report.json").read_text())
+    assert later["settings"]["seeds"] == [1]
+    both = evaluate(tiny, GRAMMARS, policies=["random"], seeds=2, progress=False)
+    got, expected = (r["policies"]["random"]["per_seed"] for r in (later, both))
+    assert json.dumps(got[0], sort_keys=True) == json.dumps(expected[1], sort_keys=True)

@@ -6,6 +6,7 @@
     stare experiment balls|hanoi|pruning|speed [--seed 0] [--out OUT] ...  (chapter 4)
     stare experiment virat-grammars [--test-clips 4] ...  (learnt against shipped grammars)
     stare experiment attention-scorer [--train-seed 5] ...  (the hazard policy's model)
+    stare experiment attention-forecast [--train-seed 5] ...  (the ahead policy's chain)
 
 The experiments are a registry, `EXPERIMENTS`: a name and the module of ``stare.cli``
 that runs it, which has ``add_arguments(parser)`` and ``run(args) -> int`` like a
@@ -27,6 +28,7 @@ EXPERIMENTS: dict[str, str] = {
        for name in ("balls", "hanoi", "pruning", "speed")},
     "virat-grammars": "stare.cli.virat_grammars",
     "attention-scorer": "stare.cli.attention_scorer",
+    "attention-forecast": "stare.cli.attention_forecast",
 }
 
 

@@ -65,7 +65,7 @@ import sys
 import time
 from pathlib import Path
 
-from stare.cli.args import non_negative, positive_int
+from stare.cli.args import non_negative, non_negative_int, positive_int
 from stare.cli.evaluate.pixels import run_pixels
 from stare.cli.evaluate.report import calls_saved, plot_roc, timing_line, write_report
 
@@ -96,7 +96,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--budget", type=positive_int, default=None, metavar="B",
                         help="tracks observed per step (default 1; 'all' ignores it)")
     parser.add_argument("--seeds", type=positive_int, default=5, metavar="N",
-                        help="seeds 0 .. N-1 (default 5)")
+                        help="seeds 0 .. N-1 (default 5; see --first-seed)")
+    parser.add_argument("--first-seed", type=non_negative_int, default=0, metavar="K",
+                        help="start the seeds at K: seeds K .. K+N-1 (default 0), to add "
+                             "seeds to an earlier run's without running its seeds again")
     parser.add_argument("--out", required=True, metavar="OUT",
                         help="output directory for report.json and roc.png (created)")
     parser.add_argument("--step-frames", type=positive_int, default=None, metavar="F",
@@ -253,7 +256,8 @@ def run(args: argparse.Namespace) -> int:
             grammars = chosen_grammars(args.grammars, args.activities)
         show_annotation_issues(args.annotations)
         report = run_evaluation(
-            args.annotations, grammars, policies, budget=args.budget, seeds=args.seeds,
+            args.annotations, grammars, policies, budget=args.budget,
+            seeds=list(range(args.first_seed, args.first_seed + args.seeds)),
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
             progress=not args.no_progress, observation=args.observation or "soft", **extra)
