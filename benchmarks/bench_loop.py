@@ -54,7 +54,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TextIO
 
-from stare.services.launcher import free_port, port_accepts
+from stare.services.launcher.run import free_port, port_accepts
 
 ROOT = Path(__file__).resolve().parents[1]
 # The learnt-duration grammars: what the pipelines run (pipelines/*.yaml).

@@ -65,7 +65,7 @@ class ServiceStats(Message, kw_only=True):
     prove what it received. ``sent`` is what this process published per stream (this
     epoch, data streams only), ``seen`` how far it got in each stream it received, and
     ``subscribed`` the key expressions it listens to: together they show a stream's lost
-    tail (`stare.services.launcher_report`).
+    tail (`stare.services.launcher.report`).
     """
 
     camera_id: Name

@@ -4,7 +4,7 @@ over Zenoh.
 `evaluate_via_zenoh` takes the arguments of `stare.evaluation.annotations.evaluate` and returns the
 same report, number for number, but each (policy, seed, clip) run is the attention loop
 as separate processes: one router on a free loopback port for the whole evaluation (or
-``connect``), and per run the four services (`stare.services.launcher.Launcher`, no restarts)
+``connect``), and per run the four services (`stare.services.launcher.run.Launcher`, no restarts)
 on a camera of their own, with the parameters the in-process evaluator uses: the policy,
 budget, min_mi, seed and clip index (the detector's and the random policy's seeds are
 derived from them the same way), step_frames, prune, max_states, the detector settings
@@ -84,7 +84,7 @@ def _link_clips(clip_list: Sequence[Clip], directory: Path) -> Path:
 
 
 def _start_router(python: str) -> tuple[subprocess.Popen, str]:
-    from stare.services.launcher import free_port, port_accepts
+    from stare.services.launcher.run import free_port, port_accepts
 
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

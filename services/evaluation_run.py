@@ -1,6 +1,6 @@
 """One (policy, seed, clip) run of `stare.services.evaluation` through the service
 processes: `run_clip_via_zenoh` starts the four nodes of `_pipeline` under a
-`stare.services.launcher.Launcher` (no restarts) on a camera of their own, collects the
+`stare.services.launcher.run.Launcher` (no restarts) on a camera of their own, collects the
 run's messages (`_Collector`) and returns what `stare.evaluation.annotations.run_clip`
 returns, or raises `ZenohRunError` when the numbers could differ from the in-process run
 (see `stare.services.evaluation`'s docstring). Re-exported by `stare.services.evaluation`.
@@ -117,7 +117,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
     returns. ``session`` is this process's session on the router at ``endpoint``."""
     from stare.loop.handlers import AnnotationSourceHandler
     from stare.schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
-    from stare.services.launcher import Launcher
+    from stare.services.launcher.run import Launcher
 
     settings = dict(DEFAULT_DETECTOR if detector is None else detector)
     source = AnnotationSourceHandler(clip, camera, step_frames, clock=zero_clock)

@@ -77,7 +77,7 @@ def _crops_without_frames(recordings: Sequence[str | Path]) -> bool:
     83 MB/s of frames are left out). A live cropper would then have nothing to crop, so the
     replay stands in for it too and publishes the recorded crops: the detector and the
     parsers see what they saw live, and the decisions are the live ones."""
-    from stare.services.recording import info
+    from stare.services.mcap_io.reader import info
 
     found = set()
     for path in recordings:

@@ -35,7 +35,7 @@ publishers' final counts show it has everything (or nothing came for
 ``--drain-timeout`` s: `stare.services.recorder_drain`), then finishes the file
 (summary, statistics, indexes).
 
-The MCAP writing (channels, schemas, chunks, sizes) is `stare.services.mcap_writer`.
+The MCAP writing (channels, schemas, chunks, sizes) is `stare.services.mcap_io.writer`.
 """
 
 from __future__ import annotations
@@ -53,9 +53,10 @@ from typing import Any
 import zenoh
 
 from stare.schemas import keys
+from stare.services.mcap_io.reader import iter_messages  # at start-up, not on a full disk
 
 # The file side's names stay importable from here.
-from stare.services.mcap_writer import (  # noqa: F401
+from stare.services.mcap_io.writer import (  # noqa: F401
     MESSAGE_ENCODING,
     PROFILE,
     SCHEMA_DIR,
@@ -70,7 +71,6 @@ from stare.services.mcap_writer import (  # noqa: F401
     schema_for,
 )
 from stare.services.recorder_drain import FinalCounts, drain
-from stare.services.recording import iter_messages  # at start-up, not on a full disk
 from stare.services.runtime.accounting import checked
 from stare.services.runtime.config import setting
 from stare.services.runtime.loop import Inbox, Queue
@@ -106,7 +106,7 @@ class RecorderConfig(ServiceConfig):
         0.0, "start a new file after this many seconds (0: no limit)", min=0.0, max=10**7)
     chunk_bytes: int = setting(
         1024 * 1024, "uncompressed chunk size that finishes a chunk early (at most 128 MiB: "
-        "readers refuse chunks past 256 MiB, stare.services.mcap_walk)",
+        "readers refuse chunks past 256 MiB, stare.services.mcap_io.walk)",
         min=1024, max=128 * 1024 * 1024)
     queue_droppable: int = setting(
         256, "queue length per droppable kind of key (oldest dropped when full)",

@@ -4,7 +4,7 @@ way to it, until the publishers' own counts say it has everything.
 A recorder that fell behind (a slow disk: its lossless queues waited for room, which
 held Zenoh's buffers full) still has messages in flight when the run ends: in the
 router's queue to it and in its own session. Stopping the subscriptions at once would
-lose that tail (reported exactly by the launcher, `launcher_report.tail_lines`, but
+lose that tail (reported exactly by the launcher, `stare.services.launcher.report.tail_lines`, but
 lost). So on stop the recorder keeps its subscriptions and writes on while `FinalCounts`
 says it is behind: some publisher whose messages it records said, in its final
 `ServiceStats` (``sent``, its incarnation's ``origin.epoch``), that it sent more than

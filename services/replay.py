@@ -179,7 +179,7 @@ class Selection:
 def check_recordings(config: ReplayConfig, select: Selection) -> set[str]:
     """The topics of ``config.recording`` that ``select`` replays; FileNotFoundError for a
     missing file, ValueError when lockstep cannot work (another camera's keys)."""
-    from stare.services.recording import info
+    from stare.services.mcap_io.reader import info
 
     topics: set[str] = set()
     for path in config.recording:
@@ -210,7 +210,7 @@ def recorded_services(paths: tuple[str, ...], camera: str) -> tuple[str, ...]:
     (instances named ``SERVICE-CAMERA``, parser shards ``...-N``), sources and observers
     left out: what a replay into the same pipeline waits for. `_FALLBACK_WAIT` when the
     recording holds no heartbeats (recorded with ``--keys``)."""
-    from stare.services.recording import info
+    from stare.services.mcap_io.reader import info
 
     found: set[str] = set()
     for path in paths:
@@ -230,7 +230,7 @@ def recorded_services(paths: tuple[str, ...], camera: str) -> tuple[str, ...]:
 def recorded(paths: tuple[str, ...], report: Report) -> Iterator[tuple[str, Any]]:
     """(topic, mcap message) of every readable message of ``paths`` in order; damage is
     noted in ``report``."""
-    from stare.services.recording import Recording, iter_messages
+    from stare.services.mcap_io.reader import Recording, iter_messages
 
     for path in paths:
         rec = Recording(path)

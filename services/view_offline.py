@@ -69,7 +69,7 @@ class ViewSummary:
 
 def cameras(paths: Sequence[str | Path]) -> set[str]:
     """The cameras that the files have per-camera keys of."""
-    from stare.services.recording import info
+    from stare.services.mcap_io.reader import info
 
     found: set[str] = set()
     for path in paths:
@@ -100,7 +100,7 @@ def pick_camera(paths: Sequence[str | Path], camera: str | None) -> str:
 
 def log_recording(rec, paths: Sequence[str | Path], camera: str) -> ViewSummary:
     """Log every message of ``camera`` in ``paths`` on the rerun stream ``rec``."""
-    from stare.services.recording import Recording, iter_messages
+    from stare.services.mcap_io.reader import Recording, iter_messages
     from stare.services.viewer_log import ViewerLog, blueprint
 
     viewer = ViewerLog(rec)

@@ -158,7 +158,7 @@ def count_origins(items) -> tuple[dict[tuple[str, str], int], int]:
 def recorded(out: Path) -> list[tuple[str, object]]:
     """(topic, decoded message) of every recorded message."""
     from stare.schemas import codec
-    from stare.services.recording import iter_messages
+    from stare.services.mcap_io.reader import iter_messages
 
     return [(topic, codec.decode_for_key(topic, m.data))
             for path in sorted(out.glob("*.mcap")) for topic, m in iter_messages(path)]

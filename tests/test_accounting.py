@@ -1,11 +1,11 @@
 """The end-to-end accounting in one process: `Origin` stamps, the consumer's `Ledger`, the
-launcher's report lines (services/runtime/accounting.py, services/launcher_report.py)."""
+launcher's report lines (services/runtime/accounting.py, services/launcher/report.py)."""
 
 from __future__ import annotations
 
 from stare.schemas import codec, keys
 from stare.schemas.messages import Origin, ServiceStats, StepTracks, StreamSeen
-from stare.services import launcher_report as lr
+from stare.services.launcher import report as lr
 from stare.services.runtime.accounting import Ledger, Stamper, checked
 
 
@@ -114,7 +114,7 @@ def test_the_report_gives_what_each_recorder_got_of_what_was_sent():
 
 
 def test_a_recorder_without_final_counts_is_accounted_from_its_files(tmp_path):
-    from stare.services.launcher_readback import readback_lines
+    from stare.services.launcher.readback import readback_lines
     from stare.services.recorder import McapFile
 
     out = McapFile(tmp_path / "a.mcap", 1024 * 1024)
@@ -143,7 +143,7 @@ def test_a_recorder_without_final_counts_is_accounted_from_its_files(tmp_path):
             self.stats, self.recorder_stats = stats, {}
 
         def beat(self, pid):
-            from stare.services.launcher_watch import Beat
+            from stare.services.launcher.watch import Beat
 
             return Beat(0.0, None, *{1: ("src", "src"), 2: ("rec", "rec")}[pid])
 
@@ -177,7 +177,7 @@ def test_the_report_names_queue_drops_and_undecodable_payloads():
 
 
 def test_a_silence_of_every_node_is_the_router_not_hangs():
-    from stare.services.launcher_watch import Silence
+    from stare.services.launcher.watch import Silence
 
     silence = Silence(limit_s=2.0)
     assert silence.tick(10.0, newest=9.0, armed=3) is None and silence.others_beat(10.0, 9.0)

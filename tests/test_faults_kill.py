@@ -68,7 +68,7 @@ def _pid(launcher: int, module: str) -> int | None:
 def _recorded(out: Path) -> list[tuple[int, str]]:
     """(log time ns, topic) of every readable recorded message, in time order (a killed
     recorder leaves a file without its summary: read up to its last complete record)."""
-    from stare.services.recording import iter_messages
+    from stare.services.mcap_io.reader import iter_messages
 
     return sorted((m.log_time, topic) for path in sorted(out.glob("*.mcap"))
                   for topic, m in iter_messages(path))

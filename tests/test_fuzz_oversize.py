@@ -23,8 +23,8 @@ from test_fuzz_codec import fuzz_settings
 from test_recording import _write
 from test_recording_damage import bomb
 
-from stare.services.mcap_walk import Limits, WalkState, walk
-from stare.services.recording import scan
+from stare.services.mcap_io.reader import scan
+from stare.services.mcap_io.walk import Limits, WalkState, walk
 from stare.services.runtime import safe_yaml
 from stare.vision.model_files import MAX_ARRAY_BYTES, ModelFileError, check_npz
 

@@ -67,7 +67,7 @@ def _lint_with(staged: Path, tmp_path: Path, module: str, line: str) -> str:
 
 
 def test_a_service_import_in_the_library_breaks_the_contracts(staged, tmp_path):
-    out = _lint_with(staged, tmp_path, "stare.grammar.model", "import stare.services.launcher")
+    out = _lint_with(staged, tmp_path, "stare.grammar.model", "import stare.services.launcher.run")
     assert "stare.grammar is not allowed to import stare.services" in out
     assert "The library never imports the shells" in out
 

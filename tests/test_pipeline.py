@@ -1,4 +1,4 @@
-"""Pipeline files (stare.services.pipeline) and ``stare run`` (stare.services.launcher)."""
+"""Pipeline files (stare.services.pipeline) and ``stare run`` (stare.services.launcher.run)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from zenoh_fixtures import ROOT, child_env, stop_process
 
-from stare.services.launcher import Launcher
+from stare.services.launcher.run import Launcher
 from stare.services.pipeline import (
     SERVICES,
     Node,
@@ -143,7 +143,7 @@ def test_stare_run_plays_the_clip_and_exits_0(clip_dir):
 
 def test_the_run_summary_counts_activities_and_lists_tracks():
     from stare.schemas.messages import TrackEnded
-    from stare.services.launcher_watch import summary_lines
+    from stare.services.launcher.watch import summary_lines
 
     def ended(track, best, p, observed, reinitialised=False):
         other = "other" if best != "other" else "delivery"
@@ -221,7 +221,7 @@ def test_stare_service_offers_every_service_of_the_pipeline_files():
 
 def test_the_report_names_what_a_recorder_did_not_record():
     from stare.schemas.messages import ServiceStats
-    from stare.services.launcher_watch import recording_losses
+    from stare.services.launcher.watch import recording_losses
 
     def stats(instance, **extra):
         return ServiceStats(camera_id="cam0", service="recorder", instance=instance, t_ns=0,

@@ -1,7 +1,7 @@
 """The recorder as a real process against a real router on loopback.
 
 A client session of the test process publishes typed messages; the recorder writes them
-to MCAP; the files are read back with `stare.services.recording` and `stare recording`.
+to MCAP; the files are read back with `stare.services.mcap_io.reader` and `stare recording`.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from stare.schemas.messages import (
     StepTracks,
     TrackBox,
 )
-from stare.services.recording import info, iter_messages, scan
+from stare.services.mcap_io.reader import info, iter_messages, scan
 from stare.services.runtime.session import publisher_options
 
 router = zenoh_fixtures.router

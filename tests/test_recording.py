@@ -1,4 +1,4 @@
-"""`stare.services.recording` and `stare recording info/check` on MCAP files written in-process."""
+"""`stare.services.mcap_io.reader` and `stare recording info/check` on in-process MCAP files."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from mcap.reader import make_reader
 from stare.cli.main import main
 from stare.schemas import codec, keys
 from stare.schemas.messages import BeliefsDone, Heartbeat
+from stare.services.mcap_io.reader import info, iter_messages, scan
 from stare.services.recorder import McapFile, publish_time
-from stare.services.recording import info, iter_messages, scan
 
 
 def _write(path, n: int, flush_every: int | None = None, finish: bool = True):

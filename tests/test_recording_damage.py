@@ -16,8 +16,8 @@ from test_recording import _chunk_ends, _write
 
 from stare.cli.main import main
 from stare.schemas import codec, keys
-from stare.services.mcap_walk import DEFAULT_MAX_BYTES, LIMIT_VARIABLE, MAGIC
-from stare.services.recording import info, iter_messages, read_tracks, scan
+from stare.services.mcap_io.reader import info, iter_messages, read_tracks, scan
+from stare.services.mcap_io.walk import DEFAULT_MAX_BYTES, LIMIT_VARIABLE, MAGIC
 
 MIB = 1 << 20
 

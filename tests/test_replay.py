@@ -28,7 +28,7 @@ from zenoh_fixtures import ROOT, child_env, stop_process, wait_for
 
 from stare.schemas import codec, keys
 from stare.schemas.messages import ActivityBelief, AttentionDecision, StepTracks, TrackEnded
-from stare.services.recording import iter_messages
+from stare.services.mcap_io.reader import iter_messages
 
 router = zenoh_fixtures.router
 zsession = zenoh_fixtures.zsession

@@ -131,7 +131,7 @@ def test_eval_on_a_recording_cut_short_scores_the_steps_it_has(tmp_path):
     from stare.evaluation.recording import evaluate_recording
     from stare.loop.handlers import AnnotationSourceHandler
     from stare.loop.inputs import load_clips
-    from stare.services.recording import read_tracks
+    from stare.services.mcap_io.reader import read_tracks
     from stare.synth.annotations import make_annotation_set
 
     clip_dir = tmp_path / "clip"

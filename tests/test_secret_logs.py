@@ -13,7 +13,7 @@ import sys
 import pytest
 from zenoh_fixtures import ROOT, child_env
 
-from stare.services.launcher import Launcher
+from stare.services.launcher.run import Launcher
 from stare.services.runtime.shell import CONFIG_LOG_TARGET, capped_rust_log
 
 SCRIPT = """

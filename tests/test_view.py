@@ -21,8 +21,8 @@ from test_viewer import read_series
 from stare.cli.main import main
 from stare.schemas import codec, keys
 from stare.schemas.messages import ActivityBelief, Image, StepTracks, TrackBox
+from stare.services.mcap_io.reader import iter_messages
 from stare.services.recorder import McapFile
-from stare.services.recording import iter_messages
 
 CAMERA = "view-test"
 

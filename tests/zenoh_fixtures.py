@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from stare.services.launcher import free_port, port_accepts  # noqa: F401 - tests import them from here
+from stare.services.launcher.run import free_port, port_accepts  # noqa: F401 - tests import them from here
 
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent

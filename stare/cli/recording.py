@@ -39,7 +39,8 @@ def _print_channels(rec) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Inspect or check MCAP recordings."""
-    from stare.services.recording import format_ns, info, scan  # mcap stays out of `import stare`
+    # imported here, so that mcap stays out of `import stare`
+    from stare.services.mcap_io.reader import format_ns, info, scan
 
     try:
         rec = info(args.file) if args.action == "info" else scan(args.file)

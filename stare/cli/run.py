@@ -8,7 +8,7 @@
               [--max-restarts N] [--replay FILE.mcap ...] [--without NODE ...]
 
 ``run`` starts a router on a free loopback port (or uses ``--connect``) and every node of
-the pipeline file as its own process (see `stare.services.launcher`); it exits 0 when the source
+the pipeline file as its own process (see `stare.services.launcher.run`); it exits 0 when the source
 has played its clip. ``--replay`` puts a recording in place of the pipeline's source side
 and ``--without`` leaves a node out (`stare.services.pipeline_edits`). Bad settings (an
 unknown node or parameter in ``--set``, a bad value) print one ``stare run: error: ...``
@@ -75,7 +75,7 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_pipeline(args: argparse.Namespace) -> int:
     """Run a pipeline file: a router and every node as its own process."""
-    from stare.services.launcher import launch
+    from stare.services.launcher.run import launch
     from stare.services.pipeline import PipelineError, apply_sets, check_parameters, load_pipeline
 
     prog = "stare run"

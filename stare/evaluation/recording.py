@@ -18,7 +18,7 @@ A recording cut short (no ``final`` step: the session was stopped or the file
 truncated) is evaluated up to its last step, which is then taken as final (the tracks
 still alive end there); the report says ``"complete": false``.
 
-This module reads no file: `stare.services.recording.read_tracks` reads the MCAP file
+This module reads no file: `stare.services.mcap_io.reader.read_tracks` reads the MCAP file
 and hands its messages to `collect_tracks`, so the library never loads mcap.
 """
 
@@ -59,7 +59,7 @@ def collect_tracks(path: str, messages: Iterable[tuple[str, bytes]],
                    camera: str | None = None, damaged: str | None = None) -> RecordedTracks:
     """The tracks among a recording's ``(topic, payload)`` messages (the one tracks key, or
     ``camera``'s), in file order; ``path`` names the file in errors and ``damaged`` says why
-    reading stopped early, if it did (`stare.services.recording.read_tracks` reads the file
+    reading stopped early, if it did (`stare.services.mcap_io.reader.read_tracks` reads the file
     and calls this). `EvaluationError` if there are none, several cameras without
     ``camera``, or not one stream of steps."""
     by_topic: dict[str, list] = {}
@@ -145,7 +145,7 @@ def evaluate_recording(
 ) -> dict:
     """`stare.evaluation.annotations.evaluate`'s report for the ``recorded`` tracks, the
     truth from ``clips`` (exactly one clip); the report adds ``"recording"``. ``recorded``
-    may be a function that reads them (`stare.services.recording.read_tracks`), called once
+    may be a function that reads them (`stare.services.mcap_io.reader.read_tracks`), called once
     the other arguments are checked so that their errors come first."""
     jobs = check_jobs(jobs)
     clip_list = load_clips(clips)

@@ -235,7 +235,7 @@ def run(args: argparse.Namespace) -> int:
         import functools
 
         from stare.evaluation.recording import evaluate_recording
-        from stare.services.recording import read_tracks
+        from stare.services.mcap_io.reader import read_tracks
 
         run_evaluation = functools.partial(
             evaluate_recording, functools.partial(read_tracks, args.recording, args.camera))

@@ -1,4 +1,4 @@
-"""Walking an MCAP file's records within limits, past damage (`stare.services.recording`).
+"""Walking an MCAP file's records within limits, past damage (`stare.services.mcap_io.reader`).
 
 mcap's own `StreamReader` trusts every length it reads: a 33 KB file whose one zstd chunk
 claims (and expands to) 1 GiB is decompressed whole, and the first bad byte ends the

@@ -4,7 +4,7 @@
 its framing checks out (the leading magic and header, the data section's CRC when the
 writer stored one) and falls back to a sequential `scan` otherwise (a recorder killed
 mid-session, a damaged file). `scan` reads every record in order through
-`stare.services.mcap_walk`: within size limits (a chunk that would expand past them is
+`stare.services.mcap_io.walk`: within size limits (a chunk that would expand past them is
 refused before it is decompressed), past damage (reading resumes at the next good
 chunk), each damaged stretch noted; it never raises for bad data, only for a missing
 file. `iter_messages` iterates the messages that can be read, with their channel topic;
@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from mcap.records import Channel, Header, Message, Schema
 
-from stare.services.mcap_walk import MAGIC, Damage, Limits, WalkState, read_summary, walk
+from stare.services.mcap_io.walk import MAGIC, Damage, Limits, WalkState, read_summary, walk
 
 if TYPE_CHECKING:  # the evaluation pulls in the grammars (scipy): 1.5 s, see read_tracks
     from stare.evaluation.recording import RecordedTracks

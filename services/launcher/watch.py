@@ -12,7 +12,7 @@ subscriptions:
   without state: it was restarted, or missed their start), for the final report;
 * ``keys.stats_all()``: the latest `ServiceStats` of every process incarnation (by
   service, instance and the `Origin` epoch), whose loss counts make the final report
-  (`stare.services.launcher_report`).
+  (`stare.services.launcher.report`).
 
 The session reconnects by itself after a router restart, like the services'.
 """
@@ -30,7 +30,7 @@ from stare.schemas.messages import Heartbeat, ServiceStats, TrackEnded
 from stare.services.runtime.config import SessionConfig
 from stare.services.runtime.session import open_session
 
-log = logging.getLogger("stare.services.launcher")
+log = logging.getLogger("stare.services.launcher.run")
 
 
 @dataclass(frozen=True)

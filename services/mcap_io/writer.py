@@ -19,7 +19,7 @@ from mcap.writer import CompressionType, Writer
 from stare.schemas import keys
 from stare.schemas.messages import Origin
 
-SCHEMA_DIR = Path(__file__).resolve().parents[1] / "schemas" / "json"
+SCHEMA_DIR = Path(keys.__file__).resolve().parent / "json"  # the stare.schemas package
 MESSAGE_ENCODING = "msgpack"
 SCHEMA_ENCODING = "jsonschema"
 PROFILE = "stare"

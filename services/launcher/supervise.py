@@ -1,9 +1,9 @@
-"""The launcher's supervision (`stare.services.launcher`): the state of each process it
+"""The launcher's supervision (`stare.services.launcher.run`): the state of each process it
 runs (`_Running`), the loopback port checks, the poll loop that restarts exited nodes and
 the router, the checks for hung nodes and for an unreachable router, and stopping process
 groups.
 
-`_Supervision` is a mix-in of `stare.services.launcher.Launcher`, whose module docstring
+`_Supervision` is a mix-in of `stare.services.launcher.run.Launcher`, whose module docstring
 says what is restarted, when a node counts as hung and how everything stops.
 """
 
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the watch opens Zenoh sessions: imported where it is used
-    from stare.services.launcher_watch import Progress, Silence
+    from stare.services.launcher.watch import Progress, Silence
 
 POLL_S = 0.05
 
@@ -55,7 +55,7 @@ class _Running:
 
 class _Supervision:
     """The poll loop and its checks; the state (``nodes``, ``router``, ``progress``,
-    ``silence``, ...) is `stare.services.launcher.Launcher`'s."""
+    ``silence``, ...) is `stare.services.launcher.run.Launcher`'s."""
 
     nodes: dict[str, _Running]
     router: _Running | None
@@ -63,7 +63,7 @@ class _Supervision:
     silence: Silence
 
     def _router_tick(self, now: float) -> int | None:
-        """Restart the router when it exits (see `stare.services.launcher`); a status to stop."""
+        """Restart the router when it exits (see `run`); a status to stop."""
         r = self.router
         if r is None:
             return None
@@ -103,7 +103,7 @@ class _Supervision:
         return None
 
     def _outage_tick(self, now: float) -> None:
-        """`launcher_watch.Silence`: every node silent at once is the router gone."""
+        """`watch.Silence`: every node silent at once is the router gone."""
         if self.progress is None:
             return
         armed = sum(1 for r in self.nodes.values() if r.proc is not None

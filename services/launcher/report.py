@@ -8,7 +8,7 @@ every process incarnation into report lines; `unproven` names the services whose
 incarnation sent no final counts, so that "nothing lost" is said only when every count
 proves it.
 
-`_RunReport` is the mix-in of `stare.services.launcher.Launcher` that says all this at the
+`_RunReport` is the mix-in of `stare.services.launcher.run.Launcher` that says all this at the
 end of a run, with the restarts, hangs and router outages the launcher saw.
 """
 
@@ -164,7 +164,7 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
     lost, noted = [], []
     for (service, instance, _epoch), s in sorted(stats.items(), key=lambda kv: kv[0]):
         who = f"{service}/{instance}"
-        # the recorder's own queues are in `launcher_watch.recording_losses`
+        # the recorder's own queues are in `stare.services.launcher.watch.recording_losses`
         queues = service != "recorder"
         overflow = int(s.extra.get("overflow", 0)) if queues else 0
         if overflow:
@@ -187,15 +187,15 @@ def dropped_lines(stats: Mapping[Incarnation, ServiceStats]) -> tuple[list[str],
 def counts(progress, pids: Mapping[str, int], finished: Iterable[str] = (),
            recordings: Mapping[str, str] = {}, since_ns: int = 0
            ) -> tuple[list[str], list[str], int, list]:
-    """From the launcher's watch (`stare.services.launcher_watch.Progress`) once every
+    """From the launcher's watch (`stare.services.launcher.watch.Progress`) once every
     node was stopped, node id -> the pid of its last process, the nodes that exited 0
     by themselves, and recorder node id -> its output directory: (lines of counted
     losses, lines of what is noted or not known, which rule out "nothing lost" but not
     the exit status, messages checked, re-initialised tracks). A recorder whose final
     counts never came is accounted from its files instead
-    (`stare.services.launcher_readback`)."""
-    from stare.services.launcher_readback import readback_lines
-    from stare.services.launcher_watch import recording_losses
+    (`stare.services.launcher.readback`)."""
+    from stare.services.launcher.readback import readback_lines
+    from stare.services.launcher.watch import recording_losses
 
     names = {}
     for node, pid in pids.items():
@@ -228,7 +228,7 @@ def checked_total(stats: Mapping[Incarnation, ServiceStats]) -> int:
 
 
 class _RunReport:
-    """The end-of-run report and summary of `stare.services.launcher.Launcher` (a mix-in:
+    """The end-of-run report and summary of `stare.services.launcher.run.Launcher` (a mix-in:
     the nodes, the watch and the outages are the launcher's)."""
 
     def _report(self) -> bool:
@@ -277,7 +277,7 @@ class _RunReport:
 
     def _summary(self) -> None:
         """What was recognised per track, and where the run's outputs are."""
-        from stare.services.launcher_watch import summary_lines
+        from stare.services.launcher.watch import summary_lines
 
         if self.progress is not None:  # settled by `_report`
             for line in summary_lines(self.progress.ended.values()):

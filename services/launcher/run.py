@@ -30,7 +30,7 @@
   `stare.services.recorder_drain`) a report
   says what was lost: restarts and hangs per node, router outages and silences, every
   consumer's missed, doubled and refused messages per stream and publisher, with when
-  and up to which step (`stare.services.launcher_report`), and the tracks that ended
+  and up to which step (`stare.services.launcher.report`), and the tracks that ended
   ``reinitialised`` (their parser state was lost). "nothing lost" only when every node's
   final counts prove it; a run that reached its end of stream but lost messages exits
   with status 3 (``LOST_STATUS``).
@@ -39,7 +39,7 @@
 
 The parameters are validated before anything starts (`stare.services.pipeline`). The poll
 loop, its restart and hang checks and the process handling are
-`stare.services.launcher_supervise`; the end-of-run report is `stare.services.launcher_report`.
+`stare.services.launcher.supervise`; the end-of-run report is `stare.services.launcher.report`.
 """
 
 from __future__ import annotations
@@ -53,10 +53,10 @@ import time
 from pathlib import Path
 from typing import IO
 
-from stare.services.launcher_report import _RunReport
+from stare.services.launcher.report import _RunReport
 
 # The supervision's names stay importable from here.
-from stare.services.launcher_supervise import (  # noqa: F401
+from stare.services.launcher.supervise import (  # noqa: F401
     POLL_S,
     _Running,
     _signal_group,
@@ -67,7 +67,7 @@ from stare.services.launcher_supervise import (  # noqa: F401
 )
 from stare.services.pipeline import Node, Pipeline, node_argv
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 STOP_GRACE_S = 4.0
 ROUTER_GRACE_S = 1.0
 #: A recorder's stop grace: it may still be writing what was sent to it before the stop
@@ -92,11 +92,11 @@ class Launcher(_Supervision, _RunReport):
             raise ValueError(f"hang_timeout must be >= 0 (0: off), got {hang_timeout}")
         self.pipeline = pipeline
         self.hang_timeout = hang_timeout
-        self.progress = None  # launcher_watch.Progress once the router is up
+        self.progress = None  # watch.Progress once the router is up
         self.outages: list[float] = []
         self._watch_from = 0.0  # hang checks count from here (the router's last return)
         self._started_ns = time.time_ns()  # this run's processes have later epochs
-        from stare.services.launcher_watch import Silence
+        from stare.services.launcher.watch import Silence
 
         self.silence = Silence(min(ALL_SILENT_S, hang_timeout * 0.75) if hang_timeout
                                else ALL_SILENT_S)
@@ -225,7 +225,7 @@ class Launcher(_Supervision, _RunReport):
         return endpoint
 
     def _watch(self, endpoint: str) -> None:
-        """Open the watch (`stare.services.launcher_watch`): heartbeats for the hang checks and
+        """Open the watch (`stare.services.launcher.watch`): heartbeats for the hang checks and
         re-initialised tracks for the report; without it, neither. Opened on a thread of
         its own so that an unreachable router does not hold up the nodes' start."""
         from stare.services.runtime.config import ConfigError, SessionConfig, load_config
@@ -246,7 +246,7 @@ class Launcher(_Supervision, _RunReport):
         self._watch_thread.start()
 
     def _open_watch(self, config) -> None:
-        from stare.services.launcher_watch import Progress
+        from stare.services.launcher.watch import Progress
         from stare.services.runtime.session import SessionError
 
         try:

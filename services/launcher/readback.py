@@ -20,7 +20,7 @@ from stare.schemas import keys
 from stare.schemas.messages import ServiceStats
 from stare.services.runtime.accounting import checked
 
-Incarnation = tuple[str, str, int]  # (service, instance, epoch), as in launcher_report
+Incarnation = tuple[str, str, int]  # (service, instance, epoch), as in `report`
 
 
 def _newest(stats: Mapping[Incarnation, ServiceStats]) -> dict[str, ServiceStats]:
@@ -33,8 +33,8 @@ def _recorded(out: Path, epochs: Mapping[str, int], since_ns: int
               ) -> tuple[dict[tuple[str, str], set[int]], int]:
     """(stream, publisher) -> the sequence numbers of ``epochs``' incarnations in the
     recordings of ``out`` modified since ``since_ns``; and how many files were read."""
+    from stare.services.mcap_io.reader import iter_messages
     from stare.services.recorder import read_stamp
-    from stare.services.recording import iter_messages
 
     seqs: dict[tuple[str, str], set[int]] = defaultdict(set)
     files = [p for p in sorted(out.glob("*.mcap")) if p.stat().st_mtime_ns >= since_ns]
