@@ -44,20 +44,18 @@ damaged or truncated file is replayed as far as it can be read and said so. Exit
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import zenoh
 
 from stare.schemas import codec, keys
 from stare.schemas.messages import BeliefsDone, StepTracks
+from stare.services.replay_input import Selection, check_recordings, recorded, recorded_services
 from stare.services.runtime.config import setting
 from stare.services.runtime.shell import (
     Service,
@@ -69,8 +67,6 @@ from stare.services.runtime.shell import (
 log = logging.getLogger("stare.services.replay")
 
 NAME = "replay"
-#: The kinds replayed by default: the loop's input, not what the live services compute.
-SOURCE_KINDS = frozenset({keys.Kind.TRACKS, keys.Kind.PREVIEW, keys.Kind.FRAMES})
 _SPEED = r"max|[0-9]+(\.[0-9]*)?|\.[0-9]+"
 #: Sleeps shorter than this are skipped (timing is kept against the start, not per gap).
 _MIN_SLEEP_S = 0.0005
@@ -148,96 +144,6 @@ class Report:
         for damage in self.damaged:
             text += f"\n{NAME}: {damage}"
         return text
-
-
-class Selection:
-    """Which recorded topics are replayed (decided once per topic)."""
-
-    def __init__(self, exprs: tuple[str, ...]) -> None:
-        self.exprs = [zenoh.KeyExpr(e) for e in exprs]
-        self._cache: dict[str, bool] = {}
-
-    def __call__(self, topic: str) -> bool:
-        chosen = self._cache.get(topic)
-        if chosen is None:
-            if self.exprs:
-                try:
-                    key = zenoh.KeyExpr(topic)
-                except zenoh.ZError:
-                    chosen = False
-                else:
-                    chosen = any(e.intersects(key) for e in self.exprs)
-            else:
-                try:
-                    chosen = keys.parse(topic).kind in SOURCE_KINDS
-                except ValueError:
-                    chosen = False
-            self._cache[topic] = chosen
-        return chosen
-
-
-def check_recordings(config: ReplayConfig, select: Selection) -> set[str]:
-    """The topics of ``config.recording`` that ``select`` replays; FileNotFoundError for a
-    missing file, ValueError when lockstep cannot work (another camera's keys)."""
-    from stare.services.mcap_io.reader import info
-
-    topics: set[str] = set()
-    for path in config.recording:
-        if not Path(path).is_file():
-            raise FileNotFoundError(f"no such recording: {path}")
-        topics |= {c.topic for c in info(path).channels if select(c.topic)}
-    if config.lockstep:
-        cameras = set()
-        for topic in topics:
-            with contextlib.suppress(ValueError):
-                cameras.add(keys.parse(topic).fields.get("camera"))
-        others = sorted(c for c in cameras if isinstance(c, str) and c != config.camera)
-        if others:
-            raise ValueError(f"--lockstep waits for camera {config.camera}'s BeliefsDone but "
-                             f"the replayed keys are on camera {', '.join(others)}: pass "
-                             f"--camera {others[0]}")
-    return topics
-
-
-#: Services a replay stands in for or that only watch: never waited for by default.
-_NOT_AWAITED = frozenset({"annotations", "ingest", "tracker", "replay", "recorder", "viewer"})
-#: What a replay waits for when the recording names no service (the annotation loop's).
-_FALLBACK_WAIT = ("attention", "simdetector", "parser")
-
-
-def recorded_services(paths: tuple[str, ...], camera: str) -> tuple[str, ...]:
-    """The loop services that published heartbeats for ``camera`` in the recordings
-    (instances named ``SERVICE-CAMERA``, parser shards ``...-N``), sources and observers
-    left out: what a replay into the same pipeline waits for. `_FALLBACK_WAIT` when the
-    recording holds no heartbeats (recorded with ``--keys``)."""
-    from stare.services.mcap_io.reader import info
-
-    found: set[str] = set()
-    for path in paths:
-        for channel in info(path).channels:
-            try:
-                parsed = keys.parse(channel.topic)
-            except ValueError:
-                continue
-            service, instance = parsed.fields.get("service"), parsed.fields.get("instance")
-            if parsed.kind != keys.Kind.HEARTBEAT or not isinstance(instance, str):
-                continue
-            if instance == f"{service}-{camera}" or instance.startswith(f"{service}-{camera}-"):
-                found.add(str(service))
-    return tuple(sorted(found - _NOT_AWAITED)) or _FALLBACK_WAIT
-
-
-def recorded(paths: tuple[str, ...], report: Report) -> Iterator[tuple[str, Any]]:
-    """(topic, mcap message) of every readable message of ``paths`` in order; damage is
-    noted in ``report``."""
-    from stare.services.mcap_io.reader import Recording, iter_messages
-
-    for path in paths:
-        rec = Recording(path)
-        yield from iter_messages(path, rec)
-        if not rec.whole:
-            report.damaged.append(f"{path} is damaged ({rec.size} bytes): "
-                                  f"{rec.damaged_text()}")
 
 
 class Replayer:
@@ -325,7 +231,7 @@ class Replayer:
         topics = check_recordings(config, self.select)
         if not topics:
             log.warning("%s: nothing to replay: no recorded key is selected", NAME)
-        messages = recorded(config.recording, self.report)
+        messages = recorded(config.recording, self.report.damaged)
         if not config.wait_for:
             config = dataclasses.replace(
                 config, wait_for=recorded_services(config.recording, config.camera))

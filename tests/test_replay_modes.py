@@ -154,7 +154,7 @@ def test_eval_on_a_recording_cut_short_scores_the_steps_it_has(tmp_path):
 
 def test_the_replay_waits_for_the_services_the_recording_saw(tmp_path):
     from stare.schemas.messages import Heartbeat
-    from stare.services.replay import recorded_services
+    from stare.services.replay_input import recorded_services
 
     path = tmp_path / "beats.mcap"
     f = McapFile(path, 1024 * 1024)
