@@ -248,25 +248,31 @@ class Recorder:
 
     def write(self, key: str, data: bytes, received: int) -> None:
         self.svc.count("arrived")  # = what the file gives back + unrecorded, at the end
+        # Arrival is accounted whether or not the disk takes it: the report's "received"
+        # must not count an unwritten message a second time, as never received.
+        stamp = self._account(key, data, received)
         if self.failed is not None:
             self._add_unrecorded(1)
             return
         try:
-            self._write(key, data, received)
+            self._write(key, data, received, stamp)
         except OSError as exc:
             self._fail(exc)
             self._add_unrecorded(1)
 
-    def _write(self, key: str, data: bytes, received: int) -> None:
+    def _account(self, key: str, data: bytes, received: int) -> int:
+        """The `Ledger` check of one arrival (network gaps and queue drops alike); the
+        time the file stamps it with."""
         header = read_stamp(data)
         if header is None:
             self.svc.count("undecodable")
-            stamp = received
-        else:
-            stamp = _time_of(header, received)
-            if checked(key):  # what the file misses: network gaps and queue drops alike
-                step = header.step if isinstance(header.step, int) else None
-                self.svc.account(key, header.origin, step)
+            return received
+        if checked(key):
+            step = header.step if isinstance(header.step, int) else None
+            self.svc.account(key, header.origin, step)
+        return _time_of(header, received)
+
+    def _write(self, key: str, data: bytes, received: int, stamp: int) -> None:
         if self.file is None:
             self._open()
         assert self.file is not None

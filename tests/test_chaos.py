@@ -202,4 +202,7 @@ def test_a_full_disk_and_a_frozen_router_do_not_stop_the_loop(clip_dir, tmp_path
     assert len(recorded(tmp_path / "rec")) == int(stopped[1])  # what it said the file holds
     unrecorded = [line for line in report if line.startswith("recorder recorder: ")]
     assert len(unrecorded) == 1 and " unrecorded" in unrecorded[0], report
+    # what arrived but was not written is counted once, as unrecorded, not again as a tail
+    # that never arrived
+    assert not [line for line in report if line.startswith("recorder/recorder: never")], report
     assert rc == 3, (rc, report)

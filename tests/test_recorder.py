@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh_fixtures
 from mcap.reader import make_reader
@@ -324,6 +325,7 @@ def test_reading_a_full_disks_file_back_does_not_hold_up_the_loop(router, tmp_pa
     import errno
     import threading
 
+    from stare.schemas.header import Origin
     from stare.services import recorder as recorder_module
     from stare.services.runtime.shell import Service
 
@@ -346,15 +348,22 @@ def test_reading_a_full_disks_file_back_does_not_hold_up_the_loop(router, tmp_pa
     with Service("recorder", config, signals=False) as svc:
         recorder = recorder_module.Recorder(svc, config)
         recorder.start()
+        def sent(step: int) -> bytes:
+            origin = Origin(publisher="tracker/t", epoch=1, seq=step)
+            return codec.encode(msgspec.structs.replace(_tracks(step), origin=origin))
+
         for step in range(5):
-            recorder.write(key, codec.encode(_tracks(step)), time.time_ns())
+            recorder.write(key, sent(step), time.time_ns())
         recorder._fail(OSError(errno.EFBIG, "File too large"))
         assert reading.wait(10)
         assert readers[0] is not caller  # not on the loop's thread: `_fail` came back
-        recorder.write(key, codec.encode(_tracks(5)), time.time_ns())  # counted at once
+        recorder.write(key, sent(5), time.time_ns())  # counted at once
         assert recorder.unrecorded == 1
         release.set()
         recorder.close()  # waits for the read-back: the final counts hold it
     readable = sum(1 for path in (tmp_path / "rec").glob("*.mcap") for _ in real(path))
     assert readable == 5 and recorder.unrecorded == 1
     assert svc.extra["unrecorded"] == 1 and svc.extra["arrived"] == 6
+    # the unwritten one arrived all the same: the ledger has it, so the launcher's report
+    # counts it once (unrecorded), not a second time as never received
+    assert [(x.stream, x.next_seq) for x in svc.ledger.seen()] == [(keys.stream(key), 6)]
