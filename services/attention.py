@@ -41,7 +41,7 @@ log = logging.getLogger("stare.services.attention")
 NAME = "attention"
 # = stare.attention.policies.KNOWN_POLICIES (tests/test_eval_zenoh.py checks it)
 POLICIES = ("mmia", "mea", "all", "random", "round-robin", "revisit", "mmia-thesis",
-            "mmia-wait", "hazard", "ahead")
+            "mmia-wait", "hazard", "ahead", "hazard-revisit")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -68,11 +68,11 @@ def test_stare_eval_via_zenoh_writes_the_same_report(clip_dir, tmp_path):
     """The stateful policies, mmia-thesis (the parser service's --information thesis),
     mmia-wait (new tracks after the scored ones), hazard (the belief's predicted next
     report, read from the messages, and per-track counters) and ahead (that report pushed
-    ahead through its chain, over the live tracks' cycle)."""
+    ahead through its chain, over the live tracks' cycle), hazard-revisit (both counters)."""
     from stare.cli.main import main
 
     common = ["eval", "--annotations", str(clip_dir), "--grammars", str(GRAMMARS),
-              "--policies", "round-robin,revisit,mmia-thesis,mmia-wait,hazard,ahead",
+              "--policies", "round-robin,revisit,mmia-thesis,mmia-wait,hazard,ahead,hazard-revisit",
               "--seeds", "1",
               "--no-progress", "--observation", "report"]  # the parser service's --observation
     assert main([*common, "--out", str(tmp_path / "in")]) == 0
