@@ -19,7 +19,8 @@ import numpy as np
 
 __all__ = ["decision_costs", "format_decisions"]
 
-POLICIES = ("mmia", "ahead", "hazard", "revisit", "mmia-wait", "round-robin", "random")
+POLICIES = ("mmia", "hazard-revisit", "ahead", "hazard", "revisit", "mmia-wait", "round-robin",
+            "random")
 
 
 def _messages(n: int, rng: np.random.Generator):

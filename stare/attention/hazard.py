@@ -76,6 +76,9 @@ class HazardPolicy(Policy):
     """
 
     name, tag, uses_min_mi = "hazard", "max-mi-hazard", True
+    #: The weight of revisit's age term (`stare.attention.hazard_revisit`; 0 here), added in
+    #: the same pass so that the sum costs one loop over the tracks, not two.
+    revisit_weight = 0.0
 
     def __init__(self, weight: float = DEFAULT_WEIGHT, coefficients=None,
                  discriminative=None) -> None:
@@ -102,10 +105,12 @@ class HazardPolicy(Policy):
         self.previous_mass: dict[int, float] = {}
         self._index: dict[tuple[str, ...], tuple[int, ...]] = {}
         self._now = 0
+        self._budget = 1
         self._live: set[int] = set()
 
     def select(self, candidates, budget, *, min_mi=0.0, step=0, new_track_ids=()):
         self._now = step if isinstance(step, int) else 0
+        self._budget = budget if isinstance(budget, int) and budget > 0 else 1
         choice = super().select(candidates, budget, min_mi=min_mi, step=step,
                                 new_track_ids=new_track_ids)
         for track_id in choice.chosen_ids:
@@ -144,6 +149,7 @@ class HazardPolicy(Policy):
         same = eligible[0].terminals if eligible else ()
         index = self._disc_index(same)
         record = self.record
+        revisit, budget, live = self.revisit_weight, self._budget, max(1, len(self._live))
         scores = []
         for c in eligible:
             t = c.track_id
@@ -164,7 +170,10 @@ class HazardPolicy(Policy):
             if record is not None:
                 record.append((step, t, features(c, age, step - start, looks.get(t, 0), idx,
                                                  None if pm is None else (pm, pp))))
-            scores.append(Score(t, mi + weight * h * hazard, mi, c.expected_entropy_bits, h))
+            score = mi + weight * h * hazard
+            if revisit:
+                score = score + revisit * h * min(1.0, age * budget / live)
+            scores.append(Score(t, score, mi, c.expected_entropy_bits, h))
         ranked = sorted(scores, key=lambda s: (-s.score, s.track_id))
         return scores, [s.track_id for s in ranked[:left]]
 

@@ -17,7 +17,7 @@ the first of the index policies above MMIA (docs/attention.md). ``w_h = w_r = 0`
 
 from __future__ import annotations
 
-from stare.attention.base import Score, _bits
+from stare.attention.base import _bits
 from stare.attention.hazard import DEFAULT_WEIGHT as HAZARD_WEIGHT
 from stare.attention.hazard import HazardPolicy
 from stare.attention.revisit import DEFAULT_WEIGHT as REVISIT_WEIGHT
@@ -33,27 +33,8 @@ class HazardRevisitPolicy(HazardPolicy):
     def __init__(self, weight: float = HAZARD_WEIGHT, revisit_weight: float = REVISIT_WEIGHT,
                  coefficients=None, discriminative=None) -> None:
         super().__init__(weight, coefficients=coefficients, discriminative=discriminative)
+        # `HazardPolicy._pick` adds the age term in its own pass over the tracks.
         self.revisit_weight = _bits(revisit_weight, "revisit weight")
-        self._budget = 1
-
-    def select(self, candidates, budget, *, min_mi=0.0, step=0, new_track_ids=()):
-        self._budget = budget if isinstance(budget, int) and budget > 0 else 1
-        return super().select(candidates, budget, min_mi=min_mi, step=step,
-                              new_track_ids=new_track_ids)
-
-    def _pick(self, eligible, left, step):
-        scores, _ = super()._pick(eligible, left, step)
-        live, weight = max(1, len(self._live)), self.revisit_weight
-        first, looked = self.first_seen, self.last_looked
-        out = []
-        for s, c in zip(scores, eligible, strict=True):
-            age = step - looked.get(c.track_id, first[c.track_id])
-            share = min(1.0, age * self._budget / live)
-            out.append(Score(s.track_id, s.score + weight * c.entropy_bits * share,
-                             s.mutual_information_bits, s.expected_entropy_bits,
-                             s.entropy_bits))
-        ranked = sorted(out, key=lambda s: (-s.score, s.track_id))
-        return out, [s.track_id for s in ranked[:left]]
 
     def __repr__(self) -> str:
         return (f"HazardRevisitPolicy(weight={self.weight!r}, "
