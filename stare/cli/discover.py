@@ -63,7 +63,8 @@ def add_descriptor_argument(parser: argparse.ArgumentParser) -> None:
                              "frames (statistics; docs/discovery.md)")
     parser.add_argument("--groups", type=_groups, default=DEFAULT_GROUPS, metavar="G,G",
                         help="with --descriptor statistics: which statistic groups (of "
-                             "place, velocity, shape, speed, flow; default "
+                             "place, velocity, shape, speed, flow, vehicle_top, vehicle_low, "
+                             "presence; default "
                              f"{','.join(DEFAULT_GROUPS)})")
     parser.add_argument("--merge", type=non_negative, default=0.0, metavar="T",
                         help="with clips: join each person's consecutive steps into runs "

@@ -15,9 +15,11 @@ nearest annotated vehicle, and the crops' change within the step: the 6 of its v
 ``crops`` (the mean of the step's crop descriptors, 401 numbers) or ``statistics``
 (`stare.discovery.statistics.step_statistics`: fractions of the step's frames by place
 and by motion relative to the nearest vehicle, the box's shape over the frames, the crops'
-signed flow per quarter; ``groups`` chooses which groups, `stare.discovery.statistics.weighted`
-scales them). The vehicles are the clip's annotated cars and vehicles at the end of each
-step, as a scene map would give them.
+signed flow per quarter, and the scene beside the person, `stare.discovery.scene`: the
+video is read a second time for the optical flow of the vehicle part next to each person;
+``groups`` chooses which groups, `stare.discovery.statistics.weighted` scales them). The
+vehicles are the clip's annotated cars and vehicles at the end of each step, as a scene
+map would give them (the scene groups use each vehicle's median box instead).
 """
 
 from __future__ import annotations
@@ -62,12 +64,32 @@ def _motion_rows(clip, features, config) -> dict:
     return rows
 
 
-def _statistic_rows(clip, features, config) -> dict:
+def _scene(clip, video, people) -> tuple:
+    """The clip's `stare.discovery.scene.SceneMotion` (the video read once more), its
+    parked vehicles, frame shape and rate."""
+    from stare.discovery.scene import SceneMotion, parked
+    from stare.virat.records import ObjectType
+    from stare.vision.video import VideoFileSource
+
+    vehicles = parked([*clip.tracks(ObjectType.CAR).values(),
+                       *clip.tracks(ObjectType.VEHICLE).values()])
+    motion, shape = SceneMotion(people, vehicles), (0, 0)
+    with VideoFileSource(video) as source:
+        for frame in source:
+            motion.add(frame.index, frame.image)
+            shape = frame.image.shape[:2]
+        fps = source.fps
+    return motion, vehicles, shape, fps
+
+
+def _statistic_rows(clip, features, config, video) -> dict:
     """(track, step) -> the step's `step_statistics` vector, for every described step."""
+    from stare.discovery.scene import presence
     from stare.discovery.statistics import LAG, step_statistics
     from stare.virat.records import ObjectType
 
     people = clip.tracks(ObjectType.PERSON)
+    scene, parked_boxes, shape, fps = _scene(clip, video, people)
     rows = {}
     for msg in features.steps:
         vehicles = _vehicles(clip, msg.frame_start, msg.frame_end)
@@ -79,7 +101,10 @@ def _statistic_rows(clip, features, config) -> dict:
                 continue
             inside = (track.frames >= msg.frame_start - LAG) & (track.frames < msg.frame_end)
             boxes = track.boxes[inside] if inside.any() else np.array([t.bbox_xywh_px])
-            rows[key] = step_statistics(boxes, vehicles, d, config)
+            values = [*scene.step(t.track_id, msg.frame_start, msg.frame_end),
+                      *presence(track, msg.frame_start, msg.frame_end, parked_boxes,
+                                features.n_frames, shape, fps)]
+            rows[key] = step_statistics(boxes, vehicles, d, config, values)
     return rows
 
 
@@ -103,15 +128,19 @@ def clip_segments(clips: str | Path, step_frames: int = 15,
                          f"{', '.join(DESCRIPTORS)}")
     if descriptor == "statistics":
         weighted([], STATISTIC_NAMES, groups)  # a bad group fails before the video is read
-    rows_of = {"motion": _motion_rows, "statistics": _statistic_rows}.get(descriptor)
     settings, config = PixelSettings(step_frames=step_frames), FeatureConfig()
     names, vectors, truth = [], [], []
     for clip in load_clips([str(clips)]):
         if clip.files is None:
             raise ValueError(f"clip {clip.name!r} has no files: give a directory of clips")
-        features = extract_clip(clip, clip_video(clip.files.prefix), config,
-                                settings, "groundtruth", camera_id=camera_id_for(clip.name))
-        motion = rows_of(clip, features, config) if rows_of else None
+        video = clip_video(clip.files.prefix)
+        features = extract_clip(clip, video, config, settings, "groundtruth",
+                                camera_id=camera_id_for(clip.name))
+        motion = None
+        if descriptor == "motion":
+            motion = _motion_rows(clip, features, config)
+        elif descriptor == "statistics":
+            motion = _statistic_rows(clip, features, config, video)
         per_track: dict[int, list[tuple[int, np.ndarray, str]]] = {}
         for (track, step), d in features.descriptors.items():
             symbol = features.truth.get((track, step))

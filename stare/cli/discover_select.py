@@ -4,7 +4,7 @@ development clips, with their labels, before discovery is run on held-out clips.
 ::
 
     stare experiment discover-select --clips DEV [--max-symbols 10] [--kappas 5-10]
-                                     [--thresholds 0,1,2,4,8] [--top 8]
+                                     [--thresholds 0,1,2,4,8] [--top 8] [--require G,G]
 
 For every subset of the statistic groups (`stare.discovery.statistics.GROUPS`) that holds
 ``place`` or ``velocity`` and every run threshold (`stare.discovery.runs.merge_runs`), each
@@ -12,8 +12,11 @@ development clip is cut by Ward's tree into kappa clusters, kappa = 1..K, and sc
 adjusted Rand index of its steps (each step takes its run's cluster) against the steps'
 annotated actions; a setting's score on a clip is the mean over ``--kappas``. Settings are
 ranked by their worse clip (so that one clip's luck does not choose them), and the best
-``--top`` are printed with each clip's score. The labels are read here only: this is the
-tuning step of the protocol in docs/discovery.md, never part of discovery.
+``--top`` are printed with each clip's score. ``--require G,G`` keeps only the subsets
+holding at least one of those groups (``--require vehicle_top,vehicle_low,presence``: the
+best settings that use the scene beside the person, `stare.discovery.scene`). The labels
+are read here only: this is the tuning step of the protocol in docs/discovery.md, never
+part of discovery.
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ def _thresholds(text: str) -> tuple[float, ...]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from stare.cli.discover import _groups
+
     parser.add_argument("--clips", required=True, metavar="DIR",
                         help="the development clips (a directory of at least two)")
     parser.add_argument("--max-symbols", type=positive_int, default=10, metavar="K",
@@ -61,6 +66,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="T,T", help="run thresholds tried (default 0,1,2,4,8)")
     parser.add_argument("--top", type=positive_int, default=8,
                         help="how many settings to print (default 8)")
+    parser.add_argument("--require", type=_groups, default=(), metavar="G,G",
+                        help="only subsets holding at least one of these groups")
 
 
 def scores(vectors: list[np.ndarray], truth: list[tuple[str, ...]], columns: tuple[str, ...],
@@ -112,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     rows = []
     for size in range(1, len(GROUPS) + 1):
         for groups in itertools.combinations(GROUPS, size):
-            if not {"place", "velocity"} & set(groups):
+            if not {"place", "velocity"} & set(groups) or (
+                    args.require and not set(args.require) & set(groups)):
                 continue
             for threshold in args.thresholds:
                 per_clip = []

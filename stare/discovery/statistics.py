@@ -25,6 +25,11 @@ step's vector is made of fractions of its frames and of summaries over them, in 
   motion grid averaged: a trunk lid or a door going up or down beside the person, a box
   carried from or to the car.
 
+* ``vehicle_top``, ``vehicle_low`` and ``presence``: what happens beside the person, from the
+  video and the tracks (`stare.discovery.scene`): the motion of the vehicle part next to
+  them and whether they have just appeared at a vehicle or are about to vanish into one;
+  `step_statistics` takes them ready-made (``scene``).
+
 Nothing here reads the action labels. `weighted` standardises each value over all segments
 and scales each group to the same total weight, so the four one-value-per-quarter flow
 numbers do not outweigh the single speed.
@@ -36,6 +41,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from stare.discovery.scene import SCENE_GROUPS, SCENE_NAMES
 from stare.vision.features import FeatureConfig
 
 __all__ = ["APPROACH", "GROUPS", "LAG", "NEAR", "STATISTIC_NAMES", "STILL",
@@ -48,6 +54,7 @@ GROUPS: dict[str, tuple[str, ...]] = {
     "speed": ("speed",),
     "flow": ("flow_ul_x", "flow_ul_y", "flow_ur_x", "flow_ur_y",
              "flow_ll_x", "flow_ll_y", "flow_lr_x", "flow_lr_y"),
+    **SCENE_GROUPS,
 }
 STATISTIC_NAMES = tuple(n for names in GROUPS.values() for n in names)
 
@@ -73,7 +80,8 @@ def _distance(point: np.ndarray, box: Sequence[float]) -> float:
 
 
 def step_statistics(boxes: np.ndarray, vehicles: Sequence[Sequence[float]],
-                    crops: np.ndarray | None, config: FeatureConfig) -> np.ndarray:
+                    crops: np.ndarray | None, config: FeatureConfig,
+                    scene: Sequence[float] | None = None) -> np.ndarray:
     """The `STATISTIC_NAMES` values of one step of one person.
 
     ``boxes`` holds the person's ``(x, y, w, h)`` box in each annotated frame of the step,
@@ -81,7 +89,8 @@ def step_statistics(boxes: np.ndarray, vehicles: Sequence[Sequence[float]],
     the first frames have a displacement too); ``vehicles`` the boxes of the vehicles in
     view (none: every frame is far); ``crops`` the step's crop descriptors ``(n_crops,
     config.descriptor_size)`` (`stare.vision.features.CropFeatures`; None or no crop with
-    flow: the flow values are 0).
+    flow: the flow values are 0); ``scene`` the step's `stare.discovery.scene.SCENE_NAMES`
+    values (None: 0).
     """
     boxes = np.asarray(boxes, dtype=float).reshape(-1, 4)
     if not len(boxes):
@@ -148,6 +157,11 @@ def step_statistics(boxes: np.ndarray, vehicles: Sequence[Sequence[float]],
             for name, q in zip(("ul", "ur", "ll", "lr"), quarters, strict=True):
                 if q.size:
                     out[f"flow_{name}_x"], out[f"flow_{name}_y"] = q.mean(axis=(0, 1))
+    if scene is not None:
+        if len(scene) != len(SCENE_NAMES):
+            raise ValueError(f"scene must hold {len(SCENE_NAMES)} values "
+                             f"({', '.join(SCENE_NAMES)}), got {len(scene)}")
+        out.update(zip(SCENE_NAMES, (float(v) for v in scene), strict=True))
     return np.array([out[n] for n in STATISTIC_NAMES])
 
 
