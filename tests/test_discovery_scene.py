@@ -48,9 +48,11 @@ def test_a_lid_rising_beside_the_person_flows_up_and_falling_flows_down():
     up = _rise(np.linspace(0, 12, 16))
     down = _rise(np.linspace(12, 0, 16))
     still = _rise(np.full(16, 6.0))
-    top_motion, top_rise = SCENE_NAMES.index("top_motion"), SCENE_NAMES.index("top_rise")
-    assert up[top_rise] > 0.1 and down[top_rise] < -0.1
-    assert abs(still[top_rise]) < 0.05 and still[top_motion] < 0.1 * up[top_motion]
+    motion, rise = SCENE_NAMES.index("lid_motion"), SCENE_NAMES.index("lid_rise")
+    assert up[rise] > 0.1 and down[rise] < -0.1
+    assert abs(still[rise]) < 0.05 and still[motion] < 0.1 * up[motion]
+    door = [SCENE_NAMES.index("door_motion"), SCENE_NAMES.index("door_rise")]
+    assert up[door].tolist() == [0.0, 0.0]  # the person is at the vehicle's end, not a door
 
 
 def test_no_vehicle_near_the_person_gives_zeros():

@@ -63,7 +63,7 @@ def add_descriptor_argument(parser: argparse.ArgumentParser) -> None:
                              "frames (statistics; docs/discovery.md)")
     parser.add_argument("--groups", type=_groups, default=DEFAULT_GROUPS, metavar="G,G",
                         help="with --descriptor statistics: which statistic groups (of "
-                             "place, velocity, shape, speed, flow, vehicle_top, vehicle_low, "
+                             "place, velocity, shape, speed, flow, lid, door, "
                              "presence; default "
                              f"{','.join(DEFAULT_GROUPS)})")
     parser.add_argument("--merge", type=non_negative, default=0.0, metavar="T",

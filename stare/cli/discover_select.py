@@ -13,7 +13,7 @@ adjusted Rand index of its steps (each step takes its run's cluster) against the
 annotated actions; a setting's score on a clip is the mean over ``--kappas``. Settings are
 ranked by their worse clip (so that one clip's luck does not choose them), and the best
 ``--top`` are printed with each clip's score. ``--require G,G`` keeps only the subsets
-holding at least one of those groups (``--require vehicle_top,vehicle_low,presence``: the
+holding at least one of those groups (``--require lid,door,presence``: the
 best settings that use the scene beside the person, `stare.discovery.scene`). The labels
 are read here only: this is the tuning step of the protocol in docs/discovery.md, never
 part of discovery.

@@ -1,5 +1,5 @@
 """What happens beside a person: the vehicle part next to them moving, and the person
-appearing at or vanishing into a vehicle (``--groups vehicle_top,vehicle_low,presence``).
+appearing at or vanishing into a vehicle (``--groups lid,door,presence``).
 
 `stare.discovery.statistics` describes the person's own box, and the box does not tell
 opening a trunk from closing it, nor getting out from getting in: the same place, the same
@@ -8,16 +8,19 @@ while it is opened and falls while it is closed, a door swings out and back, and
 getting out appears at the car while someone getting in vanishes into it. Two groups
 measure those from the video and the tracks, never from the action labels:
 
-* ``vehicle_top`` and ``vehicle_low``: dense optical flow (OpenCV's Farneback) between each
-  frame and the one `LAG` frames before, in the region of the nearest vehicle next to the
-  person: the third of the vehicle's box nearest the person's foot along its width (a
-  person at a trunk stands past the vehicle's end, one at a door beside its middle), from a
-  quarter of the box's height above it to a quarter below (a lid rises above the box, a
-  door swings below it). The region is split at the box's middle row; in each half, the
-  mean flow magnitude over the pixels outside every person's box (``*_motion``, pixels per
-  frame) and the mean upward flow (``*_rise``, positive when the parts move up). A frame
-  whose person is farther than `NEAR_VEHICLE` person heights from every vehicle gives 0.
-  A step's values are the means over its frames.
+* ``lid`` and ``door``: dense optical flow (OpenCV's Farneback) between each frame and the
+  one `LAG` frames before, in the part of the nearest vehicle next to the person: the third
+  of the vehicle's box nearest the person's foot along its width. A person at either end
+  third (past a trunk, or a bonnet) gives ``lid``: the upper half of that third and a
+  quarter of the box's height above it (a lid rises above the box). A person at the middle
+  third (a door) gives ``door``: that third from a quarter of the height above the box to a
+  quarter below it (a door swings out and down). Each is the mean flow magnitude over the
+  region's pixels outside every person's box (``*_motion``, pixels per frame) and the mean
+  upward flow (``*_rise``, positive when the part moves up); the other group is 0, and both
+  are 0 when the person is farther than `NEAR_VEHICLE` person heights from every vehicle.
+  A step's values are the means over its frames. Keeping the end and the middle apart
+  matters: one region for both lets the door's swinging (and the person's own limbs at its
+  edge) dominate the spread of the values, and Ward's distances then never see the lid.
 * ``presence``: ``appeared``, 1 when the person's track began at this step's last frame,
   falling linearly to 0 `HORIZON` seconds after it, and ``vanishing``, the same towards the
   track's end; each only when that end of the track was near a vehicle (within
@@ -41,8 +44,8 @@ __all__ = ["HORIZON", "LAG", "NEAR_VEHICLE", "SCENE_GROUPS", "SCENE_NAMES", "Sce
            "parked", "presence"]
 
 SCENE_GROUPS: dict[str, tuple[str, ...]] = {
-    "vehicle_top": ("top_motion", "top_rise"),
-    "vehicle_low": ("low_motion", "low_rise"),
+    "lid": ("lid_motion", "lid_rise"),
+    "door": ("door_motion", "door_rise"),
     "presence": ("appeared", "vanishing"),
 }
 SCENE_NAMES = tuple(n for names in SCENE_GROUPS.values() for n in names)
@@ -80,19 +83,20 @@ def _nearest(foot: np.ndarray, height: float, vehicles: list[np.ndarray]) -> np.
 
 
 def _region(vehicle: np.ndarray, foot_x: float, shape: tuple[int, int]) -> tuple[int, ...]:
-    """(x0, y0, x1, y1, middle row) of the vehicle's third nearest ``foot_x``, clipped."""
+    """(x0, y0, x1, y1, is the middle third) of the vehicle's part next to ``foot_x``
+    (module docstring), clipped to the frame."""
     x, y, w, h = vehicle
     third = int(np.clip((foot_x - x) / max(w, 1.0) * 3, 0, 2))
     x0, x1 = x + third * w / 3, x + (third + 1) * w / 3
-    y0, y1 = y - 0.25 * h, y + 1.25 * h
+    y0, y1 = y - 0.25 * h, (y + 1.25 * h if third == 1 else y + 0.5 * h)
     H, W = shape
     c = [int(np.clip(round(v), 0, lim)) for v, lim in ((x0, W), (y0, H), (x1, W), (y1, H))]
-    return (*c, int(np.clip(round(y + 0.5 * h), c[1], c[3])))
+    return (*c, int(third == 1))
 
 
 @dataclass
 class SceneMotion:
-    """The ``vehicle_top`` and ``vehicle_low`` values of every person in every frame.
+    """The ``lid`` and ``door`` values of every person in every frame.
 
     Feed the frames in order with `add`; `step` gives a person's means over a step.
     ``people``: track id -> `stare.virat.truth.Track` (the boxes a tracker gives);
@@ -143,21 +147,16 @@ class SceneMotion:
     @staticmethod
     def _measure(before: np.ndarray, after: np.ndarray, mask: np.ndarray,
                  region: tuple[int, ...]) -> np.ndarray:
-        x0, y0, x1, y1, mid = region
-        if x1 - x0 < 4 or y1 - y0 < 4:
-            return np.zeros(4)
-        flow = cv2.calcOpticalFlowFarneback(before[y0:y1, x0:x1], after[y0:y1, x0:x1], None,
-                                            0.5, 2, 9, 3, 5, 1.1, 0) / LAG
+        x0, y0, x1, y1, middle = region
+        out = np.zeros(4)
         keep = mask[y0:y1, x0:x1]
-        out = []
-        for rows in (slice(0, mid - y0), slice(mid - y0, y1 - y0)):
-            f, k = flow[rows], keep[rows]
-            if not k.any():
-                out += [0.0, 0.0]
-                continue
-            f = f[k]
-            out += [float(np.hypot(f[:, 0], f[:, 1]).mean()), float(-f[:, 1].mean())]
-        return np.array(out)
+        if x1 - x0 < 4 or y1 - y0 < 4 or not keep.any():
+            return out
+        flow = cv2.calcOpticalFlowFarneback(before[y0:y1, x0:x1], after[y0:y1, x0:x1], None,
+                                            0.5, 2, 9, 3, 5, 1.1, 0)[keep] / LAG
+        at = 2 if middle else 0
+        out[at:at + 2] = np.hypot(flow[:, 0], flow[:, 1]).mean(), -flow[:, 1].mean()
+        return out
 
     def step(self, track_id: int, frame_start: int, frame_end: int) -> np.ndarray:
         """The person's four values averaged over the frames ``[frame_start, frame_end)``

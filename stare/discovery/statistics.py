@@ -25,7 +25,7 @@ step's vector is made of fractions of its frames and of summaries over them, in 
   motion grid averaged: a trunk lid or a door going up or down beside the person, a box
   carried from or to the car.
 
-* ``vehicle_top``, ``vehicle_low`` and ``presence``: what happens beside the person, from the
+* ``lid``, ``door`` and ``presence``: what happens beside the person, from the
   video and the tracks (`stare.discovery.scene`): the motion of the vehicle part next to
   them and whether they have just appeared at a vehicle or are about to vanish into one;
   `step_statistics` takes them ready-made (``scene``).
