@@ -38,7 +38,7 @@ def test_a_window_shorter_than_the_hits_is_refused():
 def test_real_detection_settings_turn_the_blob_rules_off():
     c = LiveTrackerConfig.for_detector("ssd")
     assert c.ssd is not None and c.hog is None and c.person_model is None
-    assert c.min_hits == 2 and c.reid_distance == 0 and c.merge_overlap == 1.0
+    assert c.min_hits == 2 and c.reid_distance == 0 and c.merge_overlap == 0
     with pytest.raises(ValueError, match="at most one"):
         LiveTrackerConfig.ssd_people(hog=LiveTrackerConfig.hog_people().hog)
 
@@ -62,3 +62,26 @@ def test_the_tracker_service_takes_the_detector_as_a_setting():
     assert ssd.detector == "ssd"
     with pytest.raises(ValueError, match="yolo"):
         config_from_args(TrackerConfig, argparse.Namespace(), env={"STARE_DETECTOR": "yolo"})
+
+
+def _front_person_hits(merge_overlap: float) -> list[int]:
+    """Two far people (A, B) and a nearer one (C) whose box holds both of theirs; from
+    frame 3 only C is detected (A and B are behind C). C's track's hits after each frame."""
+    tracker = LiveTracker(LiveTrackerConfig(person_model=None, min_hits=2,
+                                            coast_report_frames=0, birth_max_overlap=0.5,
+                                            merge_overlap=merge_overlap))
+    a, b, c = (100.0, 200.0, 30.0, 80.0), (140.0, 200.0, 30.0, 80.0), (90.0, 170.0, 100.0, 160.0)
+    out = []
+    for f in range(6):
+        tracker.update([a, b, c] if f < 3 else [c], f)
+        front = [s for s in tracker.states(include_hidden=True) if s.bbox_xywh_px[3] > 120]
+        out.append(front[0].hits)
+    return out
+
+
+def test_merges_off_the_person_in_front_keeps_their_detection():
+    # merge_overlap 0 (the real-footage setting): no merges, C is matched every frame
+    assert _front_person_hits(0.0) == [1, 2, 3, 4, 5, 6]
+    # with merges, C's box holding the two far tracks' predictions is a "merge" as soon
+    # as they are confirmed: all three coast, and the person in front goes unmeasured
+    assert _front_person_hits(0.9) == [1, 2, 2, 2, 2, 2]

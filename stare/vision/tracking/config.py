@@ -53,7 +53,7 @@ class LiveTrackerConfig:
     frames (0: ``min_hits``, i.e. that many in a row); a tentative track still dies
     after ``tentative_max_misses`` misses in a row.
     ``max_misses``/``tentative_max_misses``: missed frames tolerated before a confirmed /
-    tentative track dies. ``merge_overlap``: see the module docstring, step 3.
+    tentative track dies. ``merge_overlap`` (0 = off): see the module docstring, step 3.
     ``birth_max_overlap``: a detection with more than this fraction of its area inside a
     live track's box starts no track (a split blob of a tracked person).
     ``min_travel``, ``still_speed_px`` (px/frame; 0 = no standing rule),
@@ -204,7 +204,9 @@ class LiveTrackerConfig:
         not); and the rules made for the rendered scene's blobs are off, each of which
         cost identities or precision on real people: the merge rule (a detection over
         two tracks made both coast: two people walking side by side are two
-        detections here, not one blob), the wide re-identification (in a crowd it hands
+        detections here, not one blob; and the box of a person in front holds the
+        predictions of those behind, which at any cover would then miss the person in
+        front too), the wide re-identification (in a crowd it hands
         a lost track to a neighbour) and reporting a coasting track (its box drifts off
         the person); the look weighs less in the association cost (0.5: anything in
         0.25-1 scored the same, 1.5 a little worse). Two rules for people among
@@ -222,7 +224,7 @@ class LiveTrackerConfig:
         chance; with the gate 0.60-0.61 whatever the noise).
         """
         settings = {"person_model": None, "ssd": SsdConfig(), "min_hits": 2,
-                    "birth_max_overlap": 0.5, "merge_overlap": 1.0, "reid_distance": 0.0,
+                    "birth_max_overlap": 0.5, "merge_overlap": 0.0, "reid_distance": 0.0,
                     "look_weight": 0.5, "coast_report_frames": 0, "occluded_cover": 0.7,
                     "occluded_report_frames": 10, "confirm_at_start": True,
                     "foreground_with_detector": True, "max_height_ratio": 2.0,

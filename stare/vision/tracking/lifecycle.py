@@ -72,7 +72,7 @@ class TrackLifecycle:
     def _merges(self, predicted: np.ndarray, confirmed: list[int],
                 boxes: np.ndarray) -> tuple[set[int], set[int]]:
         """(track indices, detection indices) in merges (`tracker` module docstring, step 3)."""
-        if len(confirmed) < 2 or not len(boxes):
+        if len(confirmed) < 2 or not len(boxes) or self.config.merge_overlap <= 0:
             return set(), set()
         cover = inside_fraction(predicted[confirmed], boxes)  # of each track's box
         tracks: set[int] = set()

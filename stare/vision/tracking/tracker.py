@@ -19,10 +19,10 @@ pixels). Per frame:
    ``foreground_with_detector`` the `BlobDetector` skips them too; ``foreground_scale``
    shrinks the preview the `BlobDetector` sees); or boxes handed in directly
    (already in full-resolution pixels);
-3. merges: a detection that covers at least ``merge_overlap`` of the predicted boxes of
-   two or more confirmed tracks is people passing each other; those tracks coast on their
-   prediction (no miss counted) and the merged blob updates nobody and starts nothing,
-   so identities survive a crossing;
+3. merges (none with ``merge_overlap`` 0): a detection that covers at least
+   ``merge_overlap`` of the predicted boxes of two or more confirmed tracks is people
+   passing each other; those tracks coast on their prediction (no miss counted) and the
+   merged blob updates nobody and starts nothing, so identities survive a crossing;
 4. association (`assignment.associate`, Hungarian with IoU/distance gating, and with
    ``max_height_ratio`` no pair whose heights differ by more than that factor), confirmed
    tracks first, then tentative tracks on the detections left, so a new spurious track
