@@ -12,7 +12,9 @@ with the SSDLite detector (`LiveTrackerConfig.ssd_people`, the network every
 in the ``fg all`` comparison case, on every frame; ``fg px``: the share of the preview's
 width it runs at, 0.5 shipped), split into the blob maps (MOG2), the
 network's forward pass (``forward``: the engine, OpenVINO or, in the ``opencv``
-comparison cases, ``cv2.dnn``), the rest of the detector (``tiles``: cutting and
+comparison cases, ``cv2.dnn``; in the ``int8`` case OpenVINO running the network
+quantised to INT8 by `stare.vision.tracking.ssd_int8`, calibrated here on 40 frames of
+TUD-Campus: another camera than the one measured), the rest of the detector (``tiles``: cutting and
 squeezing the tiles to 300 x 300, decoding the boxes, NMS) and the rest (the
 foreground vetting of the detections, association, filters). ``det/s``: network runs per
 second of video.
@@ -41,13 +43,16 @@ def cpu_timed(spent: dict[str, float], name: str, method):
 
 SEQUENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot15" \
     / "TUD-Stadtmitte"
+CALIBRATION = SEQUENCE.parent / "TUD-Campus"
 #: (width, height, camera fps, detector every k-th frame, preview scale, the foreground
 #: model on the network's frames only: the shipped setting; False, on every frame, is
-#: a comparison, the network's engine: openvino shipped, opencv the comparison, and the
+#: a comparison, the network's engine: openvino shipped, int8 (OpenVINO, the INT8 model) and
+#: opencv the comparisons, and the
 #: foreground model's scale of the preview: 0.5 shipped, 1 the comparison)
 CASES = ((768, 576, 10, 1, 0.5, True, "openvino", 0.5),
          (768, 576, 10, 1, 0.5, True, "opencv", 0.5),
          (1280, 720, 30, 2, 0.5, True, "openvino", 0.5),
+         (1280, 720, 30, 2, 0.5, True, "int8", 0.5),
          (1280, 720, 30, 2, 0.5, True, "opencv", 0.5),
          (1280, 720, 30, 2, 0.5, True, "openvino", 1.0),
          (1280, 720, 30, 2, 0.5, False, "openvino", 0.5),
@@ -76,9 +81,28 @@ def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | Non
     return out
 
 
+def _int8_model(out: Path) -> Path:
+    """The network quantised on 40 frames of TUD-Campus (`ssd_int8`), saved to ``out``."""
+    import cv2
+    import openvino as ov
+
+    from stare.vision.tracking.ssd_int8 import calibration_tiles, quantize
+
+    cap = cv2.VideoCapture(str(CALIBRATION / "TUD-Campus.mp4"))
+    frames = []
+    while len(frames) < 40:
+        ok, frame = cap.read()
+        if not ok:
+            break
+        frames.append(frame)
+    ov.save_model(quantize(calibration_tiles(frames)), str(out))
+    return out
+
+
 def stages(video: Path, every: int, scale: float, sparse: bool = True,
-           backend: str = "openvino", fg_scale: float = 0.5) -> dict:
-    """CPU ms per frame of each of `PARTS` on ``video``, and the frames."""
+           backend: str = "openvino", fg_scale: float = 0.5, model: Path | None = None) -> dict:
+    """CPU ms per frame of each of `PARTS` on ``video``, and the frames; ``model``: a
+    saved OpenVINO model of the network (the INT8 one) on the openvino backend."""
     import cv2
     from threadpoolctl import threadpool_limits
 
@@ -90,7 +114,8 @@ def stages(video: Path, every: int, scale: float, sparse: bool = True,
     threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
     tracker = LiveTracker(LiveTrackerConfig.ssd_people(
-        preview_scale=scale, ssd=SsdConfig(every=every, backend=backend, threads=1),
+        preview_scale=scale, ssd=SsdConfig(every=every, backend=backend, threads=1,
+                                           model=None if model is None else str(model)),
         foreground_with_detector=sparse, foreground_scale=fg_scale))
     spent = dict.fromkeys(PARTS, 0.0)
 
@@ -133,9 +158,16 @@ def run(quick: bool = False) -> list[dict]:
             video = Path(tmp) / f"{width}x{height}.mp4"
             if not video.is_file():
                 _resized_video((width, height), fps, video, 60 if quick else None)
+            model = None
+            if backend == "int8":
+                model = Path(tmp) / "int8.xml"
+                if not model.is_file():
+                    _int8_model(model)
             row = {"size": f"{width}x{height}", "fps": fps, "every": every, "scale": scale,
                    "foreground": "det" if sparse else "all", "engine": backend,
-                   "fg_scale": fg_scale, **stages(video, every, scale, sparse, backend, fg_scale)}
+                   "fg_scale": fg_scale,
+                   **stages(video, every, scale, sparse,
+                            "openvino" if backend == "int8" else backend, fg_scale, model)}
             row["total_ms"] = sum(row[f"{p}_ms"] for p in PARTS)
             row["cameras_per_core"] = 1000 / (fps * row["total_ms"])
             rows.append(row)

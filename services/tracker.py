@@ -104,6 +104,10 @@ class TrackerConfig(ServiceConfig):
     person_model: str = setting(
         "", "live: person-window model directory ('': models/person-windows of the source "
             "tree; 'none': the foreground blobs' boxes are the detections)")
+    ssd_model: str = setting(
+        "", "live, --detector ssd: a saved OpenVINO model of the network to run instead of "
+            "the wheel's graph (the INT8 one `stare quantize-detector` writes; '': the "
+            "wheel's float network)")
     opencv_threads: int = setting(
         1, "live: OpenCV worker threads (0: OpenCV's default, one per core)", min=0,
         max=1024)
@@ -151,6 +155,14 @@ def make_tracker(config: TrackerConfig):
         cv2.setNumThreads(config.opencv_threads)
     limit_blas_threads()
     # a missing or bad model: ValueError naming the file (exit status 2)
+    if config.ssd_model and config.detector != "ssd":
+        raise ValueError(f"--ssd-model {config.ssd_model} is a model of the SSDLite network: "
+                         f"it needs --detector ssd, not {config.detector}")
+    if config.detector == "ssd" and config.ssd_model:
+        from stare.vision.tracking.ssd import SsdConfig
+
+        return LiveTracker(LiveTrackerConfig.ssd_people(
+            max_misses=config.max_misses, ssd=SsdConfig(model=config.ssd_model)))
     if config.detector != "windows":
         return LiveTracker(LiveTrackerConfig.for_detector(
             config.detector, config.person_model, max_misses=config.max_misses))

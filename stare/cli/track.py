@@ -5,7 +5,7 @@
     stare track-eval CLIP_PREFIX_OR_DIR [--preview-scale 0.5] [--iou 0.5]
                      [--jpeg-quality Q] [--preview-every K] [--max-frames N]
                      [--detector windows|blobs|hog|ssd] [--person-model DIR|none]
-                     [--write-mot FILE_OR_DIR] [--json]
+                     [--ssd-model FILE.xml] [--write-mot FILE_OR_DIR] [--json]
 
 For every clip (a VIRAT prefix, each clip of a directory, a MOTChallenge sequence
 directory with ``seqinfo.ini``, or a directory of such sequences) the video
@@ -70,6 +70,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="detection source: person windows (default), the foreground "
                              "blobs, OpenCV's HOG people detector, or the SSDLite "
                              "pedestrian network (ssd: for real footage)")
+    parser.add_argument("--ssd-model", default=None, metavar="FILE.xml",
+                        help="--detector ssd: run this saved OpenVINO model of the network "
+                             "(the INT8 one stare quantize-detector writes)")
     parser.add_argument("--write-mot", default=None, metavar="FILE_OR_DIR",
                         help="write the tracks in MOTChallenge format (FILE for one clip, "
                              "else DIR/NAME.txt)")
@@ -189,12 +192,25 @@ def format_table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def _config(args: argparse.Namespace):
+    from dataclasses import replace
+
+    from stare.vision.tracking import LiveTrackerConfig
+
+    config = LiveTrackerConfig.for_detector(args.detector, args.person_model,
+                                            preview_scale=args.preview_scale)
+    if args.ssd_model is None:
+        return config
+    if config.ssd is None:
+        raise ValueError("--ssd-model is a model of the SSDLite network: it needs --detector ssd")
+    return replace(config, ssd=replace(config.ssd, model=args.ssd_model))
+
+
 def run(args: argparse.Namespace) -> int:
     """Score the live tracker against a clip's annotations (MOTA, IDF1, ID switches)."""
     from threadpoolctl import threadpool_limits
 
     from stare.evaluation.mot import summarize
-    from stare.vision.tracking import LiveTrackerConfig
 
     # as the tracker service: BLAS worker threads only add spinning to the perceptron's
     # small products (stare.services.runtime.config.limit_blas_threads)
@@ -213,8 +229,7 @@ def run(args: argparse.Namespace) -> int:
                 prefix, preview_scale=args.preview_scale, iou=args.iou,
                 jpeg_quality=args.jpeg_quality, max_frames=args.max_frames,
                 preview_every=args.preview_every, step_frames=args.step_frames,
-                config=LiveTrackerConfig.for_detector(args.detector, args.person_model,
-                                                      preview_scale=args.preview_scale))
+                config=_config(args))
         if args.write_mot:
             _write_mot(args.write_mot, runs)
     except (FileNotFoundError, ValueError, OSError) as error:

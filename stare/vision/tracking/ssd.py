@@ -39,7 +39,9 @@ class SsdConfig:
     ``graph``: the frozen graph (None: the one in the installed wheel). ``backend``: the
     engine that runs it, ``openvino`` or ``opencv`` (`ssd_engines`: the same boxes,
     OpenVINO at about half the CPU time); ``threads``: its CPU threads (0: its default;
-    OpenCV's are ``cv2.setNumThreads``'s).
+    OpenCV's are ``cv2.setNumThreads``'s). ``model``: a saved OpenVINO model of the
+    network to run instead (``.xml``: the INT8 one `stare quantize-detector` writes,
+    about 0.6x the forward pass's CPU; docs/frontend.md), ``openvino`` only.
     """
 
     every: int = 2
@@ -54,11 +56,15 @@ class SsdConfig:
     graph: str | None = None
     backend: str = "openvino"
     threads: int = 0
+    model: str | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
             raise ValueError(f"SsdConfig.backend must be one of {', '.join(BACKENDS)}, "
                              f"got {self.backend!r}")
+        if self.model is not None and self.backend != "openvino":
+            raise ValueError(f"SsdConfig.model ({self.model}) is an OpenVINO model: it needs "
+                             f"backend 'openvino', not {self.backend!r}")
         if isinstance(self.threads, bool) or not isinstance(self.threads, int) \
                 or self.threads < 0:
             raise ValueError(f"SsdConfig.threads must be an integer >= 0 (0: the engine's "
@@ -104,7 +110,7 @@ class SsdPeople:
     def __init__(self, config: SsdConfig | None = None) -> None:
         self.config = config or SsdConfig()
         self.network = SsdNetwork(self.config.graph, backend=self.config.backend,
-                                  threads=self.config.threads)
+                                  threads=self.config.threads, model=self.config.model)
 
     def find(self, frame: np.ndarray, regions, scale: float = 1.0,
              tracks=()) -> np.ndarray:

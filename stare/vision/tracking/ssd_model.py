@@ -83,12 +83,19 @@ class SsdNetwork:
     """The network in an inference engine: `detect` gives person boxes and scores.
 
     ``backend``: ``"openvino"`` or ``"opencv"`` (`ssd_engines`); ``threads``: the
-    engine's CPU threads (0: its default, every core)."""
+    engine's CPU threads (0: its default, every core). ``model``: a saved OpenVINO model
+    of the network to run instead of the frozen graph (the quantised one that
+    `ssd_int8.quantize` makes; ``openvino`` only)."""
 
     def __init__(self, graph: str | Path | None = None, *, backend: str = "openvino",
-                 threads: int = 0) -> None:
+                 threads: int = 0, model: str | Path | None = None) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"unknown SSD backend {backend!r}: one of {', '.join(BACKENDS)}")
+        self._anchors = anchors()
+        if model is not None:
+            self._engine = make_engine(backend, b"", _OUTPUTS, INPUT_NODE, INPUT_SIZE,
+                                       threads, Path(model), Path(model))
+            return
         path = Path(graph) if graph is not None else default_graph()
         try:
             data = path.read_bytes()
@@ -101,7 +108,6 @@ class SsdNetwork:
             raise ValueError(f"{path}: not the SSDLite pedestrian graph ({error})") from error
         self._engine = make_engine(backend, network, _OUTPUTS, INPUT_NODE, INPUT_SIZE,
                                    threads, path)
-        self._anchors = anchors()
 
     def detect(self, images: list[np.ndarray], min_score: float) -> list[np.ndarray]:
         """Per BGR image, ``(n, 5)`` rows ``(x, y, w, h, score)`` in that image's pixels,
