@@ -66,6 +66,7 @@ def test_its_tracker_follows_real_people_on_its_ingests_previews():
         states = tracker.update(preview, index, scale=scale)
         acc.update(index, seq.truth.boxes_at(index), states)
     scores = summarize({"s": acc}, overall=False)["s"]
-    # 30 frames at half size, every 2nd previewed (16 Dec: recall 0.744, precision
-    # 0.918): most people found, few false boxes
-    assert scores.recall >= 0.65 and scores.precision >= 0.85
+    # 30 frames at half size, every frame previewed, the network on every 2nd (24 Dec:
+    # recall 0.749, precision 0.914; every 2nd previewed: 0.702, 0.924): most people
+    # found, few false boxes
+    assert scores.recall >= 0.70 and scores.precision >= 0.88
