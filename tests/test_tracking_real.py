@@ -4,7 +4,8 @@ folder is absent).
 
 The thresholds sit a little below what was measured (docs/tracking.md, 16 Dec and
 again 24 Dec with merges off: MOTA 0.798, IDF1 0.733, precision 0.958, recall 0.845, 11
-ID switches, 9 track ids for 10 people): they catch a tracker that stops finding people or starts tracking clutter.
+ID switches, 9 track ids for 10 people): they catch a tracker that stops finding people
+or starts tracking clutter.
 """
 
 from __future__ import annotations
