@@ -41,7 +41,7 @@ class SsdConfig:
     OpenVINO at about half the CPU time); ``threads``: its CPU threads (0: its default;
     OpenCV's are ``cv2.setNumThreads``'s). ``model``: a saved OpenVINO model of the
     network to run instead (``.xml``: the INT8 one `stare quantize-detector` writes,
-    about 0.6x the forward pass's CPU; docs/frontend.md), ``openvino`` only.
+    0.6-0.7x the forward pass's CPU; docs/frontend.md), ``openvino`` only.
     """
 
     every: int = 2

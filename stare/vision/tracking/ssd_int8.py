@@ -5,7 +5,7 @@ as the float network) and quantises its weights and activations to INT8 with NNC
 post-training quantisation (``nncf.quantize``: the activations' ranges are taken from
 the network run on ``tiles``, then a fast bias correction); `calibration_tiles` cuts
 frames into the tiles the tracker runs the network on (`ssd.tile_grid`). OpenVINO's
-CPU plugin runs the result in about 0.6x the float network's CPU time per tile on this
+CPU plugin runs the result in 0.6-0.7x the float network's CPU time per tile on this
 machine (AVX2, no VNNI; docs/frontend.md), at a small cost in recall.
 
 The ranges are the calibration frames' own: calibrate on footage of the camera the
