@@ -4,6 +4,9 @@ the float network finds; saved models that are not this network are refused by n
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -85,3 +88,15 @@ def test_the_command_refuses_bad_input_with_one_line(tmp_path, capsys):
     assert main(["quantize-detector", "x.mp4", "--out", str(tmp_path / "m.xml"),
                  "--tiles", "2by1"]) == 2
     assert "COLUMNSxROWS" in capsys.readouterr().err
+
+
+def test_nncf_sends_no_usage_statistics():
+    """Outside pytest (where NNCF turns them off itself) its import would start Google
+    Analytics telemetry; the library's import turns it off first."""
+    code = ("from stare.vision.tracking.ssd_int8 import import_nncf; import_nncf(); "
+            "from nncf.telemetry import wrapper; "
+            "print(isinstance(wrapper.telemetry, wrapper.NNCFTelemetry))")
+    env = {k: v for k, v in os.environ.items() if k not in ("NNCF_CI", "NNCF_DEV")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, timeout=300, check=True).stdout
+    assert out.split()[-1] == "False", out  # NNCF's stub, not its Google Analytics client

@@ -16,6 +16,7 @@ of another real camera do (docs/frontend.md).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -46,6 +47,19 @@ def network_input(image: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(blob.transpose(0, 2, 3, 1))
 
 
+def import_nncf():
+    """NNCF, imported with its usage statistics off; ImportError naming the package."""
+    # NNCF sends usage statistics to Google Analytics unless it believes it runs in CI;
+    # the library does no network I/O, so it says so before the import reads it.
+    os.environ.setdefault("NNCF_CI", "1")
+    try:
+        import nncf
+    except ImportError as error:
+        raise ImportError(f"quantising the detector needs NNCF (pip install nncf): {error}") \
+            from error
+    return nncf
+
+
 def quantize(tiles: list[np.ndarray], graph: str | Path | None = None):
     """The network of ``graph`` (None: the wheel's) quantised to INT8 on the calibration
     ``tiles`` (BGR images, each one network input), as an OpenVINO model (save it with
@@ -53,11 +67,7 @@ def quantize(tiles: list[np.ndarray], graph: str | Path | None = None):
     package if NNCF is missing; ValueError without tiles."""
     if not tiles:
         raise ValueError("quantize needs calibration tiles: frames of the camera to watch")
-    try:
-        import nncf
-    except ImportError as error:
-        raise ImportError(f"quantising the detector needs NNCF (pip install nncf): {error}") \
-            from error
+    nncf = import_nncf()
     path = Path(graph) if graph is not None else default_graph()
     model = convert(path, _OUTPUTS, INPUT_NODE, INPUT_SIZE)
     data = nncf.Dataset([network_input(t) for t in tiles])
