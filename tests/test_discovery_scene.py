@@ -90,3 +90,11 @@ def test_parked_is_the_median_box_and_step_statistics_takes_the_scene():
     assert [values[STATISTIC_NAMES.index(n)] for n in SCENE_NAMES] == scene.tolist()
     with pytest.raises(ValueError, match="scene must hold"):
         step_statistics(np.array([PERSON], float), [], None, FeatureConfig(), [1.0])
+
+
+def test_select_require_names_a_bad_group(capsys):
+    from stare.cli.main import main
+
+    assert main(["experiment", "discover-select", "--clips", "DEV", "--require",
+                 "lid,hog"]) == 2
+    assert "unknown statistic groups hog" in capsys.readouterr().err
