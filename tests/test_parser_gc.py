@@ -53,3 +53,35 @@ def test_collection_is_exact_and_shrinks_the_store_on_virat(monkeypatch, kw):
     without, store_all = _outputs(g, alphabet, lik, monkeypatch, False, **kw)
     assert with_gc == without
     assert store_gc < store_all / 4
+
+
+def test_bit_set_marks_equal_array_marks():
+    """The two ways of marking what can still complete (bit sets for small columns, arrays
+    for wide ones) give the same marks on every chart, random grammars with right
+    recursion and unit cycles and a shipped grammar with blocks included."""
+    from stare.grammar.compiled import CompiledGrammar
+    from stare.parsing.collect import _marks_arrays, _marks_bits
+
+    rng = np.random.default_rng(17)
+    cases = [(random_grammar(rng, int(rng.integers(2, 6)), ALPHABET), ALPHABET)
+             for _ in range(10)]
+    virat = ("getout", "open", "unload", "load", "close", "getin", "wander")
+    cases.append((load_grammar("pipelines/virat/grammars/delivery.scfg"), virat))
+    checked = 0
+    for g, alphabet in cases:
+        parser = EarleyParser(g, alphabet, prune=0)
+        compiled = parser.compiled
+        assert isinstance(compiled, CompiledGrammar)
+        for row in random_likelihoods(rng, 40, len(alphabet)):
+            parser.step(row)
+            c = parser._chart
+            if c.n_live == 0:  # an impossible input: nothing left to collect
+                break
+            jumped = np.zeros((c.n_live, compiled.n_nonterminals), dtype=bool)
+            li = c.li.data[: c.n_leo]
+            jumped[li[:, 0], li[:, 1]] = True
+            can_a, live_a = _marks_arrays(compiled, c, jumped)
+            can_b, live_b = _marks_bits(compiled, c)
+            assert np.array_equal(can_a, can_b) and np.array_equal(live_a, live_b), str(g)
+            checked += int((~live_a).sum())
+    assert checked > 0  # some stored states were really dead
