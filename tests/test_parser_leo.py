@@ -20,6 +20,7 @@ from reference import (
 )
 
 import stare.parsing.chart as chart
+import stare.parsing.small as small
 from stare.grammar.model import SKIP, expectation_matrix, spectral_radius
 from stare.grammar.reader import parse_grammar
 from stare.parsing.earley import EarleyParser
@@ -78,8 +79,10 @@ def as_tuple(tree):
 
 
 def _no_leo(monkeypatch):
-    monkeypatch.setattr(chart, "leo_entries", lambda g, *args: (
-        EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, g.n_nonterminals)))
+    def none(g, *args):
+        return EMPTY_I.reshape(0, 3), EMPTY_F.reshape(0, g.n_nonterminals)
+    monkeypatch.setattr(chart, "leo_entries", none)
+    monkeypatch.setattr(small, "leo_entries", none)  # the small-chart step's column finish
 
 
 def _outputs(grammar, lik, prune=0.0, **kw):

@@ -19,6 +19,7 @@ from stare.parsing.classes import merge_origins, origin_classes
 from stare.parsing.collect import collect
 from stare.parsing.lengths import log_pmf, log_surv
 from stare.parsing.leo import leo_entries, leo_jumps
+from stare.parsing.small import advance_small, applies
 from stare.parsing.store import (
     COL_LEO,
     EMPTY_F,
@@ -57,6 +58,13 @@ def advance(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     """The chart after reading one likelihood vector (scan, complete, predict, prune)."""
     if not math.isfinite(c.log_scale):
         return c.replace(steps=c.steps + 1)
+    if applies(g, c, merge):  # a few dozen states: plain Python (stare.parsing.small)
+        out = advance_small(g, c, lik, prune, max_states, group_prune)
+        if out is None:
+            return dead_chart(g, c)
+        if out.n_live >= out.gc_at:
+            out = collect(g, out)
+        return out
     n = g.n_nonterminals
     lik_ext = np.empty(len(lik) + 1)
     lik_ext[:-1] = lik

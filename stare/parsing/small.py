@@ -1,0 +1,334 @@
+"""The step of `stare.parsing.chart.advance` in plain Python, for small charts.
+
+On a chart of a few dozen states (ROOM, ``S -> enter ROOM exit``, holds 10-30
+states a column) the array step is a fixed few hundred numpy calls, each a
+microsecond or more of dispatch for a handful of numbers; the same arithmetic
+on Python floats costs a fraction of that. This module does the same scan,
+completion, merge, prediction, beam and store update as the array step,
+state by state and in the same order, so the sums are the same up to the
+order in which BLAS adds a matrix product's terms (within 1e-15 relative of
+the array step; tests/test_parser_small.py compares them on random grammars).
+
+It takes the step only where the array step has nothing it leaves out: no
+closed-form blocks in the grammar, no merged origins, and no near-complete
+chains or Leo entries in the chart (those make the array step's completion
+rounds). Everything else, and any chart past `SMALL_STATES` states or a
+grammar past `SMALL_NONTERMINALS`, goes through the array step, which is why
+the two can take turns on one chart.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+
+import numpy as np
+
+from stare.grammar.compiled import END, NONTERM, CompiledGrammar
+from stare.parsing.leo import leo_entries
+from stare.parsing.store import (
+    COL_STEP,
+    COL_STORE,
+    EMPTY_F,
+    EMPTY_I,
+    Chart,
+    append,
+    append_columns,
+)
+
+SMALL_STATES = 64
+SMALL_NONTERMINALS = 32
+
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+class _Tables:
+    """The grammar's index arrays as Python lists (and dense closures as nested lists)."""
+
+    def __init__(self, g: CompiledGrammar):
+        self.dot_sym = g.dot_sym.tolist()
+        self.dot_kind = g.dot_kind.tolist()
+        self.dot_lhs = g.dot_lhs.tolist()
+        self.near = g.dot_near_complete.tolist()
+        # Prediction: per nonterminal Y, the (rule first dot, rule prob, R_L[Y, lhs]) rows.
+        left = np.asarray(g.left_closure)
+        self.left = [[(z, float(left[y, z])) for z in np.flatnonzero(left[y]).tolist()]
+                     for y in range(g.n_nonterminals)]
+        self.rules = [(int(lhs), int(first), float(p)) for lhs, first, p in
+                      zip(g.rule_lhs, g.rule_first, g.rule_prob, strict=True)]
+        unit = np.asarray(g.unit_closure) if g.has_units else None
+        # v[y] = sum_x comp[x] R_U[y, x]: per x, the (y, R_U[y, x]) it feeds.
+        self.unit = None if unit is None else [
+            [(y, float(unit[y, x])) for y in np.flatnonzero(unit[:, x]).tolist()]
+            for x in range(g.n_nonterminals)]
+
+
+def _tables(g: CompiledGrammar) -> _Tables:
+    t = _TABLES.get(g)
+    if t is None:
+        t = _TABLES[g] = _Tables(g)
+    return t
+
+
+def applies(g: CompiledGrammar, c: Chart, merge: bool) -> bool:
+    """Whether `advance_small` takes this step (else the array step does)."""
+    return (not merge and g.n_blocks == 0 and c.n_nc == 0 and c.n_leo == 0
+            and len(c.t_d) <= SMALL_STATES and g.n_nonterminals <= SMALL_NONTERMINALS
+            and isinstance(g.left_closure, np.ndarray)
+            and (not g.has_units or isinstance(g.unit_closure, np.ndarray)))
+
+
+def advance_small(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
+                  max_states: int | None, group_prune: float) -> Chart | None:
+    """`advance` for a chart `applies` accepts, before collection (the caller runs
+    `stare.parsing.collect.collect` when it is due); None after an impossible observation."""
+    t = _tables(g)
+    n = g.n_nonterminals
+    lik_ext = lik.tolist()
+    lik_ext.append(sum(lik_ext) / len(lik_ext))  # the wildcard reads the mean
+    dot_sym, dot_kind, dot_lhs = t.dot_sym, t.dot_kind, t.dot_lhs
+    t_k, t_d = c.t_k.tolist(), c.t_d.tolist()
+    w = [lik_ext[dot_sym[d]] for d in t_d]
+    a = [x * y for x, y in zip(c.t_a.tolist(), w, strict=True)]
+    mass = pairwise_sum(a)
+    if not mass > 0.0:
+        return None
+    log_mass = math.log(mass)
+    a = [x / mass for x in a]
+    gam = [x * y / mass for x, y in zip(c.t_g.tolist(), w, strict=True)]
+    ks, ds, als, gs = [], [], [], []
+    comp: dict[int, dict[int, float]] = {}
+    for i, d in enumerate(t_d):
+        d += 1
+        if dot_kind[d] == END:
+            row = comp.get(t_k[i])
+            if row is None:
+                row = comp[t_k[i]] = {}
+            x = dot_lhs[d]
+            row[x] = row.get(x, 0.0) + gam[i]
+        else:
+            ks.append(t_k[i])
+            ds.append(d)
+            als.append(a[i])
+            gs.append(gam[i])
+    rows = sorted(r for r, row in comp.items() if any(row.values()))
+    end = 0.0
+    if rows:
+        unit = t.unit
+        vs = {}
+        for r in rows:
+            row = comp[r]
+            if unit is None:
+                vs[r] = row
+                continue
+            v = vs[r] = {}
+            for x in sorted(row):  # in the order of x, as the product adds them
+                m = row[x]
+                for y, u in unit[x]:
+                    v[y] = v.get(y, 0.0) + m * u
+        if rows[0] == 0 and int(c.cols.data[0, COL_STEP]) == 0:
+            end = vs[0].get(g.start, 0.0)
+        # The stored states of the completed columns, read from one span of the store: it
+        # is sorted by column and, within one, by what the states wait for, so reading a
+        # column in order visits its nonterminals in the order the array step gathers them.
+        two_n = 2 * n
+        sk = c.sk.data[: c.n_store, 0]
+        bounds = np.append(c.cols.data[: c.n_live, COL_STORE], c.n_store)
+        at = np.array(rows)
+        starts, ends = bounds[at].tolist(), bounds[at + 1].tolist()
+        lo, hi = starts[0], ends[-1]
+        key = sk[lo:hi].tolist()
+        ints = c.ints.data[lo:hi].tolist()
+        flts = c.flts.data[lo:hi].tolist()
+        for r, a0, a1 in zip(rows, starts, ends, strict=True):
+            v = vs[r]
+            base = r * two_n
+            for e in range(a0 - lo, a1 - lo):
+                f = v.get(key[e] - base, 0.0)  # near-complete keys (+n) find nothing
+                if f != 0.0:
+                    nd = ints[e][2] + 1
+                    if dot_kind[nd] != END:  # unit rules: R_U stands for them
+                        ks.append(ints[e][1])
+                        ds.append(nd)
+                        als.append(flts[e][0] * f)
+                        gs.append(flts[e][1] * f)
+        if len(ks) > 1:
+            ks, ds, als, gs = _merge_twins(ks, ds, als, gs, g.n_dots)
+    total = c.log_scale + log_mass
+    if abs(c.log_scale) >= abs(log_mass):
+        err = c.log_err + ((c.log_scale - total) + log_mass)
+    else:
+        err = c.log_err + ((log_mass - total) + c.log_scale)
+    out = _finish_small(g, t, c, ks, ds, als, gs, end, total, prune, max_states, group_prune)
+    out.log_err = err
+    return out
+
+
+def pairwise_sum(a: list[float]) -> float:
+    """``np.sum`` of a float64 array, bit for bit: numpy's pairwise summation (eight
+    running sums over blocks of at most 128, halves above that)."""
+    n = len(a)
+    if n < 8:
+        res = 0.0
+        for x in a:
+            res += x
+        return res
+    if n <= 128:
+        r = a[:8]
+        stop = n - n % 8
+        for i in range(8, stop, 8):
+            for j in range(8):
+                r[j] += a[i + j]
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        for x in a[stop:]:
+            res += x
+        return res
+    half = n // 2
+    half -= half % 8
+    return pairwise_sum(a[:half]) + pairwise_sum(a[half:])
+
+
+def _merge_twins(ks, ds, als, gs, n_dots):
+    """One state per (origin, dot), summed in the stable sorted order (the array step's)."""
+    keys = [k * n_dots + d for k, d in zip(ks, ds, strict=True)]
+    if len(set(keys)) == len(keys):
+        return ks, ds, als, gs
+    order = sorted(range(len(keys)), key=keys.__getitem__)
+    nk, nd, na, ng = [], [], [], []
+    last = None
+    for i in order:
+        if keys[i] == last:
+            na[-1] += als[i]
+            ng[-1] += gs[i]
+        else:
+            last = keys[i]
+            nk.append(ks[i])
+            nd.append(ds[i])
+            na.append(0.0 + als[i])
+            ng.append(0.0 + gs[i])
+    return nk, nd, na, ng
+
+
+def _finish_small(g, t, c, ks, ds, als, gs, end, log_scale, prune, max_states,
+                  group_prune) -> Chart:
+    """`stare.parsing.chart._finish` without blocks, classes or the start seed."""
+    pos = c.n_live
+    n = g.n_nonterminals
+    dot_sym, dot_kind = t.dot_sym, t.dot_kind
+    a_nt = [0.0] * n
+    for d, x in zip(ds, als, strict=True):
+        if dot_kind[d] == NONTERM:
+            a_nt[dot_sym[d]] += x
+    p = [0.0] * n
+    for y in range(n):
+        if a_nt[y] != 0.0:
+            for z, r in t.left[y]:
+                p[z] += a_nt[y] * r
+    for lhs, first, prob in t.rules:
+        pa = p[lhs] * prob
+        if pa > 0.0:
+            ks.append(pos)
+            ds.append(first)
+            als.append(pa)
+            gs.append(prob)
+    keep = _beam(ds, als, g.n_dots, prune, max_states, group_prune)
+    states = zip(ks, ds, als, gs, strict=True)
+    if keep is not None:
+        states = [(ks[i], ds[i], als[i], gs[i]) for i in keep]
+    nt = g.n_terminals
+    next_mass = [0.0] * (nt + 1)
+    term, wait = [], []
+    near = t.near
+    for st in states:
+        d = st[1]
+        if dot_kind[d] != NONTERM:
+            term.append(st)
+            next_mass[dot_sym[d]] += st[2]
+        else:
+            wait.append((dot_sym[d] + n * near[d], *st))
+    wild = next_mass[nt] / nt
+    next_arr = np.array([m + wild for m in next_mass[:nt]])
+    wait.sort(key=_first)  # stable: by what the state waits for, then as they came
+    m = len(wait)
+    near_at = [j for j, w in enumerate(wait) if near[w[2]]]
+    reach = max(wait[j][1] for j in near_at) if near_at else -1
+    cols = append(c.cols, pos, np.array([[c.steps + 1, c.n_store, c.n_nc, reach, c.n_leo]]))
+    if m:
+        rows = np.array(wait)  # skey, origin, dot, alpha, gamma (floats: exact below 2**53)
+        ints = append_columns(c.ints, c.n_store, m, pos, rows[:, 1], rows[:, 2])
+        flts = append_columns(c.flts, c.n_store, m, rows[:, 3], rows[:, 4])
+        sk = append_columns(c.sk, c.n_store, m, rows[:, 0] + pos * 2 * n)
+    else:
+        ints, flts, sk = c.ints, c.flts, c.sk
+    nci, ncf, nk, li, lw = c.nci, c.ncf, c.nk, c.li, c.lw
+    n_leo = c.n_leo
+    if near_at:
+        near_idx = np.array(near_at, dtype=np.int64)
+        wk = rows[:, 1].astype(np.int64)
+        wd = rows[:, 2].astype(np.int64)
+        wg = rows[:, 4].copy()
+        leo_i, leo_w = leo_entries(g, c, pos, wk, wd, wg, near_idx, False)
+        nd = wd[near_idx]
+        nsym = g.dot_sym[nd]
+        nci = append_columns(c.nci, c.n_nc, len(nd), wk[near_idx], g.dot_lhs[nd], nsym)
+        ncf = append_columns(c.ncf, c.n_nc, len(nd), wg[near_idx])
+        nk = append_columns(c.nk, c.n_nc, len(nd), pos * n + nsym)
+        li, lw = append(c.li, c.n_leo, leo_i), append(c.lw, c.n_leo, leo_w)
+        n_leo += len(leo_w)
+    if term:
+        tk, td, ta, tg = zip(*term, strict=True)
+        t_k, t_d = np.array(tk, dtype=np.int64), np.array(td, dtype=np.int64)
+        t_a, t_g = np.array(ta), np.array(tg)
+    else:
+        t_k = t_d = EMPTY_I
+        t_a = t_g = EMPTY_F
+    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, sk=sk,
+                n_store=c.n_store + m, nci=nci, ncf=ncf, nk=nk, n_nc=c.n_nc + len(near_at),
+                li=li, lw=lw, n_leo=n_leo, ck=c.ck, cid=c.cid, cf=c.cf, n_cls=c.n_cls,
+                t_k=t_k, t_d=t_d, t_a=t_a, t_g=t_g,
+                b_b=c.b_b, b_k=c.b_k, b_la=c.b_la, b_lp=c.b_lp, b_m=c.b_m,
+                next_mass=next_arr, end=end, log_scale=log_scale, log_err=c.log_err,
+                steps=c.steps + 1, gc_at=c.gc_at, n_merged=c.n_merged)
+    return out
+
+
+def _first(row: tuple) -> int:
+    return row[0]
+
+
+def _beam(ds, als, n_dots, prune, max_states, group_prune) -> list[int] | None:
+    """Indices of the states `stare.parsing.beam.beam_masks` keeps (no blocks here), None
+    for all of them."""
+    if not als:
+        return None
+    top = max(als)
+    log_top = math.log(top) if top > 0.0 else -math.inf
+    floor = math.exp(log_top + math.log(prune)) if prune > 0.0 else 0.0
+    if not group_prune and min(als) > floor and (max_states is None or len(als) <= max_states):
+        return None  # the usual case: every state within the beam
+    keep = [x > floor for x in als]
+    if (group_prune and len(als) > 1) or not all(keep):
+        best: dict[int, float] = {}
+        for d, x in zip(ds, als, strict=True):
+            if x > best.get(d, 0.0):
+                best[d] = x
+        for i, (d, x) in enumerate(zip(ds, als, strict=True)):
+            b = best.get(d, 0.0)
+            if group_prune and len(als) > 1:
+                keep[i] = (keep[i] and x >= b * group_prune) or (x == b and x > 0.0)
+            else:
+                keep[i] = keep[i] or (x == b and x > 0.0)
+    kept = [i for i, k in enumerate(keep) if k]
+    if max_states is not None and len(kept) > max_states:
+        # At most max_states per dotted rule: ranked among all the rule's states, kept or
+        # not, the most probable first (ties: the first), as top_per_group ranks them.
+        ranked = sorted(range(len(als)), key=lambda i: (ds[i], -als[i], i))
+        count: dict[int, int] = {}
+        chosen = set()
+        for i in ranked:
+            seen = count.get(ds[i], 0)
+            if seen < max_states:
+                chosen.add(i)
+            count[ds[i]] = seen + 1
+        kept = [i for i in kept if i in chosen]
+    return None if len(kept) == len(als) else kept
