@@ -341,7 +341,9 @@ class EarleyParser:
             raise ValueError(
                 f"expected {n} likelihoods (one per terminal: {', '.join(self._g.alphabet)}), "
                 f"got shape {lik.shape}")
-        if not np.all(np.isfinite(lik)) or (lik < 0).any():
+        # min >= 0 fails on NaN as well, max < inf on +inf: two reductions instead of four
+        # numpy calls, which count on small charts (stare.parsing.small).
+        if not (lik.min() >= 0.0 and lik.max() < math.inf):
             raise ValueError(f"likelihoods must be finite and non-negative, got {lik.tolist()}")
         return lik
 

@@ -57,10 +57,10 @@ class _Tables:
         self.rules = [(int(lhs), int(first), float(p)) for lhs, first, p in
                       zip(g.rule_lhs, g.rule_first, g.rule_prob, strict=True)]
         unit = np.asarray(g.unit_closure) if g.has_units else None
-        # v[y] = sum_x comp[x] R_U[y, x]: per x, the (y, R_U[y, x]) it feeds.
-        self.unit = None if unit is None else [
-            [(y, float(unit[y, x])) for y in np.flatnonzero(unit[:, x]).tolist()]
-            for x in range(g.n_nonterminals)]
+        # Per y, {x: R_U[y, x]} over the nonzero entries.
+        self.unit_rows = None if unit is None else [
+            {x: float(unit[y, x]) for x in np.flatnonzero(unit[y]).tolist()}
+            for y in range(g.n_nonterminals)]
 
 
 def _tables(g: CompiledGrammar) -> _Tables:
@@ -85,66 +85,57 @@ def advance_small(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     t = _tables(g)
     n = g.n_nonterminals
     lik_ext = lik.tolist()
-    lik_ext.append(sum(lik_ext) / len(lik_ext))  # the wildcard reads the mean
+    lik_ext.append(pairwise_sum(lik_ext) / len(lik_ext))  # the wildcard reads the mean
     dot_sym, dot_kind, dot_lhs = t.dot_sym, t.dot_kind, t.dot_lhs
-    t_k, t_d = c.t_k.tolist(), c.t_d.tolist()
+    t_d = c.t_d.tolist()
     w = [lik_ext[dot_sym[d]] for d in t_d]
     a = [x * y for x, y in zip(c.t_a.tolist(), w, strict=True)]
     mass = pairwise_sum(a)
     if not mass > 0.0:
         return None
     log_mass = math.log(mass)
-    a = [x / mass for x in a]
-    gam = [x * y / mass for x, y in zip(c.t_g.tolist(), w, strict=True)]
     ks, ds, als, gs = [], [], [], []
     comp: dict[int, dict[int, float]] = {}
-    for i, d in enumerate(t_d):
+    for k, d, x, tg, y in zip(c.t_k.tolist(), t_d, a, c.t_g.tolist(), w, strict=True):
         d += 1
         if dot_kind[d] == END:
-            row = comp.get(t_k[i])
+            row = comp.get(k)
             if row is None:
-                row = comp[t_k[i]] = {}
-            x = dot_lhs[d]
-            row[x] = row.get(x, 0.0) + gam[i]
+                row = comp[k] = {}
+            z = dot_lhs[d]
+            row[z] = row.get(z, 0.0) + tg * y / mass
         else:
-            ks.append(t_k[i])
+            ks.append(k)
             ds.append(d)
-            als.append(a[i])
-            gs.append(gam[i])
+            als.append(x / mass)
+            gs.append(tg * y / mass)
     rows = sorted(r for r, row in comp.items() if any(row.values()))
     end = 0.0
     if rows:
-        unit = t.unit
-        vs = {}
-        for r in rows:
-            row = comp[r]
-            if unit is None:
-                vs[r] = row
-                continue
-            v = vs[r] = {}
-            for x in sorted(row):  # in the order of x, as the product adds them
-                m = row[x]
-                for y, u in unit[x]:
-                    v[y] = v.get(y, 0.0) + m * u
+        unit = t.unit_rows
         if rows[0] == 0 and int(c.cols.data[0, COL_STEP]) == 0:
-            end = vs[0].get(g.start, 0.0)
+            end = _through_units(unit, comp[0], g.start)
         # The stored states of the completed columns, read from one span of the store: it
         # is sorted by column and, within one, by what the states wait for, so reading a
         # column in order visits its nonterminals in the order the array step gathers them.
         two_n = 2 * n
-        sk = c.sk.data[: c.n_store, 0]
-        bounds = np.append(c.cols.data[: c.n_live, COL_STORE], c.n_store)
-        at = np.array(rows)
-        starts, ends = bounds[at].tolist(), bounds[at + 1].tolist()
-        lo, hi = starts[0], ends[-1]
-        key = sk[lo:hi].tolist()
+        first, last = rows[0], rows[-1]
+        # (rows past n_live in the buffer belong to other charts, or to none)
+        bounds = c.cols.data[first:min(last + 2, c.n_live), COL_STORE].tolist()
+        if last + 1 == c.n_live:
+            bounds.append(c.n_store)
+        lo, hi = bounds[0], bounds[last + 1 - first]
+        key = c.sk.data[lo:hi, 0].tolist()
         ints = c.ints.data[lo:hi].tolist()
         flts = c.flts.data[lo:hi].tolist()
-        for r, a0, a1 in zip(rows, starts, ends, strict=True):
-            v = vs[r]
+        for r in rows:
+            row = comp[r]
             base = r * two_n
-            for e in range(a0 - lo, a1 - lo):
-                f = v.get(key[e] - base, 0.0)  # near-complete keys (+n) find nothing
+            for e in range(bounds[r - first] - lo, bounds[r + 1 - first] - lo):
+                y = key[e] - base
+                if y >= n:
+                    continue  # near-complete: only the near-complete table advances it
+                f = _through_units(unit, row, y)
                 if f != 0.0:
                     nd = ints[e][2] + 1
                     if dot_kind[nd] != END:  # unit rules: R_U stands for them
@@ -162,6 +153,20 @@ def advance_small(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
     out = _finish_small(g, t, c, ks, ds, als, gs, end, total, prune, max_states, group_prune)
     out.log_err = err
     return out
+
+
+def _through_units(unit, row: dict[int, float], y: int) -> float:
+    """What the complete masses ``row`` (by nonterminal) complete of ``y``: sum over x of
+    ``row[x] R_U[y, x]``, added in the order of x as the array step's product adds them."""
+    if unit is None:
+        return row.get(y, 0.0)
+    u = unit[y]
+    f = 0.0
+    for x in sorted(row) if len(row) > 1 else row:
+        r = u.get(x)
+        if r is not None:
+            f += row[x] * r
+    return f
 
 
 def pairwise_sum(a: list[float]) -> float:
@@ -252,21 +257,21 @@ def _finish_small(g, t, c, ks, ds, als, gs, end, log_scale, prune, max_states,
     m = len(wait)
     near_at = [j for j, w in enumerate(wait) if near[w[2]]]
     reach = max(wait[j][1] for j in near_at) if near_at else -1
-    cols = append(c.cols, pos, np.array([[c.steps + 1, c.n_store, c.n_nc, reach, c.n_leo]]))
+    cols = append(c.cols, pos, [(c.steps + 1, c.n_store, c.n_nc, reach, c.n_leo)])
     if m:
-        rows = np.array(wait)  # skey, origin, dot, alpha, gamma (floats: exact below 2**53)
-        ints = append_columns(c.ints, c.n_store, m, pos, rows[:, 1], rows[:, 2])
-        flts = append_columns(c.flts, c.n_store, m, rows[:, 3], rows[:, 4])
-        sk = append_columns(c.sk, c.n_store, m, rows[:, 0] + pos * 2 * n)
+        base = pos * 2 * n
+        ints = append(c.ints, c.n_store, [(pos, w[1], w[2]) for w in wait])
+        flts = append(c.flts, c.n_store, [(w[3], w[4]) for w in wait])
+        sk = append(c.sk, c.n_store, [(w[0] + base,) for w in wait])
     else:
         ints, flts, sk = c.ints, c.flts, c.sk
     nci, ncf, nk, li, lw = c.nci, c.ncf, c.nk, c.li, c.lw
     n_leo = c.n_leo
     if near_at:
         near_idx = np.array(near_at, dtype=np.int64)
-        wk = rows[:, 1].astype(np.int64)
-        wd = rows[:, 2].astype(np.int64)
-        wg = rows[:, 4].copy()
+        wk = np.array([w[1] for w in wait], dtype=np.int64)
+        wd = np.array([w[2] for w in wait], dtype=np.int64)
+        wg = np.array([w[4] for w in wait])
         leo_i, leo_w = leo_entries(g, c, pos, wk, wd, wg, near_idx, False)
         nd = wd[near_idx]
         nsym = g.dot_sym[nd]
