@@ -131,18 +131,27 @@ def advance_small(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
         for r in rows:
             row = comp[r]
             base = r * two_n
+            single = next(iter(row.items())) if len(row) == 1 else None
             for e in range(bounds[r - first] - lo, bounds[r + 1 - first] - lo):
                 y = key[e] - base
                 if y >= n:
                     continue  # near-complete: only the near-complete table advances it
-                f = _through_units(unit, row, y)
+                if single is None:
+                    f = _through_units(unit, row, y)
+                elif unit is None:
+                    f = single[1] if y == single[0] else 0.0
+                else:  # one complete nonterminal (the usual case): one product
+                    u = unit[y].get(single[0])
+                    f = 0.0 if u is None else 0.0 + single[1] * u
                 if f != 0.0:
-                    nd = ints[e][2] + 1
+                    st = ints[e]
+                    nd = st[2] + 1
                     if dot_kind[nd] != END:  # unit rules: R_U stands for them
-                        ks.append(ints[e][1])
+                        fl = flts[e]
+                        ks.append(st[1])
                         ds.append(nd)
-                        als.append(flts[e][0] * f)
-                        gs.append(flts[e][1] * f)
+                        als.append(fl[0] * f)
+                        gs.append(fl[1] * f)
         if len(ks) > 1:
             ks, ds, als, gs = _merge_twins(ks, ds, als, gs, g.n_dots)
     total = c.log_scale + log_mass
@@ -311,19 +320,29 @@ def _beam(ds, als, n_dots, prune, max_states, group_prune) -> list[int] | None:
     floor = math.exp(log_top + math.log(prune)) if prune > 0.0 else 0.0
     if not group_prune and min(als) > floor and (max_states is None or len(als) <= max_states):
         return None  # the usual case: every state within the beam
-    keep = [x > floor for x in als]
-    if (group_prune and len(als) > 1) or not all(keep):
-        best: dict[int, float] = {}
+    if not group_prune or len(als) == 1:
+        kept = [i for i, x in enumerate(als) if x > floor]
+        if len(kept) < len(als):
+            # The best of each dotted rule stays too (a hypothesis can recover), so a
+            # dropped state comes back if it is its rule's best.
+            best: dict[int, float] = {}
+            for d, x in zip(ds, als, strict=True):
+                if x > best.get(d, 0.0):
+                    best[d] = x
+            kept = [i for i, (d, x) in enumerate(zip(ds, als, strict=True))
+                    if x > floor or (x == best.get(d, 0.0) and x > 0.0)]
+        keep = None
+    else:
+        best = {}
         for d, x in zip(ds, als, strict=True):
             if x > best.get(d, 0.0):
                 best[d] = x
+        keep = [x > floor for x in als]
         for i, (d, x) in enumerate(zip(ds, als, strict=True)):
             b = best.get(d, 0.0)
-            if group_prune and len(als) > 1:
-                keep[i] = (keep[i] and x >= b * group_prune) or (x == b and x > 0.0)
-            else:
-                keep[i] = keep[i] or (x == b and x > 0.0)
-    kept = [i for i, k in enumerate(keep) if k]
+            keep[i] = (keep[i] and x >= b * group_prune) or (x == b and x > 0.0)
+    if keep is not None:
+        kept = [i for i, k in enumerate(keep) if k]
     if max_states is not None and len(kept) > max_states:
         # At most max_states per dotted rule: ranked among all the rule's states, kept or
         # not, the most probable first (ties: the first), as top_per_group ranks them.
