@@ -341,9 +341,13 @@ class EarleyParser:
             raise ValueError(
                 f"expected {n} likelihoods (one per terminal: {', '.join(self._g.alphabet)}), "
                 f"got shape {lik.shape}")
-        # min >= 0 fails on NaN as well, max < inf on +inf: two reductions instead of four
-        # numpy calls, which count on small charts (stare.parsing.small).
-        if not (lik.min() >= 0.0 and lik.max() < math.inf):
+        # 0 <= v < inf fails on NaN too; a detector's few symbols are checked faster as
+        # Python floats than by numpy calls, which count on small charts (parsing.small).
+        if n <= 16:
+            ok = all(0.0 <= v < math.inf for v in lik.tolist())
+        else:
+            ok = bool(lik.min() >= 0.0 and lik.max() < math.inf)
+        if not ok:
             raise ValueError(f"likelihoods must be finite and non-negative, got {lik.tolist()}")
         return lik
 

@@ -46,6 +46,11 @@ class _Tables:
     """The grammar's index arrays as Python lists (and dense closures as nested lists)."""
 
     def __init__(self, g: CompiledGrammar):
+        self.eligible = (g.n_blocks == 0 and g.n_nonterminals <= SMALL_NONTERMINALS
+                         and isinstance(g.left_closure, np.ndarray)
+                         and (not g.has_units or isinstance(g.unit_closure, np.ndarray)))
+        if not self.eligible:
+            return
         self.dot_sym = g.dot_sym.tolist()
         self.dot_kind = g.dot_kind.tolist()
         self.dot_lhs = g.dot_lhs.tolist()
@@ -72,10 +77,8 @@ def _tables(g: CompiledGrammar) -> _Tables:
 
 def applies(g: CompiledGrammar, c: Chart, merge: bool) -> bool:
     """Whether `advance_small` takes this step (else the array step does)."""
-    return (not merge and g.n_blocks == 0 and c.n_nc == 0 and c.n_leo == 0
-            and len(c.t_d) <= SMALL_STATES and g.n_nonterminals <= SMALL_NONTERMINALS
-            and isinstance(g.left_closure, np.ndarray)
-            and (not g.has_units or isinstance(g.unit_closure, np.ndarray)))
+    return (not merge and c.n_nc == 0 and c.n_leo == 0 and len(c.t_d) <= SMALL_STATES
+            and _tables(g).eligible)
 
 
 def advance_small(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
@@ -109,7 +112,7 @@ def advance_small(g: CompiledGrammar, c: Chart, lik: np.ndarray, prune: float,
             ds.append(d)
             als.append(x / mass)
             gs.append(tg * y / mass)
-    rows = sorted(r for r, row in comp.items() if any(row.values()))
+    rows = sorted(comp)  # a column whose complete mass is all zero advances nothing
     end = 0.0
     if rows:
         unit = t.unit_rows
