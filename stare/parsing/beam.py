@@ -100,3 +100,52 @@ def top_per_group(group: np.ndarray, value: np.ndarray, m: int) -> np.ndarray:
     keep = np.zeros(len(group), dtype=bool)
     keep[order[rank < m]] = True
     return keep
+
+
+def kept_states(ds: list[int], als: list[float], prune: float, max_states: int | None,
+                group_prune: float) -> list[int] | None:
+    """`beam_masks` for states alone as Python lists (stare.parsing.small's step): the
+    indices of the states kept, None for all of them. The same rules, the same ties."""
+    if not als:
+        return None
+    top = max(als)
+    log_top = math.log(top) if top > 0.0 else -math.inf
+    floor = math.exp(log_top + math.log(prune)) if prune > 0.0 else 0.0
+    if not group_prune and min(als) > floor and (max_states is None or len(als) <= max_states):
+        return None  # the usual case: every state within the beam
+    if not group_prune or len(als) == 1:
+        kept = [i for i, x in enumerate(als) if x > floor]
+        if len(kept) < len(als):
+            # The best of each dotted rule stays too (a hypothesis can recover), so a
+            # dropped state comes back if it is its rule's best.
+            best: dict[int, float] = {}
+            for d, x in zip(ds, als, strict=True):
+                if x > best.get(d, 0.0):
+                    best[d] = x
+            kept = [i for i, (d, x) in enumerate(zip(ds, als, strict=True))
+                    if x > floor or (x == best.get(d, 0.0) and x > 0.0)]
+        keep = None
+    else:
+        best = {}
+        for d, x in zip(ds, als, strict=True):
+            if x > best.get(d, 0.0):
+                best[d] = x
+        keep = [x > floor for x in als]
+        for i, (d, x) in enumerate(zip(ds, als, strict=True)):
+            b = best.get(d, 0.0)
+            keep[i] = (keep[i] and x >= b * group_prune) or (x == b and x > 0.0)
+    if keep is not None:
+        kept = [i for i, k in enumerate(keep) if k]
+    if max_states is not None and len(kept) > max_states:
+        # At most max_states per dotted rule: ranked among all the rule's states, kept or
+        # not, the most probable first (ties: the first), as top_per_group ranks them.
+        ranked = sorted(range(len(als)), key=lambda i: (ds[i], -als[i], i))
+        count: dict[int, int] = {}
+        chosen = set()
+        for i in ranked:
+            seen = count.get(ds[i], 0)
+            if seen < max_states:
+                chosen.add(i)
+            count[ds[i]] = seen + 1
+        kept = [i for i in kept if i in chosen]
+    return None if len(kept) == len(als) else kept

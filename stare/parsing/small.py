@@ -5,16 +5,18 @@ states a column) the array step is a fixed few hundred numpy calls, each a
 microsecond or more of dispatch for a handful of numbers; the same arithmetic
 on Python floats costs a fraction of that. This module does the same scan,
 completion, merge, prediction, beam and store update as the array step,
-state by state and in the same order, so the sums are the same up to the
-order in which BLAS adds a matrix product's terms (within 1e-15 relative of
-the array step; tests/test_parser_small.py compares them on random grammars).
+state by state and in the same order, with numpy's own summation where it
+sums (`pairwise_sum`; bincounts are sequential), so the numbers are the same
+except where BLAS may add a matrix product's terms in another order
+(tests/test_parser_small.py compares the two steps to 1e-12 relative on random
+grammars, and bit for bit on ROOM).
 
 It takes the step only where the array step has nothing it leaves out: no
 closed-form blocks in the grammar, no merged origins, and no near-complete
 chains or Leo entries in the chart (those make the array step's completion
 rounds). Everything else, and any chart past `SMALL_STATES` states or a
-grammar past `SMALL_NONTERMINALS`, goes through the array step, which is why
-the two can take turns on one chart.
+grammar past `SMALL_NONTERMINALS`, goes through the array step; both read and
+write the same chart, so they can take turns on one.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import weakref
 import numpy as np
 
 from stare.grammar.compiled import END, NONTERM, CompiledGrammar
+from stare.parsing.beam import kept_states
 from stare.parsing.leo import leo_entries
 from stare.parsing.store import (
     COL_STEP,
@@ -248,7 +251,7 @@ def _finish_small(g, t, c, ks, ds, als, gs, end, log_scale, prune, max_states,
             ds.append(first)
             als.append(pa)
             gs.append(prob)
-    keep = _beam(ds, als, g.n_dots, prune, max_states, group_prune)
+    keep = kept_states(ds, als, prune, max_states, group_prune)
     states = zip(ks, ds, als, gs, strict=True)
     if keep is not None:
         states = [(ks[i], ds[i], als[i], gs[i]) for i in keep]
@@ -311,51 +314,3 @@ def _finish_small(g, t, c, ks, ds, als, gs, end, log_scale, prune, max_states,
 
 def _first(row: tuple) -> int:
     return row[0]
-
-
-def _beam(ds, als, n_dots, prune, max_states, group_prune) -> list[int] | None:
-    """Indices of the states `stare.parsing.beam.beam_masks` keeps (no blocks here), None
-    for all of them."""
-    if not als:
-        return None
-    top = max(als)
-    log_top = math.log(top) if top > 0.0 else -math.inf
-    floor = math.exp(log_top + math.log(prune)) if prune > 0.0 else 0.0
-    if not group_prune and min(als) > floor and (max_states is None or len(als) <= max_states):
-        return None  # the usual case: every state within the beam
-    if not group_prune or len(als) == 1:
-        kept = [i for i, x in enumerate(als) if x > floor]
-        if len(kept) < len(als):
-            # The best of each dotted rule stays too (a hypothesis can recover), so a
-            # dropped state comes back if it is its rule's best.
-            best: dict[int, float] = {}
-            for d, x in zip(ds, als, strict=True):
-                if x > best.get(d, 0.0):
-                    best[d] = x
-            kept = [i for i, (d, x) in enumerate(zip(ds, als, strict=True))
-                    if x > floor or (x == best.get(d, 0.0) and x > 0.0)]
-        keep = None
-    else:
-        best = {}
-        for d, x in zip(ds, als, strict=True):
-            if x > best.get(d, 0.0):
-                best[d] = x
-        keep = [x > floor for x in als]
-        for i, (d, x) in enumerate(zip(ds, als, strict=True)):
-            b = best.get(d, 0.0)
-            keep[i] = (keep[i] and x >= b * group_prune) or (x == b and x > 0.0)
-    if keep is not None:
-        kept = [i for i, k in enumerate(keep) if k]
-    if max_states is not None and len(kept) > max_states:
-        # At most max_states per dotted rule: ranked among all the rule's states, kept or
-        # not, the most probable first (ties: the first), as top_per_group ranks them.
-        ranked = sorted(range(len(als)), key=lambda i: (ds[i], -als[i], i))
-        count: dict[int, int] = {}
-        chosen = set()
-        for i in ranked:
-            seen = count.get(ds[i], 0)
-            if seen < max_states:
-                chosen.add(i)
-            count[ds[i]] = seen + 1
-        kept = [i for i in kept if i in chosen]
-    return None if len(kept) == len(als) else kept
