@@ -94,3 +94,13 @@ def test_pairwise_sum_is_numpy_sum():
     for n in range(0, 300):
         x = rng.uniform(0, 1, n) * 10.0 ** rng.uniform(-8, 8, n)
         assert small.pairwise_sum(x.tolist()) == float(x.sum())
+
+
+def test_positional_chart_fields_follow_the_slots():
+    from stare.parsing.store import Chart
+
+    values = list(range(len(Chart.__slots__)))
+    fast = Chart.of(*values)
+    slow = Chart(**dict(zip(Chart.__slots__, values, strict=True)))
+    assert [getattr(fast, n) for n in Chart.__slots__] == values
+    assert [getattr(slow, n) for n in Chart.__slots__] == values

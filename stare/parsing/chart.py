@@ -296,17 +296,15 @@ def _finish(g: CompiledGrammar, c: Chart, k, d, a, gam, b_b, b_k, b_la, b_lp, b_
         nk = append_columns(c.nk, c.n_nc, len(nd), pos * n + nsym)
     else:
         nci, ncf, nk = c.nci, c.ncf, c.nk
-    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, sk=sk,
-                n_store=c.n_store + len(wd), nci=nci, ncf=ncf, nk=nk, n_nc=c.n_nc + len(near),
-                li=append(c.li, c.n_leo, leo_i), lw=append(c.lw, c.n_leo, leo_w),
-                n_leo=c.n_leo + len(leo_w),
-                ck=append(c.ck, c.n_cls, cls_k.reshape(-1, 1)),
-                cid=append(c.cid, c.n_cls, cls_i.reshape(-1, 1)),
-                cf=append(c.cf, c.n_cls, cls_f.reshape(-1, 1)), n_cls=c.n_cls + len(cls_k),
-                t_k=k[term], t_d=t_d, t_a=t_a, t_g=gam[term],
-                b_b=b_b, b_k=b_k, b_la=b_la, b_lp=b_lp, b_m=b_m, next_mass=next_mass,
-                end=end, log_scale=log_scale, log_err=c.log_err, steps=c.steps + 1,
-                gc_at=c.gc_at, n_merged=n_merged)
+    # Positionally, in slot order (Chart.of: a tenth of the keyword constructor's cost).
+    out = Chart.of(cols, pos + 1, ints, flts, sk, c.n_store + len(wd), nci, ncf, nk,
+                   c.n_nc + len(near), append(c.li, c.n_leo, leo_i),
+                   append(c.lw, c.n_leo, leo_w), c.n_leo + len(leo_w),
+                   append(c.ck, c.n_cls, cls_k.reshape(-1, 1)),
+                   append(c.cid, c.n_cls, cls_i.reshape(-1, 1)),
+                   append(c.cf, c.n_cls, cls_f.reshape(-1, 1)), c.n_cls + len(cls_k),
+                   k[term], t_d, t_a, gam[term], b_b, b_k, b_la, b_lp, b_m, next_mass,
+                   end, log_scale, c.log_err, c.steps + 1, c.gc_at, n_merged)
     if out.n_live >= out.gc_at:
         out = collect(g, out)
     return out

@@ -302,13 +302,11 @@ def _finish_small(g, t, c, ks, ds, als, gs, end, log_scale, prune, max_states,
     else:
         t_k = t_d = EMPTY_I
         t_a = t_g = EMPTY_F
-    out = Chart(cols=cols, n_live=pos + 1, ints=ints, flts=flts, sk=sk,
-                n_store=c.n_store + m, nci=nci, ncf=ncf, nk=nk, n_nc=c.n_nc + len(near_at),
-                li=li, lw=lw, n_leo=n_leo, ck=c.ck, cid=c.cid, cf=c.cf, n_cls=c.n_cls,
-                t_k=t_k, t_d=t_d, t_a=t_a, t_g=t_g,
-                b_b=c.b_b, b_k=c.b_k, b_la=c.b_la, b_lp=c.b_lp, b_m=c.b_m,
-                next_mass=next_arr, end=end, log_scale=log_scale, log_err=c.log_err,
-                steps=c.steps + 1, gc_at=c.gc_at, n_merged=c.n_merged)
+    # Positionally, in slot order (Chart.of; tests/test_parser_small.py checks the order).
+    out = Chart.of(cols, pos + 1, ints, flts, sk, c.n_store + m, nci, ncf, nk,
+                   c.n_nc + len(near_at), li, lw, n_leo, c.ck, c.cid, c.cf, c.n_cls,
+                   t_k, t_d, t_a, t_g, c.b_b, c.b_k, c.b_la, c.b_lp, c.b_m,
+                   next_arr, end, log_scale, c.log_err, c.steps + 1, c.gc_at, c.n_merged)
     return out
 
 

@@ -117,6 +117,49 @@ class Chart:
         for name in self.__slots__:
             setattr(self, name, kw[name])
 
+    @classmethod
+    def of(cls, cols, n_live, ints, flts, sk, n_store, nci, ncf, nk, n_nc, li, lw, n_leo,
+           ck, cid, cf, n_cls, t_k, t_d, t_a, t_g, b_b, b_k, b_la, b_lp, b_m, next_mass,
+           end, log_scale, log_err, steps, gc_at, n_merged) -> Chart:
+        """A chart from its fields in slot order, positionally: about a tenth of the keyword
+        constructor's cost (33 keyword lookups and setattr calls), which counts on a
+        small-chart step of a hundred microseconds (stare.parsing.small)."""
+        out = object.__new__(cls)
+        out.cols = cols
+        out.n_live = n_live
+        out.ints = ints
+        out.flts = flts
+        out.sk = sk
+        out.n_store = n_store
+        out.nci = nci
+        out.ncf = ncf
+        out.nk = nk
+        out.n_nc = n_nc
+        out.li = li
+        out.lw = lw
+        out.n_leo = n_leo
+        out.ck = ck
+        out.cid = cid
+        out.cf = cf
+        out.n_cls = n_cls
+        out.t_k = t_k
+        out.t_d = t_d
+        out.t_a = t_a
+        out.t_g = t_g
+        out.b_b = b_b
+        out.b_k = b_k
+        out.b_la = b_la
+        out.b_lp = b_lp
+        out.b_m = b_m
+        out.next_mass = next_mass
+        out.end = end
+        out.log_scale = log_scale
+        out.log_err = log_err
+        out.steps = steps
+        out.gc_at = gc_at
+        out.n_merged = n_merged
+        return out
+
     def replace(self, **kw) -> Chart:
         values = {name: getattr(self, name) for name in self.__slots__}
         values.update(kw)
