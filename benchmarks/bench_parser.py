@@ -21,12 +21,13 @@ Cases (``--quick`` lengths in brackets):
     target is (time per step at the end) / (time per step at step 100) <= 2.
 ``ss/aN/exact``, ``ss/aN/prune``
     ``S -> S S [0.3] | a [0.7]`` on a^N for N = 50, 100, 200 (one-hot 'a'),
-    exact (``prune=0``) and default pruning. Reference: a mature C++
-    implementation of the same algorithm takes about 1.9 ms per step at a^200.
+    exact (``prune=0``) and default pruning.
 ``room/prune``, ``room/exact``
     The thesis ROOM grammar on the 201-step noisy input enter^100 meet
-    exit^100. Reference: the C++ implementation takes about 0.08 ms per step;
-    the target is within 3x.
+    exit^100. The C++ reference parser is timed beside ours on these inputs, in
+    one run, by `benchmarks.cpp_reference` (it needs the reference's binary,
+    built from its public source; docs/parser.md): figures taken on other
+    days are not compared here.
 ``beam-1k``, ``beam-10k``
     Posterior and log-likelihood error and time per step of each beam setting
     on the 1,000- and 10,000-step inputs, three thesis grammars (only when named:
@@ -86,156 +87,27 @@ import time
 import tracemalloc
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
 from benchmarks import beam_error, grammar_size, parser_long
+from benchmarks.parser_cases import (
+    VIRAT_ALPHABET,
+    VIRAT_NAMES,
+    WARMUP_STEPS,
+    Case,
+    define_cases,
+    delivery_input,
+    select_cases,
+    virat_grammar,
+)
+from benchmarks.parser_report import format_report
 from stare.grammar.compiled import CompiledGrammar
-from stare.grammar.model import Grammar
-from stare.grammar.reader import load_grammar, parse_grammar
 from stare.parsing.earley import EarleyParser
 
 __all__ = ["Case", "define_cases", "run", "select_cases"]
-
-ROOT = Path(__file__).resolve().parents[1]
-# The thesis grammars: their X -> X X blocks are the parser's hardest case (and the
-# figures in docs/parser.md are for them; it also gives the shipped grammars' figure).
-VIRAT_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-thesis"
-SHIPPED_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars"  # geometric blocks
-DURATION_GRAMMARS = ROOT / "pipelines" / "virat" / "grammars-durations"
-VIRAT_NAMES = ("delivery", "collection", "other")
-VIRAT_ALPHABET = ("getout", "open", "unload", "load", "close", "getin", "wander")
-DELIVERY_SCRIPT = (("wander", 1), ("getout", 2), ("wander", 1), ("open", 1),
-                   ("unload", 3), ("wander", 1), ("close", 1), ("getin", 2))
-
-SS_GRAMMAR = "S -> S S [0.3] | a [0.7]\n"
-ROOM_GRAMMAR = """S -> ROOM [1.0]
-ROOM -> enter ROOM exit [0.7] | enter meet exit [0.3]
-"""
-ROOM_ALPHABET = ("enter", "meet", "exit")
-
-DEFAULT_PRUNE = 1e-12
-SEED = 20261213
-NOISE_TRUE = (0.85, 0.1)  # mean, standard deviation
-NOISE_OTHER = (0.15, 0.1)
-NOISE_CLIP = (0.01, 1.0)
-
-CPP_SS_A200_US = 1900.0  # C++ implementation, S -> S S | a at a^200, per step
-CPP_ROOM_US = 80.0  # C++ implementation, ROOM on the 201-step noisy input, per step
-ROOM_TARGET = 3.0  # ours / C++
-GROWTH_TARGET = 2.0  # us_end / us_start on the 10,000-step inputs
-WARMUP_STEPS = 20
-
-
-# ------------------------------------------------------------------ inputs
-
-def script_symbols(script: Sequence[tuple[str, float]], n: int) -> list[str]:
-    """``n`` symbols following ``script`` (symbol, relative duration); largest remainders."""
-    weights = np.array([w for _, w in script], dtype=float)
-    exact = weights / weights.sum() * n
-    counts = np.floor(exact).astype(int)
-    order = np.argsort(-(exact - counts), kind="stable")
-    counts[order[:n - int(counts.sum())]] += 1
-    if (counts < 1).any():
-        raise ValueError(f"{n} steps are too few for a script of {len(script)} parts")
-    return [sym for (sym, _), c in zip(script, counts, strict=True) for _ in range(c)]
-
-
-def noisy_likelihoods(symbols: Sequence[str], alphabet: Sequence[str], seed: int = SEED
-                      ) -> np.ndarray:
-    """The thesis noise model: (len(symbols), len(alphabet)) likelihoods, one row per step."""
-    rng = np.random.default_rng(seed)
-    index = np.array([alphabet.index(s) for s in symbols], dtype=np.int64)
-    n = len(symbols)
-    lik = rng.normal(*NOISE_OTHER, size=(n, len(alphabet)))
-    lik[np.arange(n), index] = rng.normal(*NOISE_TRUE, size=n)
-    return np.clip(lik, *NOISE_CLIP)
-
-
-@cache
-def delivery_input(n: int) -> np.ndarray:
-    """The noisy Delivery input of ``n`` steps (cached, so read-only)."""
-    lik = noisy_likelihoods(script_symbols(DELIVERY_SCRIPT, n), VIRAT_ALPHABET)
-    lik.setflags(write=False)
-    return lik
-
-
-def room_input(depth: int = 100) -> np.ndarray:
-    return noisy_likelihoods(["enter"] * depth + ["meet"] + ["exit"] * depth, ROOM_ALPHABET)
-
-
-def ones_input(n: int) -> np.ndarray:
-    return np.ones((n, 1))
-
-
-# ------------------------------------------------------------------- cases
-
-@dataclass(frozen=True)
-class Case:
-    name: str
-    grammar: Callable[[], Grammar]
-    alphabet: tuple[str, ...]
-    make_input: Callable[[], np.ndarray]
-    prune: float = DEFAULT_PRUNE
-    max_states: int | None = None
-    reference_us: float | None = None  # the C++ implementation's time per step
-    reference_target: float | None = None  # ours / C++ to aim for
-    growth_target: float | None = None  # us_end / us_start to aim for
-
-
-def _virat(name: str, directory: Path = VIRAT_GRAMMARS) -> Callable[[], Grammar]:
-    return lambda: load_grammar(directory / f"{name}.scfg")
-
-
-def define_cases(quick: bool = False) -> list[Case]:
-    """Every case, in the order they run (``quick``: the shorter inputs)."""
-    short, long = (200, 1000) if quick else (1000, 10000)
-    ss = lambda: parse_grammar(SS_GRAMMAR, "ss")  # noqa: E731
-    room = lambda: parse_grammar(ROOM_GRAMMAR, "room")  # noqa: E731
-    # The names keep the full lengths under --quick, so that --case filters work for both.
-    cases = [Case(f"virat-1k/{g}", _virat(g), VIRAT_ALPHABET, lambda: delivery_input(short))
-             for g in VIRAT_NAMES]
-    cases += [Case(f"shipped-1k/{g}", _virat(g, SHIPPED_GRAMMARS), VIRAT_ALPHABET,
-                   lambda: delivery_input(short)) for g in VIRAT_NAMES]
-    cases += [Case(f"durations-1k/{g}", _virat(g, DURATION_GRAMMARS), VIRAT_ALPHABET,
-                   lambda: delivery_input(short)) for g in VIRAT_NAMES]
-    for kind, directory in (("shipped", SHIPPED_GRAMMARS), ("durations", DURATION_GRAMMARS)):
-        cases += [Case(f"{kind}-1k/{g}/max64", _virat(g, directory), VIRAT_ALPHABET,
-                       lambda: delivery_input(short), max_states=64) for g in VIRAT_NAMES]
-    for g in VIRAT_NAMES:
-        for suffix, cap in (("prune", None), ("max64", 64)):
-            cases.append(Case(f"virat-10k/{g}/{suffix}", _virat(g), VIRAT_ALPHABET,
-                              lambda: delivery_input(long), max_states=cap,
-                              growth_target=GROWTH_TARGET))
-    for n in (50, 100, 200):
-        for suffix, prune in (("exact", 0.0), ("prune", DEFAULT_PRUNE)):
-            cases.append(Case(f"ss/a{n}/{suffix}", ss, ("a",), lambda n=n: ones_input(n),
-                              prune=prune,
-                              reference_us=CPP_SS_A200_US if n == 200 else None))
-    for suffix, prune in (("prune", DEFAULT_PRUNE), ("exact", 0.0)):
-        cases.append(Case(f"room/{suffix}", room, ROOM_ALPHABET, room_input, prune=prune,
-                          reference_us=CPP_ROOM_US, reference_target=ROOM_TARGET))
-    return cases
-
-
-def select_cases(cases: list[Case], filters: Sequence[str] | None) -> list[Case]:
-    """The cases named by ``filters`` (a name, or a prefix of one ending at a '/')."""
-    if not filters:
-        return cases
-    chosen = [c for c in cases
-              if any(c.name == f.rstrip("/") or c.name.startswith(f.rstrip("/") + "/")
-                     for f in filters)]
-    unknown = [f for f in filters
-               if not any(c.name == f.rstrip("/") or c.name.startswith(f.rstrip("/") + "/")
-                          for c in cases)]
-    if unknown:
-        raise ValueError(f"no benchmark case matches {', '.join(map(repr, unknown))}; the cases "
-                         f"are {', '.join(c.name for c in cases)}")
-    return chosen
-
 
 # ----------------------------------------------------------------- running
 
@@ -355,22 +227,6 @@ def _measure(case: Case, budget: float | None, repeat: int,
     return result
 
 
-def _references(results: list[dict], cases: dict[str, Case]) -> list[dict]:
-    out = []
-    for r in results:
-        case = cases[r["case"]]
-        if case.reference_us is None:
-            continue
-        ratio = r["us_per_step"] / case.reference_us
-        out.append({"case": r["case"], "ours_us": r["us_per_step"], "cpp_us": case.reference_us,
-                    "ratio": ratio, "ours_median_step_us": r["us_median_step"],
-                    "median_step_ratio": r["us_median_step"] / case.reference_us,
-                    "target": case.reference_target,
-                    "ok": None if case.reference_target is None
-                    else ratio <= case.reference_target})
-    return out
-
-
 def _growth(results: list[dict], cases: dict[str, Case]) -> list[dict]:
     out = []
     for r in results:
@@ -386,92 +242,6 @@ def _growth(results: list[dict], cases: dict[str, Case]) -> list[dict]:
     return out
 
 
-# ---------------------------------------------------------------- printing
-
-def _us(x: float) -> str:
-    return f"{x:,.1f}"
-
-
-def _table(rows: list[list[str]], right: set[int]) -> list[str]:
-    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    lines = []
-    for k, row in enumerate(rows):
-        cells = [cell.rjust(w) if i in right else cell.ljust(w)
-                 for i, (cell, w) in enumerate(zip(row, widths, strict=True))]
-        lines.append("  ".join(cells).rstrip())
-        if k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return lines
-
-
-def format_report(report: dict) -> str:
-    results = report["cases"]
-    lines = [f"stare bench parser ({'quick, ' if report['quick'] else ''}"
-             f"median of up to {report['repeat']} run(s) per case; python {report['python']}, "
-             f"numpy {report['numpy']}, {report['cpus']} CPU(s))", ""]
-    if results:
-        lines += _step_table(report)
-    if report.get("sizes"):
-        lines += ([""] if results else []) + grammar_size.format_rows(report["sizes"])
-    if report.get("long"):
-        lines += ([""] if len(lines) > 2 else []) + parser_long.format_rows(report["long"])
-    if report.get("beam"):
-        lines += ([""] if len(lines) > 2 else []) + beam_error.format_rows(report["beam"])
-    return "\n".join(lines)
-
-
-def _step_table(report: dict) -> list[str]:
-    results = report["cases"]
-    rows = [["case", "steps", "µs/step", "µs@start", "µs@end", "states", "peak MB"]]
-    for r in results:
-        rows.append([
-            r["case"],
-            f"{r['steps']:,}" + ("*" if r["truncated"] else ""),
-            _us(r["us_per_step"]), _us(r["us_start"]), _us(r["us_end"]),
-            f"{r['states']:,}",
-            f"{r['peak_mb']:.2f}" + ("+" if r["memory_steps"] < r["steps"] else ""),
-        ])
-    lines = _table(rows, right={1, 2, 3, 4, 5, 6})
-    lines += [
-        "",
-        "µs/step: run time / steps; µs@start, µs@end: median step time over steps 51-150 and "
-        "the last 100",
-        "(inputs under 500 steps: w = steps/5 steps from step w/2 + 1, and the last w); "
-        "states: in the last column;",
-        "peak MB: tracemalloc peak of a separate untimed run.",
-    ]
-    if any(r["truncated"] for r in results):
-        lines.append(f"* stopped at the time budget ({report['budget_s']:g} s per case, half for "
-                     "the timed runs) before the planned steps; see planned_steps in --json.")
-    if any(r["memory_steps"] < r["steps"] for r in results):
-        lines.append("+ the memory run stopped at its half of the budget: peak over fewer steps.")
-
-    if report["growth"]:
-        lines += ["", f"Growth of the step time (target: end / start <= {GROWTH_TARGET:g}):"]
-        rows = [["case", "start steps", "µs", "end steps", "µs", "ratio", ""]]
-        for g in report["growth"]:
-            rows.append([g["case"], "{:,}-{:,}".format(*g["start_window"]), _us(g["us_start"]),
-                         "{:,}-{:,}".format(*g["end_window"]) + ("*" if g["truncated"] else ""),
-                         _us(g["us_end"]),
-                         "-" if g["ratio"] is None else f"{g['ratio']:.2f}",
-                         "ok" if g["ok"] else "OVER"])
-        lines += ["  " + line for line in _table(rows, right={1, 2, 3, 4, 5})]
-
-    if report["references"]:
-        lines += ["", "Against the C++ implementation of the same algorithm (fixed figures; "
-                  "ratio = ours / C++ on µs/step;",
-                  "median-step ratio: the median step time / C++, which CPU contention "
-                  "distorts less):"]
-        rows = [["case", "ours µs/step", "C++ µs/step", "ratio", "median-step ratio", "target"]]
-        for ref in report["references"]:
-            target = ("" if ref["target"] is None else
-                      f"<= {ref['target']:g}: {'ok' if ref['ok'] else 'OVER'}")
-            rows.append([ref["case"], _us(ref["ours_us"]), f"~{ref['cpp_us']:,.0f}",
-                         f"{ref['ratio']:.2f}", f"{ref['median_step_ratio']:.2f}", target])
-        lines += ["  " + line for line in _table(rows, right={1, 2, 3, 4})]
-    return lines
-
-
 # --------------------------------------------------------------------- run
 
 def viterbi_timings(n: int, repeat: int) -> list[dict]:
@@ -481,7 +251,7 @@ def viterbi_timings(n: int, repeat: int) -> list[dict]:
     obs = delivery_input(n)
     rows = []
     for name in ("delivery", "collection", "other"):
-        grammar = _virat(name)()
+        grammar = virat_grammar(name)()
         times = []
         for _ in range(repeat):
             t0 = time.perf_counter()
@@ -571,7 +341,7 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
             progress.write(f"{name}: {text}\n")
             progress.flush()
 
-        beam_rows += beam_error.measure(name, {g: _virat(g) for g in VIRAT_NAMES},
+        beam_rows += beam_error.measure(name, {g: virat_grammar(g) for g in VIRAT_NAMES},
                                         VIRAT_ALPHABET, delivery_input(n),
                                         budget or 300.0, note)
 
@@ -588,7 +358,6 @@ def run(*, quick: bool = False, repeat: int | None = None, cases: Sequence[str] 
         "cpus": os.cpu_count(),
         "cases": results,
         "growth": _growth(results, by_name),
-        "references": _references(results, by_name),
         "sizes": size_rows,
         "long": long_rows,
         "beam": beam_rows,

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.bench_parser import ROOM_ALPHABET, ROOM_GRAMMAR, room_input
+from benchmarks.parser_cases import ROOM_ALPHABET, ROOM_GRAMMAR, room_input
 from benchmarks.parser_long import RR_ALPHABET, RR_GRAMMAR, rr_input
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.reader import parse_grammar

@@ -129,7 +129,7 @@ def _rr_viterbi(quick: bool) -> dict:
 
 
 def _memory(name: str, quick: bool) -> dict:
-    from benchmarks.bench_parser import (
+    from benchmarks.parser_cases import (
         DURATION_GRAMMARS,
         SHIPPED_GRAMMARS,
         VIRAT_ALPHABET,

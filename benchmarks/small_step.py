@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 import stare.parsing.chart as chart
-from benchmarks.bench_parser import ROOM_ALPHABET, ROOM_GRAMMAR, room_input
+from benchmarks.parser_cases import ROOM_ALPHABET, ROOM_GRAMMAR, room_input
 from stare.grammar.compiled import CompiledGrammar
 from stare.grammar.reader import parse_grammar
 from stare.parsing.collect import _marks_arrays, _marks_bits

@@ -39,15 +39,10 @@ def test_room_quick_structure(bench):
         assert 1 <= r["start_window"][0] <= r["start_window"][1] <= 201
         assert r["end_window"][1] == 201
     assert report["growth"] == []
-    refs = {ref["case"]: ref for ref in report["references"]}
-    assert set(refs) == set(names)
-    for ref in refs.values():
-        assert ref["cpp_us"] == 80.0 and ref["target"] == 3.0
-        assert ref["ratio"] == pytest.approx(ref["ours_us"] / ref["cpp_us"])
-        assert ref["median_step_ratio"] == pytest.approx(ref["ours_median_step_us"] / 80.0)
-        assert isinstance(ref["ok"], bool)
+    assert "references" not in report  # no C++ figures from another day to compare with
     table = out.getvalue()
-    assert "µs/step" in table and "peak MB" in table and "C++" in table
+    assert "µs/step" in table and "peak MB" in table
+    assert "python -m benchmarks.cpp_reference" in table  # where the same-run ratio is
     assert all(name in table for name in names)
     assert "room/prune" in progress.getvalue()
 
@@ -59,13 +54,15 @@ def test_case_filter(bench):
         bench.run(quick=True, cases=["nope"], out=io.StringIO(), progress=io.StringIO())
 
 
-def test_delivery_input(bench):
-    symbols = bench.script_symbols(bench.DELIVERY_SCRIPT, 1000)
+def test_delivery_input():
+    from benchmarks import parser_cases as cases
+
+    symbols = cases.script_symbols(cases.DELIVERY_SCRIPT, 1000)
     assert len(symbols) == 1000
     assert symbols[0] == "wander" and symbols[-1] == "getin"
     assert symbols.count("unload") == 250  # 3 / 12 of the input
-    lik = bench.delivery_input(1000)
-    assert lik.shape == (1000, len(bench.VIRAT_ALPHABET))
+    lik = cases.delivery_input(1000)
+    assert lik.shape == (1000, len(cases.VIRAT_ALPHABET))
     assert lik.min() >= 0.01 and lik.max() <= 1.0
 
 
@@ -122,13 +119,13 @@ def test_long_case_plumbing(bench):
 def test_beam_case_plumbing(bench):
     """The beam table: each setting against the reference on a short input (tiny settings)."""
     from benchmarks import beam_error
-    from benchmarks.bench_parser import VIRAT_ALPHABET, _virat, delivery_input
+    from benchmarks.parser_cases import VIRAT_ALPHABET, delivery_input, virat_grammar
 
     settings = [("ref", 0.0, None), ("wide", 1e-12, None), ("one", 1e-3, 1),
                 ("group", 1e-12, None, 0.5)]
-    rows = beam_error.measure("beam-1k", {"delivery": _virat("delivery"), "other": _virat("other")},
-                              VIRAT_ALPHABET, delivery_input(16), 60.0, lambda _: None,
-                              settings=settings)
+    grammars = {"delivery": virat_grammar("delivery"), "other": virat_grammar("other")}
+    rows = beam_error.measure("beam-1k", grammars, VIRAT_ALPHABET, delivery_input(16), 60.0,
+                              lambda _: None, settings=settings)
     assert [r["setting"] for r in rows] == ["ref", "wide", "one", "group"]
     assert rows[3]["peak_states"] <= rows[1]["peak_states"]
     assert rows[0]["max_posterior_error"] == 0 and rows[0]["same_best"]
