@@ -155,3 +155,40 @@ def test_a_pruned_rules_demonstration_counts_for_the_rule_that_takes_it_over():
     assert best.grammar.key() == {("S", ("a", "b")), ("S", ("b", "a"))}
     assert best.grammar.count("S", ("a", "b")) == pytest.approx(10 + math.sqrt(0.9))
     assert best.grammar.count("S", ("b", "a")) == pytest.approx(5.0)
+
+
+def test_scaled_data_term_by_hand():
+    # the description-length test's grammar: P(abc) = 3/4, P(aabcc) = 1/4 * 3/4, each
+    # -log P divided by the demonstration's length (3 and 5 symbols)
+    g = CountedGrammar.of([("S", ("a", "S", "c"), 1.0), ("S", ("a", "b", "c"), 3.0)])
+    demos = [from_symbols("abc", ABC), from_symbols("aabcc", ABC)]
+    want = -math.log(0.75) / 3 - math.log(0.25 * 0.75) / 5
+    assert data_length(g.to_grammar(), demos, scaled=True) == pytest.approx(want)
+    assert description_length(g, demos, scaled=True)[1] == pytest.approx(want)
+    # the search scores the same: the naive grammar S -> abc | aabcc, 1/2 each
+    naive = induce(demos, Settings(scaled=True, max_rounds=0)).naive
+    assert naive.data == pytest.approx(math.log(2) / 3 + math.log(2) / 5)
+
+
+def test_scaled_data_term_prefers_the_general_hanoi_grammar():
+    """On clean 2- and 3-disk demonstrations (three each) the whole-sequence score
+    prefers memorising the two sequences; the scaled one the grammar of any sequence of
+    moves, which derives the 4-disk solution (docs/induction.md, the scaled data term).
+    Counts are the Viterbi uses, as the search re-estimates them."""
+    lmd = ("l", "d", "a", "b", "c")
+    two = "ladlbdlcd"
+    three = two * 2 + "lad"
+    demos = [from_symbols(two, lmd)] * 3 + [from_symbols(three, lmd)] * 3
+    general = CountedGrammar.of([("S", ("S", "S", "S"), 12.0), ("S", tuple("lad"), 12.0),
+                                 ("S", tuple("lbd"), 9.0), ("S", tuple("lcd"), 9.0)])
+    memorise = CountedGrammar.of([("S", ("X1",), 3.0), ("S", ("X1", "X1", "l", "a", "d"), 3.0),
+                                  ("X1", tuple(two), 9.0)])
+    p = {"sss": 12 / 42, "lad": 12 / 42, "lbd": 9 / 42, "lcd": 9 / 42}
+    log_two = math.log(p["sss"] * p["lad"] * p["lbd"] * p["lcd"])
+    log_three = math.log(p["sss"] ** 3 * p["lad"] ** 3 * p["lbd"] ** 2 * p["lcd"] ** 2)
+    for scaled, (n2, n3) in ((False, (1, 1)), (True, (9, 21))):
+        gm, gd = description_length(general, demos, scaled=scaled)
+        mm, md = description_length(memorise, demos, scaled=scaled)
+        assert gd == pytest.approx(-3 * (log_two / n2 + log_three / n3))
+        assert md == pytest.approx(3 * math.log(2) * (1 / n2 + 1 / n3))
+        assert (gm + gd < mm + md) is scaled

@@ -116,12 +116,19 @@ def tree_log_probability(tree: ParseTree, demo: Demonstration,
 
 
 def data_length(grammar: Grammar, demos: Sequence[Demonstration],
-                weights: Sequence[float] | None = None, likelihood: str = "viterbi") -> float:
+                weights: Sequence[float] | None = None, likelihood: str = "viterbi",
+                scaled: bool = False) -> float:
     """-log P(D|M): the Viterbi parse (or ``"inside"``: all derivations) of each
-    demonstration, times its multiplicity. inf when one cannot be parsed."""
+    demonstration, times its multiplicity. inf when one cannot be parsed.
+
+    ``scaled``: each demonstration's -log P divided by its length T, i.e. -log of the
+    uncertain-input parser's scaled probability P^(1/T) (section 4.2.2's 1/l scaling;
+    `scaled_weights`)."""
     if likelihood not in LIKELIHOODS:
         raise ValueError(f"likelihood must be one of {', '.join(LIKELIHOODS)}, got {likelihood!r}")
     weights = [1.0] * len(demos) if weights is None else weights
+    if scaled:
+        weights = scaled_weights(demos, weights)
     total = 0.0
     for demo, w in zip(demos, weights, strict=True):
         if likelihood == "viterbi":
@@ -137,9 +144,21 @@ def data_length(grammar: Grammar, demos: Sequence[Demonstration],
     return total
 
 
+def scaled_weights(demos: Sequence[Demonstration], weights: Sequence[float]) -> list[float]:
+    """Multiplicities divided by the demonstrations' lengths: with them the data term is
+    the sum over demonstrations of -(1/T) log P(demonstration | M), the per-symbol
+    (geometric-mean) probability that Ivanov & Bobick's parser reports as the scaled
+    probability. Why (docs/induction.md, "the scaled data term"): the thesis scales
+    likelihoods by 1/l (section 4.2.2) and observes that -log P(M) changes much more
+    than -log P(D|M) during its search (section 5.2.2), which a sum of whole-sequence
+    log probabilities contradicts on the Hanoi demonstrations."""
+    return [w / len(d) for d, w in zip(demos, weights, strict=True)]
+
+
 def description_length(grammar: CountedGrammar, demos: Sequence[Demonstration],
-                       mean: float = 3.0, likelihood: str = "viterbi") -> tuple[float, float]:
+                       mean: float = 3.0, likelihood: str = "viterbi",
+                       scaled: bool = False) -> tuple[float, float]:
     """(-log P(M), -log P(D|M)) of a grammar on demonstrations."""
     n_terminals = len(demos[0].alphabet)
     return (model_length(grammar, n_terminals, mean),
-            data_length(grammar.to_grammar(), demos, likelihood=likelihood))
+            data_length(grammar.to_grammar(), demos, likelihood=likelihood, scaled=scaled))

@@ -23,6 +23,7 @@ from stare.induction.score import (
     model_length,
     parse_trees,
     recount,
+    scaled_weights,
     tree_log_probability,
 )
 from stare.parsing.viterbi.search import ParseTree
@@ -34,7 +35,9 @@ class Settings:
     Omohundro's merging on the reported symbols). ``reported``: the likelihood reads
     `Demonstration.reported` rows (each step's top symbol and its confidence) instead of
     the detector's rows. ``removals``: also propose removing each of that many least
-    probable rules (the demonstrations they covered are then reinterpreted)."""
+    probable rules (the demonstrations they covered are then reinterpreted). ``scaled``:
+    the data term sums -(1/T) log P(demonstration | M), the parser's scaled probability
+    (`score.scaled_weights`), instead of -log P."""
 
     beam: int = 3
     depth: int = 3
@@ -50,6 +53,7 @@ class Settings:
     likelihood: str = "viterbi"
     reported: bool = False
     removals: int = 0
+    scaled: bool = False
 
     def __post_init__(self):
         if self.beam < 1 or self.depth < 1 or self.max_rounds < 0:
@@ -125,13 +129,16 @@ class _Evaluator:
         elif not settings.soft:
             demos = [d.hard() for d in demos]
         self.demos, self.weights = _groups(demos)
+        # The data term's weights; the counts keep the plain multiplicities.
+        self.data_weights = (scaled_weights(self.demos, self.weights) if settings.scaled
+                             else self.weights)
         self.n_terminals = len(self.demos[0].alphabet)
         self.evaluated = 0
 
     def data(self, grammar: CountedGrammar, trees: Sequence[ParseTree]) -> float:
         probs = grammar.probabilities()
         total = 0.0
-        for tree, demo, w in zip(trees, self.demos, self.weights, strict=True):
+        for tree, demo, w in zip(trees, self.demos, self.data_weights, strict=True):
             total -= w * tree_log_probability(tree, demo, probs)
         return total
 
@@ -161,7 +168,7 @@ class _Evaluator:
         if s.likelihood == "viterbi":
             data = self.data(grammar, trees)
         else:
-            data = data_length(grammar.to_grammar(), self.demos, self.weights, s.likelihood)
+            data = data_length(grammar.to_grammar(), self.demos, self.data_weights, s.likelihood)
         return Scored(grammar, s.prior_weight * model_length(grammar, self.n_terminals,
                                                               s.mean_length),
                       data, list(trees), how)
@@ -234,5 +241,5 @@ def induce(demos: Sequence[Demonstration], settings: Settings = Settings(),
         history.append(best.total)
         if progress is not None:
             progress(rounds, best)
-    data = data_length(best.grammar.to_grammar(), ev.demos, ev.weights, settings.likelihood)
+    data = data_length(best.grammar.to_grammar(), ev.demos, ev.data_weights, settings.likelihood)
     return Result(best, root, data, rounds, ev.evaluated, history)
