@@ -61,6 +61,10 @@ def test_balls_corruption_and_a_tiny_run():
 
 def test_hanoi_and_pruning_tables():
     rows = hanoi.run(count=1, repeats=1)
+    # the searches are deterministic: learning them in two processes changes nothing
+    base = {"base": hanoi.METHODS["base"]}
+    assert (hanoi.run(count=1, repeats=1, methods=base, jobs=2)
+            == hanoi.run(count=1, repeats=1, methods=base))
     assert [r.scenario for r in rows] == [s for s in ("LL", "LH", "HL", "HH") for _ in range(3)]
     assert all(0 <= r.successes <= r.tests == 1 for r in rows)
     assert all(r.derives in (0, 1) for r in rows if r.method != "pure imitation")
@@ -72,7 +76,8 @@ def test_hanoi_and_pruning_tables():
     # the Hanoi learner (top symbols) on all four demonstrations of this seed (2 and 3
     # disks per level, two with an error): its grammar describes them and cannot derive
     # the 4-disk sequence, so every test fails (docs/induction.md, the pruning study)
-    (row,) = pruning.run(taus=(0.05,), count=1, repeats=1, settings=hanoi.PROPOSED, seed=1)
+    (row,) = pruning.run(taus=(0.05,), count=1, repeats=1, settings=hanoi.PREVIOUS["proposed"],
+                          seed=1)
     assert (row.successes, row.derives) == (0, 0)
 
 

@@ -4,8 +4,8 @@ printed and plotted (one module for the four: they share their settings).
 ::
 
     stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
-    stare experiment hanoi   [--participants 5] [--seeds 1] [--prior-weight 2] [--reported]
-                             [--removals K]
+    stare experiment hanoi   [--participants 5] [--seeds 1] [--jobs 1] [--previous]
+                             [--prior-weight W] [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
                              [--prior-weight 2] [--top-symbols]
     stare experiment speed   [--repeats 3]
@@ -63,11 +63,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--taus", type=_floats, default=[0.0, 0.01, 0.05, 0.1, 0.15, 0.2],
                         help="pruning: thresholds (default 0,0.01,0.05,0.1,0.15,0.2)")
     parser.add_argument("--prior-weight", type=positive_float, metavar="W",
-                        help="hanoi, pruning: the weight of -log P(M) (default 2, "
-                             "stare.induction.experiments.hanoi.PRIOR_WEIGHT)")
-    parser.add_argument("--reported", action="store_true",
-                        help="hanoi: the proposed method's likelihood reads each step's top "
-                             "symbol and its confidence (Settings.reported)")
+                        help="hanoi, pruning: the weight of -log P(M) (default: the "
+                             "methods' own, 1 for hanoi, 2 for pruning)")
+    parser.add_argument("--previous", action="store_true",
+                        help="hanoi: the settings before 2026-12-24 (hanoi.PREVIOUS: model "
+                             "weighted 2, whole-sequence data term, one-hot top symbols)")
     parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
                         help="hanoi: the proposed method also tries removing its K least "
                              "probable rules (Settings.removals; default 0)")
@@ -77,6 +77,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=positive_int, default=1,
                         help="hanoi: run seeds --seed .. --seed + N - 1 and add their "
                              "successes up (default 1)")
+    parser.add_argument("--jobs", type=positive_int, default=1,
+                        help="hanoi: processes learning the grammars at once (default 1; "
+                             "the table does not depend on it)")
     parser.add_argument("--repeats", type=positive_int, default=3,
                         help="speed: trials timed per method (default 3)")
 
@@ -129,12 +132,13 @@ def _hanoi(args) -> tuple[list[str], Path]:
 
     from stare.induction.experiments import hanoi
 
-    weight = args.prior_weight or hanoi.PRIOR_WEIGHT
-    methods = {k: replace(v, prior_weight=weight) for k, v in hanoi.METHODS.items()}
-    methods["proposed"] = replace(methods["proposed"], reported=args.reported,
-                                  removals=args.removals)
+    chosen = hanoi.PREVIOUS if args.previous else hanoi.METHODS
+    weight = args.prior_weight or chosen["proposed"].prior_weight
+    methods = {k: replace(v, prior_weight=weight) for k, v in chosen.items()}
+    methods["proposed"] = replace(methods["proposed"], removals=args.removals)
     seeds = range(args.seed, args.seed + args.seeds)
-    tables = [hanoi.run(args.participants, seed=s, methods=methods) for s in seeds]
+    tables = [hanoi.run(args.participants, seed=s, methods=methods, jobs=args.jobs)
+              for s in seeds]
     if len(tables) > 1:
         for s, table in zip(seeds, tables, strict=True):
             print(f"seed {s}: " + ", ".join(f"{r.scenario} {r.method} {r.successes}"
@@ -148,8 +152,9 @@ def hanoi_report(rows, args, weight: float) -> tuple[list[str], Path]:
 
     scale = 75 / rows[0].tests
     lines = [f"simulated Towers of Hanoi: {args.participants} participants, seeds "
-             f"{args.seed}..{args.seed + args.seeds - 1}, prior weight {weight:g}, proposed: "
-             f"reported {args.reported}, removals {args.removals}; successes of "
+             f"{args.seed}..{args.seed + args.seeds - 1}, "
+             f"{'previous settings, ' if args.previous else ''}prior weight {weight:g}, "
+             f"removals {args.removals}; successes of "
              f"{rows[0].tests} (thesis: of 75); derive: grammars (of "
              f"{args.participants * args.seeds}) that derive the 4-disk sequence at all",
              f"{'scenario':>8s} {'method':>14s} {'success':>8s} {'thesis':>7s} "
@@ -188,8 +193,8 @@ def _pruning(args) -> tuple[list[str], Path]:
 
     from stare.induction.experiments import hanoi, pruning
 
-    weight = args.prior_weight or hanoi.PRIOR_WEIGHT
-    base = hanoi.PROPOSED if args.top_symbols else pruning.SETTINGS
+    base = hanoi.PREVIOUS["proposed"] if args.top_symbols else pruning.SETTINGS
+    weight = args.prior_weight or base.prior_weight
     rows = pruning.run(args.taus, args.participants, seed=args.seed,
                        settings=replace(base, prior_weight=weight))
     read = "the top symbols" if args.top_symbols else "soft input"

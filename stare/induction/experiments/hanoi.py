@@ -10,14 +10,17 @@ fifteen 4-disk test sequences of a level (three per participant) have exactly
 Fig. 4.11's error counts (`four_disk_tests`). Each participant's grammar (learnt by the
 proposed and the base method) parses every test sequence of a level (15 per grammar,
 75 per scenario); a test succeeds when the Viterbi-corrected sequence is exactly the
-intended one. Pure imitation succeeds when the detector's top symbols are. Both
-methods weigh the model by `PRIOR_WEIGHT`.
+intended one. Pure imitation succeeds when the detector's top symbols are. The
+methods' settings (`METHODS`) are the thesis's reading of section 4.2 worked out in
+docs/induction.md ("the description length re-derived").
 """
 
 from __future__ import annotations
 
+import multiprocessing
 import statistics
 from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -35,14 +38,31 @@ NOISE = {"L": 0.025, "H": 0.05}
 TEST_ERRORS = {"L": (10, 17), "H": (12, 33)}
 #: Fig. 4.10: successes of 75 per scenario (proposed, base, pure imitation) and the
 #: average MDL of the proposed and base grammars.
-#: Both methods weigh the model twice (Stolcke & Omohundro's global prior weight): with
-#: weight 1 the searches mostly settle on grammars close to the six demonstrations, which
-#: cannot derive a 4-disk sequence (docs/induction.md has both tables). As in the thesis
-#: the learner reads the detector's top symbols (``soft=False``); the proposed method
-#: weights them by their confidences, and the test sequences are parsed on soft input.
-PRIOR_WEIGHT = 2.0
-PROPOSED = Settings(prior_weight=PRIOR_WEIGHT, soft=False)
-METHODS = {"proposed": PROPOSED, "base": replace(BASE, prior_weight=PRIOR_WEIGHT)}
+#: Both methods score a grammar as the thesis does (docs/induction.md, "the description
+#: length re-derived"): the model term unweighted (``PRIOR_WEIGHT``, as the text: no
+#: weight), the data term as the parser's scaled probability, -(1/T) log P per
+#: demonstration (``scaled``: section 4.2.2's 1/l scaling, and section 5.2.2's
+#: observation that -log P(M) changes far more than -log P(D|M) in its search). The
+#: learner is fed each step's top symbol (section 4.4.1); the proposed method weights
+#: the counts by the confidences and its likelihood reads the top symbol with its
+#: confidence (``reported``: the uncertain-input parser of section 4.2.3, "unlike"
+#: Stolcke & Omohundro's), the base method reads the top symbols as certain. Both
+#: consider every substring seen at least twice (4.2.1: counts "for all possible
+#: sub-patterns"), of up to ``MAX_LENGTH`` symbols (the thesis limits the length without
+#: saying to what; 5 is the longest learnt right-hand side of its Fig. 4.13(a), and the
+#: limit of the thesis author's public learner). The test sequences are parsed on their
+#: soft rows.
+PRIOR_WEIGHT = 1.0
+MAX_LENGTH = 5
+_SEARCH = {"prior_weight": PRIOR_WEIGHT, "scaled": True, "max_length": MAX_LENGTH,
+           "substitutes": 1000}
+PROPOSED = Settings(soft=False, reported=True, **_SEARCH)
+METHODS = {"proposed": PROPOSED, "base": replace(BASE, **_SEARCH)}
+#: The settings of the rounds before 2026-12-24 (model term weighted 2, whole-sequence
+#: data term, one-hot top symbols, the 8 best substrings of up to 4 symbols), kept so
+#: that their tables can be printed again (`stare experiment hanoi --previous`).
+PREVIOUS = {"proposed": Settings(prior_weight=2.0, soft=False),
+            "base": replace(BASE, prior_weight=2.0)}
 THESIS = {"LL": (55, 43, 25, 284.63, 390.28), "LH": (37, 31, 15, 286.92, 393.26),
           "HL": (49, 11, 25, 306.25, 469.32), "HH": (30, 9, 15, 306.66, 469.46)}
 
@@ -153,12 +173,26 @@ def combined(tables: Sequence[list[Row]]) -> list[Row]:
     return out
 
 
+def _learn(task: tuple[list[Demonstration], Settings]):
+    return induce(*task)
+
+
 def run(count: int = 5, repeats: int = 3, seed: int = 0,
-        methods: dict[str, Settings] = METHODS) -> list[Row]:
-    """Fig. 4.10's table: successes and average MDL per scenario and method."""
+        methods: dict[str, Settings] = METHODS, jobs: int = 1) -> list[Row]:
+    """Fig. 4.10's table: successes and average MDL per scenario and method.
+
+    ``jobs``: processes learning the grammars at once (each search is deterministic, so
+    the table does not depend on it)."""
     people = participants(count, repeats, seed)
-    learnt = {(level, name): [induce(p.training[level], s) for p in people]
-              for level in NOISE for name, s in methods.items()}
+    keys = [(level, name) for level in NOISE for name in methods]
+    tasks = [(p.training[level], methods[name]) for level, name in keys for p in people]
+    if jobs > 1:
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork")) as pool:
+            results = list(pool.map(_learn, tasks))
+    else:
+        results = [_learn(t) for t in tasks]
+    learnt = {key: results[k * len(people):(k + 1) * len(people)]
+              for k, key in enumerate(keys)}
     clean = from_symbols(task(4), ALPHABET)
     derive = {key: sum(viterbi_parse(r.best.grammar.to_grammar(), ALPHABET, clean.rows).tree
                        is not None for r in results) for key, results in learnt.items()}

@@ -22,7 +22,9 @@ from stare.induction.experiments import hanoi
 from stare.induction.search import Settings, induce
 from stare.parsing.viterbi.search import viterbi_parse
 
-SETTINGS = Settings(prior_weight=hanoi.PRIOR_WEIGHT)
+#: Soft rows, model term weighted 2: the settings docs/induction.md's pruning table was
+#: measured with (not re-run with the Hanoi experiment's settings of 2026-12-24).
+SETTINGS = Settings(prior_weight=2.0)
 
 
 @dataclass(frozen=True)
