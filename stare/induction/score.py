@@ -6,7 +6,8 @@ uniformly from the nonterminals and the alphabet (Stolcke & Omohundro's encoding
 parameter prior is, per nonterminal with n rules, a symmetric Dirichlet density with
 alpha_i = 1/n (so the alphas sum to 1) at the rule probabilities. P(D|M) is the product
 over demonstrations of the soft-input Viterbi parse's probability (or, optionally, the
-full likelihood summed over all derivations). All in nats.
+full likelihood summed over all derivations, or each demonstration's probability scaled
+to P^(1/T), `scaled_weights`). All in nats.
 """
 
 from __future__ import annotations
