@@ -58,7 +58,7 @@ def test_standardise_and_purity():
 
 
 def test_unknown_descriptor_is_named():
-    from stare.cli.discover_clips import clip_segments
+    from stare.cli.discover.clips import clip_segments
 
     with pytest.raises(ValueError, match="unknown descriptor 'hog'.*crops, motion"):
         clip_segments("no-such-dir", descriptor="hog")

@@ -117,7 +117,7 @@ def test_merged_segments_keep_the_commonest_truth():
 
 
 def test_select_scores_a_clean_split_with_rand_index_one():
-    from stare.cli.discover_select import scores
+    from stare.cli.discover.select import scores
 
     names = STATISTIC_NAMES
     rows = np.zeros((6, len(names)))

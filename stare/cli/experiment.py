@@ -21,8 +21,8 @@ import importlib
 #: NAME -> the module that runs ``stare experiment NAME``.
 EXPERIMENTS: dict[str, str] = {
     "colour-windows": "stare.cli.colour_windows",
-    **dict.fromkeys(("discover-hanoi", "discover-parking"), "stare.cli.discover_experiments"),
-    "discover-select": "stare.cli.discover_select",
+    **dict.fromkeys(("discover-hanoi", "discover-parking"), "stare.cli.discover.experiments"),
+    "discover-select": "stare.cli.discover.select",
     **{name: "stare.cli.induction_experiments"
        for name in ("balls", "hanoi", "pruning", "speed")},
     "virat-grammars": "stare.cli.virat_grammars",

@@ -46,7 +46,7 @@ _STEP_MAX = 2.0
 #: away they say only where someone walks, and their spread split the walkers into
 #: many clusters before the actions at the cars were told apart.
 NEAR = 0.3
-#: The values the ``motion`` segments keep (`stare.cli.discover_clips`): with all 16,
+#: The values the ``motion`` segments keep (`stare.cli.discover.clips`): with all 16,
 #: Ward's clusters on the generated parking lot were no purer than the crop descriptors'.
 KEPT = ("rel_x", "rel_y", "vehicle_dist", "speed", "log_aspect", "hog_change")
 

@@ -8,7 +8,7 @@
                    [--beam 3] [--depth 3] [--max-rounds 200] [--prior-weight 1]
 
 SEGMENTS holds one vector per segment with a demonstration id (`stare.discovery.segments`
-describes both formats), or with ``--clips`` computed from video (`stare.cli.discover_clips`:
+describes both formats), or with ``--clips`` computed from video (`stare.cli.discover.clips`:
 one segment per step of each annotated person: ``--descriptor motion`` (default), its
 box's motion relative to the nearest vehicle and its crops' change
 (`stare.discovery.motion`), ``crops``, the mean of its crops' descriptors, or
@@ -52,7 +52,7 @@ def add_learner_arguments(parser: argparse.ArgumentParser, max_symbols: int = 8)
 
 
 def add_descriptor_argument(parser: argparse.ArgumentParser) -> None:
-    from stare.cli.discover_clips import DEFAULT_GROUPS, DESCRIPTORS
+    from stare.cli.discover.clips import DEFAULT_GROUPS, DESCRIPTORS
 
     # motion by default: its Ward cuts are purer and its parses more accurate on the
     # generated parking lot than the crops' (docs/discovery.md has the runs)
@@ -115,7 +115,7 @@ def fail(message: object) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Discover action symbols from unlabelled segments; write them and their grammar."""
-    from stare.cli.discover_report import print_table, write_outputs
+    from stare.cli.discover.report import print_table, write_outputs
     from stare.discovery.evaluate import prototypes, score
     from stare.discovery.segments import read_segments
     from stare.discovery.select import discover
@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
         if args.clips is None:
             seg = read_segments(args.segments)
         else:
-            from stare.cli.discover_clips import clip_segments
+            from stare.cli.discover.clips import clip_segments
             from stare.discovery.segments import write_npz
 
             seg = clip_segments(args.clips, args.step_frames, args.descriptor, args.groups)

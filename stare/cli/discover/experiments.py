@@ -11,7 +11,7 @@ project's generated parking-lot clips.
 
 ``discover-parking`` renders one clip with `stare synth` (or reads ``--clips DIR``), takes
 one segment per step of each annotated person (``--descriptor``: the box's motion, default,
-or the crop descriptors; `stare.cli.discover_clips`), prints the purity of each Ward
+or the crop descriptors; `stare.cli.discover.clips`), prints the purity of each Ward
 cut (the fraction of steps whose cluster's commonest action is their own), discovers psi_1..psi_K
 and prints Fig. 5.5's table with the success rate and per-step accuracy of parsing each
 person's steps; the clips' annotated actions are the truth (their number the true kappa,
@@ -91,9 +91,9 @@ def run(args: argparse.Namespace) -> int:
 def run_parking(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from stare.cli.discover_clips import clip_segments
-    from stare.cli.discover_report import print_table, scatter
-    from stare.cli.main import main
+    from stare.cli import synth
+    from stare.cli.discover.clips import clip_segments
+    from stare.cli.discover.report import print_table, scatter
     from stare.discovery.evaluate import prototypes, score
     from stare.discovery.select import discover
 
@@ -101,8 +101,12 @@ def run_parking(args: argparse.Namespace) -> int:
     clips = args.clips
     if clips is None:
         clips = str(Path(args.out) / "discover-parking-clips")
-        status = main(["synth", "--out", clips, "--clips", "1", "--seconds", str(args.seconds),
-                       "--size", "640x360", "--seed", str(args.seed), "--no-progress"])
+        # `stare synth` itself, not through stare.cli.main, which imports this package
+        synth_parser = argparse.ArgumentParser(prog="stare synth")
+        synth.add_arguments(synth_parser)
+        status = synth.run(synth_parser.parse_args([
+            "--out", clips, "--clips", "1", "--seconds", str(args.seconds),
+            "--size", "640x360", "--seed", str(args.seed), "--no-progress"]))
         if status:
             return status
     started = time.perf_counter()
@@ -148,7 +152,7 @@ def run_parking(args: argparse.Namespace) -> int:
 def run_hanoi(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from stare.cli.discover_report import markdown, print_table, scatter
+    from stare.cli.discover.report import markdown, print_table, scatter
 
     true_kappa, top = 5, 2
     if args.max_symbols < true_kappa:

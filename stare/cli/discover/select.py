@@ -100,7 +100,7 @@ def scores(vectors: list[np.ndarray], truth: list[tuple[str, ...]], columns: tup
 
 def run(args: argparse.Namespace) -> int:
     """Choose the segment settings on development clips (prints the ranking)."""
-    from stare.cli.discover_clips import clip_segments
+    from stare.cli.discover.clips import clip_segments
     from stare.discovery.statistics import GROUPS
 
     try:
