@@ -13,7 +13,7 @@ in the ``fg all`` comparison case, on every frame; ``fg px``: the share of the p
 width it runs at, 0.5 shipped), split into the blob maps (MOG2), the
 network's forward pass (``forward``: the engine, OpenVINO or, in the ``opencv``
 comparison cases, ``cv2.dnn``; in the ``int8`` case OpenVINO running the network
-quantised to INT8 by `stare.vision.tracking.ssd_int8`, calibrated here on 40 frames of
+quantised to INT8 by `stare.vision.tracking.ssd.int8`, calibrated here on 40 frames of
 TUD-Campus: another camera than the one measured), the rest of the detector (``tiles``: cutting and
 squeezing the tiles to 300 x 300, decoding the boxes, NMS) and the rest (the
 foreground vetting of the detections, association, filters). ``det/s``: network runs per
@@ -82,11 +82,12 @@ def _resized_video(size: tuple[int, int], fps: int, out: Path, frames: int | Non
 
 
 def _int8_model(out: Path) -> Path:
-    """The network quantised on 40 frames of TUD-Campus (`ssd_int8`), saved to ``out``."""
+    """The network quantised on 40 frames of TUD-Campus (`stare.vision.tracking.ssd.int8`),
+    saved to ``out``."""
     import cv2
     import openvino as ov
 
-    from stare.vision.tracking.ssd_int8 import calibration_tiles, quantize
+    from stare.vision.tracking.ssd.int8 import calibration_tiles, quantize
 
     cap = cv2.VideoCapture(str(CALIBRATION / "TUD-Campus.mp4"))
     frames = []

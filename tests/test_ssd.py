@@ -1,5 +1,5 @@
 """The SSDLite pedestrian detector: the TF graph cut at the wire level
-(stare.vision.tracking.tfgraph), its anchors and tiles, its settings, and the network on a
+(stare.vision.tracking.ssd.tfgraph), its anchors and tiles, its settings, and the network on a
 real frame (stare.vision.tracking.ssd)."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from stare.vision.tracking.ssd import SsdConfig, tile_grid
-from stare.vision.tracking.ssd_model import FEATURE_MAPS, anchors
-from stare.vision.tracking.tfgraph import _field, read_graph, subgraph
+from stare.vision.tracking.ssd.model import FEATURE_MAPS, anchors
+from stare.vision.tracking.ssd.tfgraph import _field, read_graph, subgraph
 
 FRAME = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mot15" \
     / "TUD-Stadtmitte" / "TUD-Stadtmitte.mp4"
@@ -77,7 +77,7 @@ def test_bad_settings_are_named(bad, match):
 
 
 def test_a_bad_graph_file_is_named(tmp_path):
-    from stare.vision.tracking.ssd_model import SsdNetwork
+    from stare.vision.tracking.ssd.model import SsdNetwork
 
     bad = tmp_path / "graph.pb"
     bad.write_bytes(b"\x0a\x03abc")
@@ -124,5 +124,5 @@ def test_the_two_engines_give_the_same_boxes():
     assert len(ours) >= 3 and ours.shape == theirs.shape
     assert np.abs(ours - theirs).max() < 1e-3
     with pytest.raises(ValueError, match="unknown SSD backend"):
-        from stare.vision.tracking.ssd_model import SsdNetwork
+        from stare.vision.tracking.ssd.model import SsdNetwork
         SsdNetwork(backend="tpu")

@@ -1,4 +1,4 @@
-"""The SSDLite network in INT8 (stare.vision.tracking.ssd_int8, ``SsdConfig.model``,
+"""The SSDLite network in INT8 (stare.vision.tracking.ssd.int8, ``SsdConfig.model``,
 ``stare quantize-detector``): quantised on a few real frames it still finds the people
 the float network finds; saved models that are not this network are refused by name."""
 
@@ -41,7 +41,7 @@ def test_quantised_on_a_few_frames_it_finds_the_float_networks_people(tmp_path):
 
     from stare.vision.tracking.assignment import iou_matrix
     from stare.vision.tracking.ssd import SsdPeople
-    from stare.vision.tracking.ssd_int8 import calibration_tiles, quantize
+    from stare.vision.tracking.ssd.int8 import calibration_tiles, quantize
 
     frames = _frames(2, 60)  # frames 0 and 60: calibration
     tiles = calibration_tiles(frames)
@@ -93,7 +93,7 @@ def test_the_command_refuses_bad_input_with_one_line(tmp_path, capsys):
 def test_nncf_sends_no_usage_statistics():
     """Outside pytest (where NNCF turns them off itself) its import would start Google
     Analytics telemetry; the library's import turns it off first."""
-    code = ("from stare.vision.tracking.ssd_int8 import import_nncf; import_nncf(); "
+    code = ("from stare.vision.tracking.ssd.int8 import import_nncf; import_nncf(); "
             "from nncf.telemetry import wrapper; "
             "print(isinstance(wrapper.telemetry, wrapper.NNCFTelemetry))")
     env = {k: v for k, v in os.environ.items() if k not in ("NNCF_CI", "NNCF_DEV")}

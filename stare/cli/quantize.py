@@ -9,7 +9,7 @@ Reads up to ``--frames`` frames spread evenly over the videos (a file, a MOTChal
 sequence directory, or a VIRAT clip prefix, as ``stare track-eval`` takes them),
 shrinks them to the preview the tracker will see (``--preview-scale``, as the ingest's)
 and cuts them into the network's tiles (``--tiles``, as `SsdConfig.tiles`), quantises
-the wheel's network on them (`stare.vision.tracking.ssd_int8`) and writes the OpenVINO
+the wheel's network on them (`stare.vision.tracking.ssd.int8`) and writes the OpenVINO
 model (``FILE.xml`` and ``FILE.bin``). Run it with ``SsdConfig(model=FILE.xml)``: ``stare
 track-eval --detector ssd --ssd-model FILE.xml``, the tracker service's ``--ssd-model``.
 Needs NNCF (installed with stare). Bad input: one ``stare quantize-detector: error: ...``
@@ -106,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         import openvino as ov
 
-        from stare.vision.tracking.ssd_int8 import calibration_tiles, quantize
+        from stare.vision.tracking.ssd.int8 import calibration_tiles, quantize
 
         tiles = _tiles(args.tiles)
         started = time.perf_counter()

@@ -1,4 +1,4 @@
-"""The engines that run the SSDLite network's cut graph (`ssd_model.SsdNetwork`).
+"""The engines that run the SSDLite network's cut graph (`model.SsdNetwork`).
 
 Both take the frozen graph's bytes between the preprocessor and the postprocessor
 (`tfgraph.subgraph`) and give, for an NCHW float blob of 300 x 300 images, the twelve
@@ -14,7 +14,7 @@ graph's own layout:
 * ``opencv``: ``cv2.dnn`` (its own backend), the engine the network was first run with.
   Its threads are OpenCV's (``cv2.setNumThreads``), which ``threads`` does not change.
 
-`convert` gives the cut graph as an OpenVINO model (what `ssd_int8.quantize` starts
+`convert` gives the cut graph as an OpenVINO model (what `int8.quantize` starts
 from); `load_ir` reads a saved one (the quantised network: ``SsdConfig.model``) and
 checks that it is this network, by its inputs and outputs.
 """

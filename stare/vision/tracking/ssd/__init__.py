@@ -2,7 +2,7 @@
 
 `SsdPeople.find(frame, regions, scale, tracks)` splits the frame into ``tiles``
 (columns x rows, overlapping by ``overlap`` of a tile) and runs the network
-(`ssd_model.SsdNetwork`) on each tile that holds a foreground region or a track's
+(`model.SsdNetwork`) on each tile that holds a foreground region or a track's
 predicted box, all of them in one batch; the whole frame's tiles when ``regions`` is
 None. The network squeezes each tile to 300 x 300: a tile instead of the whole frame
 gives a small person more input pixels. Detections scoring at least ``min_score`` go
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from stare.vision.tracking.hog import _nms
-from stare.vision.tracking.ssd_engines import BACKENDS
-from stare.vision.tracking.ssd_model import SsdNetwork
+from stare.vision.tracking.ssd.engines import BACKENDS
+from stare.vision.tracking.ssd.model import SsdNetwork
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,7 @@ class SsdConfig:
     a parked car's shape the network takes for a person never moves. ``whole_frame``:
     run on every tile while the background model is still being learnt.
     ``graph``: the frozen graph (None: the one in the installed wheel). ``backend``: the
-    engine that runs it, ``openvino`` or ``opencv`` (`ssd_engines`: the same boxes,
+    engine that runs it, ``openvino`` or ``opencv`` (`engines`: the same boxes,
     OpenVINO at about half the CPU time); ``threads``: its CPU threads (0: its default;
     OpenCV's are ``cv2.setNumThreads``'s). ``model``: a saved OpenVINO model of the
     network to run instead (``.xml``: the INT8 one `stare quantize-detector` writes,

@@ -1,6 +1,6 @@
 """The SSDLite pedestrian network quantised to 8-bit integers, for a camera of one's own.
 
-`quantize(tiles)` converts the wheel's frozen graph (`ssd_engines.convert`, the same cut
+`quantize(tiles)` converts the wheel's frozen graph (`engines.convert`, the same cut
 as the float network) and quantises its weights and activations to INT8 with NNCF's
 post-training quantisation (``nncf.quantize``: the activations' ranges are taken from
 the network run on ``tiles``, then a fast bias correction); `calibration_tiles` cuts
@@ -24,8 +24,8 @@ import cv2
 import numpy as np
 
 from stare.vision.tracking.ssd import tile_grid
-from stare.vision.tracking.ssd_engines import convert
-from stare.vision.tracking.ssd_model import _OUTPUTS, INPUT_NODE, INPUT_SIZE, default_graph
+from stare.vision.tracking.ssd.engines import convert
+from stare.vision.tracking.ssd.model import _OUTPUTS, INPUT_NODE, INPUT_SIZE, default_graph
 
 
 def calibration_tiles(frames: Iterable[np.ndarray], tiles: tuple[int, int] = (2, 1),
@@ -40,7 +40,7 @@ def calibration_tiles(frames: Iterable[np.ndarray], tiles: tuple[int, int] = (2,
 
 
 def network_input(image: np.ndarray) -> np.ndarray:
-    """One BGR image as the network takes it (`ssd_model.SsdNetwork.detect`): squeezed to
+    """One BGR image as the network takes it (`model.SsdNetwork.detect`): squeezed to
     300 x 300, RGB, scaled to [-1, 1], NHWC with a batch of one."""
     blob = cv2.dnn.blobFromImage(image, 1 / 127.5, (INPUT_SIZE, INPUT_SIZE),
                                  (127.5, 127.5, 127.5), swapRB=True)
