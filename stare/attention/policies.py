@@ -64,8 +64,11 @@ fixed order, from ``new-track``, the policy's own tag (``max-mi``,
 Further policies register by name with `register_policy` and are left out of the
 default comparisons (`POLICIES`): ``mmia-thesis`` (`stare.attention.thesis`), MMIA on the
 thesis's own MI estimate, ``mmia-wait`` (`stare.attention.wait`), MMIA whose new tracks
-get only the budget the scored tracks leave, and ``hazard`` (`stare.attention.hazard`), MMIA
-plus a learnt probability that the track's discriminative action is on now.
+get only the budget the scored tracks leave, ``hazard`` (`stare.attention.hazard`), MMIA
+plus a learnt probability that the track's discriminative action is on now, ``ahead``
+(`stare.attention.ahead`), MMIA that puts off a look whose discriminative action is still
+ahead, and ``hazard-revisit`` (`stare.attention.hazard_revisit`), hazard plus revisit's age
+term.
 `KNOWN_POLICIES` lists every name.
 
 Use `make_policy(name, seed=...)` to get a policy object whose
