@@ -48,6 +48,7 @@ from stare.attention.policies import POLICIES
 from stare.evaluation.annotations import CONFIDENT, clip_summary
 from stare.evaluation.inputs import (
     EvaluationError,
+    check_beam,
     check_observation,
     check_run_arguments,
 )
@@ -136,11 +137,14 @@ def evaluate_via_zenoh(
     run_timeout: float = 300.0,
     python: str = sys.executable,
     observation: str = "soft",
+    group_prune: float = 0.0,
+    merge_origins: bool = False,
 ) -> dict:
     """`stare.evaluation.annotations.evaluate` through the service processes (see the module
     docstring);
     the same report. ``connect``: an existing router's endpoint instead of starting one.
     ``run_timeout``: seconds one (policy, seed, clip) run may take."""
+    beam = check_beam(group_prune, merge_origins)  # the parser service's settings of the name
     if priors:
         raise EvaluationError("priors are not supported over Zenoh (the parser service "
                               "has no priors setting)")
@@ -198,7 +202,7 @@ def evaluate_via_zenoh(
                             step_frames=step_frames, detector=settings_detector,
                             confusion=confusion, prune=prune, max_states=max_states,
                             confident=confident, run_timeout=run_timeout,
-                            observation=observation)
+                            observation=observation, beam=beam)
                         tracks += found
                         counts.update(c)
                         bar.update(1)
@@ -220,7 +224,7 @@ def evaluate_via_zenoh(
             min_mi=min_mi, prune=prune, phase_weight=0.0, observation=observation,
             max_states=max_states, priors=None, confusion=confusion,
             detector=settings_detector, grammars=names, confident=confident,
-            unscored=unscored),
+            unscored=unscored, **beam),
         "clips": clips_summary,
         "policies": report_policies,
     }

@@ -81,7 +81,7 @@ def _child_env() -> dict[str, str]:
 def _pipeline(camera: str, annotations: str, clip_index: int, grammars: str, policy: str,
               seed: int, *, budget: int, min_mi: float, step_frames: int, prune: float,
               max_states: int | None, confusion: str, detector: Mapping[str, float],
-              timeout: float, observation: str = "soft"):
+              timeout: float, observation: str = "soft", beam: Mapping | None = None):
     from stare.attention.policies import make_policy
     from stare.services.pipeline import Node, Pipeline
 
@@ -96,7 +96,8 @@ def _pipeline(camera: str, annotations: str, clip_index: int, grammars: str, pol
     parser = {"grammars": grammars, "shard": "0/1", "prune": float(prune),
               "max_states": max_states, "confusion": confusion, "observation": observation,
               "substitution_rate": float(detector["substitution_rate"]), "viterbi": False,
-              "step_timeout": timeout / 2, "information": make_policy(policy).information}
+              "step_timeout": timeout / 2, "information": make_policy(policy).information,
+              **(beam or {})}
     return Pipeline((Node("annotations", "annotations", source),
                      Node("attention", "attention", attention),
                      Node("simdetector", "simdetector", simdetector),
@@ -110,6 +111,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
                        confusion: str = "detector", prune: float = 1e-12,
                        max_states: int | None = None, confident: float = CONFIDENT,
                        run_timeout: float = 300.0, observation: str = "soft",
+                       beam: Mapping | None = None,
                        ) -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed through the service processes on ``camera``
     (clip ``clip_index`` of the directory ``annotations``); what
@@ -124,7 +126,7 @@ def run_clip_via_zenoh(session, endpoint: str, camera: str, clip: Clip, clip_ind
     pipeline = _pipeline(camera, annotations, clip_index, grammars, policy, seed,
                          budget=budget, min_mi=min_mi, step_frames=step_frames, prune=prune,
                          max_states=max_states, confusion=confusion, detector=settings,
-                         timeout=run_timeout, observation=observation)
+                         timeout=run_timeout, observation=observation, beam=beam)
     out = io.StringIO()
     collector = _Collector(session, camera)
     launcher = Launcher(pipeline, connect=endpoint, max_restarts=0, out=out,

@@ -184,6 +184,8 @@ def test_detector_confusion_columns_sum_to_one():
         ({"min_mi": -1.0}, "min_mi must be a number >= 0"),
         ({"detector": {"noise": 1}}, "unknown detector setting 'noise'"),
         ({"confusion": "magic"}, "confusion must be"),
+        ({"group_prune": 1.0}, r"group_prune must be a number in \[0, 1\)"),
+        ({"merge_origins": "yes"}, "merge_origins must be True or False"),
     ],
 )
 def test_evaluate_argument_errors(tiny, kwargs, message):
@@ -249,3 +251,30 @@ def test_cli_first_seed_adds_seeds_to_an_earlier_run(tiny, tmp_path, capsys):
     both = evaluate(tiny, GRAMMARS, policies=["random"], seeds=2, progress=False)
     got, expected = (r["policies"]["random"]["per_seed"] for r in (later, both))
     assert json.dumps(got[0], sort_keys=True) == json.dumps(expected[1], sort_keys=True)
+
+
+def test_cli_beam_options_reach_the_parsers(tiny, tmp_path, capsys):
+    """``--merge-origins`` is exact, so the report's numbers are the default's; a coarse
+    ``--group-prune`` changes the beliefs; either is in the settings only when given."""
+    def run(name, *flags):
+        out = tmp_path / name
+        assert main(["eval", "--annotations", str(tiny), "--grammars", str(GRAMMARS),
+                     "--policies", "mmia", "--seeds", "1", "--out", str(out),
+                     "--no-progress", *flags]) == 0
+        capsys.readouterr()
+        return json.loads((out / "report.json").read_text())
+
+    default, merged = run("default"), run("merged", "--merge-origins")
+    coarse = run("coarse", "--group-prune", "0.9")
+    assert "merge_origins" not in default["settings"]
+    assert "group_prune" not in default["settings"]
+    assert merged["settings"]["merge_origins"] is True
+    assert coarse["settings"]["group_prune"] == 0.9
+
+    def posteriors(report):
+        return [list(t["final_posterior"].values())
+                for t in report["policies"]["mmia"]["per_seed"][0]["tracks"]]
+
+    for a, b in zip(posteriors(default), posteriors(merged), strict=True):
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-12)
+    assert posteriors(coarse) != posteriors(default)

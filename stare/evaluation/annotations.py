@@ -56,6 +56,7 @@ from stare.attention.policies import POLICIES, Policy, make_policy
 from stare.evaluation.inputs import (
     DEFAULT_DETECTOR,
     EvaluationError,
+    check_beam,
     check_observation,
     check_run_arguments,
 )
@@ -95,8 +96,9 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar],
              priors: Mapping[str, float] | None = None, prune: float = 1e-12,
              max_states: int | None = None, confident: float = CONFIDENT,
              on_step=None, steps=None, phase_weight: float = 0.0,
-             observation: str = "soft",
-             score: str = "sentence") -> tuple[list[TrackResult], dict[str, int]]:
+             observation: str = "soft", score: str = "sentence",
+             group_prune: float = 0.0, merge_origins: bool = False,
+             ) -> tuple[list[TrackResult], dict[str, int]]:
     """One clip under one policy and seed, through the handlers; per-track results and the
     counts (``detector_calls``, ``track_steps``, ``steps``). ``steps``: the `StepTracks`
     to play instead of the clip's (a recorded session, `stare.evaluation.recording`; the
@@ -121,6 +123,7 @@ def run_clip(clip: Clip, clip_index: int, compiled: Sequence[CompiledGrammar],
         chooser = make_policy(policy, seed=derived_seed(seed, clip_index, 1),
                               phase_weight=phase_weight if policy == "mmia" else 0.0)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
+                           group_prune=group_prune, merge_origins=merge_origins,
                            priors=priors, confusion=confusion, observation=observation,
                            viterbi=score == "thesis", information=chooser.information,
                            clock=zero_clock)
@@ -234,6 +237,8 @@ def evaluate(
     score: str = "sentence",
     jobs: int | None = 1,
     timing: dict | None = None,
+    group_prune: float = 0.0,
+    merge_origins: bool = False,
 ) -> dict:
     """Evaluate ``policies`` on ``clips``; returns the report (see the module docstring).
 
@@ -241,7 +246,9 @@ def evaluate(
     settings of `SimulatedDetector` (defaults `DEFAULT_DETECTOR`). ``confusion``: the
     beliefs' detector model: ``"detector"`` (default) derives it from the detector's
     substitution rate (`detector_confusion`), ``None`` or ``"identity"`` trusts the
-    detector, or give the matrix. ``prune``/``max_states``: the parsers' beam.
+    detector, or give the matrix. ``prune``/``max_states``: the parsers' beam, and
+    ``group_prune``/``merge_origins`` its opt-in parts (`stare.belief.ActivityBelief`; in
+    the report's settings only when set).
     ``progress`` shows a tqdm bar on stderr. ``phase_weight``: mmia's weight of the phase
     information (`stare.attention.policies.MmiaPolicy`; 0, the default, is the thesis's MMIA).
     ``observation``: how the detector's outputs update the beliefs, ``"soft"`` (the
@@ -255,6 +262,7 @@ def evaluate(
     jobs = check_jobs(jobs)
     check_observation(observation, confusion)
     check_score(score)
+    beam = check_beam(group_prune, merge_origins)
     clip_list = load_clips(clips)
     compiled = load_grammars(grammars)
     names = tuple(c.grammar.name for c in compiled)
@@ -284,7 +292,7 @@ def evaluate(
     options = dict(budget=budget, min_mi=min_mi, step_frames=step_frames,
                    detector=settings_detector, confusion=matrix, priors=priors, prune=prune,
                    max_states=max_states, confident=confident, phase_weight=phase_weight,
-                   observation=observation, score=score)
+                   observation=observation, score=score, **beam)
     sizes = [s["n_steps"] for s in clips_summary]
     results = run_with_progress(units, clip_list, compiled, options, jobs=jobs, sizes=sizes,
                                 progress=progress)
@@ -298,7 +306,7 @@ def evaluate(
             min_mi=min_mi, prune=prune, phase_weight=phase_weight, observation=observation,
             max_states=max_states, priors=priors, confusion=confusion_name,
             detector=settings_detector, grammars=names, confident=confident,
-            unscored=unscored, **({"score": score} if score != "sentence" else {})),
+            unscored=unscored, **({"score": score} if score != "sentence" else {}), **beam),
         "clips": clips_summary,
         "policies": report_policies,
     }

@@ -44,6 +44,19 @@ def check_observation(observation: object, confusion: object) -> str:
     return observation
 
 
+def check_beam(group_prune: object, merge_origins: object) -> dict:
+    """The parsers' optional beam settings (`stare.belief.ActivityBelief`: ``group_prune``
+    in [0, 1), ``merge_origins`` a bool), checked; the report's extra settings: only those
+    that are not the default, so that a default run's report keeps its keys."""
+    if isinstance(group_prune, bool) or not isinstance(group_prune, int | float) or not (
+            0.0 <= float(group_prune) < 1.0):
+        raise EvaluationError(f"group_prune must be a number in [0, 1), got {group_prune!r}")
+    if not isinstance(merge_origins, bool):
+        raise EvaluationError(f"merge_origins must be True or False, got {merge_origins!r}")
+    return {**({"group_prune": float(group_prune)} if group_prune else {}),
+            **({"merge_origins": True} if merge_origins else {})}
+
+
 def _check_count(name: str, value: object, minimum: int) -> int:
     return checked_int(value, name, minimum=minimum, error=EvaluationError)
 

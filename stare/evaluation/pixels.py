@@ -60,7 +60,12 @@ import numpy as np
 
 from stare.attention.policies import POLICIES, make_policy
 from stare.evaluation.annotations import CONFIDENT, run_steps
-from stare.evaluation.inputs import EvaluationError, check_observation, check_run_arguments
+from stare.evaluation.inputs import (
+    EvaluationError,
+    check_beam,
+    check_observation,
+    check_run_arguments,
+)
 from stare.evaluation.pixel_features import TRACKS, ClipFeatures, PixelSettings, descriptors_for
 from stare.evaluation.scores import TrackResult, run_settings, score_tracks, summarise_seeds
 from stare.grammar.compiled import CompiledGrammar
@@ -163,8 +168,9 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
                    policy: str, seed: int, detector, *, budget: int = 1, min_mi: float = 0.0,
                    confusion: np.ndarray | None = None, prune: float = 1e-12,
                    max_states: int | None = None, confident: float = CONFIDENT,
-                   on_step=None, observation: str = "soft",
-                   phase_weight: float = 0.0) -> tuple[list[TrackResult], dict]:
+                   on_step=None, observation: str = "soft", phase_weight: float = 0.0,
+                   group_prune: float = 0.0, merge_origins: bool = False,
+                   ) -> tuple[list[TrackResult], dict]:
     """One clip under one policy and seed (the loop of `stare.evaluation.annotations.run_clip`, with
     `PixelDetectorHandler`); per-track results and the counts."""
     from stare.loop.handlers import AttentionHandler, ParserHandler, camera_id_for
@@ -175,6 +181,7 @@ def run_pixel_clip(cf: ClipFeatures, clip_index: int, compiled: Sequence[Compile
     chooser = make_policy(policy, seed=derived_seed(seed, clip_index, 1),
                           phase_weight=phase_weight if policy == "mmia" else 0.0)
     parser = ParserHandler(compiled, alphabet, camera, prune=prune, max_states=max_states,
+                           group_prune=group_prune, merge_origins=merge_origins,
                            confusion=confusion, observation=observation, viterbi=False,
                            information=chooser.information, clock=zero_clock)
     attention = AttentionHandler(chooser, budget, min_mi, camera_id=camera, clock=zero_clock)
@@ -226,18 +233,20 @@ def evaluate_pixels(
     model: str | Path | None = None, settings: PixelSettings | None = None,
     min_mi: float = 0.0, prune: float = 1e-12, max_states: int | None = None,
     confident: float = CONFIDENT, progress: bool = True, observation: str = "soft",
-    phase_weight: float = 0.0,
+    phase_weight: float = 0.0, group_prune: float = 0.0, merge_origins: bool = False,
 ) -> dict:
     """Evaluate ``policies`` from the videos of ``clips`` (a directory, prefixes or
     `Clip`s with files; each video is ``PREFIX.mp4`` next to the annotation files); the
     report (module docstring). ``tracks``: ``groundtruth`` or ``live``. ``model``: a
     model directory (default `DEFAULT_MODEL`). ``observation``: as
     `stare.evaluation.annotations.evaluate`
-    (``report`` needs the model's confusion.csv); ``phase_weight``: mmia's, as
-    `stare.evaluation.annotations.evaluate`'s. Bad input raises `EvaluationError`,
-    FileNotFoundError (no video) or ValueError (unreadable video, incompatible model),
-    each naming the file."""
+    (``report`` needs the model's confusion.csv); ``phase_weight``, ``group_prune`` and
+    ``merge_origins``: as `stare.evaluation.annotations.evaluate`'s. Bad input raises
+    `EvaluationError`, FileNotFoundError (no video) or ValueError (unreadable video,
+    incompatible model), each naming the file."""
     from tqdm import tqdm
+
+    beam = check_beam(group_prune, merge_origins)
 
     from stare.evaluation.pixel_features import extract_clip
 
@@ -294,7 +303,7 @@ def evaluate_pixels(
                         cf, k, compiled, policy, seed, detector, budget=budget, min_mi=min_mi,
                         confusion=confusion, prune=prune, max_states=max_states,
                         confident=confident, on_step=lambda: bar.update(1),
-                        observation=observation, phase_weight=phase_weight)
+                        observation=observation, phase_weight=phase_weight, **beam)
                     results += found
                     cpu.update(c.pop("cpu"))
                     counts.update(c)
@@ -322,7 +331,7 @@ def evaluate_pixels(
             confusion="model" if confusion is not None else "identity",
             detector={"model": str(Path(DEFAULT_MODEL if model is None else model)),
                       "kind": detector.kind, "window_steps": detector.features.window_steps},
-            grammars=names, confident=confident, unscored=unscored, tracks=tracks,
+            grammars=names, confident=confident, unscored=unscored, tracks=tracks, **beam,
             pixels=settings.as_dict(), warnings=[warning] if warning else []),
         "clips": [cf.summary() for cf in features],
         "policies": report_policies,

@@ -36,7 +36,12 @@ from stare.evaluation.annotations import (
     decision_costs,
     run_with_progress,
 )
-from stare.evaluation.inputs import EvaluationError, check_observation, check_run_arguments
+from stare.evaluation.inputs import (
+    EvaluationError,
+    check_beam,
+    check_observation,
+    check_run_arguments,
+)
 from stare.evaluation.parallel import check_jobs
 from stare.evaluation.scores import run_settings
 from stare.loop.inputs import load_clips, load_grammars
@@ -142,6 +147,8 @@ def evaluate_recording(
     observation: str = "soft",
     jobs: int | None = 1,
     timing: dict | None = None,
+    group_prune: float = 0.0,
+    merge_origins: bool = False,
 ) -> dict:
     """`stare.evaluation.annotations.evaluate`'s report for the ``recorded`` tracks, the
     truth from ``clips`` (exactly one clip); the report adds ``"recording"``. ``recorded``
@@ -160,6 +167,7 @@ def evaluate_recording(
     if confusion not in ("detector", "identity", None):
         raise EvaluationError(f"confusion must be 'detector' or 'identity', got {confusion!r}")
     check_observation(observation, confusion)
+    beam = check_beam(group_prune, merge_origins)
     matrix = (detector_confusion(compiled[0].alphabet, settings_detector["substitution_rate"])
               if confusion == "detector" else None)
     if callable(recorded):
@@ -169,7 +177,8 @@ def evaluate_recording(
     units = [(p, s, 0) for p in policies for s in seed_list]
     options = dict(budget=budget, min_mi=min_mi, step_frames=step_frames,
                    detector=settings_detector, confusion=matrix, priors=priors, prune=prune,
-                   max_states=max_states, confident=confident, observation=observation)
+                   max_states=max_states, confident=confident, observation=observation,
+                   **beam)
     results = run_with_progress(units, [clip], compiled, options, jobs=jobs,
                                 sizes=[len(recorded.steps)], progress=progress,
                                 steps=[recorded.steps])
@@ -183,7 +192,7 @@ def evaluate_recording(
             min_mi=min_mi, prune=prune, phase_weight=0.0, observation=observation,
             max_states=max_states, priors=priors, confusion=confusion or "identity",
             detector=settings_detector, grammars=names, confident=confident,
-            unscored=unscored),
+            unscored=unscored, **beam),
         "clips": [clip_summary(clip, step_frames)],
         "policies": report_policies,
         "recording": {"path": recorded.path, "topic": recorded.topic,

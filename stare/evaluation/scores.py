@@ -169,7 +169,9 @@ def format_table(report: dict) -> str:
         f"{n_at_once[0]}-{n_at_once[1]}; budget {settings['budget']}, "
         f"{len(settings['seeds'])} seed(s), min_mi {settings['min_mi']:g}, "
         f"prune {settings['prune']:g}, max_states {settings['max_states']}, "
-        f"confusion {settings['confusion']}, "
+        + (f"group_prune {settings['group_prune']:g}, " if "group_prune" in settings else "")
+        + ("merge_origins, " if settings.get("merge_origins") else "")
+        + f"confusion {settings['confusion']}, "
         f"observation {settings.get('observation', 'soft')}")
     lines.append("means over seeds; +- = std of macro AUC over seeds; steps->0.9 = mean steps "
                  "until the true activity's posterior > 0.9 (never: counts the track length)")

@@ -5,6 +5,7 @@
     stare eval --annotations DIR [--annotations DIR ...] --grammars pipelines/virat/grammars
                --policies mmia,mea,all,random,round-robin,revisit --budget 1 --seeds 5 --out OUT
                [--step-frames 15] [--min-mi X] [--prune X] [--max-states N]
+               [--group-prune Q] [--merge-origins]
                [--confusion detector|identity] [--substitution-rate R] [--no-progress]
                [--observation soft|report] [--via-zenoh]
                [--score sentence|thesis] [--activities NAME,NAME]
@@ -65,7 +66,7 @@ import sys
 import time
 from pathlib import Path
 
-from stare.cli.args import non_negative, non_negative_int, positive_int
+from stare.cli.args import fraction, non_negative, non_negative_int, positive_int
 from stare.cli.evaluate.pixels import run_pixels
 from stare.cli.evaluate.report import calls_saved, plot_roc, timing_line, write_report
 
@@ -114,6 +115,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="parser beam: drop states below X times the best (default 1e-12)")
     parser.add_argument("--max-states", type=positive_int, default=None, metavar="N",
                         help="parser cap on origins per dotted rule and column (default none)")
+    parser.add_argument("--group-prune", type=fraction, default=0.0, metavar="Q",
+                        help="parser beam: also drop states below Q times the best of their "
+                             "own dotted rule or block (default 0: off; docs/parser.md)")
+    parser.add_argument("--merge-origins", action="store_true",
+                        help="parser: merge origins with proportional futures (exact; pays "
+                             "on long tracks, slower on short ones; docs/parser.md)")
     parser.add_argument("--confusion", choices=("detector", "identity"), default="detector",
                         help="detector model in the beliefs' predictions: the simulated "
                              "detector's substitution confusion (default) or identity")
@@ -260,7 +267,8 @@ def run(args: argparse.Namespace) -> int:
             seeds=list(range(args.first_seed, args.first_seed + args.seeds)),
             step_frames=args.step_frames, min_mi=args.min_mi, prune=args.prune,
             max_states=args.max_states, confusion=args.confusion, detector=detector,
-            progress=not args.no_progress, observation=args.observation or "soft", **extra)
+            progress=not args.no_progress, observation=args.observation or "soft",
+            group_prune=args.group_prune, merge_origins=args.merge_origins, **extra)
     except (InputError, GrammarError, FileNotFoundError, NotADirectoryError,
             ValueError) as error:
         message = " ".join(str(error).split())

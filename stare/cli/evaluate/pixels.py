@@ -62,7 +62,8 @@ def run_pixels(args: argparse.Namespace, policies: list[str]) -> int:
             min_mi=chosen.get("min_mi", 0.0), prune=chosen.get("prune", 1e-12),
             max_states=chosen.get("max_states"), progress=not args.no_progress,
             observation=chosen.get("observation", "soft"),
-            phase_weight=chosen.get("phase_weight", 0.0))
+            phase_weight=chosen.get("phase_weight", 0.0), group_prune=args.group_prune,
+            merge_origins=args.merge_origins)
     except (InputError, GrammarError, ModelError, FileNotFoundError, NotADirectoryError,
             ValueError, TypeError) as error:
         return fail(error)
