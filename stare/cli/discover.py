@@ -102,9 +102,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def settings_of(args: argparse.Namespace):
-    from stare.induction.search import Settings
+    from dataclasses import replace
 
-    return Settings(beam=args.beam, depth=args.depth, max_rounds=args.max_rounds,
+    from stare.induction.search import WHOLE_SEQUENCE
+
+    # The settings docs/discovery.md was measured with (not re-run with the thesis
+    # defaults of 2026-12-24).
+    return replace(WHOLE_SEQUENCE, beam=args.beam, depth=args.depth, max_rounds=args.max_rounds,
                     prior_weight=args.prior_weight)
 
 

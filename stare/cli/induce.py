@@ -3,9 +3,10 @@
 ::
 
     stare induce DEMO.csv|DIR [...] --out G.scfg [--method proposed|base]
+                 [--settings thesis|whole-sequence]
     stare induce --virat DIR [--activity NAME] [--collapse-runs [--action-blocks]]
                  [--detector-noise R] --out G.scfg
-                 [--beam 3] [--depth 3] [--tau 0.01] [--max-length 4] [--substitutes 8]
+                 [--beam 3] [--depth 3] [--tau 0.01] [--max-length 5] [--substitutes 1000]
                  [--likelihood viterbi|inside] [--name NAME] [--no-progress]
 
 Demonstrations are observation files (`stare parse --obs` format; a directory stands for
@@ -13,7 +14,12 @@ its ``*.csv`` files) or, with ``--virat``, every annotated person of the clips i
 their per-step true symbols as certain one-hot rows, or with ``--detector-noise R``
 passed through the simulated detector (substitution rate R, seeded by ``--seed``).
 ``--method base`` is the search without uncertainty weighting on the reported symbols
-(Stolcke & Omohundro). The grammar is written as a `.scfg` file that `stare parse`,
+(Stolcke & Omohundro). ``--settings thesis`` (the default) is the thesis's method as
+docs/induction.md re-derives it (`Settings()`: the top symbol read at its confidence,
+the scaled data term -(1/T) log P, every substring seen twice of 2-5 symbols);
+``--settings whole-sequence`` the settings before 2026-12-24 (`WHOLE_SEQUENCE`: the soft
+rows, the whole-sequence data term -log P, the 8 best substrings of 2-4 symbols).
+The grammar is written as a `.scfg` file that `stare parse`,
 `stare eval` and the parser service read, with comments giving the settings and the
 description lengths of the model and of the data. ``--action-blocks`` (with
 ``--collapse-runs``) makes the grammar learnt over action sequences one over steps, as
@@ -60,16 +66,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=("proposed", "base"), default="proposed",
                         help="proposed: uncertainty-weighted on soft input (default); base: "
                              "plain counts on the reported symbols")
+    parser.add_argument("--settings", choices=("thesis", "whole-sequence"), default="thesis",
+                        help="thesis: top symbol at its confidence, scaled data term "
+                             "-(1/T) log P, every substring seen twice (default); "
+                             "whole-sequence: the settings before 2026-12-24 (soft rows, "
+                             "-log P, the 8 best substrings of 2-4 symbols)")
     parser.add_argument("--beam", type=positive_int, default=3,
                         help="grammars kept per round, of each operator kind (default 3)")
     parser.add_argument("--depth", type=positive_int, default=3,
                         help="rounds without improvement before the search stops (default 3)")
     parser.add_argument("--tau", type=non_negative, default=0.01,
                         help="rules below this probability are pruned (default 0.01)")
-    parser.add_argument("--max-length", type=positive_int, default=4,
-                        help="longest substring proposed for Substitute (default 4)")
-    parser.add_argument("--substitutes", type=positive_int, default=8,
-                        help="Substitute candidates per grammar (default 8)")
+    parser.add_argument("--max-length", type=positive_int, metavar="N",
+                        help="longest substring proposed for Substitute (default 5; "
+                             "whole-sequence: 4)")
+    parser.add_argument("--substitutes", type=positive_int, metavar="N",
+                        help="Substitute candidates per grammar, best first (default 1000; "
+                             "whole-sequence: 8)")
     parser.add_argument("--max-rounds", type=positive_int, default=200,
                         help="stop after this many rounds in any case (default 200)")
     parser.add_argument("--likelihood", choices=("viterbi", "inside"), default="viterbi",
@@ -132,10 +145,18 @@ def _with_blocks(grammar, args: argparse.Namespace):
 
 def run(args: argparse.Namespace) -> int:
     """Learn a task grammar from demonstrations and write it as a .scfg file."""
+    from dataclasses import replace
+
     from stare.grammar.durations import grammar_text
     from stare.grammar.model import GrammarError
     from stare.grammar.reader import parse_grammar
-    from stare.induction.search import Settings, induce
+    from stare.induction.search import (
+        BASE,
+        WHOLE_SEQUENCE,
+        WHOLE_SEQUENCE_BASE,
+        Settings,
+        induce,
+    )
     from stare.loop.inputs import InputError
     from stare.parsing.observations import ObservationError
 
@@ -158,10 +179,13 @@ def run(args: argparse.Namespace) -> int:
     except (ObservationError, InputError, FileNotFoundError, NotADirectoryError,
             ValueError) as error:
         return fail(error)
-    settings = Settings(beam=args.beam, depth=args.depth, tau=args.tau,
-                        max_length=args.max_length, substitutes=args.substitutes,
-                        max_rounds=args.max_rounds, likelihood=args.likelihood,
-                        weighted=args.method == "proposed", soft=args.method == "proposed")
+    preset = {("thesis", "proposed"): Settings(), ("thesis", "base"): BASE,
+              ("whole-sequence", "proposed"): WHOLE_SEQUENCE,
+              ("whole-sequence", "base"): WHOLE_SEQUENCE_BASE}[args.settings, args.method]
+    settings = replace(preset, beam=args.beam, depth=args.depth, tau=args.tau,
+                       max_rounds=args.max_rounds, likelihood=args.likelihood,
+                       max_length=args.max_length or preset.max_length,
+                       substitutes=args.substitutes or preset.substitutes)
     from tqdm import tqdm
 
     bar = tqdm(total=args.max_rounds, desc="induce", unit="round", file=sys.stderr,
@@ -183,10 +207,12 @@ def run(args: argparse.Namespace) -> int:
     name = args.name or out.stem
     steps = sum(len(d) for d in demos)
     header = [
-        f"Learnt by `stare induce` ({args.method} method) from {len(demos)} "
-        f"demonstration(s), {steps} steps; alphabet {', '.join(demos[0].alphabet)}.",
+        f"Learnt by `stare induce` ({args.method} method, {args.settings} settings) from "
+        f"{len(demos)} demonstration(s), {steps} steps; alphabet "
+        f"{', '.join(demos[0].alphabet)}.",
         f"beam {args.beam}, depth {args.depth}, tau {args.tau:g}, max_length "
-        f"{args.max_length}, substitutes {args.substitutes}, likelihood {args.likelihood}.",
+        f"{settings.max_length}, substitutes {settings.substitutes}, likelihood "
+        f"{args.likelihood}, data term {'scaled' if settings.scaled else 'whole-sequence'}.",
         f"Model -log P(M) = {result.best.model:.3f} nats, data -log P(D|M) = "
         f"{result.data:.3f} nats, total {result.total:.3f}",
         f"(the naive grammar: model {result.naive.model:.3f}, data {result.naive.data:.3f}, "

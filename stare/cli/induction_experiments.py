@@ -3,12 +3,12 @@ printed and plotted (one module for the four: they share their settings).
 
 ::
 
-    stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20]
+    stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20] [--previous]
     stare experiment hanoi   [--participants 5] [--seeds 1] [--jobs 1] [--previous]
                              [--prior-weight W] [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
                              [--prior-weight 2] [--top-symbols]
-    stare experiment speed   [--repeats 3]
+    stare experiment speed   [--repeats 3] [--previous]
                              [--seed 0] [--out out/experiments]
 
 Each prints its table and writes ``OUT/NAME.png`` (matplotlib). ``balls``: Figs. 4.4
@@ -21,6 +21,7 @@ and learning time against tau); ``speed``: learning time for 20 demonstrations o
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -67,7 +68,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "methods' own, 1 for hanoi, 2 for pruning)")
     parser.add_argument("--previous", action="store_true",
                         help="hanoi: the settings before 2026-12-24 (hanoi.PREVIOUS: model "
-                             "weighted 2, whole-sequence data term, one-hot top symbols)")
+                             "weighted 2, whole-sequence data term, one-hot top symbols); "
+                             "balls, speed: the library's settings before 2026-12-24 "
+                             "(baselines.WHOLE_SEQUENCE_METHODS: soft rows, whole-sequence "
+                             "data term, the 8 best substrings of 2-4 symbols)")
     parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
                         help="hanoi: the proposed method also tries removing its K least "
                              "probable rules (Settings.removals; default 0)")
@@ -95,12 +99,19 @@ def _figure(path: Path, panels: int):
     return plt, fig, list(axes) if panels > 1 else [axes]
 
 
+def _methods(args):
+    """balls, speed: the library's methods, or with --previous those before 2026-12-24."""
+    from stare.induction import baselines
+
+    return baselines.WHOLE_SEQUENCE_METHODS if args.previous else baselines.METHODS
+
+
 def _balls(args) -> tuple[list[str], Path]:
     from stare.induction.experiments import balls
 
-    rows = balls.run(args.noises, args.trials, args.demos, args.seed)
+    rows = balls.run(args.noises, args.trials, args.demos, args.seed, _methods(args))
     lines = [f"bag of balls: {args.trials} trials of {args.demos} demonstrations per level, "
-             f"seed {args.seed}",
+             f"seed {args.seed}{', previous settings' if args.previous else ''}",
              f"{'noise':>6s} {'method':>9s} {'MDL':>8s} {'sd':>7s} {'ratio':>6s} "
              f"{'model MDL':>9s} {'s/run':>6s}"]
     lines += [f"{r.noise:6.2f} {r.method:>9s} {r.mdl:8.2f} {r.sd:7.2f} {r.ratio:6.3f} "
@@ -221,13 +232,16 @@ def _pruning(args) -> tuple[list[str], Path]:
 def _speed(args) -> tuple[list[str], Path]:
     from stare.induction.experiments import speed
 
-    rows = speed.run(args.repeats, args.demos, seed=args.seed)
+    before = os.getloadavg()[0]
+    rows = speed.run(args.repeats, args.demos, seed=args.seed, methods=_methods(args))
     lines = [f"learning time: {args.demos} demonstrations of up to 9 symbols, "
-             f"{args.repeats} trials per noise level, seed {args.seed}",
+             f"{args.repeats} trials per noise level, seed {args.seed}"
+             f"{', previous settings' if args.previous else ''}; load average "
+             f"{before:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} cores",
              f"{'method':>9s} {'noise':>6s} {'median s':>9s} {'slowest s':>9s} "
-             f"{'rounds':>7s} {'scored':>7s}"]
+             f"{'CPU s':>7s} {'rounds':>7s} {'scored':>7s}"]
     lines += [f"{r.method:>9s} {r.noise:6.2f} {r.median:9.2f} {r.slowest:9.2f} "
-              f"{r.rounds:7.1f} {r.scored:7.0f}" for r in rows]
+              f"{r.cpu:7.2f} {r.rounds:7.1f} {r.scored:7.0f}" for r in rows]
     slowest = max(r.slowest for r in rows)
     lines.append(f"slowest run {slowest:.1f} s: "
                  + ("under the minute of the target" if slowest < 60 else

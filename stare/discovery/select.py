@@ -31,7 +31,7 @@ from stare.discovery.clustering import System, candidate_systems
 from stare.discovery.pareto import pareto_front, ranked, votes
 from stare.discovery.symbols import SymbolSet, fit_symbols
 from stare.induction.demos import Demonstration, from_rows
-from stare.induction.search import Result, Scored, Settings, induce
+from stare.induction.search import WHOLE_SEQUENCE, Result, Scored, Settings, induce
 
 
 @dataclass(frozen=True, eq=False)
@@ -92,7 +92,7 @@ def discover(segments: Sequence[np.ndarray], max_symbols: int,
              progress: Callable[[int], None] | None = None) -> Discovery:
     """Discover symbol systems from ``segments`` (one n_i x d array per demonstration)
     for kappa = 1..``max_symbols``; ``progress(kappa)`` after each system is learnt."""
-    settings = Settings() if settings is None else settings
+    settings = WHOLE_SEQUENCE if settings is None else settings
     if not segments or any(len(s) == 0 for s in segments):
         raise ValueError("every demonstration needs at least one segment")
     dims = {np.asarray(s).shape[1:] for s in segments}

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from stare.grammar.durations import DurationModel, run_lengths, with_durations
 from stare.grammar.model import SKIP, Grammar, Rule, is_nonterminal
 from stare.induction.demos import from_symbols
-from stare.induction.search import Result, Settings, induce
+from stare.induction.search import WHOLE_SEQUENCE, Result, Settings, induce
 
 #: The share of a block's steps explained as detector noise (SKIP), as in the shipped
 #: grammars' blocks (X -> x X [0.765] | SKIP X [0.085] | x [0.135] | SKIP [0.015]).
@@ -116,8 +116,9 @@ def learn_activity_grammars(clips: Sequence, step_frames: int = 15, *,
     """One grammar per activity label of the clips' people (or of ``activities``),
     named after it, from their action sequences (see the module docstring).
 
-    ``settings``: the search's (`Settings()` by default; the action sequences are
-    certain, so the proposed and the base method agree). Block lengths are the mean
+    ``settings``: the search's (`WHOLE_SEQUENCE` by default, the settings the VIRAT
+    table of docs/induction.md was measured with; the action sequences are certain, so
+    the proposed and the base method agree). Block lengths are the mean
     uncensored run lengths over ``clips`` (`run_lengths`);
     ``durations`` then replaces the blocks of the terminals it has a model for by
     duration chains (`with_durations`).
@@ -134,7 +135,7 @@ def learn_activity_grammars(clips: Sequence, step_frames: int = 15, *,
                              "clips: give clips that have some")
         alphabet = tuple(sorted({s for p in mine for s in p.symbols}))
         demos = [from_symbols(p.symbols, alphabet, p.name) for p in mine]
-        result = induce(demos, settings or Settings())
+        result = induce(demos, settings or WHOLE_SEQUENCE)
         grammar = with_action_blocks(result.best.grammar.to_grammar(label), means)
         if durations:
             grammar, _ = with_durations(grammar, durations)

@@ -25,7 +25,7 @@ from stare.induction.baselines import METHODS
 from stare.induction.demos import Demonstration, confused_rows
 from stare.induction.rules import CountedGrammar
 from stare.induction.score import description_length
-from stare.induction.search import induce
+from stare.induction.search import Settings, induce
 
 ALPHABET = ("a", "b", "c", "d")
 
@@ -80,18 +80,18 @@ class Row:
 
 
 def run(noises: Sequence[float] = (0.0, 0.05, 0.1, 0.15, 0.2), trials: int = 10,
-        demos: int = 20, seed: int = 0) -> list[Row]:
+        demos: int = 20, seed: int = 0, methods: dict[str, Settings] = METHODS) -> list[Row]:
     """Per noise level and method: mean MDL and ratio over the trials, mean time per run."""
     rows = []
     for k, noise in enumerate(noises):
-        per: dict[str, list[tuple[float, float, float]]] = {m: [] for m in METHODS}
+        per: dict[str, list[tuple[float, float, float]]] = {m: [] for m in methods}
         models = []
         for t in range(trials):
             rng = np.random.default_rng([seed, k, t])
             noisy, clean, ns = trial_demos(demos, noise, rng)
             model = sum(description_length(model_grammar(ns), clean))
             models.append(model)
-            for name, settings in METHODS.items():
+            for name, settings in methods.items():
                 started = time.perf_counter()
                 learnt = induce(noisy, settings).best.grammar
                 seconds = time.perf_counter() - started

@@ -27,7 +27,7 @@ import numpy as np
 
 from stare.induction.baselines import corrected, pure_imitation
 from stare.induction.demos import Demonstration, confused_rows, from_symbols
-from stare.induction.search import BASE, Settings, induce
+from stare.induction.search import BASE, WHOLE_SEQUENCE, WHOLE_SEQUENCE_BASE, Settings, induce
 from stare.parsing.viterbi.search import viterbi_parse
 
 ALPHABET = ("l", "d", "a", "b", "c")
@@ -52,17 +52,17 @@ TEST_ERRORS = {"L": (10, 17), "H": (12, 33)}
 #: saying to what; 5 is the longest learnt right-hand side of its Fig. 4.13(a), and the
 #: limit of the thesis author's public learner). The test sequences are parsed on their
 #: soft rows.
+#: These are the library's defaults (`Settings()`, `BASE`) since 2026-12-24.
 PRIOR_WEIGHT = 1.0
 MAX_LENGTH = 5
-_SEARCH = {"prior_weight": PRIOR_WEIGHT, "scaled": True, "max_length": MAX_LENGTH,
-           "substitutes": 1000}
-PROPOSED = Settings(soft=False, reported=True, **_SEARCH)
-METHODS = {"proposed": PROPOSED, "base": replace(BASE, **_SEARCH)}
+PROPOSED = Settings(prior_weight=PRIOR_WEIGHT, max_length=MAX_LENGTH)
+METHODS = {"proposed": PROPOSED, "base": replace(BASE, prior_weight=PRIOR_WEIGHT,
+                                                 max_length=MAX_LENGTH)}
 #: The settings of the rounds before 2026-12-24 (model term weighted 2, whole-sequence
 #: data term, one-hot top symbols, the 8 best substrings of up to 4 symbols), kept so
 #: that their tables can be printed again (`stare experiment hanoi --previous`).
-PREVIOUS = {"proposed": Settings(prior_weight=2.0, soft=False),
-            "base": replace(BASE, prior_weight=2.0)}
+PREVIOUS = {"proposed": replace(WHOLE_SEQUENCE, prior_weight=2.0, soft=False),
+            "base": replace(WHOLE_SEQUENCE_BASE, prior_weight=2.0)}
 THESIS = {"LL": (55, 43, 25, 284.63, 390.28), "LH": (37, 31, 15, 286.92, 393.26),
           "HL": (49, 11, 25, 306.25, 469.32), "HH": (30, 9, 15, 306.66, 469.46)}
 

@@ -19,12 +19,12 @@ from dataclasses import dataclass, replace
 
 from stare.induction.demos import from_symbols
 from stare.induction.experiments import hanoi
-from stare.induction.search import Settings, induce
+from stare.induction.search import WHOLE_SEQUENCE, Settings, induce
 from stare.parsing.viterbi.search import viterbi_parse
 
 #: Soft rows, model term weighted 2: the settings docs/induction.md's pruning table was
 #: measured with (not re-run with the Hanoi experiment's settings of 2026-12-24).
-SETTINGS = Settings(prior_weight=2.0)
+SETTINGS = replace(WHOLE_SEQUENCE, prior_weight=2.0)
 
 
 @dataclass(frozen=True)
