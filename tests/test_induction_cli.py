@@ -34,15 +34,15 @@ def test_base_method_and_virat_clips(tmp_path, capsys):
     assert main(["induce", "--virat", "recordings/synthetic", "--collapse-runs",
                  "--activity", "delivery", "--method", "base", "--out", str(out)]) == 0
     text = out.read_text()
-    assert "(base method, thesis settings) from 6 demonstration(s)" in text
-    assert "max_length 5, substitutes 1000" in text and "data term scaled" in text
+    assert "(base method, whole-sequence settings) from 6 demonstration(s)" in text
+    assert "max_length 4, substitutes 8" in text and "data term whole-sequence" in text
     load_grammar(out)
     assert main(["induce", "--virat", "recordings/synthetic", "--collapse-runs",
-                 "--activity", "delivery", "--settings", "whole-sequence", "--substitutes",
+                 "--activity", "delivery", "--settings", "thesis", "--substitutes",
                  "6", "--out", str(out)]) == 0
     text = out.read_text()
-    assert "(proposed method, whole-sequence settings)" in text
-    assert "max_length 4, substitutes 6" in text and "data term whole-sequence" in text
+    assert "(proposed method, thesis settings)" in text
+    assert "max_length 5, substitutes 6" in text and "data term scaled" in text
     assert main(["induce", "--virat", "recordings/synthetic", "--collapse-runs",
                  "--action-blocks", "--activity", "delivery", "--out", str(out)]) == 0
     blocked = load_grammar(out)

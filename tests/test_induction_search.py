@@ -17,7 +17,7 @@ from stare.induction.score import (
     parse_trees,
     structure_length,
 )
-from stare.induction.search import BASE, Settings, induce
+from stare.induction.search import BASE, THESIS, Settings, induce
 from stare.parsing.earley import EarleyParser
 
 ABC = ("a", "b", "c")
@@ -72,7 +72,7 @@ def _accepts(grammar, word):
     return parser.sentence_log_likelihood()
 
 
-@pytest.mark.parametrize("settings", [Settings(), BASE])
+@pytest.mark.parametrize("settings", [Settings(), BASE, THESIS])
 def test_recovers_a_n_b_c_n_and_generalises(settings):
     rng = np.random.default_rng(3)
     ns = rng.integers(1, 5, size=12)
@@ -138,11 +138,11 @@ def test_reported_rows_and_the_remove_operator():
 def test_reported_likelihood_lets_a_doubtful_error_be_reinterpreted():
     sure = [from_rows(np.array([[0.9, 0.05, 0.05], [0.05, 0.9, 0.05]] * 2), ABC)] * 4
     doubtful = from_rows(np.array([[0.9, 0.05, 0.05], [0.05, 0.3, 0.4]] * 2), ABC)
-    settings = Settings(removals=2)  # reported is the default
+    settings = Settings(reported=True, removals=2)
     best = induce([*sure, doubtful], settings).best.grammar
     assert "c" not in {s for _, rhs, _ in best.rules for s in rhs}
     # with one-hot rows the error needs a rule of its own
-    hard = induce([*sure, doubtful], Settings(reported=False, removals=2)).best.grammar
+    hard = induce([*sure, doubtful], Settings(soft=False, removals=2)).best.grammar
     assert "c" in {s for _, rhs, _ in hard.rules for s in rhs}
 
 
@@ -166,7 +166,7 @@ def test_scaled_data_term_by_hand():
     assert data_length(g.to_grammar(), demos, scaled=True) == pytest.approx(want)
     assert description_length(g, demos, scaled=True)[1] == pytest.approx(want)
     # the search scores the same: the naive grammar S -> abc | aabcc, 1/2 each
-    naive = induce(demos, Settings(reported=False, max_rounds=0)).naive  # scaled: default
+    naive = induce(demos, Settings(scaled=True, max_rounds=0)).naive
     assert naive.data == pytest.approx(math.log(2) / 3 + math.log(2) / 5)
 
 

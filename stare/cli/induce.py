@@ -3,10 +3,10 @@
 ::
 
     stare induce DEMO.csv|DIR [...] --out G.scfg [--method proposed|base]
-                 [--settings thesis|whole-sequence]
+                 [--settings whole-sequence|thesis]
     stare induce --virat DIR [--activity NAME] [--collapse-runs [--action-blocks]]
                  [--detector-noise R] --out G.scfg
-                 [--beam 3] [--depth 3] [--tau 0.01] [--max-length 5] [--substitutes 1000]
+                 [--beam 3] [--depth 3] [--tau 0.01] [--max-length 4] [--substitutes 8]
                  [--likelihood viterbi|inside] [--name NAME] [--no-progress]
 
 Demonstrations are observation files (`stare parse --obs` format; a directory stands for
@@ -14,11 +14,12 @@ its ``*.csv`` files) or, with ``--virat``, every annotated person of the clips i
 their per-step true symbols as certain one-hot rows, or with ``--detector-noise R``
 passed through the simulated detector (substitution rate R, seeded by ``--seed``).
 ``--method base`` is the search without uncertainty weighting on the reported symbols
-(Stolcke & Omohundro). ``--settings thesis`` (the default) is the thesis's method as
-docs/induction.md re-derives it (`Settings()`: the top symbol read at its confidence,
-the scaled data term -(1/T) log P, every substring seen twice of 2-5 symbols);
-``--settings whole-sequence`` the settings before 2026-12-24 (`WHOLE_SEQUENCE`: the soft
-rows, the whole-sequence data term -log P, the 8 best substrings of 2-4 symbols).
+(Stolcke & Omohundro). ``--settings whole-sequence`` (the default, `WHOLE_SEQUENCE`):
+the soft rows, the whole-sequence data term -log P, the 8 best substrings of 2-4
+symbols; ``--settings thesis`` the thesis's method as docs/induction.md re-derives it
+(`THESIS`, the Hanoi experiment's: the top symbol read at its confidence, the scaled
+data term -(1/T) log P, every substring seen twice of 2-5 symbols), which reproduces
+Fig. 4.10's ordering but is slower (over a minute at 20 % noise under load).
 The grammar is written as a `.scfg` file that `stare parse`,
 `stare eval` and the parser service read, with comments giving the settings and the
 description lengths of the model and of the data. ``--action-blocks`` (with
@@ -66,11 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=("proposed", "base"), default="proposed",
                         help="proposed: uncertainty-weighted on soft input (default); base: "
                              "plain counts on the reported symbols")
-    parser.add_argument("--settings", choices=("thesis", "whole-sequence"), default="thesis",
-                        help="thesis: top symbol at its confidence, scaled data term "
-                             "-(1/T) log P, every substring seen twice (default); "
-                             "whole-sequence: the settings before 2026-12-24 (soft rows, "
-                             "-log P, the 8 best substrings of 2-4 symbols)")
+    parser.add_argument("--settings", choices=("whole-sequence", "thesis"),
+                        default="whole-sequence",
+                        help="whole-sequence: soft rows, data term -log P, the 8 best "
+                             "substrings of 2-4 symbols (default); thesis: the Hanoi "
+                             "experiment's (top symbol at its confidence, scaled data term "
+                             "-(1/T) log P, every substring of 2-5 seen twice; slower)")
     parser.add_argument("--beam", type=positive_int, default=3,
                         help="grammars kept per round, of each operator kind (default 3)")
     parser.add_argument("--depth", type=positive_int, default=3,
@@ -78,11 +80,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tau", type=non_negative, default=0.01,
                         help="rules below this probability are pruned (default 0.01)")
     parser.add_argument("--max-length", type=positive_int, metavar="N",
-                        help="longest substring proposed for Substitute (default 5; "
-                             "whole-sequence: 4)")
+                        help="longest substring proposed for Substitute (default 4; "
+                             "thesis: 5)")
     parser.add_argument("--substitutes", type=positive_int, metavar="N",
-                        help="Substitute candidates per grammar, best first (default 1000; "
-                             "whole-sequence: 8)")
+                        help="Substitute candidates per grammar, best first (default 8; "
+                             "thesis: 1000)")
     parser.add_argument("--max-rounds", type=positive_int, default=200,
                         help="stop after this many rounds in any case (default 200)")
     parser.add_argument("--likelihood", choices=("viterbi", "inside"), default="viterbi",
@@ -151,10 +153,10 @@ def run(args: argparse.Namespace) -> int:
     from stare.grammar.model import GrammarError
     from stare.grammar.reader import parse_grammar
     from stare.induction.search import (
-        BASE,
+        THESIS,
+        THESIS_BASE,
         WHOLE_SEQUENCE,
         WHOLE_SEQUENCE_BASE,
-        Settings,
         induce,
     )
     from stare.loop.inputs import InputError
@@ -179,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     except (ObservationError, InputError, FileNotFoundError, NotADirectoryError,
             ValueError) as error:
         return fail(error)
-    preset = {("thesis", "proposed"): Settings(), ("thesis", "base"): BASE,
+    preset = {("thesis", "proposed"): THESIS, ("thesis", "base"): THESIS_BASE,
               ("whole-sequence", "proposed"): WHOLE_SEQUENCE,
               ("whole-sequence", "base"): WHOLE_SEQUENCE_BASE}[args.settings, args.method]
     settings = replace(preset, beam=args.beam, depth=args.depth, tau=args.tau,

@@ -3,12 +3,12 @@ printed and plotted (one module for the four: they share their settings).
 
 ::
 
-    stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20] [--previous]
+    stare experiment balls   [--trials 5] [--noises 0,0.05,0.1,0.15,0.2] [--demos 20] [--settings S]
     stare experiment hanoi   [--participants 5] [--seeds 1] [--jobs 1] [--previous]
                              [--prior-weight W] [--removals K]
     stare experiment pruning [--participants 5] [--taus 0,0.01,0.05,0.1,0.15,0.2]
                              [--prior-weight 2] [--top-symbols]
-    stare experiment speed   [--repeats 3] [--previous]
+    stare experiment speed   [--repeats 3] [--settings whole-sequence|thesis]
                              [--seed 0] [--out out/experiments]
 
 Each prints its table and writes ``OUT/NAME.png`` (matplotlib). ``balls``: Figs. 4.4
@@ -68,10 +68,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "methods' own, 1 for hanoi, 2 for pruning)")
     parser.add_argument("--previous", action="store_true",
                         help="hanoi: the settings before 2026-12-24 (hanoi.PREVIOUS: model "
-                             "weighted 2, whole-sequence data term, one-hot top symbols); "
-                             "balls, speed: the library's settings before 2026-12-24 "
-                             "(baselines.WHOLE_SEQUENCE_METHODS: soft rows, whole-sequence "
-                             "data term, the 8 best substrings of 2-4 symbols)")
+                             "weighted 2, whole-sequence data term, one-hot top symbols)")
+    parser.add_argument("--settings", choices=("whole-sequence", "thesis"),
+                        default="whole-sequence",
+                        help="balls, speed: the library's default settings or the thesis's "
+                             "(baselines.THESIS_METHODS, the hanoi experiment's)")
     parser.add_argument("--removals", type=non_negative_int, default=0, metavar="K",
                         help="hanoi: the proposed method also tries removing its K least "
                              "probable rules (Settings.removals; default 0)")
@@ -100,10 +101,10 @@ def _figure(path: Path, panels: int):
 
 
 def _methods(args):
-    """balls, speed: the library's methods, or with --previous those before 2026-12-24."""
+    """balls, speed: the library's default methods or the thesis's (--settings)."""
     from stare.induction import baselines
 
-    return baselines.WHOLE_SEQUENCE_METHODS if args.previous else baselines.METHODS
+    return baselines.THESIS_METHODS if args.settings == "thesis" else baselines.METHODS
 
 
 def _balls(args) -> tuple[list[str], Path]:
@@ -111,7 +112,7 @@ def _balls(args) -> tuple[list[str], Path]:
 
     rows = balls.run(args.noises, args.trials, args.demos, args.seed, _methods(args))
     lines = [f"bag of balls: {args.trials} trials of {args.demos} demonstrations per level, "
-             f"seed {args.seed}{', previous settings' if args.previous else ''}",
+             f"seed {args.seed}, {args.settings} settings",
              f"{'noise':>6s} {'method':>9s} {'MDL':>8s} {'sd':>7s} {'ratio':>6s} "
              f"{'model MDL':>9s} {'s/run':>6s}"]
     lines += [f"{r.noise:6.2f} {r.method:>9s} {r.mdl:8.2f} {r.sd:7.2f} {r.ratio:6.3f} "
@@ -235,8 +236,8 @@ def _speed(args) -> tuple[list[str], Path]:
     before = os.getloadavg()[0]
     rows = speed.run(args.repeats, args.demos, seed=args.seed, methods=_methods(args))
     lines = [f"learning time: {args.demos} demonstrations of up to 9 symbols, "
-             f"{args.repeats} trials per noise level, seed {args.seed}"
-             f"{', previous settings' if args.previous else ''}; load average "
+             f"{args.repeats} trials per noise level, seed {args.seed}, "
+             f"{args.settings} settings; load average "
              f"{before:.1f} before, {os.getloadavg()[0]:.1f} after, {os.cpu_count()} cores",
              f"{'method':>9s} {'noise':>6s} {'median s':>9s} {'slowest s':>9s} "
              f"{'CPU s':>7s} {'rounds':>7s} {'scored':>7s}"]

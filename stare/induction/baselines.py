@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from stare.grammar.model import Grammar
 from stare.induction.demos import Demonstration
-from stare.induction.search import BASE, WHOLE_SEQUENCE, WHOLE_SEQUENCE_BASE, Settings
+from stare.induction.search import BASE, THESIS, THESIS_BASE, Settings
 from stare.parsing.viterbi.search import viterbi_parse
 
 METHODS: dict[str, Settings] = {"proposed": Settings(), "base": BASE}
-#: The two methods as they were before 2026-12-24 (the proposed one on the soft rows,
-#: whole-sequence data term, the 8 best substrings of 2-4 symbols).
-WHOLE_SEQUENCE_METHODS: dict[str, Settings] = {"proposed": WHOLE_SEQUENCE,
-                                               "base": WHOLE_SEQUENCE_BASE}
+#: The two methods with the thesis's settings (top symbol at its confidence for the
+#: proposed one, scaled data term, every substring of 2-5 symbols seen twice).
+THESIS_METHODS: dict[str, Settings] = {"proposed": THESIS, "base": THESIS_BASE}
 
 
 def pure_imitation(demo: Demonstration) -> tuple[str, ...]:

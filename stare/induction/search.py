@@ -31,36 +31,37 @@ from stare.parsing.viterbi.search import ParseTree
 
 @dataclass(frozen=True)
 class Settings:
-    """How to search. The defaults are the thesis's proposed method as docs/induction.md
-    re-derives it (the settings of the Hanoi experiment): counts weighted by the
-    confidences; the likelihood reads `Demonstration.reported` rows (``reported``: each
-    step's top symbol at its confidence, the uncertain-input parser of section 4.2.3);
-    the data term sums -(1/T) log P(demonstration | M), the parser's scaled probability
-    (``scaled``, `score.scaled_weights`), not -log P; Substitute is proposed for every
-    substring seen at least twice (at most ``substitutes`` per grammar) of 2 to
-    ``max_length`` symbols.
-    `BASE` is the base method (Stolcke & Omohundro's merging: plain counts, the top
-    symbols read as certain); `WHOLE_SEQUENCE` and `WHOLE_SEQUENCE_BASE` are the
-    settings before 2026-12-24. ``soft`` (with ``reported`` off): the likelihood reads
-    the detector's rows; both off, the one-hot top symbols. ``removals``: also propose
-    removing each of that many least probable rules (the demonstrations they covered
-    are then reinterpreted)."""
+    """How to search. The defaults (`WHOLE_SEQUENCE`): counts weighted by the
+    confidences, the likelihood on the detector's rows (``soft``), the whole-sequence
+    data term -log P(demonstration | M), Substitute for the best ``substitutes``
+    substrings of 2 to ``max_length`` symbols. `THESIS` is the thesis's proposed method
+    as docs/induction.md re-derives it (the Hanoi experiment's): the likelihood reads
+    `Demonstration.reported` rows (``reported``: each step's top symbol at its
+    confidence, the uncertain-input parser of section 4.2.3), the data term sums
+    -(1/T) log P, the parser's scaled probability (``scaled``, `score.scaled_weights`),
+    and every substring seen at least twice, of 2-5 symbols, is proposed. It is not the
+    default because `stare experiment speed` measured it over the issue's minute at 20 %
+    noise under load (docs/induction.md, "which settings"). `BASE` and `THESIS_BASE`
+    are the base method (Stolcke & Omohundro's merging: plain counts, the top symbols
+    read as certain) with each. ``soft`` and ``reported`` off: the one-hot top symbols.
+    ``removals``: also propose removing each of that many least probable rules (the
+    demonstrations they covered are then reinterpreted)."""
 
     beam: int = 3
     depth: int = 3
     tau: float = 0.01
-    max_length: int = 5
-    substitutes: int = 1000
+    max_length: int = 4
+    substitutes: int = 8
     max_merges: int = 45
     max_rounds: int = 200
     mean_length: float = 3.0
     prior_weight: float = 1.0
     weighted: bool = True
-    soft: bool = False
+    soft: bool = True
     likelihood: str = "viterbi"
-    reported: bool = True
+    reported: bool = False
     removals: int = 0
-    scaled: bool = True
+    scaled: bool = False
 
     def __post_init__(self):
         if self.beam < 1 or self.depth < 1 or self.max_rounds < 0:
@@ -71,14 +72,14 @@ class Settings:
             raise ValueError(f"max_length must be at least 2, got {self.max_length}")
 
 
-BASE = Settings(weighted=False, reported=False)
-#: The settings of `stare induce` and the library before 2026-12-24: the likelihood on
-#: the detector's soft rows, the whole-sequence data term -log P, the 8 best substrings
-#: of 2-4 symbols (docs/induction.md: the bag-of-balls, pruning and VIRAT tables were
-#: measured with them).
-WHOLE_SEQUENCE = Settings(soft=True, reported=False, scaled=False, max_length=4,
-                          substitutes=8)
-WHOLE_SEQUENCE_BASE = replace(WHOLE_SEQUENCE, weighted=False, soft=False)
+#: The default settings, by name: the bag-of-balls, pruning, VIRAT and discovery
+#: tables of docs/ were measured with them, and those studies keep them explicitly.
+WHOLE_SEQUENCE = Settings()
+WHOLE_SEQUENCE_BASE = BASE = Settings(weighted=False, soft=False)
+#: The thesis's method (the Hanoi experiment's settings since 2026-12-24; `stare induce
+#: --settings thesis`).
+THESIS = Settings(soft=False, reported=True, scaled=True, max_length=5, substitutes=1000)
+THESIS_BASE = replace(THESIS, weighted=False, reported=False)
 
 
 @dataclass(frozen=True, eq=False)

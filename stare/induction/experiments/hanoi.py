@@ -27,7 +27,14 @@ import numpy as np
 
 from stare.induction.baselines import corrected, pure_imitation
 from stare.induction.demos import Demonstration, confused_rows, from_symbols
-from stare.induction.search import BASE, WHOLE_SEQUENCE, WHOLE_SEQUENCE_BASE, Settings, induce
+from stare.induction.search import (
+    THESIS,
+    THESIS_BASE,
+    WHOLE_SEQUENCE,
+    WHOLE_SEQUENCE_BASE,
+    Settings,
+    induce,
+)
 from stare.parsing.viterbi.search import viterbi_parse
 
 ALPHABET = ("l", "d", "a", "b", "c")
@@ -52,11 +59,11 @@ TEST_ERRORS = {"L": (10, 17), "H": (12, 33)}
 #: saying to what; 5 is the longest learnt right-hand side of its Fig. 4.13(a), and the
 #: limit of the thesis author's public learner). The test sequences are parsed on their
 #: soft rows.
-#: These are the library's defaults (`Settings()`, `BASE`) since 2026-12-24.
+#: These are the library's `THESIS` and `THESIS_BASE` (`stare induce --settings thesis`).
 PRIOR_WEIGHT = 1.0
 MAX_LENGTH = 5
-PROPOSED = Settings(prior_weight=PRIOR_WEIGHT, max_length=MAX_LENGTH)
-METHODS = {"proposed": PROPOSED, "base": replace(BASE, prior_weight=PRIOR_WEIGHT,
+PROPOSED = replace(THESIS, prior_weight=PRIOR_WEIGHT, max_length=MAX_LENGTH)
+METHODS = {"proposed": PROPOSED, "base": replace(THESIS_BASE, prior_weight=PRIOR_WEIGHT,
                                                  max_length=MAX_LENGTH)}
 #: The settings of the rounds before 2026-12-24 (model term weighted 2, whole-sequence
 #: data term, one-hot top symbols, the 8 best substrings of up to 4 symbols), kept so
