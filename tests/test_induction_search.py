@@ -17,7 +17,7 @@ from stare.induction.score import (
     parse_trees,
     structure_length,
 )
-from stare.induction.search import BASE, Settings, induce
+from stare.induction.search import BASE, THESIS, Settings, induce
 from stare.parsing.earley import EarleyParser
 
 ABC = ("a", "b", "c")
@@ -72,7 +72,7 @@ def _accepts(grammar, word):
     return parser.sentence_log_likelihood()
 
 
-@pytest.mark.parametrize("settings", [Settings(), BASE])
+@pytest.mark.parametrize("settings", [Settings(), BASE, THESIS])
 def test_recovers_a_n_b_c_n_and_generalises(settings):
     rng = np.random.default_rng(3)
     ns = rng.integers(1, 5, size=12)

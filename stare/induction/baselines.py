@@ -9,10 +9,13 @@ from __future__ import annotations
 
 from stare.grammar.model import Grammar
 from stare.induction.demos import Demonstration
-from stare.induction.search import BASE, Settings
+from stare.induction.search import BASE, THESIS, THESIS_BASE, Settings
 from stare.parsing.viterbi.search import viterbi_parse
 
 METHODS: dict[str, Settings] = {"proposed": Settings(), "base": BASE}
+#: The two methods with the thesis's settings (top symbol at its confidence for the
+#: proposed one, scaled data term, every substring of 2-5 symbols seen twice).
+THESIS_METHODS: dict[str, Settings] = {"proposed": THESIS, "base": THESIS_BASE}
 
 
 def pure_imitation(demo: Demonstration) -> tuple[str, ...]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from stare.induction.candidates import neighbours, substring_table
 from stare.induction.demos import Demonstration, span_probability
@@ -31,13 +31,21 @@ from stare.parsing.viterbi.search import ParseTree
 
 @dataclass(frozen=True)
 class Settings:
-    """How to search. ``weighted`` and ``soft`` off is the base method (Stolcke &
-    Omohundro's merging on the reported symbols). ``reported``: the likelihood reads
-    `Demonstration.reported` rows (each step's top symbol and its confidence) instead of
-    the detector's rows. ``removals``: also propose removing each of that many least
-    probable rules (the demonstrations they covered are then reinterpreted). ``scaled``:
-    the data term sums -(1/T) log P(demonstration | M), the parser's scaled probability
-    (`score.scaled_weights`), instead of -log P."""
+    """How to search. The defaults (`WHOLE_SEQUENCE`): counts weighted by the
+    confidences, the likelihood on the detector's rows (``soft``), the whole-sequence
+    data term -log P(demonstration | M), Substitute for the best ``substitutes``
+    substrings of 2 to ``max_length`` symbols. `THESIS` is the thesis's proposed method
+    as docs/induction.md re-derives it (the Hanoi experiment's): the likelihood reads
+    `Demonstration.reported` rows (``reported``: each step's top symbol at its
+    confidence, the uncertain-input parser of section 4.2.3), the data term sums
+    -(1/T) log P, the parser's scaled probability (``scaled``, `score.scaled_weights`),
+    and every substring seen at least twice, of 2-5 symbols, is proposed. It is not the
+    default because `stare experiment speed` measured it over the issue's minute at 20 %
+    noise under load (docs/induction.md, "which settings"). `BASE` and `THESIS_BASE`
+    are the base method (Stolcke & Omohundro's merging: plain counts, the top symbols
+    read as certain) with each. ``soft`` and ``reported`` off: the one-hot top symbols.
+    ``removals``: also propose removing each of that many least probable rules (the
+    demonstrations they covered are then reinterpreted)."""
 
     beam: int = 3
     depth: int = 3
@@ -64,7 +72,14 @@ class Settings:
             raise ValueError(f"max_length must be at least 2, got {self.max_length}")
 
 
-BASE = Settings(weighted=False, soft=False)
+#: The default settings, by name: the bag-of-balls, pruning, VIRAT and discovery
+#: tables of docs/ were measured with them, and those studies keep them explicitly.
+WHOLE_SEQUENCE = Settings()
+WHOLE_SEQUENCE_BASE = BASE = Settings(weighted=False, soft=False)
+#: The thesis's method (the Hanoi experiment's settings since 2026-12-24; `stare induce
+#: --settings thesis`).
+THESIS = Settings(soft=False, reported=True, scaled=True, max_length=5, substitutes=1000)
+THESIS_BASE = replace(THESIS, weighted=False, reported=False)
 
 
 @dataclass(frozen=True, eq=False)
