@@ -105,3 +105,14 @@ def test_the_counting_command_writes_a_chain_the_policy_takes(tmp_path, capsys):
     counts = count_transitions(clips, names["TERMINALS"])
     # A person stays in an action for several steps: the diagonal dominates the counts.
     assert np.trace(counts) > 0.5 * counts.sum() > 0
+
+
+def test_training_commands_refuse_a_missing_grammar_path(tmp_path, capsys):
+    """A bad ``--grammars`` is an error naming the path (status 2), not a traceback."""
+    from stare.cli.main import main
+
+    for command in ("attention-forecast", "attention-scorer"):
+        missing = tmp_path / "none.scfg"
+        assert main(["experiment", command, "--grammars", str(missing), "--out",
+                     str(tmp_path)]) == 2
+        assert str(missing) in capsys.readouterr().err

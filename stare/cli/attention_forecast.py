@@ -19,19 +19,16 @@ import argparse
 import sys
 from pathlib import Path
 
-from stare.cli.args import non_negative, non_negative_int, positive_int
+from stare.cli.args import non_negative
+from stare.cli.attention_training import add_training_arguments, training_set
 
 PROG = "stare experiment attention-forecast"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--train-seed", type=non_negative_int, default=5)
-    parser.add_argument("--train-clips", type=positive_int, default=4)
-    parser.add_argument("--seconds", type=positive_int, default=120)
+    add_training_arguments(parser)
     parser.add_argument("--smoothing", type=non_negative, default=0.5,
                         help="pseudo-counts per transition (default 0.5)")
-    parser.add_argument("--grammars", default="pipelines/virat/grammars-durations")
-    parser.add_argument("--out", default="out/experiments", metavar="DIR")
     parser.add_argument("--write", default=None, metavar="FILE",
                         help="write the chain module here (stare/attention/ahead_model.py)")
 
@@ -40,24 +37,12 @@ def run(args: argparse.Namespace) -> int:
     """Count the chain on generated clips; print it, and write it with ``--write``."""
     from stare.attention.ahead import forecast_table
     from stare.evaluation.ahead_training import count_transitions, module_text, transition_matrix
-    from stare.evaluation.hazard_training import discriminative_terminals
-    from stare.loop.inputs import InputError, load_clips, load_grammars
-    from stare.synth.annotations import make_annotation_set
 
-    try:
-        compiled = load_grammars(args.grammars)
-    except InputError as error:
-        print(f"{PROG}: error: {' '.join(str(error).split())}", file=sys.stderr)
+    found = training_set(args, PROG, "attention-forecast")
+    if found is None:
         return 2
-    disc = discriminative_terminals(compiled)
-    if not disc:
-        print(f"{PROG}: error: every grammar of {args.grammars} uses the same terminals, so "
-              "no action tells them apart: give grammars that differ", file=sys.stderr)
-        return 2
+    compiled, disc, clips = found
     terminals = compiled[0].alphabet
-    root = Path(args.out) / "attention-forecast" / "train"
-    make_annotation_set(root, args.train_clips, seconds=args.seconds, seed=args.train_seed)
-    clips = load_clips([str(root)])
     counts = count_transitions(clips, terminals)
     try:
         chain = transition_matrix(counts, args.smoothing)

@@ -24,24 +24,21 @@ from pathlib import Path
 
 import numpy as np
 
-from stare.cli.args import non_negative_int, positive_int
+from stare.cli.args import positive_int
+from stare.cli.attention_training import add_training_arguments, training_set
 
 PROG = "stare experiment attention-scorer"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--train-seed", type=non_negative_int, default=5)
-    parser.add_argument("--train-clips", type=positive_int, default=4)
-    parser.add_argument("--seconds", type=positive_int, default=120)
+    add_training_arguments(parser)
     parser.add_argument("--seeds", type=positive_int, default=1,
                         help="detector seeds per clip and round (default 1)")
     parser.add_argument("--rounds", type=positive_int, default=2)
     parser.add_argument("--weight", type=float, default=None,
                         help="the behaviour's hazard weight from round 2 (default: the "
                              "policy's)")
-    parser.add_argument("--grammars", default="pipelines/virat/grammars-durations")
     parser.add_argument("--max-states", type=positive_int, default=64)
-    parser.add_argument("--out", default="out/experiments", metavar="DIR")
     parser.add_argument("--write", default=None, metavar="FILE",
                         help="write the model module here (stare/attention/hazard_model.py)")
 
@@ -49,31 +46,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Train the hazard policy's model of the discriminative action on generated clips."""
     from stare.attention.hazard import DEFAULT_WEIGHT
-    from stare.evaluation.hazard_training import (
-        collect,
-        discriminative_terminals,
-        fit,
-        module_text,
-    )
+    from stare.evaluation.hazard_training import collect, fit, module_text
     from stare.evaluation.inputs import DEFAULT_DETECTOR
-    from stare.loop.inputs import InputError, load_clips, load_grammars
     from stare.loop.simdetector import detector_confusion
-    from stare.synth.annotations import make_annotation_set
 
     started = time.perf_counter()
-    try:
-        compiled = load_grammars(args.grammars)
-    except InputError as error:
-        print(f"{PROG}: error: {' '.join(str(error).split())}", file=sys.stderr)
+    found = training_set(args, PROG, "attention-scorer")
+    if found is None:
         return 2
-    disc = discriminative_terminals(compiled)
-    if not disc:
-        print(f"{PROG}: error: every grammar of {args.grammars} uses the same terminals, so "
-              "no action tells them apart: give grammars that differ", file=sys.stderr)
-        return 2
-    root = Path(args.out) / "attention-scorer" / "train"
-    make_annotation_set(root, args.train_clips, seconds=args.seconds, seed=args.train_seed)
-    clips = load_clips([str(root)])
+    compiled, disc, clips = found
     weight = DEFAULT_WEIGHT if args.weight is None else args.weight
     options = dict(observation="report", max_states=args.max_states,
                    confusion=detector_confusion(compiled[0].alphabet,
