@@ -149,7 +149,7 @@ def scaled_weights(demos: Sequence[Demonstration], weights: Sequence[float]) -> 
     """Multiplicities divided by the demonstrations' lengths: with them the data term is
     the sum over demonstrations of -(1/T) log P(demonstration | M), the per-symbol
     (geometric-mean) probability that Ivanov & Bobick's parser reports as the scaled
-    probability. Why (docs/induction.md, "the scaled data term"): the thesis scales
+    probability. Why (docs/induction-experiments.md, "the scaled data term"): the thesis scales
     likelihoods by 1/l (section 4.2.2) and observes that -log P(M) changes much more
     than -log P(D|M) during its search (section 5.2.2), which a sum of whole-sequence
     log probabilities contradicts on the Hanoi demonstrations."""

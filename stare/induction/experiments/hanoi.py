@@ -12,7 +12,7 @@ proposed and the base method) parses every test sequence of a level (15 per gram
 75 per scenario); a test succeeds when the Viterbi-corrected sequence is exactly the
 intended one. Pure imitation succeeds when the detector's top symbols are. The
 methods' settings (`METHODS`) are the thesis's reading of section 4.2 worked out in
-docs/induction.md ("the description length re-derived").
+docs/induction-experiments.md ("the thesis's score and search, re-derived").
 """
 
 from __future__ import annotations
@@ -45,9 +45,9 @@ NOISE = {"L": 0.025, "H": 0.05}
 TEST_ERRORS = {"L": (10, 17), "H": (12, 33)}
 #: Fig. 4.10: successes of 75 per scenario (proposed, base, pure imitation) and the
 #: average MDL of the proposed and base grammars.
-#: Both methods score a grammar as the thesis does (docs/induction.md, "the description
-#: length re-derived"): the model term unweighted (``PRIOR_WEIGHT``, as the text: no
-#: weight), the data term as the parser's scaled probability, -(1/T) log P per
+#: Both methods score a grammar as the thesis does (docs/induction-experiments.md, "the
+#: thesis's score and search, re-derived"): the model term unweighted (``PRIOR_WEIGHT``,
+#: as the text: no weight), the data term as the parser's scaled probability, -(1/T) log P per
 #: demonstration (``scaled``: section 4.2.2's 1/l scaling, and section 5.2.2's
 #: observation that -log P(M) changes far more than -log P(D|M) in its search). The
 #: learner is fed each step's top symbol (section 4.4.1); the proposed method weights
