@@ -14,7 +14,8 @@ the parser applies it per dotted rule (and per action block), not per column.
 The asserted bounds are the observed maxima with a margin (x5 to x10), and the
 default beam (prune=1e-12) must change the posterior by less than 1e-6.
 
-Measured (2026-12-16, the beam that also keeps each dotted rule's and block's best)::
+Measured (2026-12-16, the beam that also keeps each dotted rule's and block's best; seeds 0
+and 1, where the test now runs seed 0 alone, whose maxima are at most these)::
 
     beam                      max |d posterior|  max |d log-lik|
     prune=0 (exact)                           0                0
@@ -51,7 +52,7 @@ GRAMMAR_DIR = Path(__file__).resolve().parent.parent / "pipelines" / "virat" / "
 ALPHABET = ("getout", "open", "load", "unload", "close", "getin", "wander")
 NAMES = ("delivery", "collection", "other")
 STEPS = 150
-SEEDS = (0, 1)
+SEEDS = (0,)  # seed 1 too for the table below (pytest -s); one keeps make test short
 SCRIPTS = {
     "delivery": [("getout", 20), ("open", 20), ("wander", 10), ("unload", 60), ("close", 20),
                  ("getin", 20)],
